@@ -1,0 +1,55 @@
+# The embedded default: a seeded synthetic town, generated on first use and cached.
+_target_: ptnet.data.datamodule.TrajectoryDataModule
+history_steps: 20   # 2 s of history at 10 Hz
+future_steps: 60    # 6 s of future
+dt: 0.1             # seconds between steps
+cache_dir: ${paths.cache_dir}
+batch_size: 64
+eval_batch_size: 256
+val_fraction: 0.15
+test_fraction: 0.15
+train_fraction: 1.0
+split_seed: 0
+fraction_seed: ${seed}
+num_workers: 0
+preprocess_workers: 2   # processes building samples (0: in-process)
+source:
+  _target_: ptnet.data.synthetic.source.SyntheticSource
+  seed: 0
+  config:
+    _target_: ptnet.data.synthetic.generate.SyntheticTownConfig
+    # Sizes; every other knob of SyntheticTownConfig (driver ranges, noise, turn radii, ...)
+    # can be set with `+data.source.config.<name>=<value>`.
+    num_logs: 48
+    log_duration: 30.0       # s recorded per log
+    warmup: 5.0              # s simulated before recording
+    vehicles_per_log: 24
+    parked_per_log: 3
+    window_stride: 2.0       # s between windows of a log
+    towns: 8                 # distinct road networks
+    sim_dt: 0.02             # s, simulation step
+    two_lane_probability: 0.4
+    stop_sign_probability: 0.35
+    off_map_probability: 0.15
+    history_steps: ${data.history_steps}
+    future_steps: ${data.future_steps}
+    dt: ${data.dt}
+samples:
+  _target_: ptnet.data.samples.SampleConfig
+  actor_types: [vehicle]
+  min_motion: 2.0        # m over the window; below it the actor is parked
+  match_distance: 1.5    # m, largest cross-track of a future that matches a path
+  match_heading: 0.6     # rad
+  goal_feature_stride: 5
+  scene_lane_radius: 60.0
+  paths:
+    _target_: ptnet.data.paths.PathConfig
+    search_radius: 2.0   # m, the paper's r
+    max_heading_difference: 0.8
+    behind: 5.0
+    length: 160.0
+    spacing: 1.0
+    max_paths: 8
+    reach_accel: 2.0
+    reach_margin: 10.0   # m, at least the pure-pursuit lookahead
+    min_reach: 30.0

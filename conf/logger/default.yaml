@@ -1,0 +1,14 @@
+# wandb (offline, under the run dir) and a CSV log.
+wandb:
+  _target_: lightning.pytorch.loggers.WandbLogger
+  save_dir: ${paths.output_dir}
+  offline: true
+  project: ptnet
+  name: ${task_name}
+  group: null
+  tags: []
+  log_model: false
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${paths.output_dir}
+  name: csv

@@ -1,0 +1,48 @@
+# PTNet: goal-graph encoder, N acceleration profiles per goal, differentiable Pure Pursuit.
+name: ptnet
+temporal_modes: 1      # N: 1, 2, 3 give the paper's PTNet-1T/2T/3T
+hidden_dim: 128
+max_accel: 8.0         # m/s^2, bound of the scaled tanh on the profiles
+lr: 1.0e-3
+decoder:
+  _target_: ptnet.models.pure_pursuit.PurePursuitDecoder
+  output_dt: ${data.dt}
+  sim_dt: 0.1          # s, simulation step
+  lookahead: 10.0      # m, the paper's L
+  max_curvature: 0.3   # 1/m, the paper's M_c
+  max_centripetal_accel: null
+  accel_bounds: [-8.0, 8.0]
+module:
+  _target_: ptnet.lit_module.TrajectoryModule
+  net:
+    _target_: ptnet.models.ptnet.PTNet
+    encoder:
+      _target_: ptnet.models.encoder.GoalGraphEncoder
+      dims:
+        _target_: ptnet.data.samples.feature_dims
+        samples: ${data.samples}
+        history_steps: ${data.history_steps}
+        future_steps: ${data.future_steps}
+      hidden_dim: ${model.hidden_dim}
+      num_layers: 2
+    head:
+      _target_: ptnet.models.heads.TemporalProfileHead
+      hidden_dim: ${model.hidden_dim}
+      future_steps: ${data.future_steps}
+      temporal_modes: ${model.temporal_modes}
+      max_accel: ${model.max_accel}
+    decoder: ${model.decoder}
+  loss:
+    _target_: ptnet.losses.goal_modes.GoalModeLoss
+    regression_weight: 1.0
+  optimizer:
+    _target_: torch.optim.AdamW
+    _partial_: true
+    lr: ${model.lr}
+    weight_decay: 1.0e-4
+  scheduler:
+    _target_: torch.optim.lr_scheduler.CosineAnnealingLR
+    _partial_: true
+    T_max: ${trainer.max_epochs}
+  dt: ${data.dt}
+  future_steps: ${data.future_steps}

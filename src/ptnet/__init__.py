@@ -1,0 +1,1 @@
+"""ptnet: physically feasible vehicle trajectory prediction."""

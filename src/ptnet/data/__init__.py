@@ -1,0 +1,1 @@
+"""Scenario model, datasets, goal paths, sample building and the DataModule."""

@@ -1,0 +1,89 @@
+"""The batch contract between the data pipeline and every net."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+from torch import Tensor
+
+
+@dataclass
+class Batch:
+    """A batch of B actor samples in their actor frames (x forward, y left; metres, radians).
+
+    The three ``*_features`` fields are net inputs scaled to order one (lengths in 10 m, see
+    :data:`ptnet.data.samples.FEATURE_SCALE`); every other field is in physical units.
+
+    Attributes:
+        history: ``[B, H+1, 2]`` past positions, the last one is the origin.
+        actor_features: ``[B, F_a]`` speed, acceleration, yaw rate, past positions, past speeds.
+        current_speed: ``[B]`` m/s.
+        current_accel: ``[B]`` m/s^2 (finite difference of past speeds).
+        future: ``[B, T, 2]`` ground-truth future positions.
+        future_heading: ``[B, T]`` ground-truth headings.
+        future_speed: ``[B, T]`` ground-truth speeds.
+        goal_paths: ``[B, G, P, 2]`` goal paths (zeros where padded).
+        goal_features: ``[B, G, F_g]`` goal-node features.
+        goal_mask: ``[B, G]`` True for real goals.
+        goal_match: ``[B, G]`` True for the goals the future matches (the labels).
+        goal_is_map_free: ``[B, G]`` True for the map-free path.
+        edge_features: ``[B, G, T, 2]`` zero-jerk rollout in each path's frame (along, cross).
+        origin: ``[B, 2]`` actor position in the world frame.
+        yaw: ``[B]`` actor heading in the world frame.
+        scene: ``[B]`` index of the scenario each sample comes from.
+    """
+
+    history: Tensor
+    actor_features: Tensor
+    current_speed: Tensor
+    current_accel: Tensor
+    future: Tensor
+    future_heading: Tensor
+    future_speed: Tensor
+    goal_paths: Tensor
+    goal_features: Tensor
+    goal_mask: Tensor
+    goal_match: Tensor
+    goal_is_map_free: Tensor
+    edge_features: Tensor
+    origin: Tensor
+    yaw: Tensor
+    scene: Tensor
+
+    @classmethod
+    def from_tensors(cls, tensors: dict[str, Tensor], index: Tensor | slice) -> Batch:
+        """The samples ``index`` of stacked per-sample ``tensors`` (one indexing op a field)."""
+        return cls(**{f.name: tensors[f.name][index] for f in fields(cls)})
+
+    def trim_goals(self) -> Batch:
+        """Drop the goal slots no actor of the batch uses (real goals are packed first)."""
+        used = max(int(self.goal_mask.sum(1).max()), 1)
+        if used == self.goal_mask.shape[1]:
+            return self
+        goal_fields = (
+            "goal_paths",
+            "goal_features",
+            "goal_mask",
+            "goal_match",
+            "goal_is_map_free",
+            "edge_features",
+        )
+        trimmed = {name: getattr(self, name)[:, :used] for name in goal_fields}
+        return Batch(**{f.name: trimmed.get(f.name, getattr(self, f.name)) for f in fields(self)})
+
+    def to(self, device: torch.device | str) -> Batch:
+        return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+    def __len__(self) -> int:
+        return len(self.history)
+
+    @property
+    def start_position(self) -> Tensor:
+        """``[B, 2]`` the actor's current position in its own frame (the origin)."""
+        return torch.zeros_like(self.history[:, -1])
+
+    @property
+    def start_heading(self) -> Tensor:
+        """``[B]`` the actor's current heading in its own frame (zero)."""
+        return torch.zeros_like(self.current_speed)

@@ -1,0 +1,237 @@
+"""The LightningDataModule: cached samples, splits by log, nested training fractions."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Protocol
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+
+from ptnet.data.batch import Batch
+from ptnet.data.samples import SampleConfig, SampleSet, build_samples
+from ptnet.data.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT_VERSION = 1
+"""Bump when the sample layout changes, so old caches are rebuilt."""
+
+
+class ScenarioSource(Protocol):
+    """A dataset converter: yields scenarios, or ``(name, reason)`` for unreadable records."""
+
+    name: str
+
+    def cache_key(self) -> str:
+        """A string that changes whenever the scenarios this source yields change."""
+        ...
+
+    def scenarios(self) -> Iterator[Scenario | tuple[str, str]]: ...
+
+
+class SampleDataset(Dataset):
+    """Samples held as stacked tensors; indexing with a list of indices returns a :class:`Batch`."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor], indices: torch.Tensor):
+        self.tensors = tensors
+        self.indices = indices
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, positions: list[int]) -> Batch:
+        index = self.indices[torch.as_tensor(positions)]
+        return Batch.from_tensors(self.tensors, index).trim_goals()
+
+
+def _keep_batch(batch: Batch) -> Batch:
+    return batch
+
+
+def split_logs(
+    log_ids: list[str], val_fraction: float, test_fraction: float, seed: int
+) -> dict[str, list[str]]:
+    """Assign each distinct log to train/val/test with a seeded permutation."""
+    logs = sorted(set(log_ids))
+    order = np.random.default_rng(seed).permutation(len(logs))
+    n_test = max(1, round(test_fraction * len(logs))) if test_fraction > 0 else 0
+    n_val = max(1, round(val_fraction * len(logs))) if val_fraction > 0 else 0
+    if n_test + n_val >= len(logs):
+        raise ValueError(
+            f"{len(logs)} logs are too few for val_fraction={val_fraction} and "
+            f"test_fraction={test_fraction}: no training log would remain"
+        )
+    shuffled = [logs[i] for i in order]
+    return {
+        "test": shuffled[:n_test],
+        "val": shuffled[n_test : n_test + n_val],
+        "train": shuffled[n_test + n_val :],
+    }
+
+
+def training_subset(train_logs: list[str], fraction: float, seed: int) -> list[str]:
+    """The first ``ceil(fraction * n)`` training logs of a seeded permutation: for one seed the
+    subsets are nested (the 25 % subset lies inside the 50 % subset)."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"data.train_fraction must be in (0, 1], got {fraction}")
+    logs = sorted(train_logs)
+    order = np.random.default_rng(seed).permutation(len(logs))
+    return [logs[i] for i in order[: max(1, math.ceil(fraction * len(logs)))]]
+
+
+class TrajectoryDataModule(L.LightningDataModule):
+    """Builds (once, cached on disk) and serves actor samples from a scenario source.
+
+    Args:
+        source: the dataset converter (see :class:`ScenarioSource`).
+        samples: actor selection, paths and labels.
+        history_steps / future_steps / dt: the time grid (steps, seconds).
+        cache_dir: where built samples are cached; the file name holds a hash of everything
+            that shapes them, so a changed config builds a new cache.
+        batch_size / eval_batch_size: actors per training / evaluation batch.
+        val_fraction / test_fraction: share of logs held out (split by log, seeded).
+        train_fraction: share of the training logs used, in (0, 1]; nested for one seed.
+        split_seed / fraction_seed: seeds of the log split and of the training subset.
+        num_workers: DataLoader workers (batches are one indexing op; 0 is usually fastest).
+        preprocess_workers: processes that build samples from scenarios (0 or 1: in-process).
+    """
+
+    def __init__(
+        self,
+        source: ScenarioSource,
+        samples: SampleConfig,
+        history_steps: int,
+        future_steps: int,
+        dt: float,
+        cache_dir: str,
+        batch_size: int = 64,
+        eval_batch_size: int = 256,
+        val_fraction: float = 0.15,
+        test_fraction: float = 0.15,
+        train_fraction: float = 1.0,
+        split_seed: int = 0,
+        fraction_seed: int = 0,
+        num_workers: int = 0,
+        preprocess_workers: int = 2,
+        progress: bool = True,
+    ):
+        super().__init__()
+        if history_steps < 1 or future_steps < 2:
+            raise ValueError(
+                f"need history_steps >= 1 and future_steps >= 2, got {history_steps}, "
+                f"{future_steps}"
+            )
+        if not dt > 0:
+            raise ValueError(f"data.dt must be > 0 seconds, got {dt}")
+        if not 0 < train_fraction <= 1:
+            raise ValueError(f"data.train_fraction must be in (0, 1], got {train_fraction}")
+        for name, value in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
+            if not 0 <= value < 1:
+                raise ValueError(f"data.{name} must be in [0, 1), got {value}")
+        if batch_size < 1 or eval_batch_size < 1:
+            raise ValueError("data.batch_size and data.eval_batch_size must be >= 1")
+        self.source = source
+        self.sample_config = samples
+        self.history_steps = history_steps
+        self.future_steps = future_steps
+        self.dt = dt
+        self.cache_dir = Path(cache_dir)
+        self.batch_size = batch_size
+        self.eval_batch_size = eval_batch_size
+        self.val_fraction = val_fraction
+        self.test_fraction = test_fraction
+        self.train_fraction = train_fraction
+        self.split_seed = split_seed
+        self.fraction_seed = fraction_seed
+        self.num_workers = num_workers
+        self.preprocess_workers = preprocess_workers
+        self.progress = progress
+        self.sample_set: SampleSet | None = None
+        self.split_indices: dict[str, torch.Tensor] = {}
+
+    @property
+    def cache_path(self) -> Path:
+        key = "|".join(
+            [
+                str(CACHE_FORMAT_VERSION),
+                self.source.cache_key(),
+                repr(self.sample_config),
+                str(self.history_steps),
+                str(self.future_steps),
+                repr(float(self.dt)),
+            ]
+        )
+        digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+        return self.cache_dir / f"{self.source.name}-{digest}.pt"
+
+    def prepare_data(self) -> None:
+        path = self.cache_path
+        if path.exists():
+            log.info("reusing cached samples from %s", path)
+            return
+        log.info("no cached samples at %s: building them", path)
+        samples = build_samples(
+            self.source.scenarios(),
+            self.sample_config,
+            self.history_steps,
+            self.future_steps,
+            self.dt,
+            workers=self.preprocess_workers,
+            progress=self.progress,
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_suffix(f".partial-{os.getpid()}")
+        torch.save(vars(samples), partial)
+        partial.replace(path)
+        log.info("cached %d samples at %s", len(samples), path)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.sample_set is not None:
+            return
+        self.prepare_data()
+        self.sample_set = SampleSet(**torch.load(self.cache_path, weights_only=False))
+        logs = self.sample_set.sample_logs()
+        splits = split_logs(
+            self.sample_set.log_ids, self.val_fraction, self.test_fraction, self.split_seed
+        )
+        splits["train"] = training_subset(splits["train"], self.train_fraction, self.fraction_seed)
+        for name, chosen in splits.items():
+            index = np.flatnonzero(np.isin(logs, chosen))
+            self.split_indices[name] = torch.from_numpy(index)
+            log.info("%s split: %d logs, %d samples", name, len(chosen), len(index))
+        if len(self.split_indices["train"]) == 0:
+            raise ValueError("the training split holds no sample")
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        dataset = SampleDataset(self.sample_set.tensors, self.split_indices[split])
+        base = RandomSampler(dataset) if shuffle else SequentialSampler(dataset)
+        size = self.batch_size if split == "train" else self.eval_batch_size
+        return DataLoader(
+            dataset,
+            sampler=BatchSampler(base, size, drop_last=False),
+            batch_size=None,
+            collate_fn=_keep_batch,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    def scene_lanes(self, scene: int) -> list[np.ndarray]:
+        """Lane centerlines ``[P, 2]`` (world frame) near the actors of scene ``scene``."""
+        return self.sample_set.scene_lanes[scene]

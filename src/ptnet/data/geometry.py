@@ -1,0 +1,112 @@
+"""Polyline geometry in numpy: arc length, resampling, projection, frame changes.
+
+All lengths are metres, angles radians. Functions are vectorised over leading dimensions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+EPS = 1e-9
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wrap angles (radians) to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def arc_length(polyline: np.ndarray) -> np.ndarray:
+    """Cumulative arc length ``[P]`` of a polyline ``[P, 2]``, starting at 0."""
+    steps = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def resample_polyline(polyline: np.ndarray, stations: np.ndarray) -> np.ndarray:
+    """Points ``[S, 2]`` at arc lengths ``stations`` ``[S]`` along ``polyline`` ``[P, 2]``.
+
+    Stations before 0 or past the end are extrapolated straight along the first or last
+    segment, so a path can always be extended to a fixed length.
+    """
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(polyline, axis=0), axis=1) > 1e-6])
+    polyline = polyline[keep]
+    s = arc_length(polyline)
+    x = np.interp(stations, s, polyline[:, 0])
+    y = np.interp(stations, s, polyline[:, 1])
+    points = np.stack([x, y], axis=-1)
+    start_dir = (polyline[1] - polyline[0]) / max(s[1], EPS)
+    end_dir = (polyline[-1] - polyline[-2]) / max(s[-1] - s[-2], EPS)
+    before = stations < 0
+    after = stations > s[-1]
+    points[before] = polyline[0] + stations[before, None] * start_dir
+    points[after] = polyline[-1] + (stations[after, None] - s[-1]) * end_dir
+    return points
+
+
+def project_onto_polylines(
+    points: np.ndarray, polylines: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project points onto polylines, nearest segment wins.
+
+    Args:
+        points: ``[..., Q, 2]``.
+        polylines: ``[..., P, 2]`` (same leading dims), P >= 2; zero-length segments are allowed.
+
+    Returns:
+        along ``[..., Q]`` (arc length of the projection, metres; the first and last segments
+        are extended as rays, so it can be negative or exceed the length), cross ``[..., Q]``
+        (signed distance, positive to the left of the direction of travel) and the tangent
+        heading ``[..., Q]`` of the segment hit (radians).
+    """
+    a = polylines[..., :-1, :]
+    d = polylines[..., 1:, :] - a
+    seg_len2 = d[..., 0] ** 2 + d[..., 1] ** 2
+    dx, dy = d[..., None, :, 0], d[..., None, :, 1]  # [..., 1, S]
+    rx = points[..., :, None, 0] - a[..., None, :, 0]  # [..., Q, S]
+    ry = points[..., :, None, 1] - a[..., None, :, 1]
+    t = (rx * dx + ry * dy) / np.maximum(seg_len2, EPS)[..., None, :]
+    num_segments = d.shape[-2]
+    lower = np.where(np.arange(num_segments) == 0, -np.inf, 0.0)
+    upper = np.where(np.arange(num_segments) == num_segments - 1, np.inf, 1.0)
+    np.clip(t, lower, upper, out=t)
+    rx -= t * dx
+    ry -= t * dy
+    best = np.argmin(rx**2 + ry**2, axis=-1)  # [..., Q]
+    offset = np.stack(
+        [np.take_along_axis(r, best[..., None], axis=-1)[..., 0] for r in (rx, ry)], axis=-1
+    )
+    seg_len = np.sqrt(seg_len2)
+    start_s = np.cumsum(seg_len, axis=-1) - seg_len
+    d_best = np.take_along_axis(d, best[..., None], axis=-2)  # [..., Q, 2]
+    t_best = np.take_along_axis(t, best[..., None], axis=-1)[..., 0]
+    len_best = np.take_along_axis(seg_len, best, axis=-1)
+    along = np.take_along_axis(start_s, best, axis=-1) + t_best * len_best
+    side = np.sign(d_best[..., 0] * offset[..., 1] - d_best[..., 1] * offset[..., 0])
+    cross = side * np.linalg.norm(offset, axis=-1)
+    heading = np.arctan2(d_best[..., 1], d_best[..., 0])
+    return along, cross, heading
+
+
+def to_frame(points: np.ndarray, origin: np.ndarray, yaw: float | np.ndarray) -> np.ndarray:
+    """Express world points ``[..., 2]`` in the frame at ``origin`` ``[2]`` rotated by ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rel = points - origin
+    return np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], -1)
+
+
+def from_frame(points: np.ndarray, origin: np.ndarray, yaw: float | np.ndarray) -> np.ndarray:
+    """Inverse of :func:`to_frame`: frame points ``[..., 2]`` back to world coordinates."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y = points[..., 0], points[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], -1) + origin
+
+
+def polyline_curvature(polyline: np.ndarray) -> np.ndarray:
+    """Signed curvature ``[..., P]`` (1/m) at each vertex of ``[..., P, 2]`` polylines,
+    from the heading change between neighbouring segments over their mean length."""
+    d = np.diff(polyline, axis=-2)
+    heading = np.arctan2(d[..., 1], d[..., 0])
+    length = np.linalg.norm(d, axis=-1)
+    turn = wrap_angle(np.diff(heading, axis=-1))
+    kappa = turn / np.maximum(0.5 * (length[..., 1:] + length[..., :-1]), EPS)
+    edge = np.zeros_like(kappa[..., :1])
+    return np.concatenate([edge, kappa, edge], axis=-1)

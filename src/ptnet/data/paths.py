@@ -1,0 +1,241 @@
+"""Goal-path generation (GoalNet's path generation, as used by PTNet).
+
+For an actor, the map-based goal paths are the lane sequences reachable from the lanes whose
+centerline lies within ``search_radius`` of the actor and whose direction agrees with its heading,
+rolled out along successors (depth-first, branching at junctions) as far as the actor can get over
+the horizon, then continued along the straightest successor up to a fixed length. One map-free
+path runs straight along the direction of travel. Every path starts ``behind`` metres behind the
+actor, so that a pure-pursuit lookahead circle around the actor always intersects it, and is
+resampled at a fixed ``spacing``: all paths have the same number of points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ptnet.data.geometry import arc_length, resample_polyline, wrap_angle
+from ptnet.data.scenario import Scenario
+
+MAX_LANES_PER_SEQUENCE = 64
+MAX_SEQUENCES_PER_START = 32
+DUPLICATE_DISTANCE = 0.5
+"""Two paths whose points all lie within this distance (metres) of each other are one path."""
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """How goal paths are generated (metres, radians, seconds, m/s^2).
+
+    Attributes:
+        search_radius: lanes whose centerline lies within this distance of the actor start paths.
+        max_heading_difference: a start lane's direction at the actor must agree with the
+            actor's heading within this angle.
+        behind: every path starts this far behind the actor.
+        length: every path reaches this far ahead of the actor (straight extension past the map).
+        spacing: distance between consecutive path points.
+        max_paths: the most paths per actor, the map-free path included.
+        reach_accel: the actor's reach over the horizon is ``v0 T + reach_accel T^2 / 2``;
+            paths branch at every junction within reach (+ ``reach_margin``), and follow the
+            straightest successor beyond it.
+        reach_margin: extra length past the reach; at least the pure-pursuit lookahead.
+        min_reach: branching covers at least this distance ahead.
+    """
+
+    search_radius: float = 2.0
+    max_heading_difference: float = 0.8
+    behind: float = 5.0
+    length: float = 160.0
+    spacing: float = 1.0
+    max_paths: int = 8
+    reach_accel: float = 2.0
+    reach_margin: float = 10.0
+    min_reach: float = 30.0
+
+    def __post_init__(self) -> None:
+        for name in ("search_radius", "behind", "length", "spacing", "reach_margin"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.paths.{name} must be > 0, got {getattr(self, name)}")
+        if self.max_paths < 1:
+            raise ValueError(f"data.paths.max_paths must be >= 1, got {self.max_paths}")
+
+    @property
+    def num_points(self) -> int:
+        return len(self.stations)
+
+    @property
+    def stations(self) -> np.ndarray:
+        """Arc lengths ``[P]`` of the path points relative to the actor's projection (metres)."""
+        count = int(round((self.behind + self.length) / self.spacing)) + 1
+        return -self.behind + self.spacing * np.arange(count)
+
+
+@dataclass(frozen=True)
+class GoalPath:
+    """One goal path of an actor, in world coordinates.
+
+    Attributes:
+        points: ``[P, 2]`` resampled path, metres.
+        lane_ids: the lane sequence (empty for the map-free path).
+        is_map_free: True for the straight map-free path.
+    """
+
+    points: np.ndarray
+    lane_ids: tuple[str, ...]
+    is_map_free: bool
+
+
+@dataclass
+class PathCounts:
+    """What path generation did for one or more actors (added into the preprocessing summary)."""
+
+    map_paths: int = 0
+    capped_paths: int = 0
+    degenerate_paths: int = 0
+    actors_without_lane: int = 0
+
+    def add(self, other: PathCounts) -> None:
+        for name in vars(self):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+
+
+class LaneIndex:
+    """Per-scenario lane geometry, prepared once for all actors of the scenario."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.lane_ids = list(scenario.lanes)
+        self.lengths = {lid: arc_length(lane.centerline) for lid, lane in scenario.lanes.items()}
+        starts, ends, owners = [], [], []
+        for k, lane in enumerate(scenario.lanes.values()):
+            c = np.asarray(lane.centerline, dtype=np.float64)
+            starts.append(c[:-1])
+            ends.append(c[1:])
+            owners.append(np.full(len(c) - 1, k))
+        self.seg_start = np.concatenate(starts) if starts else np.zeros((0, 2))
+        self.seg_end = np.concatenate(ends) if ends else np.zeros((0, 2))
+        self.seg_lane = np.concatenate(owners) if owners else np.zeros(0, dtype=int)
+        self.seg_offset = np.searchsorted(self.seg_lane, np.arange(len(self.lane_ids)))
+
+    def nearby_lanes(
+        self, position: np.ndarray, heading: float, config: PathConfig
+    ) -> list[tuple[str, float, float]]:
+        """Lanes within reach of ``position`` ``[2]`` agreeing with ``heading``.
+
+        Returns ``(lane id, distance, arc length of the projection on the lane)`` sorted by
+        distance.
+        """
+        if len(self.seg_lane) == 0:
+            return []
+        d = self.seg_end - self.seg_start
+        seg_len2 = np.maximum(np.einsum("sk,sk->s", d, d), 1e-12)
+        t = np.clip(np.einsum("sk,sk->s", position - self.seg_start, d) / seg_len2, 0.0, 1.0)
+        dist = np.linalg.norm(self.seg_start + t[:, None] * d - position, axis=1)
+        seg_heading = np.arctan2(d[:, 1], d[:, 0])
+        agrees = np.abs(wrap_angle(seg_heading - heading)) <= config.max_heading_difference
+        close = (dist <= config.search_radius) & agrees & (seg_len2 > 1e-10)
+        found: dict[str, tuple[float, float]] = {}
+        for seg in np.flatnonzero(close):
+            lane_id = self.lane_ids[self.seg_lane[seg]]
+            if lane_id not in found or dist[seg] < found[lane_id][0]:
+                local = seg - self.seg_offset[self.seg_lane[seg]]
+                along = self.lengths[lane_id][local] + t[seg] * np.sqrt(seg_len2[seg])
+                found[lane_id] = (float(dist[seg]), float(along))
+        return sorted(((k, v[0], v[1]) for k, v in found.items()), key=lambda x: x[1])
+
+    def _end_heading(self, lane_id: str) -> float:
+        c = self.scenario.lanes[lane_id].centerline
+        return float(np.arctan2(c[-1, 1] - c[-2, 1], c[-1, 0] - c[-2, 0]))
+
+    def _start_heading(self, lane_id: str) -> float:
+        c = self.scenario.lanes[lane_id].centerline
+        return float(np.arctan2(c[1, 1] - c[0, 1], c[1, 0] - c[0, 0]))
+
+    def lane_sequences(self, start: str, start_along: float, reach: float, length: float):
+        """Depth-first rollouts from ``start``: branch while within ``reach`` metres ahead of
+        the actor, then follow the straightest successor up to ``length``."""
+        lanes = self.scenario.lanes
+        first_ahead = self.lengths[start][-1] - start_along
+        stack = [((start,), first_ahead)]
+        sequences: list[tuple[str, ...]] = []
+        while stack and len(sequences) < MAX_SEQUENCES_PER_START:
+            sequence, ahead = stack.pop()
+            successors = lanes[sequence[-1]].successors
+            if ahead >= length or not successors or len(sequence) >= MAX_LANES_PER_SEQUENCE:
+                sequences.append(sequence)
+                continue
+            if ahead >= reach:
+                end = self._end_heading(sequence[-1])
+                turn = [abs(wrap_angle(self._start_heading(s) - end)) for s in successors]
+                successors = (successors[int(np.argmin(turn))],)
+            for successor in reversed(successors):
+                stack.append(((*sequence, successor), ahead + self.lengths[successor][-1]))
+        return sequences
+
+    def sequence_polyline(self, sequence: tuple[str, ...]) -> np.ndarray:
+        """The concatenated centerlines ``[Q, 2]`` of a lane sequence."""
+        parts = [self.scenario.lanes[sequence[0]].centerline]
+        for lane_id in sequence[1:]:
+            c = self.scenario.lanes[lane_id].centerline
+            joined = np.linalg.norm(c[0] - parts[-1][-1]) < 1e-6
+            parts.append(c[1:] if joined else c)
+        return np.concatenate(parts, axis=0)
+
+
+def actor_reach(speed: float, horizon: float, config: PathConfig) -> float:
+    """Distance (metres) ahead within which paths branch at every junction."""
+    reach = speed * horizon + 0.5 * config.reach_accel * horizon**2 + config.reach_margin
+    return float(np.clip(reach, config.min_reach, config.length))
+
+
+def map_free_path(position: np.ndarray, direction: float, config: PathConfig) -> GoalPath:
+    """The straight path along ``direction`` (radians) through ``position`` ``[2]``."""
+    unit = np.array([np.cos(direction), np.sin(direction)])
+    return GoalPath(position + config.stations[:, None] * unit, (), True)
+
+
+def generate_goal_paths(
+    index: LaneIndex,
+    position: np.ndarray,
+    heading: float,
+    travel_direction: float,
+    speed: float,
+    horizon: float,
+    config: PathConfig,
+) -> tuple[list[GoalPath], PathCounts]:
+    """Goal paths of one actor: map-based paths first, the map-free path last.
+
+    Args:
+        index: the scenario's lane index.
+        position: ``[2]`` actor position (world, metres).
+        heading: box heading (radians), used to select lanes that agree with the actor.
+        travel_direction: direction of the map-free path (radians).
+        speed: current speed (m/s), sets how far ahead paths branch.
+        horizon: prediction horizon (seconds).
+    """
+    counts = PathCounts()
+    reach = actor_reach(speed, horizon, config)
+    paths: list[GoalPath] = []
+    starts = index.nearby_lanes(position, heading, config)
+    if not starts:
+        counts.actors_without_lane = 1
+    for lane_id, _, along in starts:
+        for sequence in index.lane_sequences(lane_id, along, reach, config.length):
+            polyline = index.sequence_polyline(sequence)
+            points = resample_polyline(polyline, along + config.stations)
+            steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+            if not np.all(np.isfinite(points)) or np.any(steps < 0.5 * config.spacing):
+                counts.degenerate_paths += 1
+                continue
+            if any(
+                np.max(np.linalg.norm(p.points - points, axis=1)) < DUPLICATE_DISTANCE
+                for p in paths
+            ):
+                continue
+            paths.append(GoalPath(points, sequence, False))
+    counts.capped_paths = max(0, len(paths) - (config.max_paths - 1))
+    paths = paths[: config.max_paths - 1]
+    counts.map_paths = len(paths)
+    paths.append(map_free_path(position, travel_direction, config))
+    return paths, counts

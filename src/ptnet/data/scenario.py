@@ -1,0 +1,183 @@
+"""The scenario model: the one contract every dataset converts to.
+
+A :class:`Scenario` is a lane graph plus agent tracks on a fixed time grid, all in one metric
+frame (metres; x east / y north or the dataset's own world frame; headings in radians,
+counter-clockwise from +x). Everything downstream (goal paths, labels, features, models, metrics)
+reads only this structure, so a new dataset needs nothing but a converter to it.
+
+Construction validates the data and raises :class:`ScenarioError` naming the scenario and the
+field that is wrong, so a converter never hands a broken scenario to the sample builder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+VEHICLE = "vehicle"
+STOP_SIGN = "stop_sign"
+STOP_LINE = "stop_line"
+
+MIN_DISTINCT_POINT_SPACING = 1e-3
+"""Two centerline points closer than this (metres) count as one point."""
+
+
+class ScenarioError(ValueError):
+    """A scenario, lane or track violates the scenario contract."""
+
+
+@dataclass(frozen=True)
+class Lane:
+    """One lane of the lane graph.
+
+    Attributes:
+        id: unique lane id within the scenario.
+        centerline: ``[P, 2]`` centerline polyline in metres, in driving direction, P >= 2.
+        successors / predecessors: ids of the lanes this lane leads into / comes from.
+        left_neighbours / right_neighbours: ids of adjacent lanes in the same direction
+            (lane changes are possible into them).
+        speed_limit: metres per second, or None where the map does not say.
+    """
+
+    id: str
+    centerline: np.ndarray
+    successors: tuple[str, ...] = ()
+    predecessors: tuple[str, ...] = ()
+    left_neighbours: tuple[str, ...] = ()
+    right_neighbours: tuple[str, ...] = ()
+    speed_limit: float | None = None
+
+
+@dataclass(frozen=True)
+class TrafficControl:
+    """A traffic control element (stop sign or stop line) at ``position`` ``[2]`` (metres),
+    controlling the lane ``lane_id`` (vehicles on that lane must stop there)."""
+
+    kind: str
+    position: np.ndarray
+    lane_id: str
+
+
+@dataclass(frozen=True)
+class Track:
+    """One agent's states on the scenario's time grid.
+
+    Attributes:
+        id: agent id, unique within the scenario.
+        type: agent type, e.g. ``"vehicle"``.
+        position: ``[T, 2]`` metres.
+        heading: ``[T]`` bounding-box heading in radians.
+        velocity: ``[T, 2]`` metres per second.
+        valid: ``[T]`` bool, True where the agent was observed. Invalid steps still hold finite
+            placeholder values (converters write zeros there).
+    """
+
+    id: str
+    type: str
+    position: np.ndarray
+    heading: np.ndarray
+    velocity: np.ndarray
+    valid: np.ndarray
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A lane graph and tracks on a fixed time grid.
+
+    Attributes:
+        id: scenario id (unique in the dataset).
+        log_id: the recording this scenario comes from; the unit of data splits and of the
+            training-fraction experiments.
+        dt: time step of the grid, seconds.
+        current_index: index of the "now" step; steps before it are history, after it future.
+        lanes: lane id -> lane.
+        tracks: all agents.
+        traffic_controls: stop signs and stop lines.
+    """
+
+    id: str
+    log_id: str
+    dt: float
+    current_index: int
+    lanes: dict[str, Lane]
+    tracks: list[Track]
+    traffic_controls: list[TrafficControl] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        validate_scenario(self)
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.tracks[0].valid) if self.tracks else 0
+
+
+def _fail(scenario_id: str, where: str, problem: str) -> None:
+    raise ScenarioError(f"scenario {scenario_id!r}: {where}: {problem}")
+
+
+def _check_finite(scenario_id: str, where: str, values: np.ndarray) -> None:
+    if not np.all(np.isfinite(values)):
+        bad = int(np.size(values) - np.count_nonzero(np.isfinite(values)))
+        _fail(scenario_id, where, f"{bad} non-finite value(s) (NaN or infinity)")
+
+
+def _check_shape(scenario_id: str, where: str, values: np.ndarray, shape: tuple) -> None:
+    if values.ndim != len(shape) or any(
+        s is not None and s != v for s, v in zip(shape, values.shape, strict=True)
+    ):
+        expected = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
+        _fail(scenario_id, where, f"expected shape {expected}, got {list(values.shape)}")
+
+
+def validate_scenario(scenario: Scenario) -> None:
+    """Raise :class:`ScenarioError` naming the field if ``scenario`` breaks the contract."""
+    sid = scenario.id
+    if not (np.isfinite(scenario.dt) and scenario.dt > 0):
+        _fail(sid, "dt", f"must be a positive number of seconds, got {scenario.dt}")
+    lane_ids = set(scenario.lanes)
+    for key, lane in scenario.lanes.items():
+        where = f"lane {lane.id!r}"
+        if key != lane.id:
+            _fail(sid, where, f"stored under key {key!r}")
+        centerline = np.asarray(lane.centerline)
+        _check_shape(sid, f"{where}.centerline", centerline, (None, 2))
+        _check_finite(sid, f"{where}.centerline", centerline)
+        steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
+        if np.count_nonzero(steps > MIN_DISTINCT_POINT_SPACING) < 1:
+            _fail(sid, f"{where}.centerline", "degenerate: fewer than 2 distinct points")
+        for name in ("successors", "predecessors", "left_neighbours", "right_neighbours"):
+            unknown = [other for other in getattr(lane, name) if other not in lane_ids]
+            if unknown:
+                _fail(sid, f"{where}.{name}", f"unknown lane id(s) {unknown}")
+        if lane.speed_limit is not None and not (
+            np.isfinite(lane.speed_limit) and lane.speed_limit > 0
+        ):
+            _fail(sid, f"{where}.speed_limit", f"must be positive m/s, got {lane.speed_limit}")
+    for i, control in enumerate(scenario.traffic_controls):
+        where = f"traffic_controls[{i}]"
+        position = np.asarray(control.position)
+        _check_shape(sid, f"{where}.position", position, (2,))
+        _check_finite(sid, f"{where}.position", position)
+        if control.lane_id not in lane_ids:
+            _fail(sid, f"{where}.lane_id", f"unknown lane id {control.lane_id!r}")
+    if not scenario.tracks:
+        return
+    num_steps = len(scenario.tracks[0].valid)
+    if not 0 <= scenario.current_index < num_steps:
+        _fail(sid, "current_index", f"{scenario.current_index} outside [0, {num_steps})")
+    seen: set[str] = set()
+    for track in scenario.tracks:
+        where = f"track {track.id!r}"
+        if track.id in seen:
+            _fail(sid, where, "duplicate track id")
+        seen.add(track.id)
+        _check_shape(sid, f"{where}.valid", np.asarray(track.valid), (num_steps,))
+        for name, shape in (
+            ("position", (num_steps, 2)),
+            ("heading", (num_steps,)),
+            ("velocity", (num_steps, 2)),
+        ):
+            values = np.asarray(getattr(track, name))
+            _check_shape(sid, f"{where}.{name}", values, shape)
+            _check_finite(sid, f"{where}.{name}", values)

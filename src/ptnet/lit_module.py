@@ -1,0 +1,143 @@
+"""The one LightningModule that trains and evaluates every net."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import lightning as L
+import torch
+from torch import nn
+from torchmetrics import MinMetric
+
+from ptnet.data.batch import Batch
+from ptnet.metrics.metrics import FeasibilityMetrics, TrajectoryErrorMetrics
+from ptnet.models.prediction import Prediction
+
+
+class TrajectoryModule(L.LightningModule):
+    """Wraps a net (``Batch -> Prediction``) and its loss; logs the project's metrics.
+
+    Args:
+        net: the prediction net.
+        loss: ``(Prediction, Batch) -> dict`` with a ``"loss"`` entry, or None for nets with
+            nothing to train (the constant-velocity baseline).
+        optimizer: a partial optimizer constructor taking the parameters.
+        scheduler: a partial LR scheduler constructor taking the optimizer, or None.
+        dt: seconds between future steps.
+        future_steps: T.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        loss: Callable[[Prediction, Batch], dict[str, torch.Tensor]] | None,
+        optimizer: Callable | None,
+        scheduler: Callable | None,
+        dt: float,
+        future_steps: int,
+    ):
+        super().__init__()
+        self.save_hyperparameters(logger=False, ignore=["net", "loss"])
+        self.net = net
+        self.loss = loss
+        self.val_errors = TrajectoryErrorMetrics(dt=dt, future_steps=future_steps)
+        self.test_errors = TrajectoryErrorMetrics(dt=dt, future_steps=future_steps)
+        self.test_feasibility = FeasibilityMetrics(dt=dt)
+        self.gt_feasibility = FeasibilityMetrics(dt=dt)
+        self.val_best_min_ade = MinMetric()
+
+    @property
+    def trainable(self) -> bool:
+        """Whether the net has anything to train."""
+        return self.loss is not None and any(p.requires_grad for p in self.net.parameters())
+
+    def forward(self, batch: Batch) -> Prediction:
+        return self.net(batch)
+
+    def model_step(self, batch: Batch) -> tuple[Prediction, dict[str, torch.Tensor]]:
+        """The step shared by training, validation and test: predict, then score the loss."""
+        prediction = self.net(batch)
+        losses = self.loss(prediction, batch) if self.loss is not None else {}
+        return prediction, losses
+
+    def _log_losses(self, stage: str, losses: dict[str, torch.Tensor], batch: Batch) -> None:
+        on_step = stage == "train"
+        for name, value in losses.items():
+            self.log(
+                f"{stage}/{name}",
+                value,
+                on_step=on_step,
+                on_epoch=True,
+                prog_bar=name == "loss",
+                batch_size=len(batch),
+                sync_dist=not on_step,
+            )
+
+    def _update_errors(
+        self, metric: TrajectoryErrorMetrics, prediction: Prediction, batch: Batch
+    ) -> None:
+        metric.update(
+            prediction.trajectories,
+            prediction.log_probs,
+            prediction.mode_mask,
+            batch.future,
+            batch.start_position,
+            batch.start_heading,
+        )
+
+    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
+        _, losses = self.model_step(batch)
+        self._log_losses("train", losses, batch)
+        return losses["loss"]
+
+    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+        prediction, losses = self.model_step(batch)
+        self._log_losses("val", losses, batch)
+        self._update_errors(self.val_errors, prediction, batch)
+
+    def on_validation_epoch_end(self) -> None:
+        values = self.val_errors.compute()
+        self.val_errors.reset()
+        self.log_dict({f"val/{k}": v for k, v in values.items()}, sync_dist=False)
+        self.val_best_min_ade(values["min_ade"])
+        self.log("val/min_ade_best", self.val_best_min_ade.compute(), prog_bar=True)
+
+    def test_step(self, batch: Batch, batch_idx: int) -> dict[str, Prediction]:
+        prediction, losses = self.model_step(batch)
+        self._log_losses("test", losses, batch)
+        self._update_errors(self.test_errors, prediction, batch)
+        self.test_feasibility.update(
+            prediction.trajectories,
+            prediction.headings,
+            prediction.mode_mask,
+            batch.start_position,
+            batch.start_heading,
+        )
+        self.gt_feasibility.update(
+            batch.future[:, None],
+            batch.future_heading[:, None],
+            torch.ones_like(prediction.mode_mask[:, :1]),
+            batch.start_position,
+            batch.start_heading,
+        )
+        return {"prediction": prediction}
+
+    def on_test_epoch_end(self) -> None:
+        values = {f"test/{k}": v for k, v in self.test_errors.compute().items()}
+        values |= {f"test/{k}": v for k, v in self.test_feasibility.compute().items()}
+        values |= {f"gt/{k}": v for k, v in self.gt_feasibility.compute().items()}
+        for metric in (self.test_errors, self.test_feasibility, self.gt_feasibility):
+            metric.reset()
+        self.log_dict(values)
+
+    def configure_optimizers(self):
+        if not self.trainable:
+            return None
+        optimizer = self.hparams.optimizer(params=self.net.parameters())
+        if self.hparams.scheduler is None:
+            return optimizer
+        scheduler = self.hparams.scheduler(optimizer=optimizer)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"},
+        }

@@ -1,0 +1,58 @@
+"""The paper's loss for goal-based nets with temporal modes (PTNet, GoalNet)."""
+
+from __future__ import annotations
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from ptnet.data.batch import Batch
+from ptnet.models.prediction import Prediction
+
+
+def goal_mode_targets(prediction: Prediction, batch: Batch) -> Tensor:
+    """Target mode probabilities ``[B, M]``: ``1/|G*|`` for each goal the future matches, times
+    one-hot on that goal's temporal mode closest to the ground truth (mean L2 over steps).
+
+    Modes must be goal-major (mode ``g * N + n``), as :class:`ptnet.models.ptnet.PTNet` orders
+    them.
+    """
+    b, m, t, _ = prediction.trajectories.shape
+    g = batch.goal_mask.shape[1]
+    if m % g:
+        raise ValueError(f"{m} modes do not split into {g} goals: modes must be goal-major")
+    distance = (prediction.trajectories - batch.future[:, None]).norm(dim=-1).mean(-1)
+    best = distance.detach().reshape(b, g, m // g).argmin(-1)
+    temporal = F.one_hot(best, m // g).to(distance.dtype)
+    match = (batch.goal_match & batch.goal_mask).to(distance.dtype)
+    spatial = match / match.sum(-1, keepdim=True).clamp_min(1.0)
+    return (spatial[:, :, None] * temporal).reshape(b, m)
+
+
+class GoalModeLoss(nn.Module):
+    """Mode classification (cross-entropy to :func:`goal_mode_targets`) plus the
+    target-weighted smooth-L1 error of every mode's trajectory, averaged over actors.
+
+    Args:
+        regression_weight: weight of the trajectory term.
+    """
+
+    def __init__(self, regression_weight: float = 1.0):
+        super().__init__()
+        self.regression_weight = regression_weight
+
+    def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
+        target = goal_mode_targets(prediction, batch)
+        log_probs = prediction.log_probs.masked_fill(~prediction.mode_mask, 0.0)
+        classification = -(target * log_probs).sum(-1).mean()
+        error = (
+            F.smooth_l1_loss(
+                prediction.trajectories,
+                batch.future[:, None].expand_as(prediction.trajectories),
+                reduction="none",
+            )
+            .sum(-1)
+            .mean(-1)
+        )
+        regression = (target * error).sum(-1).mean()
+        loss = classification + self.regression_weight * regression
+        return {"loss": loss, "classification": classification, "regression": regression}

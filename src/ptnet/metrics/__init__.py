@@ -1,0 +1,1 @@
+"""Trajectory-error and physical-feasibility metrics."""

@@ -1,0 +1,256 @@
+"""torchmetrics wrappers of the trajectory-error and feasibility metrics.
+
+Every state is a float64 sum with ``dist_reduce_fx="sum"``, so the metrics are exact under DDP
+and when accumulated over many batches; ``compute()`` divides the sums by the counts.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor
+from torchmetrics import Metric
+
+from ptnet.metrics.feasibility import (
+    DEFAULT_LIMITS,
+    VIOLATION_KEYS,
+    FeasibilityLimits,
+    feasibility_violations,
+)
+from ptnet.metrics.trajectory import (
+    along_cross_track_errors,
+    best_mode,
+    displacement_errors,
+    min_over_top_k,
+    most_probable_mode,
+)
+
+
+def _check_modes_and_start(
+    trajectories: Tensor, mode_mask: Tensor, start_position: Tensor, start_heading: Tensor
+) -> None:
+    if trajectories.ndim != 4 or trajectories.shape[-1] != 2:
+        raise ValueError(
+            f"trajectories must have shape [B, M, T, 2], got {tuple(trajectories.shape)}"
+        )
+    batch, modes = trajectories.shape[:2]
+    if tuple(mode_mask.shape) != (batch, modes) or mode_mask.dtype != torch.bool:
+        raise ValueError(
+            f"mode_mask must be a bool tensor of shape [B, M] = [{batch}, {modes}], got "
+            f"{mode_mask.dtype} {tuple(mode_mask.shape)}"
+        )
+    if tuple(start_position.shape) != (batch, 2) or tuple(start_heading.shape) != (batch,):
+        raise ValueError(
+            f"start_position / start_heading must have shapes [{batch}, 2] / [{batch}], got "
+            f"{tuple(start_position.shape)} / {tuple(start_heading.shape)}"
+        )
+
+
+def _add_sum_state(metric: Metric, name: str) -> None:
+    metric.add_state(name, torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+
+
+class TrajectoryErrorMetrics(Metric):
+    """Displacement and along-/cross-track errors of multi-modal predictions.
+
+    Every key is a mean over actors (of a mean over the T steps where the key is one):
+
+    * most-probable mode (highest log-probability among the valid modes): ``ade``, ``fde``,
+      ``ate``, ``cte``;
+    * best-matching mode (lowest ADE among the valid modes): ``min_ade``, ``best_ate``,
+      ``best_cte``; ``min_fde`` is the lowest FDE among the valid modes, minimised on its own;
+    * for each k in ``top_k``, over the k most probable valid modes (all valid modes if fewer):
+      ``min_ade_k{k}``, ``min_fde_k{k}`` (each minimised on its own) and ``miss_rate_k{k}``
+      (fraction of actors with ``min_fde_k{k} > miss_threshold``);
+    * at every whole second s of the horizon (step t with ``(t + 1) dt = s``): ``de_{s}s``,
+      ``ate_{s}s``, ``cte_{s}s`` of the most-probable mode and ``best_de_{s}s``,
+      ``best_ate_{s}s``, ``best_cte_{s}s`` of the best-matching mode.
+
+    Errors are in metres; ``mode_mask`` False marks invalid modes, which are never chosen.
+    """
+
+    full_state_update = False
+    higher_is_better = False
+    is_differentiable = False
+
+    def __init__(
+        self,
+        dt: float,
+        future_steps: int,
+        top_k: tuple[int, ...] = (1, 5),
+        miss_threshold: float = 2.0,
+        **kwargs: Any,
+    ) -> None:
+        """
+        Args:
+            dt: seconds between future steps.
+            future_steps: T, the number of future steps of every update.
+            top_k: mode counts for the top-k keys, each >= 1.
+            miss_threshold: metres; an FDE above it is a miss.
+            kwargs: passed to :class:`torchmetrics.Metric`.
+        """
+        super().__init__(**kwargs)
+        if dt <= 0 or future_steps < 1 or any(k < 1 for k in top_k):
+            raise ValueError(
+                f"need dt > 0, future_steps >= 1 and every top_k >= 1, got dt={dt}, "
+                f"future_steps={future_steps}, top_k={top_k}"
+            )
+        self.dt = dt
+        self.future_steps = future_steps
+        self.top_k = tuple(top_k)
+        self.miss_threshold = miss_threshold
+        self.horizons: dict[int, int] = {}  # whole second s -> step index t, (t + 1) dt = s
+        for step in range(future_steps):
+            seconds = (step + 1) * dt
+            if abs(seconds - round(seconds)) < 1e-6:
+                self.horizons[round(seconds)] = step
+        keys = ["ade", "fde", "ate", "cte", "min_ade", "min_fde", "best_ate", "best_cte"]
+        for k in self.top_k:
+            keys += [f"min_ade_k{k}", f"min_fde_k{k}", f"miss_rate_k{k}"]
+        for prefix in ("", "best_"):
+            for s in self.horizons:
+                keys += [f"{prefix}{name}_{s}s" for name in ("ate", "cte", "de")]
+        self.result_keys: tuple[str, ...] = tuple(keys)
+        _add_sum_state(self, "actors")
+        for key in self.result_keys:
+            _add_sum_state(self, f"sum_{key}")
+
+    def update(
+        self,
+        trajectories: Tensor,
+        log_probs: Tensor,
+        mode_mask: Tensor,
+        gt: Tensor,
+        start_position: Tensor,
+        start_heading: Tensor,
+    ) -> None:
+        """
+        Args:
+            trajectories: ``[B, M, T, 2]`` metres, predicted positions at ``t = dt .. T dt``.
+            log_probs: ``[B, M]`` mode log-probabilities (invalid modes may hold ``-inf``).
+            mode_mask: ``[B, M]`` bool, True for valid modes; every actor needs one.
+            gt: ``[B, T, 2]`` metres, the ground-truth future.
+            start_position: ``[B, 2]`` metres, current positions.
+            start_heading: ``[B]`` radians, current headings.
+        """
+        _check_modes_and_start(trajectories, mode_mask, start_position, start_heading)
+        if not bool(mode_mask.any(-1).all()):
+            raise ValueError(
+                "every actor needs at least one valid mode (a mode_mask row is all False)"
+            )
+        if trajectories.shape[2] != self.future_steps:
+            raise ValueError(
+                f"trajectories have {trajectories.shape[2]} steps, the metric was built for "
+                f"future_steps={self.future_steps}"
+            )
+        if tuple(log_probs.shape) != tuple(mode_mask.shape):
+            raise ValueError(
+                f"log_probs must have shape [B, M] = {tuple(mode_mask.shape)}, got "
+                f"{tuple(log_probs.shape)}"
+            )
+        de = displacement_errors(trajectories, gt)  # [B, M, T]
+        ate, cte = along_cross_track_errors(trajectories, gt, start_position, start_heading)
+        ade, fde = de.mean(-1), de[..., -1]  # [B, M]
+        values: dict[str, Tensor] = {}
+        selections = (
+            ("", "ade", "fde", most_probable_mode(log_probs, mode_mask)),
+            ("best_", "min_ade", "min_fde", best_mode(ade, mode_mask)),
+        )
+        for prefix, ade_key, fde_key, mode in selections:
+            index = mode[:, None, None].expand(-1, 1, de.shape[-1])
+            de_m, ate_m, cte_m = (x.gather(1, index).squeeze(1) for x in (de, ate, cte))  # [B, T]
+            values[ade_key] = de_m.mean(-1)
+            values[fde_key] = de_m[:, -1]
+            values[f"{prefix}ate"] = ate_m.mean(-1)
+            values[f"{prefix}cte"] = cte_m.mean(-1)
+            for s, step in self.horizons.items():
+                values[f"{prefix}ate_{s}s"] = ate_m[:, step]
+                values[f"{prefix}cte_{s}s"] = cte_m[:, step]
+                values[f"{prefix}de_{s}s"] = de_m[:, step]
+        values["min_fde"] = min_over_top_k(fde, log_probs, mode_mask, fde.shape[1])
+        for k in self.top_k:
+            values[f"min_ade_k{k}"] = min_over_top_k(ade, log_probs, mode_mask, k)
+            min_fde = min_over_top_k(fde, log_probs, mode_mask, k)
+            values[f"min_fde_k{k}"] = min_fde
+            values[f"miss_rate_k{k}"] = (min_fde > self.miss_threshold).to(de.dtype)
+        for key, value in values.items():
+            name = f"sum_{key}"
+            setattr(self, name, getattr(self, name) + value.sum().to(torch.float64))
+        self.actors = self.actors + trajectories.shape[0]
+
+    def compute(self) -> dict[str, Tensor]:
+        """Mean of every key over all actors seen (float64 scalars; NaN before any update)."""
+        return {key: getattr(self, f"sum_{key}") / self.actors for key in self.result_keys}
+
+
+class FeasibilityMetrics(Metric):
+    """Fractions of valid trajectories violating each feasibility limit.
+
+    ``compute()`` returns ``viol_{key}`` for each key of
+    :data:`~ptnet.metrics.feasibility.VIOLATION_KEYS`: violating valid trajectories (every valid
+    mode of every actor counts once) over all valid trajectories. Score the ground truth with the
+    same class by passing it as a single mode, ``positions [B, 1, T, 2]``.
+    """
+
+    full_state_update = False
+    higher_is_better = False
+    is_differentiable = False
+
+    def __init__(
+        self, dt: float, limits: FeasibilityLimits = DEFAULT_LIMITS, **kwargs: Any
+    ) -> None:
+        """
+        Args:
+            dt: seconds between future steps.
+            limits: the feasibility limits.
+            kwargs: passed to :class:`torchmetrics.Metric`.
+        """
+        super().__init__(**kwargs)
+        if dt <= 0:
+            raise ValueError(f"dt must be positive (seconds), got {dt}")
+        self.dt = dt
+        self.limits = limits
+        _add_sum_state(self, "trajectories")
+        for key in VIOLATION_KEYS:
+            _add_sum_state(self, f"viol_{key}")
+
+    def update(
+        self,
+        positions: Tensor,
+        headings: Tensor | None,
+        mode_mask: Tensor,
+        start_position: Tensor,
+        start_heading: Tensor,
+    ) -> None:
+        """
+        Args:
+            positions: ``[B, M, T, 2]`` metres at ``t = dt .. T dt``.
+            headings: ``[B, M, T]`` bounding-box headings (radians), or None for the motion
+                heading.
+            mode_mask: ``[B, M]`` bool, True for the trajectories to score.
+            start_position: ``[B, 2]`` metres, current positions.
+            start_heading: ``[B]`` radians, current headings.
+        """
+        _check_modes_and_start(positions, mode_mask, start_position, start_heading)
+        batch, modes = mode_mask.shape
+        violations = feasibility_violations(
+            positions,
+            headings,
+            start_position.unsqueeze(1).expand(batch, modes, 2),
+            start_heading.unsqueeze(1).expand(batch, modes),
+            self.dt,
+            self.limits,
+        )
+        for key in VIOLATION_KEYS:
+            name = f"viol_{key}"
+            count = (violations[key] & mode_mask).sum().to(torch.float64)
+            setattr(self, name, getattr(self, name) + count)
+        self.trajectories = self.trajectories + mode_mask.sum().to(torch.float64)
+
+    def compute(self) -> dict[str, Tensor]:
+        """``viol_{key}`` fractions (float64 scalars; NaN before any update)."""
+        return {
+            f"viol_{key}": getattr(self, f"viol_{key}") / self.trajectories
+            for key in VIOLATION_KEYS
+        }

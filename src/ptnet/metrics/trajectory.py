@@ -1,0 +1,208 @@
+"""Trajectory-error metrics: displacement, along-/cross-track errors and mode selection.
+
+Shapes: predictions ``pred [B, M, T, 2]`` (M modes), ground truth ``gt [B, T, 2]``, both in
+metres at ``t = dt .. T dt``; ``start_position [B, 2]`` (metres) and ``start_heading [B]``
+(radians) are the actor's current state.
+
+Along-/cross-track errors (ATE/CTE) follow the paper's appendix (GoalNet's methodology): the
+ground-truth future with ``start_position`` prepended is the ground-truth path, and ground-truth
+and predicted points are projected onto it; ``along`` is the arc length of the projection and
+``cross`` the signed distance to the path (positive to the left). ``ATE_t = |along_pred_t -
+along_gt_t|`` and ``CTE_t = |cross_pred_t|``.
+
+The paper resamples the path at 0.1 m. The resampled points lie on the same piecewise-linear
+curve, so points are projected onto the original polyline directly. The two differ only where
+the resampled chords cut a vertex (turn angle theta) short, by at most 0.025 theta metres: cross
+track and the along track of points on the path or outside a turn agree to under a millimetre.
+Inside a turn, at distance d, the along track of any polyline projection jumps by
+``2 d tan(theta / 2)`` across the vertex bisector, so there the two can differ by up to that:
+4 cm for d = 1.5 m on 1 m steps of an R = 40 m curve.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+MIN_SEGMENT_LENGTH = 1e-6
+"""Path segments shorter than this (metres) are treated as a stop and take no projections."""
+
+
+def _check_pred_gt(pred: Tensor, gt: Tensor) -> None:
+    if gt.ndim != 3 or gt.shape[-1] != 2 or gt.shape[1] < 1:
+        raise ValueError(f"gt must have shape [B, T, 2] with T >= 1, got {tuple(gt.shape)}")
+    batch, steps = gt.shape[:2]
+    if pred.ndim != 4 or pred.shape[0] != batch or pred.shape[2:] != (steps, 2):
+        raise ValueError(
+            f"pred must have shape [B, M, T, 2] = [{batch}, M, {steps}, 2] to match gt "
+            f"{tuple(gt.shape)}, got {tuple(pred.shape)}"
+        )
+
+
+def displacement_errors(pred: Tensor, gt: Tensor) -> Tensor:
+    """Euclidean distance of every predicted point to the ground truth at the same time.
+
+    Args:
+        pred: ``[B, M, T, 2]`` metres.
+        gt: ``[B, T, 2]`` metres.
+
+    Returns:
+        ``[B, M, T]`` metres.
+    """
+    _check_pred_gt(pred, gt)
+    return torch.linalg.vector_norm(pred - gt.unsqueeze(1), dim=-1)
+
+
+def along_cross_track(
+    points: Tensor,
+    gt: Tensor,
+    start_position: Tensor,
+    start_heading: Tensor,
+    stationary_length: float = 0.5,
+) -> tuple[Tensor, Tensor]:
+    """Project points onto the ground-truth path (see the module docstring).
+
+    The path is the polyline ``start_position, gt_1 .. gt_T``. Its first and last segments of
+    length at least :data:`MIN_SEGMENT_LENGTH` are extended as rays (backwards and forwards), so
+    points behind the start or beyond the end of the ground truth get a signed along-track
+    coordinate (negative, or above the path length); shorter (stopped) segments are skipped. If
+    the path is shorter than ``stationary_length`` the straight line from ``start_position``
+    along ``start_heading`` is the path instead.
+
+    Args:
+        points: ``[B, ..., 2]`` metres, e.g. ``[B, M, T, 2]`` predictions or ``[B, T, 2]``.
+        gt: ``[B, T, 2]`` metres, the ground-truth future.
+        start_position: ``[B, 2]`` metres.
+        start_heading: ``[B]`` radians.
+        stationary_length: metres.
+
+    Returns:
+        ``(along, cross)``, each ``points.shape[:-1]``, metres: arc length of the projection from
+        ``start_position``, and signed distance to the path (positive to the left).
+    """
+    if gt.ndim != 3 or gt.shape[-1] != 2 or gt.shape[1] < 1:
+        raise ValueError(f"gt must have shape [B, T, 2] with T >= 1, got {tuple(gt.shape)}")
+    batch, steps = gt.shape[:2]
+    if points.ndim < 2 or points.shape[0] != batch or points.shape[-1] != 2:
+        raise ValueError(
+            f"points must have shape [B, ..., 2] with B = {batch} to match gt "
+            f"{tuple(gt.shape)}, got {tuple(points.shape)}"
+        )
+    if tuple(start_position.shape) != (batch, 2) or tuple(start_heading.shape) != (batch,):
+        raise ValueError(
+            f"start_position / start_heading must have shapes [{batch}, 2] / [{batch}], got "
+            f"{tuple(start_position.shape)} / {tuple(start_heading.shape)}"
+        )
+    path = torch.cat([start_position.unsqueeze(1), gt], dim=1)  # [B, S+1, 2], S = T segments
+    ramp = torch.arange(steps + 1, device=gt.device, dtype=gt.dtype).unsqueeze(-1)  # [S+1, 1] m
+    heading = torch.stack([start_heading.cos(), start_heading.sin()], dim=-1)  # [B, 2]
+    straight = start_position.unsqueeze(1) + ramp * heading.unsqueeze(1)
+    path_length = torch.linalg.vector_norm(torch.diff(path, dim=1), dim=-1).sum(-1)  # [B]
+    path = torch.where((path_length < stationary_length)[:, None, None], straight, path)
+
+    seg_start = path[:, :-1]  # [B, S, 2]
+    seg = torch.diff(path, dim=1)  # [B, S, 2]
+    seg_length = torch.linalg.vector_norm(seg, dim=-1)  # [B, S]
+    proper = seg_length >= MIN_SEGMENT_LENGTH
+    index = torch.arange(steps, device=gt.device)
+    first = torch.where(proper, index, steps).amin(-1, keepdim=True)  # [B, 1]
+    last = torch.where(proper, index, -1).amax(-1, keepdim=True)
+    lower = torch.where(index == first, -torch.inf, 0.0).to(gt.dtype)  # [B, S]
+    upper = torch.where(index == last, torch.inf, 1.0).to(gt.dtype)
+
+    query = points.reshape(batch, -1, 1, 2)  # [B, N, 1, 2]
+    rel = query - seg_start.unsqueeze(1)  # [B, N, S, 2]
+    seg_b = seg.unsqueeze(1)
+    squared = torch.where(proper, seg_length.square(), 1.0).unsqueeze(1)  # [B, 1, S]
+    fraction = ((rel * seg_b).sum(-1) / squared).clamp(lower.unsqueeze(1), upper.unsqueeze(1))
+    offset = rel - fraction.unsqueeze(-1) * seg_b  # from the foot point to the query
+    distance = torch.linalg.vector_norm(offset, dim=-1)  # [B, N, S]
+    nearest = torch.where(proper.unsqueeze(1), distance, torch.inf).argmin(-1, keepdim=True)
+
+    arc_start = (seg_length.cumsum(-1) - seg_length).unsqueeze(1)  # [B, 1, S]
+    along_all = arc_start + fraction * seg_length.unsqueeze(1)
+    side = torch.sign(seg_b[..., 0] * rel[..., 1] - seg_b[..., 1] * rel[..., 0])
+    along = along_all.gather(-1, nearest)
+    cross = side.gather(-1, nearest) * distance.gather(-1, nearest)
+    shape = points.shape[:-1]
+    return along.reshape(shape), cross.reshape(shape)
+
+
+def along_cross_track_errors(
+    pred: Tensor,
+    gt: Tensor,
+    start_position: Tensor,
+    start_heading: Tensor,
+    stationary_length: float = 0.5,
+) -> tuple[Tensor, Tensor]:
+    """Along-track (ATE) and cross-track (CTE) errors of predictions against the ground truth.
+
+    Args:
+        pred: ``[B, M, T, 2]`` metres.
+        gt: ``[B, T, 2]`` metres.
+        start_position: ``[B, 2]`` metres.
+        start_heading: ``[B]`` radians.
+        stationary_length: metres, see :func:`along_cross_track`.
+
+    Returns:
+        ``(ate, cte)``, each ``[B, M, T]`` metres: ``|along_pred - along_gt|`` and
+        ``|cross_pred|``.
+    """
+    _check_pred_gt(pred, gt)
+    along_pred, cross_pred = along_cross_track(
+        pred, gt, start_position, start_heading, stationary_length
+    )
+    along_gt, _ = along_cross_track(gt, gt, start_position, start_heading, stationary_length)
+    return (along_pred - along_gt.unsqueeze(1)).abs(), cross_pred.abs()
+
+
+def _check_modes(values: Tensor, mode_mask: Tensor, name: str) -> None:
+    if values.ndim != 2 or tuple(mode_mask.shape) != tuple(values.shape):
+        raise ValueError(
+            f"{name} and mode_mask must both have shape [B, M], got {tuple(values.shape)} and "
+            f"{tuple(mode_mask.shape)}"
+        )
+    if mode_mask.dtype != torch.bool:
+        raise ValueError(f"mode_mask must be a bool tensor, got {mode_mask.dtype}")
+
+
+def most_probable_mode(log_probs: Tensor, mode_mask: Tensor) -> Tensor:
+    """Index ``[B]`` of the valid mode with the highest ``log_probs [B, M]``.
+
+    ``mode_mask [B, M]`` (bool) marks the valid modes; invalid modes are never chosen while an
+    actor has a valid mode.
+    """
+    _check_modes(log_probs, mode_mask, "log_probs")
+    return torch.where(mode_mask, log_probs, -torch.inf).argmax(-1)
+
+
+def best_mode(ade: Tensor, mode_mask: Tensor) -> Tensor:
+    """Index ``[B]`` of the valid mode with the lowest average displacement error ``ade [B, M]``.
+
+    ``mode_mask [B, M]`` (bool) marks the valid modes.
+    """
+    _check_modes(ade, mode_mask, "ade")
+    return torch.where(mode_mask, ade, torch.inf).argmin(-1)
+
+
+def min_over_top_k(values: Tensor, log_probs: Tensor, mode_mask: Tensor, k: int) -> Tensor:
+    """Minimum of ``values [B, M]`` over the ``k`` most probable valid modes of each actor.
+
+    Args:
+        values: ``[B, M]`` per-mode errors, e.g. ADE or FDE in metres.
+        log_probs: ``[B, M]`` mode log-probabilities.
+        mode_mask: ``[B, M]`` bool, the valid modes; an actor with fewer than ``k`` valid modes
+            uses all of them.
+        k: number of modes, >= 1.
+
+    Returns:
+        ``[B]``, ``inf`` for an actor with no valid mode.
+    """
+    _check_modes(values, mode_mask, "values")
+    _check_modes(log_probs, mode_mask, "log_probs")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    masked = torch.where(mode_mask, log_probs, -torch.inf)
+    top = masked.topk(min(k, values.shape[1]), dim=-1).indices  # [B, k]
+    chosen = torch.where(mode_mask.gather(-1, top), values.gather(-1, top), torch.inf)
+    return chosen.amin(-1)

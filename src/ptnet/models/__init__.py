@@ -1,0 +1,1 @@
+"""Prediction nets: encoder, heads, the Pure Pursuit decoder, and the models built from them."""

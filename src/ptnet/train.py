@@ -1,0 +1,56 @@
+"""The training pipeline: ``run(cfg)`` reads as a straight line; ``train.py`` is its shell."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+
+def _instantiate_all(group: DictConfig | None) -> list:
+    return [instantiate(node) for node in (group or {}).values() if node is not None]
+
+
+def run(cfg: DictConfig) -> dict[str, float]:
+    """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
+    checkpoint; write ``<output_dir>/test_metrics.json`` and return its content."""
+    os.environ.setdefault("WANDB_MODE", "offline")
+    L.seed_everything(cfg.seed, workers=True)
+    output_dir = Path(cfg.paths.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(cfg.model.module)
+    callbacks = _instantiate_all(cfg.get("callbacks"))
+    loggers = _instantiate_all(cfg.get("logger"))
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    for logger in trainer.loggers:
+        logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+
+    test_ckpt = None
+    if module.trainable:
+        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        test_ckpt = best or None
+        log.info("testing %s", f"the best checkpoint {best}" if best else "the final weights")
+    else:
+        log.info("model %s has nothing to train: testing it as it is", type(module.net).__name__)
+    trainer.test(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
+
+    metrics = {
+        name: float(value)
+        for name, value in sorted(trainer.callback_metrics.items())
+        if name.startswith(("test/", "gt/")) and torch.as_tensor(value).numel() == 1
+    }
+    path = output_dir / "test_metrics.json"
+    path.write_text(json.dumps(metrics, indent=2))
+    log.info("test metrics written to %s", path)
+    return metrics

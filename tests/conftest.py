@@ -1,0 +1,47 @@
+"""Shared fixtures: Hydra-composed configs writing into a temporary folder, on the CPU."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, open_dict
+
+CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")
+
+TINY_DATA = [
+    "data.source.config.num_logs=6",
+    "data.source.config.log_duration=14",
+    "data.source.config.vehicles_per_log=10",
+    "data.val_fraction=0.2",
+    "data.test_fraction=0.2",
+    "data.batch_size=16",
+]
+"""Overrides for a town small enough to build in seconds."""
+
+
+def compose_config(tmp_path: Path, overrides: list[str]) -> DictConfig:
+    """The training config with ``overrides``, outputs and cache under ``tmp_path``, on CPU."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=overrides, return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.root_dir = str(tmp_path)
+        cfg.paths.output_dir = str(tmp_path / "run")
+        cfg.paths.cache_dir = str(tmp_path / "cache")
+        cfg.trainer.accelerator = "cpu"
+        del cfg.hydra
+    return cfg
+
+
+@pytest.fixture
+def make_config(tmp_path):
+    def make(*overrides: str, tiny: bool = True) -> DictConfig:
+        return compose_config(tmp_path, [*(TINY_DATA if tiny else []), *overrides])
+
+    yield make
+    GlobalHydra.instance().clear()

@@ -1,0 +1,80 @@
+"""Hand-built lane graphs and scenarios for tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ptnet.data.geometry import resample_polyline
+from ptnet.data.scenario import STOP_SIGN, VEHICLE, Lane, Scenario, Track, TrafficControl
+
+
+def straight(start, end, spacing: float = 1.0) -> np.ndarray:
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    n = max(2, int(np.ceil(np.linalg.norm(end - start) / spacing)) + 1)
+    return np.linspace(start, end, n)
+
+
+def arc(centre, radius: float, start_angle: float, end_angle: float, spacing: float = 1.0):
+    n = max(3, int(np.ceil(abs(end_angle - start_angle) * radius / spacing)) + 1)
+    angles = np.linspace(start_angle, end_angle, n)
+    return np.asarray(centre, float) + radius * np.stack([np.cos(angles), np.sin(angles)], -1)
+
+
+TURN_RADIUS = 10.0
+
+
+def t_junction_lanes() -> dict[str, Lane]:
+    """A stem road heading north (x = 0, y from -100 to -10) ending at a T-junction with an
+    east-west road at y = 0: a left connector into the westbound lane and a right connector
+    into the eastbound lane (radius 10 m)."""
+    r = TURN_RADIUS
+    lanes = [
+        Lane("stem", straight((0, -100), (0, -r)), successors=("left", "right")),
+        Lane(
+            "left", arc((-r, -r), r, 0.0, np.pi / 2), successors=("west",), predecessors=("stem",)
+        ),
+        Lane(
+            "right", arc((r, -r), r, np.pi, np.pi / 2), successors=("east",), predecessors=("stem",)
+        ),
+        Lane("west", straight((-r, 0), (-200, 0)), predecessors=("left",)),
+        Lane("east", straight((r, 0), (200, 0)), predecessors=("right",)),
+    ]
+    return {lane.id: lane for lane in lanes}
+
+
+def track(track_id: str, positions: np.ndarray, dt: float, kind: str = VEHICLE) -> Track:
+    """A fully valid track along ``positions`` ``[T, 2]`` with headings and velocities from
+    finite differences."""
+    velocity = np.gradient(positions, dt, axis=0)
+    heading = np.arctan2(velocity[:, 1], velocity[:, 0])
+    return Track(track_id, kind, positions, heading, velocity, np.ones(len(positions), bool))
+
+
+def t_junction_scenario(
+    future_lane: str = "right",
+    dt: float = 0.1,
+    history: int = 20,
+    future: int = 60,
+    speed: float = 8.0,
+) -> Scenario:
+    """One actor driving up the stem at ``speed`` and turning into ``future_lane``, with a stop
+    sign at the end of the stem."""
+    lanes = t_junction_lanes()
+    route = np.concatenate(
+        [
+            lanes["stem"].centerline,
+            lanes[future_lane].centerline[1:],
+            lanes["east" if future_lane == "right" else "west"].centerline[1:],
+        ]
+    )
+    stations = 60.0 + speed * dt * np.arange(-history, future + 1)
+    positions = resample_polyline(route, stations)
+    return Scenario(
+        id="t-junction",
+        log_id="log0",
+        dt=dt,
+        current_index=history,
+        lanes=lanes,
+        tracks=[track("car", positions, dt)],
+        traffic_controls=[TrafficControl(STOP_SIGN, np.array([0.0, -TURN_RADIUS]), "stem")],
+    )

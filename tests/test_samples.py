@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+import torch
+
+from ptnet.data.samples import SampleBuilder, SampleConfig, build_samples, zero_jerk_rollout
+from ptnet.data.scenario import Scenario, Track
+from tests.lane_graphs import t_junction_scenario, track
+
+
+def build(scenario):
+    builder = SampleBuilder(SampleConfig(), history_steps=20, future_steps=60, dt=0.1)
+    return builder.build(scenario), builder.summary
+
+
+@pytest.mark.parametrize("turn,expected_goal", [("left", 0), ("right", 1)])
+def test_label_is_the_path_the_future_follows(turn, expected_goal):
+    (arrays, _), summary = build(t_junction_scenario(turn))
+    match = arrays["goal_match"][0]
+    assert np.flatnonzero(match).tolist() == [expected_goal]
+    assert summary.map_free_labels == 0
+
+
+def test_future_off_every_lane_is_labelled_with_the_map_free_path():
+    scenario = t_junction_scenario("right")
+    car = scenario.tracks[0]
+    position = car.position.copy()
+    position[21:, 0] -= np.linspace(0, 6, 60)  # drifts 6 m left of every lane
+    drifted = track("car", position, 0.1)
+    scenario = Scenario(
+        scenario.id, scenario.log_id, 0.1, 20, scenario.lanes, [drifted], scenario.traffic_controls
+    )
+    (arrays, _), summary = build(scenario)
+    is_map_free = arrays["goal_is_map_free"][0]
+    assert arrays["goal_match"][0].tolist() == is_map_free.tolist()
+    assert summary.map_free_labels == 1
+
+
+def test_samples_are_in_the_actor_frame():
+    (arrays, _), _ = build(t_junction_scenario("right", speed=8.0))
+    np.testing.assert_allclose(arrays["history"][0, -1], [0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(arrays["history"][0, 0], [-16.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(arrays["future"][0, 0], [0.8, 0.0], atol=1e-6)
+    assert arrays["current_speed"][0] == pytest.approx(8.0)
+    # the stop sign 30 m ahead on both map paths (feature scaled by 1/10), none on map-free
+    stop_feature = arrays["goal_features"][0, :3, -5]
+    np.testing.assert_allclose(stop_feature, [3.0, 3.0, -0.1], atol=1e-6)
+
+
+def test_parked_other_type_and_incomplete_tracks_are_dropped_and_counted():
+    scenario = t_junction_scenario()
+    car = scenario.tracks[0]
+    parked = track("parked", np.tile([[5.0, -50.0]], (81, 1)) + 0.01, 0.1)
+    walker = track("walker", car.position + 3.0, 0.1, kind="pedestrian")
+    valid = np.ones(81, bool)
+    valid[70] = False
+    gap = Track("gap", "vehicle", car.position, car.heading, car.velocity, valid)
+    scenario = Scenario(
+        scenario.id,
+        "log0",
+        0.1,
+        20,
+        scenario.lanes,
+        [car, parked, walker, gap],
+        scenario.traffic_controls,
+    )
+    (arrays, _), summary = build(scenario)
+    assert len(arrays["history"]) == 1
+    assert summary.actors_dropped == {"parked": 1, "other_type": 1, "incomplete_track": 1}
+
+
+def test_zero_jerk_rollout_stops_a_decelerating_actor():
+    rollout = zero_jerk_rollout(np.array([10.0]), np.array([-5.0]), np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(rollout[0, :, 0], [7.5, 10.0, 10.0])
+    np.testing.assert_allclose(rollout[0, :, 1], 0.0)
+
+
+def test_bad_records_are_skipped_counted_and_named():
+    good = t_junction_scenario()
+    short = Scenario("short", "log1", 0.1, 5, good.lanes, good.tracks)
+    wrong_dt = Scenario("coarse", "log2", 0.5, 20, good.lanes, good.tracks)
+    items = [good, ("scenario_broken.parquet", "unreadable parquet"), short, wrong_dt]
+    samples = build_samples(items, SampleConfig(), 20, 60, 0.1, progress=False)
+    assert len(samples) == 1
+    summary = samples.summary
+    assert summary.scenarios_read == 4
+    assert sum(summary.scenarios_skipped.values()) == 3
+    names = "\n".join(summary.skipped_names)
+    assert "scenario_broken.parquet: unreadable parquet" in names
+    assert "short: window exceeds" in names and "coarse: dt 0.5" in names
+
+
+def test_no_usable_sample_is_an_error_that_says_why():
+    with pytest.raises(ValueError, match="kept no sample"):
+        build_samples([("a.parquet", "unreadable")], SampleConfig(), 20, 60, 0.1, progress=False)
+
+
+def test_parallel_preprocessing_gives_the_same_samples_and_summary():
+    items = [
+        t_junction_scenario("left"),
+        ("bad.parquet", "unreadable"),
+        t_junction_scenario("right"),
+    ]
+    serial = build_samples(items, SampleConfig(), 20, 60, 0.1, workers=0, progress=False)
+    parallel = build_samples(items, SampleConfig(), 20, 60, 0.1, workers=2, progress=False)
+    assert serial.tensors.keys() == parallel.tensors.keys()
+    for key, value in serial.tensors.items():
+        assert torch.equal(value, parallel.tensors[key]), key
+    assert serial.summary.lines() == parallel.summary.lines()

@@ -1,0 +1,63 @@
+import json
+from pathlib import Path
+
+import pytest
+from hydra.utils import instantiate
+
+from ptnet.train import run
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+REQUIRED_KEYS = [
+    "test/ade",
+    "test/fde",
+    "test/ate",
+    "test/cte",
+    "test/min_ade",
+    "test/min_fde",
+    "test/viol_curvature",
+    "test/viol_lateral_speed",
+    "test/viol_centripetal_accel",
+    "test/viol_traversal_accel_min",
+    "test/viol_traversal_accel_max",
+    "gt/viol_curvature",
+    "gt/viol_lateral_speed",
+    "gt/viol_centripetal_accel",
+    "gt/viol_traversal_accel_min",
+    "gt/viol_traversal_accel_max",
+    "test/ate_1s",
+    "test/cte_6s",
+    "test/de_3s",
+    "test/best_ate_6s",
+]
+EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
+MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
+    cfg = make_config(f"model={model}", "debug=fdr")
+    metrics = run(cfg)
+    written = json.loads((Path(cfg.paths.output_dir) / "test_metrics.json").read_text())
+    assert written == metrics
+    missing = [k for k in REQUIRED_KEYS if k not in metrics]
+    assert not missing, f"missing keys: {missing}"
+    assert all(v == v for v in metrics.values()), "NaN in test metrics"
+    assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_config_composes_and_instantiates(make_config, experiment):
+    cfg = make_config(f"experiment={experiment}", tiny=False)
+    module = instantiate(cfg.model.module)
+    assert module.hparams.future_steps == cfg.data.future_steps
+    datamodule = instantiate(cfg.data)
+    assert datamodule.future_steps == cfg.data.future_steps
+
+
+def test_second_run_reuses_the_cache(make_config, caplog):
+    cfg = make_config("model=cv", "debug=fdr")
+    run(cfg)
+    caplog.clear()
+    with caplog.at_level("INFO"):
+        run(cfg)
+    assert "reusing cached samples" in caplog.text
