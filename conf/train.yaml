@@ -2,7 +2,7 @@
 defaults:
   - _self_
   - data: synthetic
-  - model: cv
+  - model: ptnet
   - trainer: default
   - logger: default
   - callbacks: default

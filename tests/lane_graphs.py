@@ -78,3 +78,23 @@ def t_junction_scenario(
         tracks=[track("car", positions, dt)],
         traffic_controls=[TrafficControl(STOP_SIGN, np.array([0.0, -TURN_RADIUS]), "stem")],
     )
+
+
+def stem_scenario(
+    speed: float, accel: float, dt: float = 0.1, history: int = 20, future: int = 60
+) -> Scenario:
+    """One actor driving up the stem of the T-junction at ``speed`` that holds ``accel``
+    (m/s^2) over its future and stays on the stem."""
+    lanes = t_junction_lanes()
+    t = dt * np.arange(-history, future + 1)
+    along = speed * t + 0.5 * accel * np.clip(t, 0, None) ** 2
+    positions = np.stack([np.zeros_like(t), -95.0 + along], axis=-1)
+    name = f"stem-{speed}-{accel}"
+    return Scenario(
+        id=name,
+        log_id=name,
+        dt=dt,
+        current_index=history,
+        lanes=lanes,
+        tracks=[track("car", positions, dt)],
+    )

@@ -33,6 +33,7 @@ EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
     cfg = make_config(f"model={model}", "debug=fdr")
@@ -54,6 +55,7 @@ def test_every_experiment_config_composes_and_instantiates(make_config, experime
     assert datamodule.future_steps == cfg.data.future_steps
 
 
+@pytest.mark.slow
 def test_second_run_reuses_the_cache(make_config, caplog):
     cfg = make_config("model=cv", "debug=fdr")
     run(cfg)

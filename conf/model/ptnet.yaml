@@ -3,6 +3,7 @@ name: ptnet
 temporal_modes: 1      # N: 1, 2, 3 give the paper's PTNet-1T/2T/3T
 hidden_dim: 128
 max_accel: 8.0         # m/s^2, bound of the scaled tanh on the profiles
+profile_knots: 13      # profile values per mode over the horizon (every 0.5 s at 6 s)
 lr: 1.0e-3
 decoder:
   _target_: ptnet.models.pure_pursuit.PurePursuitDecoder
@@ -31,6 +32,7 @@ module:
       future_steps: ${data.future_steps}
       temporal_modes: ${model.temporal_modes}
       max_accel: ${model.max_accel}
+      knots: ${model.profile_knots}
     decoder: ${model.decoder}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss

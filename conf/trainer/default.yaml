@@ -2,7 +2,7 @@ _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
 accelerator: auto
 devices: 1
-max_epochs: 10
+max_epochs: 15
 gradient_clip_val: 1.0
 log_every_n_steps: 10
 num_sanity_val_steps: 0

@@ -46,6 +46,14 @@ class TrajectoryModule(L.LightningModule):
         self.gt_feasibility = FeasibilityMetrics(dt=dt)
         self.val_best_min_ade = MinMetric()
 
+    def setup(self, stage: str) -> None:
+        """Let a net derive data-dependent constants (anchors, trajectory sets) from the
+        training split before fitting: nets with such constants implement
+        ``fit_to_data(datamodule)`` and keep the result in buffers, so checkpoints carry it."""
+        fit_to_data = getattr(self.net, "fit_to_data", None)
+        if stage == "fit" and fit_to_data is not None and self.trainer.datamodule is not None:
+            fit_to_data(self.trainer.datamodule)
+
     @property
     def trainable(self) -> bool:
         """Whether the net has anything to train."""

@@ -6,7 +6,7 @@ import hashlib
 import logging
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -231,6 +231,30 @@ class TrajectoryDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return self._loader("test", shuffle=False)
+
+    def train_futures(self) -> torch.Tensor:
+        """``[N, T, 2]`` ground-truth futures of the training split (actor frames, metres)."""
+        self.setup()
+        return self.sample_set.tensors["future"][self.split_indices["train"]]
+
+    def cached(self, name: str, compute: Callable[[], torch.Tensor]) -> torch.Tensor:
+        """A tensor derived from the training split (e.g. anchors), computed once and cached
+        next to the samples; the key covers the samples, the split and ``name``."""
+        split = (
+            f"{self.val_fraction}|{self.test_fraction}|{self.split_seed}|"
+            f"{self.train_fraction}|{self.fraction_seed}"
+        )
+        digest = hashlib.sha256(f"{self.cache_path.name}|{split}|{name}".encode()).hexdigest()
+        path = self.cache_dir / f"derived-{digest[:16]}.pt"
+        if path.exists():
+            log.info("reusing cached %s from %s", name, path)
+            return torch.load(path)
+        value = compute()
+        partial = path.with_suffix(f".partial-{os.getpid()}")
+        torch.save(value, partial)
+        partial.replace(path)
+        log.info("cached %s at %s", name, path)
+        return value
 
     def scene_lanes(self, scene: int) -> list[np.ndarray]:
         """Lane centerlines ``[P, 2]`` (world frame) near the actors of scene ``scene``."""

@@ -60,6 +60,7 @@ class SampleConfig:
     paths: PathConfig = field(default_factory=PathConfig)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "actor_types", tuple(self.actor_types))
         if self.min_motion < 0:
             raise ValueError(f"data.samples.min_motion must be >= 0, got {self.min_motion}")
         if not self.match_distance > 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -30,15 +31,22 @@ def goal_mode_targets(prediction: Prediction, batch: Batch) -> Tensor:
 
 class GoalModeLoss(nn.Module):
     """Mode classification (cross-entropy to :func:`goal_mode_targets`) plus the
-    target-weighted smooth-L1 error of every mode's trajectory, averaged over actors.
+    target-weighted smooth-L1 error of every mode's trajectory, averaged over actors: the
+    paper's loss.
+
+    Nets that predict headings independently of their positions (GoalNet) also need a heading
+    target: ``heading_weight > 0`` adds the target-weighted smooth-L1 of the wrapped heading
+    error. PTNet's headings follow from its rollout and need none (weight 0).
 
     Args:
         regression_weight: weight of the trajectory term.
+        heading_weight: weight of the heading term.
     """
 
-    def __init__(self, regression_weight: float = 1.0):
+    def __init__(self, regression_weight: float = 1.0, heading_weight: float = 0.0):
         super().__init__()
         self.regression_weight = regression_weight
+        self.heading_weight = heading_weight
 
     def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
         target = goal_mode_targets(prediction, batch)
@@ -55,4 +63,13 @@ class GoalModeLoss(nn.Module):
         )
         regression = (target * error).sum(-1).mean()
         loss = classification + self.regression_weight * regression
-        return {"loss": loss, "classification": classification, "regression": regression}
+        losses = {"classification": classification, "regression": regression}
+        if self.heading_weight > 0:
+            difference = prediction.headings - batch.future_heading[:, None]
+            wrapped = torch.atan2(torch.sin(difference), torch.cos(difference))
+            heading_error = F.smooth_l1_loss(
+                wrapped, torch.zeros_like(wrapped), reduction="none"
+            ).mean(-1)
+            losses["heading"] = (target * heading_error).sum(-1).mean()
+            loss = loss + self.heading_weight * losses["heading"]
+        return {"loss": loss, **losses}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.models.layers import MLP
@@ -11,31 +12,103 @@ from ptnet.models.layers import MLP
 class TemporalProfileHead(nn.Module):
     """For every goal, N acceleration profiles over the horizon and one logit per profile.
 
-    Each profile is squashed by a scaled tanh into ``(-max_accel, max_accel)`` m/s^2.
+    A profile is predicted at ``knots`` evenly spaced times over the horizon, squashed by a
+    scaled tanh into ``(-max_accel, max_accel)`` m/s^2, and interpolated linearly to the T
+    steps (a convex combination, so the bound holds at every step). Knots keep the profiles
+    free of step-to-step jitter that the positions barely see; ``knots = T`` predicts every
+    step directly.
 
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
         future_steps: T, steps per profile.
         temporal_modes: N, profiles per goal.
         max_accel: bound of the scaled tanh, m/s^2 (the paper's 8).
+        knots: profile values predicted per mode, 2 <= knots <= T.
     """
 
     def __init__(
-        self, hidden_dim: int, future_steps: int, temporal_modes: int = 1, max_accel: float = 8.0
+        self,
+        hidden_dim: int,
+        future_steps: int,
+        temporal_modes: int = 1,
+        max_accel: float = 8.0,
+        knots: int = 13,
     ):
         super().__init__()
         if temporal_modes < 1:
             raise ValueError(f"model.temporal_modes must be >= 1, got {temporal_modes}")
+        if not 2 <= knots <= future_steps:
+            raise ValueError(f"model.profile_knots must be in [2, {future_steps}], got {knots}")
         if not max_accel > 0:
             raise ValueError(f"model.max_accel must be > 0 m/s^2, got {max_accel}")
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
         self.max_accel = max_accel
-        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * (future_steps + 1))
+        self.knots = knots
+        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * (knots + 1))
+        # Start from zero acceleration (constant speed along every path) and uniform modes:
+        # random initial profiles brake some rollouts to a standstill, where the clamp at zero
+        # speed passes no gradient, and their jitter is barely visible in the positions.
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
 
     def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
         """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
         ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``."""
         features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
-        out = self.mlp(features).unflatten(-1, (self.temporal_modes, self.future_steps + 1))
-        return self.max_accel * torch.tanh(out[..., :-1]), out[..., -1]
+        out = self.mlp(features).unflatten(-1, (self.temporal_modes, self.knots + 1))
+        knots = self.max_accel * torch.tanh(out[..., :-1])
+        if self.knots != self.future_steps:
+            knots = F.interpolate(
+                knots.flatten(0, -2)[:, None],
+                size=self.future_steps,
+                mode="linear",
+                align_corners=True,
+            ).view(*knots.shape[:-1], -1)
+        return knots, out[..., -1]
+
+
+class PathFrameHead(nn.Module):
+    """GoalNet's trajectory head: for every goal, N trajectories regressed directly in that
+    path's frame (along-track and cross-track offsets per step), a heading offset per step
+    and one logit per trajectory.
+
+    Outputs are residuals; the net adds them to a constant-speed motion along the path, the
+    same starting point PTNet's zero-acceleration profiles give (the residual layer starts at
+    zero).
+
+    Args:
+        hidden_dim: size of the actor, edge and goal embeddings.
+        future_steps: T.
+        temporal_modes: N trajectories per goal.
+        position_scale: metres per unit of the along/cross outputs.
+    """
+
+    def __init__(
+        self,
+        hidden_dim: int,
+        future_steps: int,
+        temporal_modes: int = 1,
+        position_scale: float = 10.0,
+    ):
+        super().__init__()
+        if temporal_modes < 1:
+            raise ValueError(f"model.temporal_modes must be >= 1, got {temporal_modes}")
+        self.future_steps = future_steps
+        self.temporal_modes = temporal_modes
+        self.position_scale = position_scale
+        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * (3 * future_steps + 1))
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(
+        self, actor: Tensor, edges: Tensor, goals: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``actor [B, D]``, ``edges``/``goals [B, G, D]`` -> along and cross residuals
+        ``[B, G, N, T]`` (metres), heading residuals ``[B, G, N, T]`` (radians) and logits
+        ``[B, G, N]``."""
+        features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
+        out = self.mlp(features).unflatten(-1, (self.temporal_modes, 3 * self.future_steps + 1))
+        t = self.future_steps
+        along, cross, heading = out[..., :t], out[..., t : 2 * t], out[..., 2 * t : 3 * t]
+        return along * self.position_scale, cross * self.position_scale, heading, out[..., -1]

@@ -40,16 +40,16 @@ class ActorPrediction:
 def plot_scenes(
     scenes: list[tuple[str, list[np.ndarray], list[ActorPrediction]]], path: Path
 ) -> Path:
-    """One panel per scene: lanes (grey), each actor's history (blue), ground truth (green)
-    and predicted modes (red, opacity by probability; the most probable mode's probability is
-    written at its end)."""
+    """One panel per scene, centred on its first actor: lanes (grey), each actor's history
+    (blue), ground truth (green) and predicted modes (red, opacity by probability; the most
+    probable mode's probability is written at its end)."""
     columns = min(2, len(scenes))
     rows = int(np.ceil(len(scenes) / columns))
     fig, axes = plt.subplots(rows, columns, figsize=(7 * columns, 7 * rows), squeeze=False)
     for ax, (name, lanes, actors) in zip(axes.flat, scenes, strict=False):
         for lane in lanes:
             ax.plot(lane[:, 0], lane[:, 1], color="0.8", lw=0.8, zorder=1)
-        points = []
+        focus = None
         for actor in actors:
             world = lambda p, a=actor: from_frame(p, a.origin, a.yaw)  # noqa: E731
             history, future = world(actor.history), world(actor.future)
@@ -71,11 +71,11 @@ def plot_scenes(
                 if m == best:
                     ax.annotate(f"{prob:.2f}", w[-1], fontsize=7, color="tab:red")
             ax.scatter(*actor.origin, s=14, color="k", zorder=6)
-            points += [history, future, *[world(t) for t in actor.trajectories]]
-        if points:
-            stacked = np.concatenate(points)
-            lo, hi = stacked.min(0) - 15, stacked.max(0) + 15
-            centre, half = (lo + hi) / 2, (hi - lo).max() / 2
+            if focus is None:
+                focus = np.concatenate([history, future, *[world(t) for t in actor.trajectories]])
+        if focus is not None:
+            lo, hi = focus.min(0), focus.max(0)
+            centre, half = (lo + hi) / 2, max((hi - lo).max() / 2 + 20.0, 40.0)
             ax.set_xlim(centre[0] - half, centre[0] + half)
             ax.set_ylim(centre[1] - half, centre[1] + half)
         ax.set_aspect("equal")
