@@ -23,8 +23,12 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
     checkpoint; write ``<output_dir>/test_metrics.json`` and return its content."""
     os.environ.setdefault("WANDB_MODE", "offline")
-    L.seed_everything(cfg.seed, workers=True)
     output_dir = Path(cfg.paths.output_dir)
+    finished = output_dir / "test_metrics.json"
+    if cfg.get("skip_finished") and finished.exists():
+        log.info("skipping a finished run: %s exists", finished)
+        return json.loads(finished.read_text())
+    L.seed_everything(cfg.seed, workers=True)
     output_dir.mkdir(parents=True, exist_ok=True)
 
     datamodule = instantiate(cfg.data)
@@ -50,7 +54,6 @@ def run(cfg: DictConfig) -> dict[str, float]:
         for name, value in sorted(trainer.callback_metrics.items())
         if name.startswith(("test/", "gt/")) and torch.as_tensor(value).numel() == 1
     }
-    path = output_dir / "test_metrics.json"
-    path.write_text(json.dumps(metrics, indent=2))
-    log.info("test metrics written to %s", path)
+    finished.write_text(json.dumps(metrics, indent=2))
+    log.info("test metrics written to %s", finished)
     return metrics

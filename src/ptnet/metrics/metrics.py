@@ -150,7 +150,6 @@ class TrajectoryErrorMetrics(Metric):
                 f"{tuple(log_probs.shape)}"
             )
         de = displacement_errors(trajectories, gt)  # [B, M, T]
-        ate, cte = along_cross_track_errors(trajectories, gt, start_position, start_heading)
         ade, fde = de.mean(-1), de[..., -1]  # [B, M]
         values: dict[str, Tensor] = {}
         selections = (
@@ -159,7 +158,14 @@ class TrajectoryErrorMetrics(Metric):
         )
         for prefix, ade_key, fde_key, mode in selections:
             index = mode[:, None, None].expand(-1, 1, de.shape[-1])
-            de_m, ate_m, cte_m = (x.gather(1, index).squeeze(1) for x in (de, ate, cte))  # [B, T]
+            de_m = de.gather(1, index).squeeze(1)  # [B, T]
+            # along/cross-track only for the chosen mode: projecting every mode onto the
+            # ground-truth path costs [B, M, T, T] and sets of 1000+ modes exist (CoverNet)
+            chosen = trajectories.gather(1, index[..., None].expand(-1, 1, -1, 2))
+            ate_m, cte_m = (
+                x.squeeze(1)
+                for x in along_cross_track_errors(chosen, gt, start_position, start_heading)
+            )
             values[ade_key] = de_m.mean(-1)
             values[fde_key] = de_m[:, -1]
             values[f"{prefix}ate"] = ate_m.mean(-1)

@@ -17,14 +17,22 @@ log = logging.getLogger(__name__)
 class ScenePlotCallback(L.Callback):
     """Collects the predictions of the first ``num_scenes`` test scenes and draws them.
 
-    Writes ``test_scenes.png`` (lanes, history, ground truth, predicted modes with their
-    probabilities) and, for nets that predict acceleration profiles, ``test_accelerations.png``.
+    Writes ``test_scenes.png`` (lanes, history, ground truth, the ``max_modes`` most probable
+    modes with their probabilities) and, for nets that predict acceleration profiles,
+    ``test_accelerations.png``.
     """
 
-    def __init__(self, output_dir: str, num_scenes: int = 4, max_actors_per_scene: int = 12):
+    def __init__(
+        self,
+        output_dir: str,
+        num_scenes: int = 4,
+        max_actors_per_scene: int = 12,
+        max_modes: int = 6,
+    ):
         self.output_dir = Path(output_dir)
         self.num_scenes = num_scenes
         self.max_actors_per_scene = max_actors_per_scene
+        self.max_modes = max_modes
         self.scenes: dict[int, list[ActorPrediction]] = {}
 
     def on_test_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -56,7 +64,8 @@ class ScenePlotCallback(L.Callback):
             actors = self.scenes[scene]
             if len(actors) >= self.max_actors_per_scene:
                 continue
-            valid = mask[i]
+            order = probabilities[i].argsort()[::-1]
+            valid = order[mask[i][order]][: self.max_modes]
             actors.append(
                 ActorPrediction(
                     origin=batch.origin[i].cpu().numpy().astype(float),

@@ -1,0 +1,13 @@
+# @package _global_
+# Baselines (the paper's Table 1): PTNet-1T, GoalNet-1T, MTP, MultiPath, CoverNet and
+# constant velocity.
+defaults:
+  - sample_efficiency
+
+sweep_name: baselines
+hydra:
+  sweeper:
+    params:
+      model: ptnet,goalnet,mtp,multipath,covernet,cv
+      data.train_fraction: 1.0
+      seed: 0,1

@@ -1,0 +1,329 @@
+"""Aggregate a sweep's runs into tables, figures and a markdown report.
+
+Reads each run's own ``test_metrics.json`` and its Hydra config (``.hydra/config.yaml``), so the
+report needs nothing but the sweep folder (wandb stays offline).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+GOAL_MODELS = ("ptnet", "ptnet_plus", "goalnet")
+"""Models with temporal modes: their variants are named ``<model>-<N>T``."""
+
+TABLE1_METRICS = (("ATE", "test/ate"), ("CTE", "test/cte"), ("DE", "test/ade"))
+VIOLATION_METRICS = (
+    ("Curvature", "viol_curvature"),
+    ("Lateral speed", "viol_lateral_speed"),
+    ("Centripetal accel", "viol_centripetal_accel"),
+    ("Min traversal accel", "viol_traversal_accel_min"),
+    ("Max traversal accel", "viol_traversal_accel_max"),
+)
+
+PAPER_TABLE1_NUSCENES = {
+    "ptnet-1T": (1.82, 0.51, 2.04),
+    "goalnet-1T": (1.84, 0.48, 2.05),
+    "mtp": (2.44, 0.77, 2.77),
+    "multipath": (3.62, 0.90, 4.01),
+    "covernet": (4.07, 1.14, 4.57),
+}
+"""The paper's Table 1 (nuScenes): avg ATE, CTE, DE of the most probable mode, metres."""
+
+PAPER_TABLE2_NUSCENES = {
+    "goalnet-1T": (65.16, 0.43, 16.64, 0.06, 0.76),
+    "goalnet-2T": (68.80, 4.41, 22.34, 1.90, 3.23),
+    "goalnet-3T": (69.02, 6.71, 25.86, 3.60, 5.64),
+    "ptnet-1T": (0.0, 0.27, 9.49, 0.0, 0.0),
+    "ptnet-2T": (0.0, 0.27, 9.21, 0.0, 0.0),
+    "ptnet-3T": (0.0, 0.27, 7.90, 0.0, 0.0),
+    "ground truth": (0.0, 0.0, 0.0, 0.0, 0.0),
+}
+"""The paper's Table 2 (nuScenes): violation rates in percent."""
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One finished run of a sweep."""
+
+    path: Path
+    variant: str
+    model: str
+    temporal_modes: int | None
+    train_fraction: float
+    seed: int
+    metrics: dict[str, float]
+
+
+def variant_name(model: str, temporal_modes: int | None) -> str:
+    """``ptnet-2T`` for goal models, the model name otherwise."""
+    return f"{model}-{temporal_modes}T" if model in GOAL_MODELS and temporal_modes else model
+
+
+def collect_runs(sweep_dir: Path) -> list[RunRecord]:
+    """Every run below ``sweep_dir`` that wrote ``test_metrics.json``, sorted by path."""
+    records = []
+    for metrics_path in sorted(Path(sweep_dir).rglob("test_metrics.json")):
+        config_path = metrics_path.parent / ".hydra" / "config.yaml"
+        if not config_path.exists():
+            raise FileNotFoundError(f"{metrics_path} has no Hydra config at {config_path}")
+        cfg = OmegaConf.load(config_path)
+        model = str(cfg.model.name)
+        modes = cfg.model.get("temporal_modes")
+        records.append(
+            RunRecord(
+                path=metrics_path.parent,
+                variant=variant_name(model, None if modes is None else int(modes)),
+                model=model,
+                temporal_modes=None if modes is None else int(modes),
+                train_fraction=float(cfg.data.train_fraction),
+                seed=int(cfg.seed),
+                metrics={k: float(v) for k, v in json.loads(metrics_path.read_text()).items()},
+            )
+        )
+    return records
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean and sample standard deviation (0 for one run) of a metric over ``count`` runs."""
+
+    mean: float
+    std: float
+    count: int
+
+    def __str__(self) -> str:
+        if math.isnan(self.mean):
+            return "n/a"
+        return f"{self.mean:.3f} ± {self.std:.3f}" if self.count > 1 else f"{self.mean:.3f}"
+
+
+def summarise(values: Iterable[float]) -> Summary:
+    values = np.asarray([v for v in values if v is not None and not math.isnan(v)], float)
+    if len(values) == 0:
+        return Summary(math.nan, math.nan, 0)
+    std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+    return Summary(float(values.mean()), std, len(values))
+
+
+def group_runs(records: list[RunRecord], key) -> dict:
+    """Records grouped by ``key(record)``, groups in first-seen order."""
+    groups: dict = {}
+    for record in records:
+        groups.setdefault(key(record), []).append(record)
+    return groups
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def table1(records: list[RunRecord]) -> str:
+    """Most-probable-mode ATE, CTE, DE per variant (full training data), mean ± std over
+    seeds, beside the paper's nuScenes numbers."""
+    full = [r for r in records if r.train_fraction == 1.0] or records
+    rows = []
+    for variant, runs in group_runs(full, lambda r: r.variant).items():
+        paper = PAPER_TABLE1_NUSCENES.get(variant)
+        rows.append(
+            [variant, str(len(runs))]
+            + [str(summarise(r.metrics.get(key) for r in runs)) for _, key in TABLE1_METRICS]
+            + ([f"{v:.2f}" for v in paper] if paper else ["—"] * 3)
+        )
+    header = (
+        ["Model", "Runs"]
+        + [f"avg {name} [m]" for name, _ in TABLE1_METRICS]
+        + [f"paper {name} (nuScenes)" for name, _ in TABLE1_METRICS]
+    )
+    return markdown_table(header, rows)
+
+
+def table2(records: list[RunRecord]) -> str:
+    """Violation rates (percent of predicted trajectories) per variant, plus the ground truth,
+    beside the paper's nuScenes numbers."""
+    full = [r for r in records if r.train_fraction == 1.0] or records
+    rows = []
+    groups = group_runs(full, lambda r: r.variant)
+    for variant, runs in groups.items():
+        rows.append(_violation_row(variant, runs, "test/"))
+    rows.append(_violation_row("ground truth", full, "gt/"))
+    header = ["Model"] + [f"{name} [%]" for name, _ in VIOLATION_METRICS] + ["paper (nuScenes) [%]"]
+    return markdown_table(header, rows)
+
+
+def _violation_row(variant: str, runs: list[RunRecord], prefix: str) -> list[str]:
+    cells = []
+    for _, key in VIOLATION_METRICS:
+        summary = summarise(
+            100 * r.metrics[prefix + key] for r in runs if prefix + key in r.metrics
+        )
+        cells.append(str(summary))
+    paper = PAPER_TABLE2_NUSCENES.get(variant)
+    return [variant, *cells, " / ".join(f"{v:g}" for v in paper) if paper else "—"]
+
+
+def horizon_figure(
+    records: list[RunRecord], path: Path, variants: tuple[str, ...] = ("ptnet-1T", "goalnet-1T")
+) -> Path | None:
+    """Best-matching ATE and CTE against the horizon (mean ± std over seeds, full data)."""
+    full = [r for r in records if r.train_fraction == 1.0 and r.variant in variants]
+    if not full:
+        return None
+    seconds = sorted(
+        {
+            int(k.split("_")[-1][:-1])
+            for r in full
+            for k in r.metrics
+            if k.startswith("test/best_ate_")
+        }
+    )
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, error in zip(axes, ("ate", "cte"), strict=True):
+        for variant, runs in group_runs(full, lambda r: r.variant).items():
+            stats = [
+                summarise(r.metrics.get(f"test/best_{error}_{s}s") for r in runs) for s in seconds
+            ]
+            mean = np.array([s.mean for s in stats])
+            std = np.array([s.std for s in stats])
+            ax.plot(seconds, mean, marker="o", label=variant)
+            ax.fill_between(seconds, mean - std, mean + std, alpha=0.2)
+        ax.set_xlabel("horizon [s]")
+        ax.set_ylabel(f"best-matching {error.upper()} [m]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def matching_fraction(fractions: np.ndarray, errors: np.ndarray, target: float) -> float | None:
+    """The smallest training fraction at which the error curve (linear between measured
+    fractions) reaches ``target``; None if it never does."""
+    order = np.argsort(fractions)
+    fractions, errors = fractions[order], errors[order]
+    if errors[0] <= target:
+        return float(fractions[0])
+    for (f0, e0), (f1, e1) in zip(
+        zip(fractions[:-1], errors[:-1], strict=True),
+        zip(fractions[1:], errors[1:], strict=True),
+        strict=True,
+    ):
+        if e1 <= target:
+            return float(f0 + (e0 - target) / (e0 - e1) * (f1 - f0))
+    return None
+
+
+def sample_efficiency(
+    records: list[RunRecord], path: Path, ours: str = "ptnet-1T", reference: str = "goalnet-1T"
+) -> tuple[Path | None, str]:
+    """Best-matching ADE against the fraction of training logs (mean and spread over seeds),
+    and a sentence on the fraction at which ``ours`` matches ``reference`` at full data."""
+    groups = group_runs([r for r in records if r.variant in (ours, reference)], lambda r: r.variant)
+    if not groups:
+        return None, ""
+    curves = {}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for variant, runs in groups.items():
+        by_fraction = group_runs(runs, lambda r: r.train_fraction)
+        fractions = np.array(sorted(by_fraction))
+        stats = [
+            summarise(r.metrics.get("test/min_ade") for r in by_fraction[f]) for f in fractions
+        ]
+        mean = np.array([s.mean for s in stats])
+        std = np.array([s.std for s in stats])
+        curves[variant] = (fractions, mean)
+        ax.errorbar(100 * fractions, mean, yerr=std, marker="o", capsize=3, label=variant)
+    ax.set_xlabel("training logs [%]")
+    ax.set_ylabel("best-matching ADE [m]")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    if ours not in curves or reference not in curves or 1.0 not in curves[reference][0]:
+        return path, ""
+    ref_fractions, ref_mean = curves[reference]
+    target = float(ref_mean[list(ref_fractions).index(1.0)])
+    fraction = matching_fraction(*curves[ours], target)
+    if fraction is None:
+        sentence = (
+            f"{ours} does not reach {reference}'s full-data best-matching ADE "
+            f"({target:.3f} m) at any measured fraction."
+        )
+    else:
+        sentence = (
+            f"{ours} reaches {reference}'s full-data best-matching ADE "
+            f"({target:.3f} m) at {100 * fraction:.0f} % of the training logs "
+            f"(linear interpolation between measured fractions)."
+        )
+    return path, sentence
+
+
+def write_csv(records: list[RunRecord], path: Path) -> Path:
+    keys = sorted({k for r in records for k in r.metrics})
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(
+            ["run", "variant", "model", "temporal_modes", "train_fraction", "seed", *keys]
+        )
+        for r in records:
+            writer.writerow(
+                [
+                    str(r.path),
+                    r.variant,
+                    r.model,
+                    r.temporal_modes,
+                    r.train_fraction,
+                    r.seed,
+                    *(r.metrics.get(k, "") for k in keys),
+                ]
+            )
+    return path
+
+
+def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
+    """Aggregate the runs of ``sweep_dir`` into ``<out_dir>/report.md`` (default: the sweep
+    dir's ``report/``), with ``runs.csv`` and the figures beside it."""
+    records = collect_runs(sweep_dir)
+    if not records:
+        raise FileNotFoundError(f"no finished run (test_metrics.json) below {sweep_dir}")
+    out_dir = Path(out_dir or Path(sweep_dir) / "report")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(records, out_dir / "runs.csv")
+    sections = [
+        f"# Sweep report: {Path(sweep_dir).name}",
+        f"{len(records)} finished runs, read from their own `test_metrics.json` "
+        f"(all runs: `runs.csv`). Numbers are mean ± sample std over seeds. The paper's "
+        f"columns are its published nuScenes results, a **different dataset**, for reference "
+        f"only.",
+        "## Table 1: most-probable-mode trajectory errors (full training data)",
+        table1(records),
+        "## Table 2: feasibility violation rates (full training data)",
+        "Percent of predicted trajectories (every mode counted) with at least one violating "
+        "point; the paper's column lists curvature / lateral speed / centripetal / min "
+        "traversal / max traversal.",
+        table2(records),
+    ]
+    horizon = horizon_figure(records, out_dir / "horizon.png")
+    if horizon:
+        sections += ["## Error versus horizon (best-matching mode)", f"![horizon]({horizon.name})"]
+    efficiency, sentence = sample_efficiency(records, out_dir / "sample_efficiency.png")
+    if efficiency and len({r.train_fraction for r in records}) > 1:
+        sections += ["## Sample efficiency", f"![sample efficiency]({efficiency.name})", sentence]
+    path = out_dir / "report.md"
+    path.write_text("\n\n".join(sections) + "\n")
+    return path

@@ -1,0 +1,8 @@
+"""Run a sweep and write its report: ``python sweep.py [name] [--report-only] [overrides]``."""
+
+import sys
+
+from ptnet.sweep import main
+
+if __name__ == "__main__":
+    sys.exit(main())

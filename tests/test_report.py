@@ -1,0 +1,111 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from ptnet.report import collect_runs, matching_fraction, write_report
+from ptnet.train import run
+
+
+def fake_run(
+    root: Path, name: str, model: str, modes, fraction: float, seed: int, metrics: dict[str, float]
+) -> None:
+    run_dir = root / name
+    (run_dir / ".hydra").mkdir(parents=True)
+    model_cfg = {"name": model} | ({"temporal_modes": modes} if modes else {})
+    OmegaConf.save(
+        OmegaConf.create({"model": model_cfg, "data": {"train_fraction": fraction}, "seed": seed}),
+        run_dir / ".hydra" / "config.yaml",
+    )
+    (run_dir / "test_metrics.json").write_text(json.dumps(metrics))
+
+
+def metrics(ade: float, ate: float = 1.0, cte: float = 0.5, curvature: float = 0.0) -> dict:
+    values = {
+        "test/ade": ade,
+        "test/ate": ate,
+        "test/cte": cte,
+        "test/min_ade": ade / 2,
+        "test/viol_curvature": curvature,
+        "gt/viol_curvature": 0.0,
+    }
+    values |= {f"test/best_{e}_{s}s": s * 0.1 for e in ("ate", "cte") for s in (1, 2, 3)}
+    for key in ("lateral_speed", "centripetal_accel", "traversal_accel_min", "traversal_accel_max"):
+        values[f"test/viol_{key}"] = 0.0
+        values[f"gt/viol_{key}"] = 0.0
+    return values
+
+
+def table_rows(report: str, title: str) -> dict[str, list[str]]:
+    """The rows of the markdown table under ``title``, keyed by their first cell."""
+    section = report.split(title, 1)[1].split("\n## ", 1)[0]
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    header, rows = lines[0], lines[2:]
+    assert set(lines[1]) <= set("|-")
+    return {
+        cells[0]: cells[1:]
+        for cells in ([c.strip() for c in row.strip("|").split("|")] for row in rows)
+    } | {"header": [c.strip() for c in header.strip("|").split("|")]}
+
+
+def test_aggregation_gives_means_and_sample_stds_and_tables_parse(tmp_path):
+    fake_run(tmp_path, "a", "ptnet", 1, 1.0, 0, metrics(2.0, curvature=0.0))
+    fake_run(tmp_path, "b", "ptnet", 1, 1.0, 1, metrics(4.0, curvature=0.0))
+    fake_run(tmp_path, "c", "goalnet", 1, 1.0, 0, metrics(3.0, curvature=0.5))
+    fake_run(tmp_path, "d", "goalnet", 1, 1.0, 1, metrics(3.0, curvature=0.7))
+    fake_run(tmp_path, "e", "mtp", None, 1.0, 0, metrics(5.0))
+    report = write_report(tmp_path).read_text()
+    table1 = table_rows(report, "## Table 1")
+    std = np.std([2, 4], ddof=1)
+    assert table1["ptnet-1T"][:4] == ["2", "1.000 ± 0.000", "0.500 ± 0.000", f"3.000 ± {std:.3f}"]
+    assert table1["goalnet-1T"][3] == "3.000 ± 0.000"
+    assert table1["mtp"][3] == "5.000" and table1["mtp"][4:7] == ["2.44", "0.77", "2.77"]
+    table2 = table_rows(report, "## Table 2")
+    assert table2["goalnet-1T"][0] == f"60.000 ± {np.std([50, 70], ddof=1):.3f}"
+    assert table2["ptnet-1T"][0] == "0.000 ± 0.000"
+    assert "ground truth" in table2
+    assert (tmp_path / "report" / "horizon.png").exists()
+    csv_lines = (tmp_path / "report" / "runs.csv").read_text().splitlines()
+    assert len(csv_lines) == 6
+
+
+def test_sample_efficiency_states_the_matching_fraction(tmp_path):
+    for fraction, ours, theirs in ((0.25, 4.0, 6.0), (0.5, 2.0, 3.0), (1.0, 1.0, 2.0)):
+        fake_run(tmp_path, f"p{fraction}", "ptnet", 1, fraction, 0, metrics(2 * ours))
+        fake_run(tmp_path, f"g{fraction}", "goalnet", 1, fraction, 0, metrics(2 * theirs))
+    report = write_report(tmp_path).read_text()
+    # goalnet's full-data best ADE is 2.0, which ptnet reaches at 50 %
+    assert "at 50 % of the training logs" in report
+    assert (tmp_path / "report" / "sample_efficiency.png").exists()
+
+
+def test_matching_fraction_interpolates_linearly():
+    fractions = np.array([0.1, 0.25, 0.5, 1.0])
+    errors = np.array([3.0, 2.0, 1.5, 1.2])
+    assert matching_fraction(fractions, errors, 1.75) == pytest.approx(0.375)
+    assert matching_fraction(fractions, errors, 3.5) == pytest.approx(0.1)
+    assert matching_fraction(fractions, errors, 1.0) is None
+
+
+def test_collect_runs_reads_the_run_config(tmp_path):
+    fake_run(tmp_path, "x", "goalnet", 3, 0.25, 2, metrics(1.0))
+    (record,) = collect_runs(tmp_path)
+    assert (record.variant, record.train_fraction, record.seed) == ("goalnet-3T", 0.25, 2)
+
+
+def test_a_finished_run_is_skipped(make_config):
+    cfg = make_config("model=cv", "skip_finished=true", "data.batch_size=-5")
+    out = Path(cfg.paths.output_dir)
+    out.mkdir(parents=True)
+    (out / "test_metrics.json").write_text(json.dumps({"test/ade": 1.25}))
+    # a bad batch size would stop any real run: the skip happens before anything is built
+    assert run(cfg) == {"test/ade": 1.25}
+
+
+def test_every_sweep_config_composes_with_its_parameters(make_config):
+    for sweep in sorted(p.stem for p in (Path(__file__).parents[1] / "conf/sweep").glob("*")):
+        cfg = make_config(f"sweep={sweep}", tiny=False)
+        assert cfg.sweep_name == sweep and cfg.skip_finished
+        assert cfg.logger.wandb.group == sweep
