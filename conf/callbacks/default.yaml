@@ -1,7 +1,7 @@
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  monitor: val/min_ade
+  monitor: val/min_ade_k5   # best of the 5 most probable modes: fair across 1 to 1000+ modes
   mode: min
   save_last: true
   filename: "epoch{epoch:03d}"

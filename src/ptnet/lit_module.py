@@ -44,7 +44,7 @@ class TrajectoryModule(L.LightningModule):
         self.test_errors = TrajectoryErrorMetrics(dt=dt, future_steps=future_steps)
         self.test_feasibility = FeasibilityMetrics(dt=dt)
         self.gt_feasibility = FeasibilityMetrics(dt=dt)
-        self.val_best_min_ade = MinMetric()
+        self.val_best_min_ade_k5 = MinMetric()
 
     def setup(self, stage: str) -> None:
         """Let a net derive data-dependent constants (anchors, trajectory sets) from the
@@ -107,8 +107,8 @@ class TrajectoryModule(L.LightningModule):
         values = self.val_errors.compute()
         self.val_errors.reset()
         self.log_dict({f"val/{k}": v for k, v in values.items()}, sync_dist=False)
-        self.val_best_min_ade(values["min_ade"])
-        self.log("val/min_ade_best", self.val_best_min_ade.compute(), prog_bar=True)
+        self.val_best_min_ade_k5(values["min_ade_k5"])
+        self.log("val/min_ade_k5_best", self.val_best_min_ade_k5.compute(), prog_bar=True)
 
     def test_step(self, batch: Batch, batch_idx: int) -> dict[str, Prediction]:
         prediction, losses = self.model_step(batch)

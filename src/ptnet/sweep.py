@@ -47,6 +47,10 @@ def main(argv: list[str] | None = None) -> int:
         status = subprocess.run(command, cwd=root).returncode
         if status:
             log.error("the sweep exited with status %d; reporting the runs that finished", status)
-    report = write_report(sweep_dir)
+    try:
+        report = write_report(sweep_dir)
+    except FileNotFoundError as error:
+        log.error("no report: %s", error)
+        return status or 1
     log.info("report written to %s", report)
     return status
