@@ -15,6 +15,7 @@ from ptnet.models.context import PooledContext
 from ptnet.models.layers import MLP, masked_log_softmax
 from ptnet.models.prediction import Prediction
 from ptnet.models.trajectory_sets import TrainingData, epsilon_coverage_set
+from ptnet.validation import require_at_least
 
 
 class CoverNet(nn.Module):
@@ -52,14 +53,10 @@ class CoverNet(nn.Module):
         super().__init__()
         if not epsilon > 0:
             raise ValueError(f"model.epsilon must be > 0 metres, got {epsilon}")
-        if max_set_size < 1:
-            raise ValueError(f"model.max_set_size must be >= 1, got {max_set_size}")
-        if max_candidates < 1:
-            raise ValueError(f"model.max_candidates must be >= 1, got {max_candidates}")
-        if future_steps < 1:
-            raise ValueError(f"data.future_steps must be >= 1, got {future_steps}")
-        if hidden_dim < 1:
-            raise ValueError(f"model.hidden_dim must be >= 1, got {hidden_dim}")
+        require_at_least("model.max_set_size", max_set_size, 1)
+        require_at_least("model.max_candidates", max_candidates, 1)
+        require_at_least("data.future_steps", future_steps, 1)
+        require_at_least("model.hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.epsilon = epsilon

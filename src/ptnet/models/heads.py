@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.models.layers import MLP
+from ptnet.validation import require_at_least
 
 
 class TemporalProfileHead(nn.Module):
@@ -35,8 +36,7 @@ class TemporalProfileHead(nn.Module):
         knots: int = 13,
     ):
         super().__init__()
-        if temporal_modes < 1:
-            raise ValueError(f"model.temporal_modes must be >= 1, got {temporal_modes}")
+        require_at_least("model.temporal_modes", temporal_modes, 1)
         if not 2 <= knots <= future_steps:
             raise ValueError(f"model.profile_knots must be in [2, {future_steps}], got {knots}")
         if not max_accel > 0:
@@ -92,8 +92,7 @@ class PathFrameHead(nn.Module):
         position_scale: float = 10.0,
     ):
         super().__init__()
-        if temporal_modes < 1:
-            raise ValueError(f"model.temporal_modes must be >= 1, got {temporal_modes}")
+        require_at_least("model.temporal_modes", temporal_modes, 1)
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
         self.position_scale = position_scale

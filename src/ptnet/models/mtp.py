@@ -10,6 +10,7 @@ from ptnet.data.samples import FEATURE_SCALE
 from ptnet.models.context import PooledContext
 from ptnet.models.layers import MLP
 from ptnet.models.prediction import Prediction
+from ptnet.validation import require_at_least
 
 
 class MTP(nn.Module):
@@ -32,12 +33,9 @@ class MTP(nn.Module):
         self, context: PooledContext, hidden_dim: int, future_steps: int, num_modes: int = 3
     ):
         super().__init__()
-        if num_modes < 1:
-            raise ValueError(f"model.num_modes must be >= 1, got {num_modes}")
-        if future_steps < 1:
-            raise ValueError(f"data.future_steps must be >= 1, got {future_steps}")
-        if hidden_dim < 1:
-            raise ValueError(f"model.hidden_dim must be >= 1, got {hidden_dim}")
+        require_at_least("model.num_modes", num_modes, 1)
+        require_at_least("data.future_steps", future_steps, 1)
+        require_at_least("model.hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.num_modes = num_modes

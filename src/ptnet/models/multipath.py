@@ -14,6 +14,7 @@ from ptnet.models.context import PooledContext
 from ptnet.models.layers import MLP
 from ptnet.models.prediction import Prediction
 from ptnet.models.trajectory_sets import TrainingData, kmeans_anchors
+from ptnet.validation import require_at_least
 
 
 @dataclass
@@ -60,14 +61,10 @@ class MultiPath(nn.Module):
         anchor_seed: int = 0,
     ):
         super().__init__()
-        if num_anchors < 1:
-            raise ValueError(f"model.num_anchors must be >= 1, got {num_anchors}")
-        if kmeans_iterations < 1:
-            raise ValueError(f"model.kmeans_iterations must be >= 1, got {kmeans_iterations}")
-        if future_steps < 1:
-            raise ValueError(f"data.future_steps must be >= 1, got {future_steps}")
-        if hidden_dim < 1:
-            raise ValueError(f"model.hidden_dim must be >= 1, got {hidden_dim}")
+        require_at_least("model.num_anchors", num_anchors, 1)
+        require_at_least("model.kmeans_iterations", kmeans_iterations, 1)
+        require_at_least("data.future_steps", future_steps, 1)
+        require_at_least("model.hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.num_anchors = num_anchors
