@@ -98,3 +98,24 @@ def stem_scenario(
         lanes=lanes,
         tracks=[track("car", positions, dt)],
     )
+
+
+def batch_of(scenarios: list[Scenario]):
+    """The samples of ``scenarios`` (default sample config, 20 past / 60 future steps at
+    0.1 s) as one Batch."""
+    from ptnet.data.batch import Batch
+    from ptnet.data.samples import SampleConfig, build_samples
+
+    samples = build_samples(scenarios, SampleConfig(), 20, 60, 0.1, progress=False)
+    return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
+
+
+def junction_batch():
+    """Four actors at the T-junction; left turners drive slower than right turners, so the
+    inputs tell the two apart."""
+    return batch_of(
+        [
+            t_junction_scenario(turn, speed=speed)
+            for turn, speed in (("left", 6.0), ("left", 7.0), ("right", 8.5), ("right", 9.5))
+        ]
+    )

@@ -4,14 +4,13 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, build_samples, feature_dims
+from ptnet.data.samples import SampleConfig, feature_dims
 from ptnet.losses.mtp import MTPLoss, endpoint_angles, mtp_best_mode
 from ptnet.models.context import PooledContext
 from ptnet.models.encoder import GoalGraphEncoder
 from ptnet.models.mtp import MTP
 from ptnet.models.prediction import Prediction
-from tests.lane_graphs import stem_scenario, t_junction_scenario
+from tests.lane_graphs import batch_of, junction_batch, stem_scenario
 
 CONFIG = SampleConfig()
 STEPS = 10
@@ -132,15 +131,6 @@ def test_bad_loss_settings_are_rejected_by_name(kwargs):
         MTPLoss(**kwargs)
 
 
-def junction_batch() -> Batch:
-    scenarios = [
-        t_junction_scenario(turn, speed=speed)
-        for turn, speed in (("left", 6.0), ("left", 7.0), ("right", 8.5), ("right", 9.5))
-    ]
-    samples = build_samples(scenarios, CONFIG, 20, 60, 0.1, progress=False)
-    return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
-
-
 def make_net(num_modes: int = 3) -> MTP:
     torch.manual_seed(0)
     encoder = GoalGraphEncoder(feature_dims(CONFIG, 20, 60), hidden_dim=64)
@@ -182,8 +172,7 @@ def test_the_loss_is_finite_and_reaches_every_parameter_the_context_uses():
 
 def test_overfitting_a_constant_straight_future_cuts_the_loss_by_over_90_percent():
     scenarios = [stem_scenario(speed, 0.0) for speed in (5.0, 7.0, 9.0, 11.0)]
-    samples = build_samples(scenarios, CONFIG, 20, 60, 0.1, progress=False)
-    batch = Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
+    batch = batch_of(scenarios)
     net = make_net()
     loss_fn = MTPLoss()
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)

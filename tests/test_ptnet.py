@@ -2,7 +2,7 @@ import torch
 from hydra.utils import instantiate
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, build_samples, feature_dims
+from ptnet.data.samples import SampleConfig, feature_dims
 from ptnet.losses.goal_modes import GoalModeLoss, goal_mode_targets
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.encoder import GoalGraphEncoder
@@ -10,19 +10,9 @@ from ptnet.models.heads import TemporalProfileHead
 from ptnet.models.prediction import Prediction
 from ptnet.models.ptnet import PTNet
 from ptnet.models.pure_pursuit import PurePursuitDecoder
-from tests.lane_graphs import stem_scenario, t_junction_scenario
+from tests.lane_graphs import batch_of, junction_batch, stem_scenario
 
 CONFIG = SampleConfig()
-
-
-def junction_batch() -> Batch:
-    # left turners drive slower than right turners, so the inputs tell the two apart
-    scenarios = [
-        t_junction_scenario(turn, speed=speed)
-        for turn, speed in (("left", 6.0), ("left", 7.0), ("right", 8.5), ("right", 9.5))
-    ]
-    samples = build_samples(scenarios, CONFIG, 20, 60, 0.1, progress=False)
-    return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
 
 
 def make_net(temporal_modes: int = 2, **decoder) -> PTNet:
@@ -89,8 +79,7 @@ def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
         stem_scenario(speed, accel)
         for speed, accel in ((5.0, -0.8), (7.0, -0.3), (9.0, 0.4), (11.0, 1.0))
     ]
-    samples = build_samples(scenarios, CONFIG, 20, 60, 0.1, progress=False)
-    batch = Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
+    batch = batch_of(scenarios)
     net = make_net(temporal_modes=1)
     loss_fn = GoalModeLoss()
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
