@@ -106,7 +106,7 @@ def batch_of(scenarios: list[Scenario]):
     from ptnet.data.batch import Batch
     from ptnet.data.samples import SampleConfig, build_samples
 
-    samples = build_samples(scenarios, SampleConfig(), 20, 60, 0.1, progress=False)
+    samples = build_samples(scenarios, SampleConfig(), 20, 60, 0.1)
     return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
 
 

@@ -33,29 +33,44 @@ def test_splits_partition_the_logs_and_do_not_depend_on_the_fraction():
 
 
 class ListSource:
-    """Scenarios from a list, one log each, for DataModule tests."""
+    """T-junction scenarios from a list of turns, one log and one record each.
+
+    ``own_splits`` are returned by ``splits()``; a record named in ``broken`` raises on loading.
+    """
 
     name = "list"
 
-    def __init__(self, turns: list[str], tag: str = "a"):
+    def __init__(self, turns: list[str], tag: str = "a", own_splits=None, broken=()):
         self.turns = turns
         self.tag = tag
+        self.own_splits = own_splits
+        self.broken = set(broken)
+        self.loaded: list[str] = []
 
     def cache_key(self) -> str:
-        return f"{self.turns}|{self.tag}"
+        return f"{self.turns}|{self.tag}|{sorted(self.broken)}"
 
-    def scenarios(self):
-        for i, turn in enumerate(self.turns):
-            base = t_junction_scenario(turn)
-            yield type(base)(
-                f"s{i}",
-                f"log{i}",
-                base.dt,
-                base.current_index,
-                base.lanes,
-                base.tracks,
-                base.traffic_controls,
-            )
+    def records(self) -> list[str]:
+        return [f"log{i}" for i in range(len(self.turns))]
+
+    def load(self, record: str):
+        self.loaded.append(record)
+        if record in self.broken:
+            raise OSError(f"{record}.parquet: truncated file")
+        i = int(record.removeprefix("log"))
+        base = t_junction_scenario(self.turns[i])
+        yield type(base)(
+            f"s{i}",
+            record,
+            base.dt,
+            base.current_index,
+            base.lanes,
+            base.tracks,
+            base.traffic_controls,
+        )
+
+    def splits(self):
+        return self.own_splits
 
 
 def make_datamodule(tmp_path, source, **kwargs) -> TrajectoryDataModule:
@@ -94,7 +109,7 @@ def test_cache_is_reused_and_its_key_follows_the_config(tmp_path, caplog):
     again = make_datamodule(tmp_path, ListSource(["left"] * 5))
     with caplog.at_level("INFO"):
         again.setup()
-    assert "reusing cached samples" in caplog.text
+    assert "sample cache:" in caplog.text and "building" not in caplog.text
     assert again.cache_path == first.cache_path
     other_source = make_datamodule(tmp_path, ListSource(["left"] * 5, tag="b"))
     other_samples = make_datamodule(

@@ -52,7 +52,6 @@ def test_goalnet_starts_at_constant_speed_along_each_path_and_learns():
         20,
         60,
         0.1,
-        progress=False,
     )
     batch = Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
     torch.manual_seed(0)

@@ -334,6 +334,18 @@ def test_a_vehicle_that_stops_keeps_the_forward_ray():
     torch.testing.assert_close(cross_gt, torch.zeros(1, 5, dtype=F64))
 
 
+def test_jitter_at_a_stop_does_not_turn_the_end_ray_backwards():
+    # A real track braking to a stop along +x: 0.5 m steps, then a 2 cm step back (tracker
+    # jitter). A ray along that last step would run back over the path and catch a point at
+    # x = 0.7, whose along track must stay 0.7 (found on AV2 data: 3.3 m instead).
+    x = [0.5, 1.0, 1.5, 2.0, 1.98]
+    gt = torch.tensor([[[v, 0.0] for v in x]], dtype=F64)
+    points = torch.tensor([[[0.7, 0.0], [2.5, 0.3]]], dtype=F64)
+    along, cross = along_cross_track(points, gt, torch.zeros(1, 2, dtype=F64), torch.zeros(1))
+    torch.testing.assert_close(along, torch.tensor([[0.7, 2.5]], dtype=F64))
+    torch.testing.assert_close(cross, torch.tensor([[0.0, 0.3]], dtype=F64))
+
+
 def test_stationary_gt_uses_the_actor_heading():
     # The GT jitters 0.3 m in total (< 0.5 m), so the path is the line from the start along
     # the heading, +y. (1, 2) is 2 m along it and 1 m to its right.

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-import torch
 
 from ptnet.data.samples import SampleBuilder, SampleConfig, build_samples, zero_jerk_rollout
 from ptnet.data.scenario import Scenario, Track
-from tests.lane_graphs import t_junction_scenario, track
+from tests.lane_graphs import stem_scenario, t_junction_scenario, track
 
 
 def build(scenario):
@@ -79,7 +78,7 @@ def test_bad_records_are_skipped_counted_and_named():
     short = Scenario("short", "log1", 0.1, 5, good.lanes, good.tracks)
     wrong_dt = Scenario("coarse", "log2", 0.5, 20, good.lanes, good.tracks)
     items = [good, ("scenario_broken.parquet", "unreadable parquet"), short, wrong_dt]
-    samples = build_samples(items, SampleConfig(), 20, 60, 0.1, progress=False)
+    samples = build_samples(items, SampleConfig(), 20, 60, 0.1)
     assert len(samples) == 1
     summary = samples.summary
     assert summary.scenarios_read == 4
@@ -91,18 +90,20 @@ def test_bad_records_are_skipped_counted_and_named():
 
 def test_no_usable_sample_is_an_error_that_says_why():
     with pytest.raises(ValueError, match="kept no sample"):
-        build_samples([("a.parquet", "unreadable")], SampleConfig(), 20, 60, 0.1, progress=False)
+        build_samples([("a.parquet", "unreadable")], SampleConfig(), 20, 60, 0.1)
 
 
-def test_parallel_preprocessing_gives_the_same_samples_and_summary():
-    items = [
-        t_junction_scenario("left"),
-        ("bad.parquet", "unreadable"),
-        t_junction_scenario("right"),
-    ]
-    serial = build_samples(items, SampleConfig(), 20, 60, 0.1, workers=0, progress=False)
-    parallel = build_samples(items, SampleConfig(), 20, 60, 0.1, workers=2, progress=False)
-    assert serial.tensors.keys() == parallel.tensors.keys()
-    for key, value in serial.tensors.items():
-        assert torch.equal(value, parallel.tensors[key]), key
-    assert serial.summary.lines() == parallel.summary.lines()
+@pytest.mark.parametrize("drop", [False, True])
+def test_infeasible_ground_truth_is_counted_and_dropped_on_request(drop):
+    steady, harsh = stem_scenario(8.0, 0.0), stem_scenario(8.0, 10.0)  # 10 > 8 m/s^2
+    samples = build_samples(
+        [steady, harsh], SampleConfig(drop_infeasible_ground_truth=drop), 20, 60, 0.1
+    )
+    summary = samples.summary
+    assert summary.ground_truth_checked == 2
+    assert summary.ground_truth_violations["traversal_accel_max"] == 1
+    assert summary.ground_truth_violations["curvature"] == 0
+    assert summary.ground_truth_violation_rate("any") == 0.5
+    assert "traversal_accel_max 50.00%" in "\n".join(summary.lines())
+    assert len(samples) == (1 if drop else 2)
+    assert summary.actors_dropped["infeasible_ground_truth"] == (1 if drop else 0)

@@ -62,4 +62,4 @@ def test_second_run_reuses_the_cache(make_config, caplog):
     caplog.clear()
     with caplog.at_level("INFO"):
         run(cfg)
-    assert "reusing cached samples" in caplog.text
+    assert "sample cache:" in caplog.text and "building" not in caplog.text

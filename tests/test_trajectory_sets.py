@@ -128,7 +128,7 @@ def junction_batch() -> Batch:
         t_junction_scenario(turn, speed=speed)
         for turn, speed in (("left", 6.0), ("left", 7.0), ("right", 8.5), ("right", 9.5))
     ]
-    samples = build_samples(scenarios, CONFIG, 20, STEPS, DT, progress=False)
+    samples = build_samples(scenarios, CONFIG, 20, STEPS, DT)
     return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()
 
 

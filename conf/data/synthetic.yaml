@@ -1,8 +1,13 @@
 # The embedded default: a seeded synthetic town, generated on first use and cached.
+defaults:
+  - samples: default
+  - _self_
+
 _target_: ptnet.data.datamodule.TrajectoryDataModule
 history_steps: 20   # 2 s of history at 10 Hz
 future_steps: 60    # 6 s of future
 dt: 0.1             # seconds between steps
+root: null            # generated data: no dataset folder
 cache_dir: ${paths.cache_dir}
 batch_size: 64
 eval_batch_size: 256
@@ -13,6 +18,7 @@ split_seed: 0
 fraction_seed: ${seed}
 num_workers: 0
 preprocess_workers: 2   # processes building samples (0: in-process)
+records_per_shard: 4    # logs per cache shard (an interrupted build resumes shard by shard)
 source:
   _target_: ptnet.data.synthetic.source.SyntheticSource
   seed: 0
@@ -34,22 +40,3 @@ source:
     history_steps: ${data.history_steps}
     future_steps: ${data.future_steps}
     dt: ${data.dt}
-samples:
-  _target_: ptnet.data.samples.SampleConfig
-  actor_types: [vehicle]
-  min_motion: 2.0        # m over the window; below it the actor is parked
-  match_distance: 1.5    # m, largest cross-track of a future that matches a path
-  match_heading: 0.6     # rad
-  goal_feature_stride: 5
-  scene_lane_radius: 60.0
-  paths:
-    _target_: ptnet.data.paths.PathConfig
-    search_radius: 2.0   # m, the paper's r
-    max_heading_difference: 0.8
-    behind: 5.0
-    length: 160.0
-    spacing: 1.0
-    max_paths: 8
-    reach_accel: 2.0
-    reach_margin: 10.0   # m, at least the pure-pursuit lookahead
-    min_reach: 30.0

@@ -6,9 +6,8 @@ import hashlib
 import logging
 import math
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
 
 import lightning as L
 import numpy as np
@@ -16,25 +15,13 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, SampleSet, build_samples
-from ptnet.data.scenario import Scenario
+from ptnet.data.cache import ScenarioSource, build_cache, load_cache
+from ptnet.data.samples import SampleBuilder, SampleConfig, SampleSet
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT_VERSION = 1
+CACHE_FORMAT_VERSION = 2
 """Bump when the sample layout changes, so old caches are rebuilt."""
-
-
-class ScenarioSource(Protocol):
-    """A dataset converter: yields scenarios, or ``(name, reason)`` for unreadable records."""
-
-    name: str
-
-    def cache_key(self) -> str:
-        """A string that changes whenever the scenarios this source yields change."""
-        ...
-
-    def scenarios(self) -> Iterator[Scenario | tuple[str, str]]: ...
 
 
 class SampleDataset(Dataset):
@@ -91,17 +78,22 @@ class TrajectoryDataModule(L.LightningDataModule):
     """Builds (once, cached on disk) and serves actor samples from a scenario source.
 
     Args:
-        source: the dataset converter (see :class:`ScenarioSource`).
+        source: the dataset converter (see :class:`ptnet.data.cache.ScenarioSource`).
+        root: the dataset folder the source reads (configs interpolate it into the source),
+            or None for generated data; logged.
         samples: actor selection, paths and labels.
         history_steps / future_steps / dt: the time grid (steps, seconds).
         cache_dir: where built samples are cached; the file name holds a hash of everything
             that shapes them, so a changed config builds a new cache.
         batch_size / eval_batch_size: actors per training / evaluation batch.
-        val_fraction / test_fraction: share of logs held out (split by log, seeded).
+        val_fraction / test_fraction: share of logs held out (split by log, seeded), for
+            sources without splits of their own.
         train_fraction: share of the training logs used, in (0, 1]; nested for one seed.
         split_seed / fraction_seed: seeds of the log split and of the training subset.
         num_workers: DataLoader workers (batches are one indexing op; 0 is usually fastest).
         preprocess_workers: processes that build samples from scenarios (0 or 1: in-process).
+        records_per_shard: source records per cache shard (the unit an interrupted
+            preprocessing resumes from).
     """
 
     def __init__(
@@ -112,6 +104,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         future_steps: int,
         dt: float,
         cache_dir: str,
+        root: str | None = None,
         batch_size: int = 64,
         eval_batch_size: int = 256,
         val_fraction: float = 0.15,
@@ -121,6 +114,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         fraction_seed: int = 0,
         num_workers: int = 0,
         preprocess_workers: int = 2,
+        records_per_shard: int = 32,
         progress: bool = True,
     ):
         super().__init__()
@@ -138,7 +132,10 @@ class TrajectoryDataModule(L.LightningDataModule):
                 raise ValueError(f"data.{name} must be in [0, 1), got {value}")
         if batch_size < 1 or eval_batch_size < 1:
             raise ValueError("data.batch_size and data.eval_batch_size must be >= 1")
+        if records_per_shard < 1:
+            raise ValueError(f"data.records_per_shard must be >= 1, got {records_per_shard}")
         self.source = source
+        self.root = root
         self.sample_config = samples
         self.history_steps = history_steps
         self.future_steps = future_steps
@@ -153,12 +150,14 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.fraction_seed = fraction_seed
         self.num_workers = num_workers
         self.preprocess_workers = preprocess_workers
+        self.records_per_shard = records_per_shard
         self.progress = progress
         self.sample_set: SampleSet | None = None
         self.split_indices: dict[str, torch.Tensor] = {}
 
     @property
     def cache_path(self) -> Path:
+        """The cache folder of this source and sample config (see :mod:`ptnet.data.cache`)."""
         key = "|".join(
             [
                 str(CACHE_FORMAT_VERSION),
@@ -167,41 +166,37 @@ class TrajectoryDataModule(L.LightningDataModule):
                 str(self.history_steps),
                 str(self.future_steps),
                 repr(float(self.dt)),
+                str(self.records_per_shard),
             ]
         )
         digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-        return self.cache_dir / f"{self.source.name}-{digest}.pt"
+        return self.cache_dir / f"{self.source.name}-{digest}"
 
     def prepare_data(self) -> None:
         path = self.cache_path
-        if path.exists():
-            log.info("reusing cached samples from %s", path)
-            return
-        log.info("no cached samples at %s: building them", path)
-        samples = build_samples(
-            self.source.scenarios(),
-            self.sample_config,
-            self.history_steps,
-            self.future_steps,
-            self.dt,
+        if self.root is not None:
+            log.info("dataset %s at %s", self.source.name, self.root)
+        if (path / "index.json").exists():
+            log.info("sample cache: %s", path)
+        else:
+            log.info("no sample cache at %s: building it", path)
+        builder = SampleBuilder(self.sample_config, self.history_steps, self.future_steps, self.dt)
+        build_cache(
+            self.source,
+            builder,
+            path,
+            records_per_shard=self.records_per_shard,
             workers=self.preprocess_workers,
             progress=self.progress,
         )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_suffix(f".partial-{os.getpid()}")
-        torch.save(vars(samples), partial)
-        partial.replace(path)
-        log.info("cached %d samples at %s", len(samples), path)
 
     def setup(self, stage: str | None = None) -> None:
         if self.sample_set is not None:
             return
         self.prepare_data()
-        self.sample_set = SampleSet(**torch.load(self.cache_path, weights_only=False))
+        self.sample_set = load_cache(self.cache_path)
+        splits = self._log_splits()
         logs = self.sample_set.sample_logs()
-        splits = split_logs(
-            self.sample_set.log_ids, self.val_fraction, self.test_fraction, self.split_seed
-        )
         splits["train"] = training_subset(splits["train"], self.train_fraction, self.fraction_seed)
         for name, chosen in splits.items():
             index = np.flatnonzero(np.isin(logs, chosen))
@@ -209,6 +204,33 @@ class TrajectoryDataModule(L.LightningDataModule):
             log.info("%s split: %d logs, %d samples", name, len(chosen), len(index))
         if len(self.split_indices["train"]) == 0:
             raise ValueError("the training split holds no sample")
+        for name in ("val", "test"):
+            if len(self.split_indices[name]) == 0:
+                log.warning("the %s split holds no sample", name)
+
+    def _log_splits(self) -> dict[str, list[str]]:
+        """Log ids per split: the dataset's own splits where it has them, else seeded."""
+        own = self.source.splits()
+        if own is None:
+            return split_logs(
+                self.sample_set.log_ids, self.val_fraction, self.test_fraction, self.split_seed
+            )
+        missing = {"train", "val", "test"} - set(own)
+        if missing:
+            raise ValueError(f"data source {self.source.name!r} defines no {sorted(missing)} split")
+        for first, second in (("train", "val"), ("train", "test"), ("val", "test")):
+            shared = set(own[first]) & set(own[second])
+            if shared:
+                log.warning(
+                    "the %s and %s splits overlap in %d of %d logs: %s metrics are not "
+                    "held-out figures",
+                    first,
+                    second,
+                    len(shared),
+                    len(own[second]),
+                    second,
+                )
+        return {name: sorted(own[name]) for name in ("train", "val", "test")}
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         dataset = SampleDataset(self.sample_set.tensors, self.split_indices[split])

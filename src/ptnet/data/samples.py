@@ -13,7 +13,6 @@ The map-free path is the label only when no map-based path matches.
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ import torch
 from ptnet.data.geometry import polyline_curvature, project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import LaneIndex, PathConfig, PathCounts, generate_goal_paths
 from ptnet.data.scenario import Scenario
+from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +48,9 @@ class SampleConfig:
         match_heading: largest heading difference of the future from a matching path.
         goal_feature_stride: every this many path points enter the goal-node features.
         scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots.
+        drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
+            violates a feasibility limit (:data:`ptnet.metrics.feasibility.DEFAULT_LIMITS`), as
+            the paper did for noisy real tracks; the rates are counted in the summary either way.
         paths: goal-path generation.
     """
 
@@ -57,6 +60,7 @@ class SampleConfig:
     match_heading: float = 0.6
     goal_feature_stride: int = 5
     scene_lane_radius: float = 60.0
+    drop_infeasible_ground_truth: bool = False
     paths: PathConfig = field(default_factory=PathConfig)
 
     def __post_init__(self) -> None:
@@ -81,6 +85,8 @@ class PreprocessSummary:
     actors_dropped: Counter = field(default_factory=Counter)
     paths: PathCounts = field(default_factory=PathCounts)
     map_free_labels: int = 0
+    ground_truth_checked: int = 0
+    ground_truth_violations: Counter = field(default_factory=Counter)
 
     def merge(self, other: PreprocessSummary) -> None:
         """Add the counts of ``other`` (from another worker) into this summary."""
@@ -92,6 +98,8 @@ class PreprocessSummary:
         self.actors_dropped.update(other.actors_dropped)
         self.paths.add(other.paths)
         self.map_free_labels += other.map_free_labels
+        self.ground_truth_checked += other.ground_truth_checked
+        self.ground_truth_violations.update(other.ground_truth_violations)
 
     def skip_scenario(self, name: str, reason: str) -> None:
         self.scenarios_skipped[reason] += 1
@@ -108,11 +116,21 @@ class PreprocessSummary:
             f"degenerate dropped: {self.paths.degenerate_paths}, actors with no lane nearby "
             f"(map-free path only): {self.paths.actors_without_lane}, "
             f"map-free labels: {self.map_free_labels}",
+            f"ground truth of {self.ground_truth_checked} moving actors violating the "
+            "feasibility limits: "
+            + ", ".join(
+                f"{key} {self.ground_truth_violation_rate(key):.2%}"
+                for key in (*VIOLATION_KEYS, "any")
+            ),
         ]
         out += [f"skipped {name}" for name in self.skipped_names[:20]]
         if len(self.skipped_names) > 20:
             out.append(f"... and {len(self.skipped_names) - 20} more skipped scenarios")
         return out
+
+    def ground_truth_violation_rate(self, key: str) -> float:
+        """Share of checked ground-truth futures violating limit ``key`` (or ``"any"``)."""
+        return self.ground_truth_violations[key] / max(1, self.ground_truth_checked)
 
     def log(self) -> None:
         for line in self.lines():
@@ -200,6 +218,8 @@ class SampleBuilder:
             self.summary.actors_seen += 1
             if track.type not in self.config.actor_types:
                 self.summary.actors_dropped["other_type"] += 1
+            elif not track.predict:
+                self.summary.actors_dropped["not_to_predict"] += 1
             elif not np.all(track.valid[window]):
                 self.summary.actors_dropped["incomplete_track"] += 1
             elif np.max(np.linalg.norm(track.position[window] - track.position[c], axis=1)) < (
@@ -208,9 +228,41 @@ class SampleBuilder:
                 self.summary.actors_dropped["parked"] += 1
             else:
                 actors.append(track)
+        actors = self._check_ground_truth(scenario, actors)
         if not actors:
             return None
         return self._build_actors(scenario, actors), self._scene_lanes(scenario, actors)
+
+    def _check_ground_truth(self, scenario: Scenario, actors: list) -> list:
+        """Count the actors whose ground-truth future violates the feasibility limits, and
+        drop them when the config says so."""
+        if not actors:
+            return actors
+        c, t = scenario.current_index, self.future_steps
+        origin = np.stack([a.position[c] for a in actors])
+        yaw = np.array([a.heading[c] for a in actors])
+        future = to_frame(
+            np.stack([a.position[c + 1 : c + t + 1] for a in actors]), origin[:, None], yaw[:, None]
+        )
+        heading = wrap_angle(
+            np.stack([a.heading[c + 1 : c + t + 1] for a in actors]) - yaw[:, None]
+        )
+        violations = feasibility_violations(
+            torch.from_numpy(future),
+            torch.from_numpy(heading),
+            torch.zeros(len(actors), 2, dtype=torch.float64),
+            torch.zeros(len(actors), dtype=torch.float64),
+            self.dt,
+        )
+        violates = torch.stack(list(violations.values())).any(0).numpy()
+        self.summary.ground_truth_checked += len(actors)
+        for key, value in violations.items():
+            self.summary.ground_truth_violations[key] += int(value.sum())
+        self.summary.ground_truth_violations["any"] += int(violates.sum())
+        if not self.config.drop_infeasible_ground_truth:
+            return actors
+        self.summary.actors_dropped["infeasible_ground_truth"] += int(violates.sum())
+        return [actor for actor, bad in zip(actors, violates, strict=True) if not bad]
 
     def _scene_lanes(self, scenario: Scenario, actors: list) -> list[np.ndarray]:
         centre = np.stack([a.position[scenario.current_index] for a in actors])
@@ -263,7 +315,9 @@ class SampleBuilder:
                         local = to_frame(np.stack(positions), origin[i], yaw[i])
                         along, _, _ = project_onto_polylines(local, paths[i, j])
                         ahead = along - cfg.paths.behind
-                        ahead = ahead[ahead > 0]
+                        ahead = ahead[
+                            ahead > 1e-6
+                        ]  # float noise: a control at the actor is behind it
                         if len(ahead):
                             stop_distance[i, j] = ahead.min()
 
@@ -347,14 +401,6 @@ class SampleBuilder:
         }
 
 
-_worker_builder: SampleBuilder | None = None
-
-
-def _init_worker(config: SampleConfig, history_steps: int, future_steps: int, dt: float) -> None:
-    global _worker_builder
-    _worker_builder = SampleBuilder(config, history_steps, future_steps, dt)
-
-
 def _build_item(builder: SampleBuilder, item: Scenario | tuple[str, str]):
     """``(scene id, log id, arrays, lanes)`` of one record, or None if it yields nothing; a
     record that cannot be read or built is counted and named in the builder's summary."""
@@ -370,9 +416,72 @@ def _build_item(builder: SampleBuilder, item: Scenario | tuple[str, str]):
     return None if built is None else (item.id, item.log_id, *built)
 
 
-def _build_in_worker(item: Scenario | tuple[str, str]):
-    _worker_builder.summary = PreprocessSummary()
-    return _build_item(_worker_builder, item), _worker_builder.summary
+@dataclass
+class SampleShard:
+    """The samples of some scenes as numpy arrays (first dim = sample), and how they went.
+
+    Attributes:
+        scene_ids / log_ids / scene_lanes: per scene that kept at least one sample.
+        arrays: name -> ``[N, ...]``, or None when no scene kept a sample.
+        summary: what was read, kept and dropped.
+    """
+
+    scene_ids: list[str] = field(default_factory=list)
+    log_ids: list[str] = field(default_factory=list)
+    scene_lanes: list[list[np.ndarray]] = field(default_factory=list)
+    arrays: dict[str, np.ndarray] | None = None
+    summary: PreprocessSummary = field(default_factory=PreprocessSummary)
+
+    @classmethod
+    def build(
+        cls, builder: SampleBuilder, scenarios: Iterable[Scenario | tuple[str, str]]
+    ) -> SampleShard:
+        """Build ``scenarios`` (or ``(name, reason)`` records) with ``builder``; failures are
+        skipped and counted, never raised. The builder's summary is reset first."""
+        builder.summary = PreprocessSummary()
+        built = [b for b in (_build_item(builder, item) for item in scenarios) if b is not None]
+        shard = cls(summary=builder.summary)
+        if built:
+            shard.scene_ids = [b[0] for b in built]
+            shard.log_ids = [b[1] for b in built]
+            shard.scene_lanes = [b[3] for b in built]
+            shard.arrays = {key: np.concatenate([b[2][key] for b in built]) for key in built[0][2]}
+            shard.arrays["scene"] = np.concatenate(
+                [np.full(len(b[2]["history"]), i) for i, b in enumerate(built)]
+            )
+        return shard
+
+
+def stack_shards(shards: list[SampleShard]) -> SampleSet:
+    """One :class:`SampleSet` from shards (in order); float64 arrays become float32.
+
+    Raises:
+        ValueError: no shard kept a sample (the message holds the summary).
+    """
+    summary = PreprocessSummary()
+    for shard in shards:
+        summary.merge(shard.summary)
+    summary.log()
+    kept = [shard for shard in shards if shard.arrays is not None]
+    if not kept:
+        raise ValueError("preprocessing kept no sample: " + "; ".join(summary.lines()))
+    offsets = np.cumsum([0] + [len(shard.scene_ids) for shard in kept])
+    tensors = {}
+    for key in kept[0].arrays:
+        parts = [shard.arrays[key] for shard in kept]
+        if key == "scene":
+            parts = [part + offset for part, offset in zip(parts, offsets, strict=False)]
+        stacked = np.concatenate(parts)
+        if stacked.dtype == np.float64:
+            stacked = stacked.astype(np.float32)
+        tensors[key] = torch.from_numpy(stacked)
+    return SampleSet(
+        tensors,
+        [i for shard in kept for i in shard.scene_ids],
+        [i for shard in kept for i in shard.log_ids],
+        [lanes for shard in kept for lanes in shard.scene_lanes],
+        summary,
+    )
 
 
 def build_samples(
@@ -381,56 +490,15 @@ def build_samples(
     history_steps: int,
     future_steps: int,
     dt: float,
-    workers: int = 0,
-    progress: bool = True,
 ) -> SampleSet:
-    """Build the samples of all ``scenarios``, in ``workers`` processes when ``workers > 1``.
+    """The samples of scenarios in memory, built in this process (datasets on disk go through
+    the sharded, parallel cache of :mod:`ptnet.data.cache`).
 
-    ``scenarios`` may also yield ``(name, reason)`` pairs for records a dataset could not read;
-    they are counted and named in the summary. A scenario whose sample building fails is
-    skipped the same way, never a crash.
+    ``scenarios`` may also yield ``(name, reason)`` pairs for records that could not be read;
+    they are counted and named in the summary, as are scenarios whose building fails.
     """
-    from tqdm.auto import tqdm
-
-    summary = PreprocessSummary()
-    if workers > 1:
-        pool = mp.get_context("spawn").Pool(
-            workers, _init_worker, (config, history_steps, future_steps, dt)
-        )
-        results = pool.imap(_build_in_worker, scenarios, chunksize=4)
-    else:
-        builder = SampleBuilder(config, history_steps, future_steps, dt)
-        builder.summary = summary
-        pool = None
-        results = ((_build_item(builder, item), None) for item in scenarios)
-    built = []
-    try:
-        for result, part in tqdm(
-            results, desc="preprocessing scenarios", disable=not progress, mininterval=2.0
-        ):
-            if part is not None:
-                summary.merge(part)
-            if result is not None:
-                built.append(result)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    summary.log()
-    if not built:
-        raise ValueError("preprocessing kept no sample: " + "; ".join(summary.lines()))
-    tensors = {}
-    for key in built[0][2]:
-        stacked = np.concatenate([arrays[key] for _, _, arrays, _ in built])
-        if stacked.dtype == np.float64:
-            stacked = stacked.astype(np.float32)
-        tensors[key] = torch.from_numpy(stacked)
-    tensors["scene"] = torch.cat(
-        [torch.full((len(arrays["history"]),), i) for i, (_, _, arrays, _) in enumerate(built)]
-    )
-    return SampleSet(
-        tensors, [b[0] for b in built], [b[1] for b in built], [b[3] for b in built], summary
-    )
+    builder = SampleBuilder(config, history_steps, future_steps, dt)
+    return stack_shards([SampleShard.build(builder, scenarios)])
 
 
 @dataclass

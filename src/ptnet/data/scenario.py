@@ -71,6 +71,9 @@ class Track:
         velocity: ``[T, 2]`` metres per second.
         valid: ``[T]`` bool, True where the agent was observed. Invalid steps still hold finite
             placeholder values (converters write zeros there).
+        predict: False for context-only agents the dataset does not ask to predict (AV2's
+            unscored tracks, nuScenes instances outside the challenge split); such tracks never
+            become samples.
     """
 
     id: str
@@ -79,6 +82,7 @@ class Track:
     heading: np.ndarray
     velocity: np.ndarray
     valid: np.ndarray
+    predict: bool = True
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,11 @@ from torch import Tensor
 MIN_SEGMENT_LENGTH = 1e-6
 """Path segments shorter than this (metres) are treated as a stop and take no projections."""
 
+MIN_RAY_SEGMENT_LENGTH = 0.1
+"""The end segments extended as rays are the first and last at least this long (metres), where
+the path has one: the tiny steps of a real track coming to a stop point anywhere (tracker
+jitter), and a ray along one would run back over the path."""
+
 
 def _check_pred_gt(pred: Tensor, gt: Tensor) -> None:
     if gt.ndim != 3 or gt.shape[-1] != 2 or gt.shape[1] < 1:
@@ -65,7 +70,9 @@ def along_cross_track(
     The path is the polyline ``start_position, gt_1 .. gt_T``. Its first and last segments of
     length at least :data:`MIN_SEGMENT_LENGTH` are extended as rays (backwards and forwards), so
     points behind the start or beyond the end of the ground truth get a signed along-track
-    coordinate (negative, or above the path length); shorter (stopped) segments are skipped. If
+    coordinate (negative, or above the path length); shorter (stopped) segments are skipped.
+    Where the path has segments of :data:`MIN_RAY_SEGMENT_LENGTH` or more, the rays extend the
+    first and last of those instead, so jitter at a stop never turns a ray backwards. If
     the path is shorter than ``stationary_length`` the straight line from ``start_position``
     along ``start_heading`` is the path instead.
 
@@ -104,9 +111,11 @@ def along_cross_track(
     seg = torch.diff(path, dim=1)  # [B, S, 2]
     seg_length = torch.linalg.vector_norm(seg, dim=-1)  # [B, S]
     proper = seg_length >= MIN_SEGMENT_LENGTH
+    long_segment = seg_length >= MIN_RAY_SEGMENT_LENGTH
+    ray_candidate = torch.where(long_segment.any(-1, keepdim=True), long_segment, proper)
     index = torch.arange(steps, device=gt.device)
-    first = torch.where(proper, index, steps).amin(-1, keepdim=True)  # [B, 1]
-    last = torch.where(proper, index, -1).amax(-1, keepdim=True)
+    first = torch.where(ray_candidate, index, steps).amin(-1, keepdim=True)  # [B, 1]
+    last = torch.where(ray_candidate, index, -1).amax(-1, keepdim=True)
     lower = torch.where(index == first, -torch.inf, 0.0).to(gt.dtype)  # [B, S]
     upper = torch.where(index == last, torch.inf, 1.0).to(gt.dtype)
 

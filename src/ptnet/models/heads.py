@@ -16,15 +16,15 @@ class TemporalProfileHead(nn.Module):
     A profile is predicted at ``knots`` evenly spaced times over the horizon, squashed by a
     scaled tanh into ``(-max_accel, max_accel)`` m/s^2, and interpolated linearly to the T
     steps (a convex combination, so the bound holds at every step). Knots keep the profiles
-    free of step-to-step jitter that the positions barely see; ``knots = T`` predicts every
-    step directly.
+    free of step-to-step jitter that the positions barely see; ``knots >= T`` predicts every
+    step directly (on coarse grids such as nuScenes' 2 Hz the steps themselves are the knots).
 
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
         future_steps: T, steps per profile.
         temporal_modes: N, profiles per goal.
         max_accel: bound of the scaled tanh, m/s^2 (the paper's 8).
-        knots: profile values predicted per mode, 2 <= knots <= T.
+        knots: profile values predicted per mode, at least 2; capped at T.
     """
 
     def __init__(
@@ -37,8 +37,8 @@ class TemporalProfileHead(nn.Module):
     ):
         super().__init__()
         require_at_least("model.temporal_modes", temporal_modes, 1)
-        if not 2 <= knots <= future_steps:
-            raise ValueError(f"model.profile_knots must be in [2, {future_steps}], got {knots}")
+        require_at_least("model.profile_knots", knots, 2)
+        knots = min(knots, future_steps)
         if not max_accel > 0:
             raise ValueError(f"model.max_accel must be > 0 m/s^2, got {max_accel}")
         self.future_steps = future_steps

@@ -1,0 +1,38 @@
+# Argoverse 2 sensor logs: <root>/<split>/<log_id>/annotations.feather (cuboids, ego frame),
+# city_SE3_egovehicle.feather and map/log_map_archive_*.json, through the `av2` package
+# (pip install -e ".[av2]"). Cuboid tracks become city-frame tracks on the 10 Hz sweep grid,
+# cut into sliding windows; velocities are smoothed finite differences.
+defaults:
+  - samples: default
+  - _self_
+
+_target_: ptnet.data.datamodule.TrajectoryDataModule
+root: ???           # the sensor folder holding train/ val/ test/
+history_steps: 20
+future_steps: 60
+dt: 0.1
+cache_dir: ${paths.cache_dir}
+batch_size: 64
+eval_batch_size: 256
+train_fraction: 1.0
+fraction_seed: ${seed}
+num_workers: 0
+preprocess_workers: 2
+records_per_shard: 8   # logs per cache shard
+source:
+  _target_: ptnet.data.av2.Av2SensorSource
+  root: ${data.root}
+  history_steps: ${data.history_steps}
+  future_steps: ${data.future_steps}
+  dt: ${data.dt}
+  window_stride: 1.0     # s between window starts
+  smoothing_window: 5    # steps of the least-squares velocity fit (odd, >= 3)
+  # Folder of each split under root (two may name the same folder; the run then warns). The
+  # sensor test split withholds its annotations: evaluate on val.
+  splits:
+    train: train
+    val: val
+    test: val
+  lane_types: [VEHICLE, BUS]
+samples:
+  actor_types: [vehicle]

@@ -1,0 +1,414 @@
+"""Argoverse 2 converters, checked on hand-made inputs and on the real AV2 samples in shared/."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from ptnet.data.av2 import (
+    INSTALL_HINT,
+    Av2MotionSource,
+    Av2SensorSource,
+    import_av2,
+    lanes_from_map,
+    sensor_type,
+    smoothed_velocity,
+)
+from ptnet.data.geometry import wrap_angle
+from ptnet.data.samples import SampleBuilder, SampleConfig
+from ptnet.data.scenario import Scenario
+from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
+
+SAMPLES = Path(
+    os.environ.get(
+        "PTNET_AV2_SAMPLES", Path(__file__).resolve().parents[1].parent / "shared/data/av2"
+    )
+)
+MOTION_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
+SENSOR_LOGS = ("7fab2350-7eaf-3b7e-a39d-6937a4c1bede", "adcf7d18-0510-35b0-a2fa-b4cea13a6d76")
+ALL_VAL = {"train": "val", "val": "val", "test": "val"}
+"""The samples hold only a val folder: every split reads it."""
+HISTORY, FUTURE, DT = 20, 60, 0.1
+
+
+@pytest.fixture(scope="module")
+def samples_root() -> Path:
+    """The AV2 sample folder; skips when it or a working av2 package is missing."""
+    if not SAMPLES.is_dir():
+        pytest.skip(f"AV2 sample folder {SAMPLES} is absent (set PTNET_AV2_SAMPLES)")
+    try:
+        import_av2("map.map_api")
+        import_av2("datasets.motion_forecasting.scenario_serialization")
+    except ImportError as error:
+        pytest.skip(str(error))
+    return SAMPLES
+
+
+@pytest.fixture(scope="module")
+def motion(samples_root) -> Av2MotionSource:
+    return Av2MotionSource(samples_root / "motion_forecasting", splits=ALL_VAL)
+
+
+@pytest.fixture(scope="module")
+def sensor(samples_root) -> Av2SensorSource:
+    return Av2SensorSource(samples_root / "sensor", HISTORY, FUTURE, DT, splits=ALL_VAL)
+
+
+@pytest.fixture(scope="module")
+def motion_scenario(motion) -> Scenario:
+    (scenario,) = motion.load(f"val/{MOTION_ID}")
+    assert isinstance(scenario, Scenario), scenario
+    return scenario
+
+
+@pytest.fixture(scope="module")
+def sensor_scenarios(sensor) -> dict[str, list[Scenario]]:
+    loaded = {log: list(sensor.load(f"val/{log}")) for log in SENSOR_LOGS}
+    for items in loaded.values():
+        assert all(isinstance(item, Scenario) for item in items), items
+    return loaded
+
+
+def _copy_tree(source: Path, target: Path) -> Path:
+    """A writable copy of the (read-only) files under ``source``."""
+    for path in source.rglob("*"):
+        if path.is_file():
+            destination = target / path.relative_to(source)
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, destination)
+    return target
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _build(scenarios: list[Scenario]) -> list[dict[str, np.ndarray]]:
+    builder = SampleBuilder(SampleConfig(), HISTORY, FUTURE, DT)
+    return [built[0] for scenario in scenarios if (built := builder.build(scenario))]
+
+
+def _violation_rates(arrays: list[dict[str, np.ndarray]]) -> dict[str, float]:
+    """Share of ground-truth futures violating each feasibility limit (actor frame)."""
+    future = torch.from_numpy(np.concatenate([a["future"] for a in arrays]))
+    heading = torch.from_numpy(np.concatenate([a["future_heading"] for a in arrays]))
+    violations = feasibility_violations(
+        future,
+        heading,
+        torch.zeros(len(future), 2, dtype=future.dtype),
+        torch.zeros(len(future), dtype=future.dtype),
+        DT,
+    )
+    rates = {key: float(violations[key].double().mean()) for key in VIOLATION_KEYS}
+    rates["any"] = float(torch.stack(list(violations.values())).any(0).double().mean())
+    return rates
+
+
+# --- hand-made inputs -------------------------------------------------------------------------
+
+
+def _segment(lane_type, successors=(), predecessors=(), left=None, right=None):
+    return SimpleNamespace(
+        lane_type=SimpleNamespace(value=lane_type),
+        successors=list(successors),
+        predecessors=list(predecessors),
+        left_neighbor_id=left,
+        right_neighbor_id=right,
+    )
+
+
+def test_lane_graph_keeps_known_same_direction_links_only():
+    east = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    centerlines = {
+        1: east,
+        2: east + [10.0, 0.0, 0.0],
+        3: east[::-1] + [0.0, 3.5, 0.0],  # opposite direction, left of lane 1
+        4: east + [0.0, -3.5, 0.0],  # same direction, right of lane 1
+        5: np.array([[0.0, -7.0, 0.0], [0.0, -7.0, 0.0]]),  # degenerate
+        6: east + [0.0, -5.0, 0.0],  # bike lane
+    }
+    segments = {
+        1: _segment("VEHICLE", successors=[2, 99], predecessors=[5], left=3, right=4),
+        2: _segment("VEHICLE", predecessors=[1]),
+        3: _segment("VEHICLE", left=1),
+        4: _segment("BUS", left=1, right=6),
+        5: _segment("VEHICLE", successors=[1]),
+        6: _segment("BIKE", left=4),
+    }
+    static_map = SimpleNamespace(
+        vector_lane_segments=segments, get_lane_segment_centerline=centerlines.__getitem__
+    )
+    lanes = lanes_from_map(static_map, ("VEHICLE", "BUS"))
+    assert sorted(lanes) == ["1", "2", "3", "4"]
+    assert lanes["1"].successors == ("2",)  # 99 is outside the archive
+    assert lanes["1"].predecessors == ()  # 5 is degenerate
+    assert lanes["1"].left_neighbours == ()  # 3 runs the other way
+    assert lanes["1"].right_neighbours == ("4",)
+    assert lanes["4"].right_neighbours == ()  # 6 is a bike lane
+    assert lanes["3"].right_neighbours == () and lanes["3"].left_neighbours == ()
+    np.testing.assert_allclose(lanes["2"].centerline, [[10.0, 0.0], [20.0, 0.0]])
+    assert all(lane.speed_limit is None for lane in lanes.values())
+
+
+def test_smoothed_velocity_fits_lines_within_contiguous_runs():
+    times = np.array([0.0, 0.1, 0.205, 0.3, 0.4, 0.5, 0.6, 0.7])  # one late sweep
+    x = 3.0 * times  # 3 m/s along x
+    x[5:] += 40.0  # a jump after the gap at step 4 must not leak into steps 0..3
+    position = np.stack([x, -2.0 * times], axis=-1)[None]  # [1, 8, 2], vy = -2 m/s
+    valid = np.array([[True, True, True, True, False, True, True, False]])
+    velocity = smoothed_velocity(position, valid, times, window=5)
+    np.testing.assert_allclose(velocity[0, [0, 1, 2, 3, 5, 6]], [[3.0, -2.0]] * 6, atol=1e-9)
+    np.testing.assert_array_equal(velocity[0, [4, 7]], 0.0)
+    single = smoothed_velocity(position, np.array([[False, True] + [False] * 6]), times, 5)
+    np.testing.assert_array_equal(single, 0.0)
+
+
+def test_sensor_categories_become_lowercase_types():
+    assert sensor_type("REGULAR_VEHICLE") == "vehicle"
+    assert sensor_type("BOX_TRUCK") == "box_truck"
+    assert sensor_type("BUS") == "bus"
+
+
+def test_missing_av2_gives_the_install_hint(monkeypatch, tmp_path):
+    for name in [n for n in sys.modules if n == "av2" or n.startswith("av2.")] + ["av2"]:
+        monkeypatch.setitem(sys.modules, name, None)
+    with pytest.raises(ImportError, match=INSTALL_HINT.replace("[", r"\[").replace("]", r"\]")):
+        Av2MotionSource(tmp_path, splits=ALL_VAL)
+    with pytest.raises(ImportError, match="pip install -e"):
+        Av2SensorSource(tmp_path, HISTORY, FUTURE, DT, splits=ALL_VAL)
+
+
+# --- options ----------------------------------------------------------------------------------
+
+
+def test_missing_root_names_the_config_key(samples_root, tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"data\.root: .*nowhere"):
+        Av2MotionSource(tmp_path / "nowhere")
+
+
+def test_missing_split_folder_lists_the_existing_folders(samples_root):
+    with pytest.raises(FileNotFoundError) as raised:
+        Av2MotionSource(samples_root / "motion_forecasting")  # default splits need train/
+    message = str(raised.value)
+    assert "'train'" in message and "data.source.splits.train" in message
+    assert str(samples_root / "motion_forecasting") in message
+    assert "folders there: ['val']" in message
+
+
+@pytest.mark.parametrize(
+    ("options", "key"),
+    [
+        ({"dt": 0.2}, "data.source.dt"),
+        ({"window_stride": 0.15}, "data.source.window_stride"),
+        ({"smoothing_window": 4}, "data.source.smoothing_window"),
+        ({"history_steps": 0}, "data.source.history_steps"),
+        ({"splits": {"train": "val", "val": "val"}}, "data.source.splits"),
+        ({"lane_types": ["CAR"]}, "data.source.lane_types"),
+    ],
+)
+def test_bad_sensor_options_name_their_key(samples_root, options, key):
+    arguments = {
+        "history_steps": HISTORY,
+        "future_steps": FUTURE,
+        "dt": DT,
+        "splits": ALL_VAL,
+        **options,
+    }
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        Av2SensorSource(samples_root / "sensor", **arguments)
+
+
+# --- the motion-forecasting scenario ----------------------------------------------------------
+
+
+def test_motion_records_and_splits_come_from_the_folders(motion):
+    assert motion.records() == [f"val/{MOTION_ID}"]
+    assert motion.splits() == {"train": [MOTION_ID], "val": [MOTION_ID], "test": [MOTION_ID]}
+
+
+def test_motion_scenario_has_all_tracks_on_the_110_step_grid(motion_scenario):
+    s = motion_scenario
+    assert (s.id, s.log_id) == (MOTION_ID, MOTION_ID)
+    assert (s.dt, s.current_index, s.num_steps) == (0.1, 49, 110)
+    assert len(s.tracks) == 58
+    vehicles = [t for t in s.tracks if t.type == "vehicle"]
+    assert len(vehicles) == 32
+    assert sum(int(t.valid.sum()) for t in vehicles) == 1774
+    assert {t.type for t in s.tracks} == {
+        "vehicle",
+        "pedestrian",
+        "static",
+        "background",
+        "riderless_bicycle",
+    }
+    assert s.traffic_controls == []
+    ego = next(t for t in s.tracks if t.id == "AV")
+    assert ego.valid.all() and not ego.predict
+
+
+def test_motion_predicts_only_the_focal_and_scored_tracks(motion_scenario):
+    predicted = sorted(t.id for t in motion_scenario.tracks if t.predict)
+    assert predicted == ["138951", "139344"]  # FOCAL_TRACK, SCORED_TRACK in the parquet
+
+
+def test_motion_lanes_are_vehicle_lanes_linked_to_known_ids(motion_scenario):
+    lanes = motion_scenario.lanes
+    assert len(lanes) == 34  # of 71 segments, 37 are bike lanes
+    links = {
+        name: [other for lane in lanes.values() for other in getattr(lane, name)]
+        for name in ("successors", "predecessors", "left_neighbours", "right_neighbours")
+    }
+    assert all(other in lanes for others in links.values() for other in others)
+    assert len(links["successors"]) >= 20 and len(links["predecessors"]) >= 20
+    for lane in lanes.values():
+        chord = lane.centerline[-1] - lane.centerline[0]
+        for other in lane.left_neighbours + lane.right_neighbours:
+            other_chord = lanes[other].centerline[-1] - lanes[other].centerline[0]
+            assert chord @ other_chord > 0
+
+
+# --- the sensor logs --------------------------------------------------------------------------
+
+
+def test_sensor_tracks_are_continuous_in_the_city_frame(sensor):
+    _, lanes, tracks = sensor.log_tracks(f"val/{SENSOR_LOGS[1]}")
+    assert len(lanes) == 180
+    long_vehicles = [t for t in tracks if t.type == "vehicle" and t.valid.sum() >= 80]
+    assert len(long_vehicles) == 26  # the README's count for this log
+    moving = max(long_vehicles, key=lambda t: np.ptp(t.position[t.valid], axis=0).sum())
+    steps = np.flatnonzero(moving.valid)
+    assert np.all(np.diff(steps) == 1)
+    position = moving.position[steps]
+    step_length = np.linalg.norm(np.diff(position, axis=0), axis=1)
+    assert step_length.max() < 3.0  # metres in 0.1 s
+    speed = np.linalg.norm(moving.velocity[steps], axis=1)
+    displacement_rate = step_length.sum() / (DT * (len(steps) - 1))
+    print(f"moving vehicle: mean speed {speed.mean():.2f} m/s, rate {displacement_rate:.2f} m/s")
+    assert displacement_rate > 5.0
+    assert abs(speed.mean() - displacement_rate) < 0.2
+    direction = np.arctan2(moving.velocity[steps, 1], moving.velocity[steps, 0])
+    assert np.median(np.abs(wrap_angle(moving.heading[steps] - direction))) < 0.1
+
+
+@pytest.mark.parametrize(("stride", "expected"), [(1.0, 8), (2.5, 4), (0.1, 76)])
+def test_sensor_window_count_follows_the_stride(samples_root, stride, expected):
+    source = Av2SensorSource(
+        samples_root / "sensor", HISTORY, FUTURE, DT, window_stride=stride, splits=ALL_VAL
+    )
+    windows = list(source.load(f"val/{SENSOR_LOGS[0]}"))
+    num_steps = 156  # annotation sweeps of the log, 15.5 s
+    assert source.num_windows(num_steps) == (num_steps - 81) // round(stride / DT) + 1
+    assert len(windows) == expected == source.num_windows(num_steps)
+    step = round(stride / DT)
+    assert [w.id for w in windows[:2]] == [
+        f"{SENSOR_LOGS[0]}-w0000",
+        f"{SENSOR_LOGS[0]}-w{step:04d}",
+    ]
+    assert {(w.log_id, w.current_index, w.num_steps) for w in windows} == {
+        (SENSOR_LOGS[0], HISTORY, 81)
+    }
+
+
+# --- samples and ground truth -----------------------------------------------------------------
+
+
+def test_every_source_yields_samples_with_the_default_config(motion_scenario, sensor_scenarios):
+    counts = {"motion": sum(len(a["history"]) for a in _build([motion_scenario]))}
+    counts |= {
+        log: sum(len(a["history"]) for a in _build(s)) for log, s in sensor_scenarios.items()
+    }
+    print("samples:", counts)
+    assert all(count > 0 for count in counts.values())
+
+
+def test_motion_futures_match_a_map_based_goal_path(motion_scenario):
+    (arrays,) = _build([motion_scenario])
+    matched = (arrays["goal_match"] & ~arrays["goal_is_map_free"]).any(-1)
+    print(f"motion: {matched.mean():.2f} of {len(matched)} kept vehicles match a map path")
+    assert matched.mean() >= 0.5
+
+
+def test_ground_truth_violation_rates_are_shares(motion_scenario, sensor_scenarios):
+    datasets = {"motion": [motion_scenario]} | sensor_scenarios
+    for name, scenarios in datasets.items():
+        rates = _violation_rates(_build(scenarios))
+        print(f"ground-truth violations {name}:", {k: round(v, 3) for k, v in rates.items()})
+        assert all(0.0 <= rate <= 1.0 for rate in rates.values())
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+
+def test_truncated_parquet_yields_a_reason_naming_the_file(samples_root, tmp_path):
+    root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
+    parquet = root / "val" / MOTION_ID / f"scenario_{MOTION_ID}.parquet"
+    _truncate(parquet)
+    items = list(Av2MotionSource(root, splits=ALL_VAL).load(f"val/{MOTION_ID}"))
+    assert len(items) == 1
+    name, reason = items[0]
+    assert name == f"val/{MOTION_ID}"
+    assert str(parquet) in reason and "unreadable" in reason
+
+
+def test_non_finite_motion_state_yields_a_reason_naming_track_and_field(samples_root, tmp_path):
+    import pandas as pd
+
+    root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
+    parquet = root / "val" / MOTION_ID / f"scenario_{MOTION_ID}.parquet"
+    table = pd.read_parquet(parquet)
+    table.loc[(table["track_id"] == "139344") & (table["timestep"] == 60), "position_y"] = np.nan
+    table.to_parquet(parquet)
+    [(_, reason)] = Av2MotionSource(root, splits=ALL_VAL).load(f"val/{MOTION_ID}")
+    assert reason == f"{parquet}: track '139344': field position: 1 non-finite value(s)"
+
+
+def test_missing_motion_map_yields_a_reason_naming_the_file(samples_root, tmp_path):
+    root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
+    archive = root / "val" / MOTION_ID / f"log_map_archive_{MOTION_ID}.json"
+    archive.unlink()
+    [(name, reason)] = Av2MotionSource(root, splits=ALL_VAL).load(f"val/{MOTION_ID}")
+    assert name == f"val/{MOTION_ID}"
+    assert reason == f"{archive}: file is missing"
+
+
+def test_bad_sensor_files_yield_reasons_naming_them(samples_root, tmp_path):
+    root = _copy_tree(samples_root / "sensor", tmp_path / "sensor")
+    log = root / "val" / SENSOR_LOGS[0]
+    _truncate(log / "annotations.feather")
+    for archive in (root / "val" / SENSOR_LOGS[1] / "map").glob("log_map_archive_*.json"):
+        archive.unlink()
+    source = Av2SensorSource(root, HISTORY, FUTURE, DT, splits=ALL_VAL)
+    [(name, reason)] = source.load(f"val/{SENSOR_LOGS[0]}")
+    assert name == f"val/{SENSOR_LOGS[0]}"
+    assert str(log / "annotations.feather") in reason and "unreadable" in reason
+    [(_, reason)] = source.load(f"val/{SENSOR_LOGS[1]}")
+    assert "map" in reason and "log_map_archive_*.json, found 0" in reason
+
+
+def test_cache_key_follows_options_and_file_sizes(samples_root, tmp_path):
+    root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
+    key = Av2MotionSource(root, splits=ALL_VAL).cache_key()
+    assert Av2MotionSource(root, splits=ALL_VAL).cache_key() == key
+    assert Av2MotionSource(root, splits=ALL_VAL, lane_types=["VEHICLE"]).cache_key() != key
+    with (root / "val" / MOTION_ID / f"log_map_archive_{MOTION_ID}.json").open("a") as file:
+        file.write(" ")
+    assert Av2MotionSource(root, splits=ALL_VAL).cache_key() != key
+
+
+def test_sources_survive_a_pickle_round_trip(motion, sensor):
+    for source in (motion, sensor):
+        data = pickle.dumps(source)
+        assert len(data) < 2048  # sent to every spawn worker
+        copy = pickle.loads(data)
+        assert copy.cache_key() == source.cache_key()
+        assert copy.records() == source.records()
+    (scenario,) = pickle.loads(pickle.dumps(motion)).load(f"val/{MOTION_ID}")
+    assert len(scenario.tracks) == 58

@@ -1,0 +1,118 @@
+"""Real data end to end: the AV2 recordings in ``../shared/data/av2`` and the nuScenes-format
+fixture go through the configs, the sample cache, PTNet and GoalNet, and a whole training run."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.utils import instantiate
+
+from ptnet.metrics.feasibility import feasibility_violations
+from ptnet.train import run
+from tests.nuscenes_fixture import write_nuscenes_fixture
+from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
+
+# ruff: noqa: F811 (the imported fixture is a parameter of the tests)
+
+AV2_DATA = {
+    "av2": ("motion_forecasting", ["data.source.splits.train=val"]),
+    "av2_sensor": ("sensor", ["data.source.splits.train=val"]),
+}
+
+
+def real_data_overrides(name: str, root: Path) -> list[str]:
+    folder, overrides = AV2_DATA[name]
+    return [f"data={name}", f"data.root={root / folder}", "data.preprocess_workers=0", *overrides]
+
+
+@pytest.fixture
+def nuscenes_root(tmp_path) -> Path:
+    root = tmp_path / "nuscenes"
+    write_nuscenes_fixture(root)
+    return root
+
+
+def first_test_batch(cfg) -> tuple:
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    return datamodule, next(iter(datamodule.test_dataloader()))
+
+
+@pytest.mark.parametrize("name", sorted(AV2_DATA))
+def test_ptnet_and_goalnet_run_on_real_batches_and_ptnet_stays_feasible(
+    make_config,
+    samples_root,
+    name,
+):
+    cfg = make_config(*real_data_overrides(name, samples_root), tiny=False)
+    datamodule, batch = first_test_batch(cfg)
+    summary = datamodule.sample_set.summary
+    print(
+        f"\n{name}: {len(datamodule.sample_set)} samples; ground-truth violation rates "
+        + ", ".join(
+            f"{key} {summary.ground_truth_violation_rate(key):.3f}"
+            for key in ("curvature", "lateral_speed", "traversal_accel_min", "any")
+        )
+    )
+    for model in ("ptnet", "goalnet"):
+        model_cfg = make_config(
+            *real_data_overrides(name, samples_root), f"model={model}", tiny=False
+        )
+        net = instantiate(model_cfg.model.module).net.eval()
+        with torch.no_grad():
+            prediction = net(batch)
+        assert prediction.trajectories.shape[:1] == (len(batch),)
+        assert torch.isfinite(prediction.trajectories[prediction.mode_mask]).all()
+        if model == "ptnet":
+            modes = prediction.trajectories.shape[1]
+            violations = feasibility_violations(
+                prediction.trajectories,
+                prediction.headings,
+                torch.zeros(len(batch), modes, 2),
+                torch.zeros(len(batch), modes),
+                cfg.data.dt,
+            )
+            real = prediction.mode_mask
+            for key in ("curvature", "traversal_accel_min", "traversal_accel_max"):
+                assert int(violations[key][real].sum()) == 0, key
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(AV2_DATA))
+def test_training_on_real_av2_data_runs_end_to_end(make_config, samples_root, name):
+    cfg = make_config(*real_data_overrides(name, samples_root), "debug=fdr", tiny=False)
+    metrics = run(cfg)
+    written = json.loads((Path(cfg.paths.output_dir) / "test_metrics.json").read_text())
+    assert written == metrics and metrics["test/min_ade"] == metrics["test/min_ade"]
+    assert metrics["test/viol_curvature"] == 0.0
+
+
+@pytest.mark.slow
+def test_training_on_nuscenes_runs_end_to_end(make_config, nuscenes_root):
+    cfg = make_config(
+        "data=nuscenes",
+        f"data.root={nuscenes_root}",
+        "data.preprocess_workers=0",
+        "data.batch_size=4",
+        "debug=fdr",
+        tiny=False,
+    )
+    metrics = run(cfg)
+    assert metrics["test/min_ade"] == metrics["test/min_ade"]
+    assert metrics["test/viol_curvature"] == 0.0
+    assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
+
+
+def test_nuscenes_batches_feed_ptnet(make_config, nuscenes_root):
+    cfg = make_config(
+        "data=nuscenes", f"data.root={nuscenes_root}", "data.preprocess_workers=0", tiny=False
+    )
+    _, batch = first_test_batch(cfg)
+    assert batch.future.shape[1:] == (12, 2) and batch.history.shape[1:] == (5, 2)
+    model_cfg = make_config("data=nuscenes", f"data.root={nuscenes_root}", tiny=False)
+    net = instantiate(model_cfg.model.module).net.eval()
+    with torch.no_grad():
+        prediction = net(batch)
+    assert prediction.trajectories.shape[2] == 12
+    assert torch.isfinite(prediction.trajectories[prediction.mode_mask]).all()
