@@ -192,32 +192,46 @@ def _target_point(
     Returns:
         target x, target y (``[M]``, metres) and the target's segment ``[M]``.
     """
-    index = (segment[:, None] + offsets).clamp(max=num_segments - 1)
-    seg = table[row[:, None] + index]
-    start_x, start_y, delta_x, delta_y, sq_len = seg.unbind(-1)
-    rel_x = start_x - x[:, None]
-    rel_y = start_y - y[:, None]
-    half_b = rel_x * delta_x + rel_y * delta_y
     sq_lookahead = lookahead * lookahead
+    index = (segment[:, None] + offsets).clamp(max=num_segments - 1)
+    # The search only picks a segment: it runs without autograd, and the exit point is then
+    # recomputed, differentiably, on the chosen segment alone (same operations, same values).
+    with torch.no_grad():
+        seg = table.index_select(0, (row[:, None] + index).reshape(-1)).view(*index.shape, 5)
+        start_x, start_y, delta_x, delta_y, sq_len = seg.unbind(-1)
+        rel_x = start_x - x[:, None]
+        rel_y = start_y - y[:, None]
+        half_b = rel_x * delta_x + rel_y * delta_y
+        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
+        usable = (sq_len > MIN_SEGMENT_LENGTH**2) & (
+            disc > TANGENCY_TOLERANCE * sq_len * sq_lookahead
+        )
+        exit_s = (torch.sqrt(torch.where(usable, disc, 1.0)) - half_b) / torch.where(
+            usable, sq_len, 1.0
+        )
+        valid = usable & (exit_s >= 0) & (exit_s <= 1)
+        # One argmin picks the first exit (keys -W .. -1 for exits, in window order) or,
+        # without one, the fallback (keys = misses >= 0).
+        end_x = rel_x + delta_x
+        end_y = rel_y + delta_y
+        miss = (end_x * end_x + end_y * end_y - sq_lookahead).abs()
+        key = torch.where(valid, offsets - float(len(offsets)), miss)
+        column = key.argmin(-1, keepdim=True)
+        found = valid.gather(1, column).squeeze(1)
+        chosen_index = index.gather(1, column).squeeze(1)
+
+    start_x, start_y, delta_x, delta_y, sq_len = table.index_select(0, row + chosen_index).unbind(
+        -1
+    )
+    rel_x = start_x - x
+    rel_y = start_y - y
+    half_b = rel_x * delta_x + rel_y * delta_y
     disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
-    usable = (sq_len > MIN_SEGMENT_LENGTH**2) & (disc > TANGENCY_TOLERANCE * sq_len * sq_lookahead)
-    safe_sq_len = torch.where(usable, sq_len, 1.0)
-    safe_disc = torch.where(usable, disc, 1.0)
-    exit_s = (torch.sqrt(safe_disc) - half_b) / safe_sq_len
-    valid = usable & (exit_s >= 0) & (exit_s <= 1)
-
-    first = valid.to(torch.uint8).argmax(-1, keepdim=True)  # argmax returns the first maximum
-    found = valid.gather(1, first)
-    end_x = rel_x + delta_x
-    end_y = rel_y + delta_y
-    miss = (end_x * end_x + end_y * end_y - sq_lookahead).abs()
-    column = torch.where(found, first, miss.argmin(-1, keepdim=True))
-
-    chosen = seg.gather(1, column[..., None].expand(-1, 1, 5)).squeeze(1)
-    fraction = torch.where(found, exit_s.gather(1, column), 1.0).squeeze(1)
-    target_x = chosen[:, 0] + fraction * chosen[:, 2]
-    target_y = chosen[:, 1] + fraction * chosen[:, 3]
-    return target_x, target_y, index.gather(1, column).squeeze(1)
+    exit_s = (torch.sqrt(torch.where(found, disc, 1.0)) - half_b) / torch.where(found, sq_len, 1.0)
+    fraction = torch.where(found, exit_s, 1.0)
+    target_x = start_x + fraction * delta_x
+    target_y = start_y + fraction * delta_y
+    return target_x, target_y, chosen_index
 
 
 def pure_pursuit_rollout(

@@ -1,0 +1,332 @@
+"""Benchmarks with ratios: ``python -m ptnet.bench [--repeats N] [--av2 PATH]``.
+
+Every figure is the median over ``repeats`` timed runs (after warm-up runs), printed next to its
+reference measured in the same process, as a ratio; the targets are the issue's. What is timed:
+
+1. decoder: everything after the encoder, forward + backward, on the same embeddings:
+   PTNet's temporal-profile head and Pure Pursuit rollout vs GoalNet's path-frame head and
+   path-to-Cartesian conversion (64 actors x 6 goals x 3 temporal modes, 6 s at 10 Hz);
+2. training step: a whole PTNet step (forward, loss, backward, optimizer) vs GoalNet's, same
+   batch, same encoder;
+3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet;
+4. data: time to draw a training batch from the DataModule vs a PTNet training step; the
+   synthetic town's generation rate;
+5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
+   load of its parquet and map (skipped without the AV2 samples or the ``av2`` package);
+and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
+Memory: bytes autograd saves for backward in one training step of each model (the bulk of a
+step's peak memory; activations of the rollout included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from ptnet.data.batch import Batch
+from ptnet.data.samples import SampleConfig, build_samples
+from ptnet.data.synthetic.generate import (
+    SyntheticTownConfig,
+    generate_scenarios,
+    moving_vehicle_samples,
+)
+from ptnet.models.path_frame import cartesian_to_path, path_to_cartesian
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+ACTORS, GOALS, MODES = 64, 6, 3
+DEFAULT_AV2_SAMPLES = Path(__file__).resolve().parents[3] / "shared/data/av2"
+
+
+def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` runs after ``warmup`` runs (seconds)."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def report(name: str, value: float, reference: float, target: float | None, unit="ms") -> str:
+    """One line: the figure, its reference, the ratio and whether it meets ``target``."""
+    scale = 1e3 if unit == "ms" else 1.0
+    ratio = value / reference
+    verdict = "" if target is None else (" ok" if ratio <= target else f" MISSES {target}x")
+    line = (
+        f"{name:<58} {value * scale:9.2f} {unit} vs {reference * scale:9.2f} {unit}  "
+        f"ratio {ratio:5.2f}{'' if target is None else f' (target <= {target})'}{verdict}"
+    )
+    print(line, flush=True)
+    return line
+
+
+def bench_config(*overrides: str):
+    """The training config with ``overrides`` (no outputs are written)."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+def scene_batch(future_steps: int = 60) -> Batch:
+    """64 actors with 6 goal paths each from a small synthetic town (goals cycled to fill 6)."""
+    config = SyntheticTownConfig(
+        num_logs=4,
+        log_duration=4.0 + 0.1 * future_steps,
+        vehicles_per_log=24,
+        towns=2,
+        future_steps=future_steps,
+    )
+    samples = build_samples(generate_scenarios(config, 0), SampleConfig(), 20, future_steps, 0.1)
+    batch = Batch.from_tensors(samples.tensors, slice(0, ACTORS))
+    counts = batch.goal_mask.sum(-1)
+    cycle = torch.arange(GOALS)[None] % counts[:, None]  # [B, 6] goal slots to copy
+    fields = {}
+    for name in ("goal_paths", "goal_features", "edge_features", "goal_match", "goal_is_map_free"):
+        values = getattr(batch, name)
+        index = cycle.reshape(ACTORS, GOALS, *[1] * (values.ndim - 2)).expand(
+            ACTORS, GOALS, *values.shape[2:]
+        )
+        fields[name] = values.gather(1, index)
+    fields["goal_mask"] = torch.ones(ACTORS, GOALS, dtype=torch.bool)
+    return replace(batch, **fields)
+
+
+def modules(temporal_modes: int = 1, future_steps: int = 60) -> dict:
+    """PTNet and GoalNet LightningModules with the same encoder weights."""
+    nets = {}
+    for model in ("ptnet", "goalnet"):
+        cfg = bench_config(
+            f"model={model}",
+            f"model.temporal_modes={temporal_modes}",
+            f"data.future_steps={future_steps}",
+        )
+        torch.manual_seed(0)
+        nets[model] = instantiate(cfg.model.module)
+    nets["goalnet"].net.encoder.load_state_dict(nets["ptnet"].net.encoder.state_dict())
+    return nets
+
+
+def after_encoder(net, batch: Batch, embeddings) -> Callable[[], None]:
+    """Forward + backward of the part of ``net`` after the encoder, on fixed embeddings."""
+    from ptnet.models.goalnet import GoalNet
+
+    def run() -> None:
+        actor, edges, goals = (e.detach().requires_grad_() for e in embeddings)
+        if isinstance(net, GoalNet):
+            along_res, cross_res, heading_res, logits = net.head(actor, edges, goals)
+            b, g, n, _ = along_res.shape
+            start_along, start_cross = cartesian_to_path(
+                batch.goal_paths, torch.zeros_like(batch.goal_paths[:, :, :1])
+            )
+            base = start_along + batch.current_speed[:, None, None] * net.times
+            paths = batch.goal_paths[:, :, None].expand(b, g, n, *batch.goal_paths.shape[2:])
+            points, tangent = path_to_cartesian(
+                paths, base[:, :, None] + along_res, start_cross[:, :, None] + cross_res
+            )
+            total = points.sum() + (tangent + heading_res).sum() + logits.sum()
+        else:
+            accelerations, logits = net.head(actor, edges, goals)
+            rollout = net.decoder(batch.goal_paths, accelerations, batch.current_speed)
+            total = rollout.positions.sum() + rollout.headings.sum() + logits.sum()
+        total.backward()
+
+    return run
+
+
+def training_step(module, batch: Batch) -> Callable[[], None]:
+    optimizer = torch.optim.AdamW(module.net.parameters(), lr=1e-4)
+
+    def run() -> None:
+        optimizer.zero_grad()
+        _, losses = module.model_step(batch)
+        losses["loss"].backward()
+        optimizer.step()
+
+    return run
+
+
+def inference(module, batch: Batch) -> Callable[[], None]:
+    def run() -> None:
+        with torch.no_grad():
+            module.net(batch)
+
+    return run
+
+
+def saved_bytes(module, batch: Batch) -> int:
+    """Bytes of the distinct tensors autograd saves for backward in one training step."""
+    storages: dict[int, int] = {}
+
+    def pack(tensor: torch.Tensor) -> torch.Tensor:
+        storage = tensor.untyped_storage()
+        storages[storage.data_ptr()] = storage.nbytes()
+        return tensor
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda tensor: tensor):
+        _, losses = module.model_step(batch)
+    losses["loss"].backward()
+    return sum(storages.values())
+
+
+def bench_models(repeats: int) -> None:
+    batch = scene_batch()
+    nets = modules(temporal_modes=MODES)
+    embeddings = nets["ptnet"].net.encoder(batch)
+    report(
+        "1. decoder fwd+bwd (64x6x3, 6 s): PTNet vs GoalNet",
+        median_seconds(after_encoder(nets["ptnet"].net, batch, embeddings), repeats),
+        median_seconds(after_encoder(nets["goalnet"].net, batch, embeddings), repeats),
+        2.0,
+    )
+    for horizon in (3, 6, 12):
+        steps = 10 * horizon
+        scaled = scene_batch(steps) if steps != 60 else batch
+        scaled_nets = modules(temporal_modes=MODES, future_steps=steps)
+        scaled_embeddings = scaled_nets["ptnet"].net.encoder(scaled)
+        report(
+            f"   decoder at {horizon:2d} s horizon, 3 modes: PTNet vs GoalNet",
+            median_seconds(
+                after_encoder(scaled_nets["ptnet"].net, scaled, scaled_embeddings), repeats
+            ),
+            median_seconds(
+                after_encoder(scaled_nets["goalnet"].net, scaled, scaled_embeddings), repeats
+            ),
+            None,
+        )
+    for modes in (1, 3, 6):
+        mode_nets = modules(temporal_modes=modes)
+        report(
+            f"   decoder with {modes} temporal modes, 6 s: PTNet vs GoalNet",
+            median_seconds(after_encoder(mode_nets["ptnet"].net, batch, embeddings), repeats),
+            median_seconds(after_encoder(mode_nets["goalnet"].net, batch, embeddings), repeats),
+            None,
+        )
+    nets = modules(temporal_modes=1)
+    report(
+        "2. training step (64 actors, 1T): PTNet vs GoalNet",
+        median_seconds(training_step(nets["ptnet"], batch), repeats),
+        median_seconds(training_step(nets["goalnet"], batch), repeats),
+        1.3,
+    )
+    report(
+        "3. scene inference (64 actors, 1T, no grad): PTNet vs GoalNet",
+        median_seconds(inference(nets["ptnet"], batch), repeats),
+        median_seconds(inference(nets["goalnet"], batch), repeats),
+        1.3,
+    )
+    ptnet_bytes, goalnet_bytes = (saved_bytes(nets[m], batch) for m in ("ptnet", "goalnet"))
+    report(
+        "   memory saved for backward per step: PTNet vs GoalNet",
+        ptnet_bytes / 2**20,
+        goalnet_bytes / 2**20,
+        None,
+        unit="MiB",
+    )
+
+
+def bench_data(repeats: int, cache_dir: Path) -> None:
+    cfg = bench_config(
+        "data.source.config.num_logs=8",
+        "data.source.config.log_duration=14",
+        "data.preprocess_workers=0",
+        f"data.cache_dir={cache_dir}",
+        "+data.progress=false",
+    )
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    loader = datamodule.train_dataloader()
+    batches = iter(loader)
+
+    def next_batch() -> Batch:
+        nonlocal batches
+        try:
+            return next(batches)
+        except StopIteration:
+            batches = iter(loader)
+            return next(batches)
+
+    module = instantiate(bench_config("model=ptnet").model.module)
+    batch = next_batch()
+    report(
+        "4. data: draw a training batch vs a PTNet training step",
+        median_seconds(next_batch, 5 * repeats),
+        median_seconds(training_step(module, batch), repeats),
+        0.1,
+    )
+    town = replace(SyntheticTownConfig(), num_logs=8)
+    start = time.perf_counter()
+    scenarios = generate_scenarios(town, 1)
+    seconds = time.perf_counter() - start
+    print(
+        f"   synthetic generation: {moving_vehicle_samples(scenarios) / seconds:.0f} "
+        f"vehicle-samples/s ({len(scenarios)} scenarios in {seconds:.2f} s)",
+        flush=True,
+    )
+
+
+def bench_av2(repeats: int, root: Path) -> None:
+    from ptnet.data.av2 import Av2MotionSource, import_av2
+    from ptnet.data.samples import SampleBuilder
+
+    folder = root / "motion_forecasting"
+    if not folder.is_dir():
+        print(f"5. preprocessing: skipped, no AV2 samples at {folder}")
+        return
+    try:
+        serialization = import_av2("datasets.motion_forecasting.scenario_serialization")
+        map_api = import_av2("map.map_api")
+    except ImportError as error:
+        print(f"5. preprocessing: skipped ({error})")
+        return
+    source = Av2MotionSource(folder, splits={"train": "val", "val": "val", "test": "val"})
+    (record,) = source.records()
+    parquet, archive = (next((folder / record).glob(f"{kind}_*")) for kind in ("scenario", "log"))
+    builder = SampleBuilder(SampleConfig(), 20, 60, 0.1)
+
+    def ours() -> None:
+        for scenario in source.load(record):
+            builder.build(scenario)
+
+    def bare() -> None:
+        serialization.load_argoverse_scenario_parquet(parquet)
+        map_api.ArgoverseStaticMap.from_json(archive)
+
+    report(
+        "5. AV2 scenario: our load + convert + samples vs bare av2 load",
+        median_seconds(ours, repeats),
+        median_seconds(bare, repeats),
+        3.0,
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument(
+        "--av2",
+        type=Path,
+        default=Path(os.environ.get("PTNET_AV2_SAMPLES", DEFAULT_AV2_SAMPLES)),
+        help="the AV2 samples folder (holding motion_forecasting/)",
+    )
+    parser.add_argument("--cache-dir", type=Path, default=Path(".cache/ptnet-bench"))
+    args = parser.parse_args(argv)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats}")
+    start = time.perf_counter()
+    bench_models(args.repeats)
+    bench_data(args.repeats, args.cache_dir)
+    bench_av2(args.repeats, args.av2)
+    print(f"benchmark done in {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
