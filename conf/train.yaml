@@ -14,8 +14,11 @@ defaults:
 
 task_name: train
 seed: 0
-# Resume training from a checkpoint path (or null to start fresh).
+# Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
+# killed run with `hydra.run.dir=<its dir> ckpt_path=last`); null starts fresh.
 ckpt_path: null
+# false: no training, test the checkpoint at ckpt_path (e.g. on other data or with trainer=ddp).
+fit: true
 # Return at once when the run dir already holds test_metrics.json (sweeps set it, so a
 # restarted sweep skips the runs it finished).
 skip_finished: false

@@ -109,3 +109,25 @@ def test_every_sweep_config_composes_with_its_parameters(make_config):
         cfg = make_config(f"sweep={sweep}", tiny=False)
         assert cfg.sweep_name == sweep and cfg.skip_finished
         assert cfg.logger.wandb.group == sweep
+
+
+def test_the_slurm_launcher_composes_with_a_sweep():
+    from hydra import compose, initialize_config_dir
+
+    from tests.conftest import CONF_DIR
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(
+            config_name="train",
+            overrides=[
+                "sweep=sample_efficiency",
+                "hydra/launcher=slurm",
+                "hydra.launcher.partition=gpu",
+            ],
+            return_hydra_config=True,
+        )
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert launcher.partition == "gpu" and launcher.timeout_min == 240
+    assert launcher.submitit_folder.endswith("multirun/sample_efficiency/.submitit/%j")
+    assert cfg.hydra.sweeper.params["data.train_fraction"] == "0.1,0.25,0.5,1.0"

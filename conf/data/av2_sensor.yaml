@@ -16,6 +16,7 @@ batch_size: 64
 eval_batch_size: 256
 train_fraction: 1.0
 fraction_seed: ${seed}
+shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
 num_workers: 0
 preprocess_workers: 2
 records_per_shard: 8   # logs per cache shard

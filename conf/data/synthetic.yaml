@@ -16,6 +16,7 @@ test_fraction: 0.15
 train_fraction: 1.0
 split_seed: 0
 fraction_seed: ${seed}
+shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
 num_workers: 0
 preprocess_workers: 2   # processes building samples (0: in-process)
 records_per_shard: 4    # logs per cache shard (an interrupted build resumes shard by shard)

@@ -93,10 +93,36 @@ class TrajectoryModule(L.LightningModule):
             batch.start_heading,
         )
 
+    def _where(self, batch_idx: int) -> str:
+        return (
+            f"epoch {self.current_epoch}, training batch {batch_idx} "
+            f"(global step {self.global_step})"
+        )
+
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
         _, losses = self.model_step(batch)
+        loss = losses["loss"].detach()
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"non-finite training loss {loss.item()} at {self._where(batch_idx)}: "
+                "training stopped before it reached the weights (check that batch's inputs)"
+            )
         self._log_losses("train", losses, batch)
+        self._batch_idx = batch_idx
         return losses["loss"]
+
+    def on_after_backward(self) -> None:
+        """Stop on a non-finite gradient, naming the batch and parameters, before the
+        optimizer writes it into the weights (and a checkpoint)."""
+        grads = [(n, p.grad) for n, p in self.net.named_parameters() if p.grad is not None]
+        if not grads or bool(torch.stack([g.isfinite().all() for _, g in grads]).all()):
+            return
+        bad = [name for name, grad in grads if not bool(grad.isfinite().all())]
+        raise FloatingPointError(
+            f"non-finite gradient at {self._where(self._batch_idx)} in {len(bad)} parameter(s): "
+            f"{', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}; training stopped before the "
+            "optimizer step"
+        )
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         prediction, losses = self.model_step(batch)

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         help="only aggregate the runs already in the sweep dir",
     )
     parser.add_argument(
-        "overrides", nargs="*", help="extra Hydra overrides, e.g. hydra/launcher=submitit_slurm"
+        "overrides", nargs="*", help="extra Hydra overrides, e.g. hydra/launcher=slurm"
     )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][sweep] %(message)s")

@@ -39,12 +39,16 @@ def run(cfg: DictConfig) -> dict[str, float]:
     for logger in trainer.loggers:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
 
-    test_ckpt = None
-    if module.trainable:
-        trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    test_ckpt = cfg.get("ckpt_path")
+    if module.trainable and cfg.get("fit", True):
+        trainer.fit(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         test_ckpt = best or None
         log.info("testing %s", f"the best checkpoint {best}" if best else "the final weights")
+    elif module.trainable:
+        if test_ckpt is None:
+            raise ValueError("fit=false tests a trained model: set ckpt_path=<checkpoint file>")
+        log.info("fit=false: testing %s", test_ckpt)
     else:
         log.info("model %s has nothing to train: testing it as it is", type(module.net).__name__)
     trainer.test(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
@@ -54,6 +58,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         for name, value in sorted(trainer.callback_metrics.items())
         if name.startswith(("test/", "gt/")) and torch.as_tensor(value).numel() == 1
     }
-    finished.write_text(json.dumps(metrics, indent=2))
-    log.info("test metrics written to %s", finished)
+    if trainer.is_global_zero:
+        finished.write_text(json.dumps(metrics, indent=2))
+        log.info("test metrics written to %s", finished)
     return metrics

@@ -12,7 +12,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ptnet.data.batch import Batch
 from ptnet.data.cache import ScenarioSource, build_cache, load_cache
@@ -41,6 +41,53 @@ class SampleDataset(Dataset):
 
 def _keep_batch(batch: Batch) -> Batch:
     return batch
+
+
+class IndexBatches(Sampler[list[int]]):
+    """Batches of dataset positions, shuffled per epoch from ``(seed, epoch)`` and sharded
+    over distributed ranks.
+
+    Shuffling depends only on the seed and the epoch (Lightning calls :meth:`set_epoch`), so a
+    run resumed from an epoch-end checkpoint sees the same batches as an uninterrupted one.
+    Rank ``r`` of ``world`` takes every ``world``-th position; when shuffling (training), the
+    positions are first cut to a multiple of ``world`` so that every rank runs as many steps.
+    """
+
+    def __init__(
+        self,
+        size: int,
+        batch_size: int,
+        shuffle: bool,
+        seed: int = 0,
+        rank: int = 0,
+        world: int = 1,
+    ):
+        self.size = size
+        self.batch_size = batch_size
+        self.shuffle = shuffle
+        self.seed = seed
+        self.rank = rank
+        self.world = world
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def _positions(self) -> list[int]:
+        if not self.shuffle:
+            return list(range(self.rank, self.size, self.world))
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        order = torch.randperm(self.size, generator=generator)
+        order = order[: self.size - self.size % self.world] if self.world > 1 else order
+        return order[self.rank :: self.world].tolist()
+
+    def __iter__(self):
+        positions = self._positions()
+        for start in range(0, len(positions), self.batch_size):
+            yield positions[start : start + self.batch_size]
+
+    def __len__(self) -> int:
+        return math.ceil(len(self._positions()) / self.batch_size)
 
 
 def split_logs(
@@ -89,7 +136,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         val_fraction / test_fraction: share of logs held out (split by log, seeded), for
             sources without splits of their own.
         train_fraction: share of the training logs used, in (0, 1]; nested for one seed.
-        split_seed / fraction_seed: seeds of the log split and of the training subset.
+        split_seed / fraction_seed / shuffle_seed: seeds of the log split, of the training
+            subset and of the training batches' order (per epoch, see :class:`IndexBatches`).
         num_workers: DataLoader workers (batches are one indexing op; 0 is usually fastest).
         preprocess_workers: processes that build samples from scenarios (0 or 1: in-process).
         records_per_shard: source records per cache shard (the unit an interrupted
@@ -112,6 +160,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         train_fraction: float = 1.0,
         split_seed: int = 0,
         fraction_seed: int = 0,
+        shuffle_seed: int = 0,
         num_workers: int = 0,
         preprocess_workers: int = 2,
         records_per_shard: int = 32,
@@ -148,6 +197,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.train_fraction = train_fraction
         self.split_seed = split_seed
         self.fraction_seed = fraction_seed
+        self.shuffle_seed = shuffle_seed
         self.num_workers = num_workers
         self.preprocess_workers = preprocess_workers
         self.records_per_shard = records_per_shard
@@ -234,11 +284,18 @@ class TrajectoryDataModule(L.LightningDataModule):
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         dataset = SampleDataset(self.sample_set.tensors, self.split_indices[split])
-        base = RandomSampler(dataset) if shuffle else SequentialSampler(dataset)
-        size = self.batch_size if split == "train" else self.eval_batch_size
+        trainer = self.trainer
+        batches = IndexBatches(
+            len(dataset),
+            self.batch_size if split == "train" else self.eval_batch_size,
+            shuffle,
+            self.shuffle_seed,
+            rank=trainer.global_rank if trainer is not None else 0,
+            world=trainer.world_size if trainer is not None else 1,
+        )
         return DataLoader(
             dataset,
-            sampler=BatchSampler(base, size, drop_last=False),
+            sampler=batches,
             batch_size=None,
             collate_fn=_keep_batch,
             num_workers=self.num_workers,

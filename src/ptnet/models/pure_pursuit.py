@@ -131,7 +131,7 @@ def _check_config(
     search_window: int,
 ) -> None:
     if not lookahead > 0:
-        raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
+        raise ValueError(f"model.decoder.lookahead must be > 0 m, got {lookahead}")
     if not 0 <= curvature_margin < max_curvature:
         raise ValueError(
             f"need 0 <= curvature_margin < max_curvature, got {curvature_margin=} and "
