@@ -1,14 +1,15 @@
-"""Train and test a trajectory-prediction model: ``python train.py [overrides]``."""
+"""Train and test a trajectory-prediction model, or predict with one:
+``python train.py [task=predict] [overrides]``."""
 
 import hydra
 from omegaconf import DictConfig
 
-from ptnet.train import run
+from ptnet.train import execute
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
-    run(cfg)
+    execute(cfg)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,13 @@ defaults:
   - sweep: null
   - debug: null
 
-task_name: train
+# train: fit and test (the default); predict: write predictions of ckpt_path for data (see
+# src/ptnet/predict.py), e.g. `python train.py task=predict ckpt_path=<file> data=...`.
+task: train
+task_name: ${task}
+predict:
+  split: null        # train, val or test; null predicts every sample
+  max_figures: 20    # scene figures written (one per scene)
 seed: 0
 # Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
 # killed run with `hydra.run.dir=<its dir> ckpt_path=last`); null starts fresh.

@@ -146,7 +146,7 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     static_map = SimpleNamespace(
         vector_lane_segments=segments, get_lane_segment_centerline=centerlines.__getitem__
     )
-    lanes = lanes_from_map(static_map, ("VEHICLE", "BUS"))
+    lanes, repairs = lanes_from_map(static_map, ("VEHICLE", "BUS"), "map.json")
     assert sorted(lanes) == ["1", "2", "3", "4"]
     assert lanes["1"].successors == ("2",)  # 99 is outside the archive
     assert lanes["1"].predecessors == ()  # 5 is degenerate
@@ -156,6 +156,13 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     assert lanes["3"].right_neighbours == () and lanes["3"].left_neighbours == ()
     np.testing.assert_allclose(lanes["2"].centerline, [[10.0, 0.0], [20.0, 0.0]])
     assert all(lane.speed_limit is None for lane in lanes.values())
+    # dropped and removed elements are reported, links to a bike lane (6) are not
+    assert [(r.kind, r.count) for r in repairs] == [
+        ("degenerate_lane", 1),
+        ("unknown_lane_link", 2),
+    ]
+    assert repairs[0].detail.startswith("map.json: lane_segments [5]: fields left_lane_boundary")
+    assert repairs[1].detail.endswith("removed: 1.successors -> 99, 1.predecessors -> 5")
 
 
 def test_smoothed_velocity_fits_lines_within_contiguous_runs():
@@ -279,7 +286,7 @@ def test_motion_lanes_are_vehicle_lanes_linked_to_known_ids(motion_scenario):
 
 
 def test_sensor_tracks_are_continuous_in_the_city_frame(sensor):
-    _, lanes, tracks = sensor.log_tracks(f"val/{SENSOR_LOGS[1]}")
+    _, lanes, tracks, _ = sensor.log_tracks(f"val/{SENSOR_LOGS[1]}")
     assert len(lanes) == 180
     long_vehicles = [t for t in tracks if t.type == "vehicle" and t.valid.sum() >= 80]
     assert len(long_vehicles) == 26  # the README's count for this log

@@ -107,3 +107,22 @@ def test_infeasible_ground_truth_is_counted_and_dropped_on_request(drop):
     assert "traversal_accel_max 50.00%" in "\n".join(summary.lines())
     assert len(samples) == (1 if drop else 2)
     assert summary.actors_dropped["infeasible_ground_truth"] == (1 if drop else 0)
+
+
+@pytest.mark.parametrize(("limit", "kept"), [(70.0, 0), (90.0, 1)])
+def test_a_teleport_jump_drops_the_actor_and_is_counted(limit, kept):
+    scenario = t_junction_scenario()  # 8 m/s, 0.1 s steps
+    car = scenario.tracks[0]
+    position = car.position.copy()
+    position[50:, 0] += 7.2  # one step of 0.8 m + 7.2 m sideways: about 72 m/s
+    jumped = Track("car", "vehicle", position, car.heading, car.velocity, car.valid)
+    scenario = Scenario(scenario.id, "log0", 0.1, 20, scenario.lanes, [jumped])
+    builder = SampleBuilder(SampleConfig(max_step_speed=limit), 20, 60, 0.1)
+    built = builder.build(scenario)
+    assert (0 if built is None else len(built[0]["history"])) == kept
+    assert builder.summary.actors_dropped["teleport"] == 1 - kept
+
+
+def test_max_step_speed_must_be_positive():
+    with pytest.raises(ValueError, match=r"data\.samples\.max_step_speed must be > 0"):
+        SampleConfig(max_step_speed=0.0)

@@ -54,6 +54,10 @@ class TrajectoryModule(L.LightningModule):
         if stage == "fit" and fit_to_data is not None and self.trainer.datamodule is not None:
             fit_to_data(self.trainer.datamodule)
 
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        """Record the net's class, so that loading into another model fails clearly."""
+        checkpoint["net_class"] = type(self.net).__name__
+
     @property
     def trainable(self) -> bool:
         """Whether the net has anything to train."""

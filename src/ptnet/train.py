@@ -19,6 +19,23 @@ def _instantiate_all(group: DictConfig | None) -> list:
     return [instantiate(node) for node in (group or {}).values() if node is not None]
 
 
+TASKS = ("train", "predict")
+
+
+def execute(cfg: DictConfig) -> None:
+    """The job ``cfg.task`` names: ``train`` (:func:`run`) or ``predict``
+    (:func:`ptnet.predict.run_predict`)."""
+    task = cfg.get("task", "train")
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task == "predict":
+        from ptnet.predict import run_predict
+
+        run_predict(cfg)
+    else:
+        run(cfg)
+
+
 def run(cfg: DictConfig) -> dict[str, float]:
     """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
     checkpoint; write ``<output_dir>/test_metrics.json`` and return its content."""

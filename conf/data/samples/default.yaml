@@ -2,6 +2,7 @@
 _target_: ptnet.data.samples.SampleConfig
 actor_types: [vehicle]
 min_motion: 2.0        # m over the window; below it the actor is parked
+max_step_speed: 70.0   # m/s between two steps of the window; faster is a teleport jump, dropped
 match_distance: 1.5    # m, largest cross-track of a future that matches a path
 match_heading: 0.6     # rad
 goal_feature_stride: 5

@@ -12,10 +12,13 @@ Shared map conversion (both datasets ship AV2 vector maps, ``log_map_archive_*.j
   lanes; bike lanes would offer cars goal paths along the kerb). The centerline is the xy part of
   ``ArgoverseStaticMap.get_lane_segment_centerline`` (the midpoint ladder of the left and right
   boundaries, 10 points), so both datasets get the same centerlines. Segments whose centerline
-  has fewer than 2 distinct points are dropped.
+  has fewer than 2 distinct points (or a non-finite one, or none) are dropped.
 * Successors and predecessors come from the map. AV2 local maps reference lanes outside the
   archive; such ids (and ids of dropped segments) are removed, since the lane contract allows
-  known ids only.
+  known ids only. Dropped segments and removed ids are reported as repairs
+  (:class:`~ptnet.data.scenario.Repair`) naming the archive and the segments, which the
+  preprocessing summary counts and names (links to segments of other lane types are left out
+  silently: they are known, only not wanted).
 * AV2 neighbours may run in the opposite direction (across the centre line); the contract's
   neighbours are same-direction lanes, so a neighbour is kept only where its start-to-end chord
   points the same way (positive dot product) as the lane's.
@@ -36,10 +39,20 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ptnet.data.scenario import MIN_DISTINCT_POINT_SPACING, Lane, Scenario, ScenarioError, Track
+from ptnet.data.scenario import (
+    DEGENERATE_LANE,
+    MIN_DISTINCT_POINT_SPACING,
+    UNKNOWN_LANE_LINK,
+    Lane,
+    Repair,
+    Scenario,
+    ScenarioError,
+    Track,
+    listed,
+)
 
 INSTALL_HINT = 'install the extra: pip install -e ".[av2]"'
-CONVERTER_VERSION = 1
+CONVERTER_VERSION = 2
 """Bump when the conversion changes, so caches built by an older converter are rebuilt."""
 
 SPLIT_NAMES = ("train", "val", "test")
@@ -167,41 +180,86 @@ def _split_log_ids(root: Path, splits: dict[str, str]) -> dict[str, list[str]]:
     }
 
 
-def lanes_from_map(static_map: Any, lane_types: tuple[str, ...]) -> dict[str, Lane]:
+def lanes_from_map(
+    static_map: Any, lane_types: tuple[str, ...], map_file: str | Path = "map"
+) -> tuple[dict[str, Lane], tuple[Repair, ...]]:
     """The lane graph of an ``av2.map.map_api.ArgoverseStaticMap`` (rules in the module doc).
 
-    Returns lane id (the segment id as a string) -> :class:`Lane`, centerlines ``[10, 2]``
-    metres in the map's city frame.
+    Args:
+        static_map: the map.
+        lane_types: AV2 lane types that become lanes.
+        map_file: the archive the map was read from, named in the repairs.
+
+    Returns:
+        lane id (the segment id as a string) -> :class:`Lane`, centerlines ``[10, 2]`` metres in
+        the map's city frame; and the repairs: dropped degenerate segments, removed links to ids
+        that are no segment of the archive or a dropped one (at most one repair of each kind).
     """
-    segments = {
-        sid: seg
-        for sid, seg in static_map.vector_lane_segments.items()
-        if seg.lane_type.value in lane_types
-    }
+    all_segments = static_map.vector_lane_segments
+    segments = {sid: seg for sid, seg in all_segments.items() if seg.lane_type.value in lane_types}
     centerlines: dict[int, np.ndarray] = {}
+    degenerate: set[int] = set()
     for sid in segments:
-        centerline = np.asarray(static_map.get_lane_segment_centerline(sid), float)[:, :2]
+        try:
+            centerline = np.asarray(static_map.get_lane_segment_centerline(sid), float)[:, :2]
+        except (ValueError, IndexError):  # av2 fails on a boundary without points
+            centerline = np.zeros((0, 2))
         steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
         if np.all(np.isfinite(centerline)) and np.any(steps > MIN_DISTINCT_POINT_SPACING):
             centerlines[sid] = centerline
+        else:
+            degenerate.add(sid)
     chords = {sid: c[-1] - c[0] for sid, c in centerlines.items()}
+    unknown: list[str] = []
 
-    def same_direction(sid: int, other: int | None) -> tuple[str, ...]:
-        if other in centerlines and float(chords[sid] @ chords[other]) > 0:
+    def known(sid: int, name: str, others: list[int | None]) -> list[int]:
+        """``others`` that are kept lanes; ids of no segment or of dropped ones are noted."""
+        for other in others:
+            if other is not None and (other not in all_segments or other in degenerate):
+                unknown.append(f"{sid}.{name} -> {other}")
+        return [other for other in others if other in centerlines]
+
+    def same_direction(sid: int, name: str, other: int | None) -> tuple[str, ...]:
+        if known(sid, name, [other]) and float(chords[sid] @ chords[other]) > 0:
             return (str(other),)
         return ()
 
-    return {
+    lanes = {
         str(sid): Lane(
             id=str(sid),
             centerline=centerline,
-            successors=tuple(str(s) for s in segments[sid].successors if s in centerlines),
-            predecessors=tuple(str(p) for p in segments[sid].predecessors if p in centerlines),
-            left_neighbours=same_direction(sid, segments[sid].left_neighbor_id),
-            right_neighbours=same_direction(sid, segments[sid].right_neighbor_id),
+            successors=tuple(str(s) for s in known(sid, "successors", segments[sid].successors)),
+            predecessors=tuple(
+                str(p) for p in known(sid, "predecessors", segments[sid].predecessors)
+            ),
+            left_neighbours=same_direction(sid, "left_neighbor_id", segments[sid].left_neighbor_id),
+            right_neighbours=same_direction(
+                sid, "right_neighbor_id", segments[sid].right_neighbor_id
+            ),
         )
         for sid, centerline in centerlines.items()
     }
+    repairs = []
+    if degenerate:
+        repairs.append(
+            Repair(
+                DEGENERATE_LANE,
+                len(degenerate),
+                f"{map_file}: lane_segments [{listed([str(d) for d in sorted(degenerate)])}]: "
+                "fields left_lane_boundary/right_lane_boundary give a centerline of fewer than "
+                "2 distinct points; segments dropped",
+            )
+        )
+    if unknown:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_LINK,
+                len(unknown),
+                f"{map_file}: lane_segments: {len(unknown)} link(s) to no lane segment of the "
+                f"archive (or a dropped one), removed: {listed(unknown)}",
+            )
+        )
+    return lanes, tuple(repairs)
 
 
 class Av2MotionSource:
@@ -297,14 +355,16 @@ class Av2MotionSource:
             _motion_track(parquet, track, num_steps, track.category in scored)
             for track in scenario.tracks
         ]
+        lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
         try:
             return Scenario(
                 id=scenario_id,
                 log_id=scenario_id,
                 dt=AV2_DT,
                 current_index=MOTION_CURRENT_INDEX,
-                lanes=lanes_from_map(static_map, self.lane_types),
+                lanes=lanes,
                 tracks=tracks,
+                repairs=repairs,
             )
         except ScenarioError as error:
             raise RecordError(f"{parquet}: {error}") from error
@@ -495,7 +555,7 @@ class Av2SensorSource:
         """The window scenarios of one log; ``(name, reason)`` for a log (or a window) that
         cannot be converted."""
         try:
-            log_id, lanes, tracks = self.log_tracks(record)
+            log_id, lanes, tracks, repairs = self.log_tracks(record)
         except RecordError as error:
             yield record, str(error)
             return
@@ -523,12 +583,15 @@ class Av2SensorSource:
                         for track in tracks
                         if track.valid[steps].any()
                     ],
+                    repairs=repairs,
                 )
             except ScenarioError as error:
                 yield scenario_id, str(error)
 
-    def log_tracks(self, record: str) -> tuple[str, dict[str, Lane], list[Track]]:
-        """Log id, lane graph and whole-log city-frame tracks of one log.
+    def log_tracks(
+        self, record: str
+    ) -> tuple[str, dict[str, Lane], list[Track], tuple[Repair, ...]]:
+        """Log id, lane graph, whole-log city-frame tracks and map repairs of one log.
 
         Raises:
             RecordError: naming the file and the field that cannot be converted.
@@ -557,6 +620,14 @@ class Av2SensorSource:
 
         if len(annotations) == 0:
             raise RecordError(f"{annotations_path}: no cuboid rows")
+        twice = annotations.duplicated(["track_uuid", "timestamp_ns"])
+        if twice.any():
+            first = annotations[twice].iloc[0]
+            raise RecordError(
+                f"{annotations_path}: fields track_uuid/timestamp_ns: {int(twice.sum())} "
+                f"duplicate cuboid(s) of a track in one sweep, first track {first['track_uuid']} "
+                f"at {int(first['timestamp_ns'])}"
+            )
         stamps = annotations["timestamp_ns"].to_numpy(np.int64)
         sweeps, sweep_of_row = np.unique(stamps, return_inverse=True)
         grid = np.round((sweeps - sweeps[0]) * 1e-9 / self.dt).astype(int)
@@ -570,8 +641,15 @@ class Av2SensorSource:
                 f"{poses_path}: field timestamp_ns: no ego pose at {len(unposed)} annotation "
                 f"timestamp(s), first {unposed[0]}"
             )
-        ego_rotation = np.stack([poses[t].rotation for t in sweeps])[sweep_of_row]  # [R, 3, 3]
-        ego_translation = np.stack([poses[t].translation for t in sweeps])[sweep_of_row]
+        ego_rotation = np.stack([poses[t].rotation for t in sweeps])  # [S, 3, 3]
+        ego_translation = np.stack([poses[t].translation for t in sweeps])
+        bad = ~(np.isfinite(ego_rotation).all((1, 2)) & np.isfinite(ego_translation).all(1))
+        if bad.any():
+            raise RecordError(
+                f"{poses_path}: fields qw/qx/qy/qz/tx_m/ty_m/tz_m: non-finite ego pose at "
+                f"{int(bad.sum())} annotation timestamp(s), first {int(sweeps[bad][0])}"
+            )
+        ego_rotation, ego_translation = ego_rotation[sweep_of_row], ego_translation[sweep_of_row]
         box_rotation = geometry.quat_to_mat(annotations[["qw", "qx", "qy", "qz"]].to_numpy(float))
         box_translation = annotations[["tx_m", "ty_m", "tz_m"]].to_numpy(float)
         city_translation = np.einsum("rij,rj->ri", ego_rotation, box_translation) + ego_translation
@@ -585,11 +663,6 @@ class Av2SensorSource:
         num_tracks, num_steps = len(uuids), int(grid[-1]) + 1
         valid = np.zeros((num_tracks, num_steps), bool)
         valid[track_of_row, step_of_row] = True
-        if np.count_nonzero(valid) != len(annotations):
-            raise RecordError(
-                f"{annotations_path}: fields track_uuid/timestamp_ns: a track has two cuboids "
-                f"in one sweep"
-            )
         position = np.zeros((num_tracks, num_steps, 2))
         position[track_of_row, step_of_row] = city_translation[:, :2]
         heading = np.zeros((num_tracks, num_steps))
@@ -613,4 +686,5 @@ class Av2SensorSource:
             )
             for i, uuid in enumerate(uuids)
         ]
-        return folder.name, lanes_from_map(static_map, self.lane_types), tracks
+        lanes, repairs = lanes_from_map(static_map, self.lane_types, archives[0])
+        return folder.name, lanes, tracks, repairs

@@ -20,7 +20,7 @@ from ptnet.data.samples import SampleBuilder, SampleConfig, SampleSet
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT_VERSION = 2
+CACHE_FORMAT_VERSION = 3
 """Bump when the sample layout changes, so old caches are rebuilt."""
 
 

@@ -28,6 +28,9 @@ Conversion, in the global map frame (metres, radians counter-clockwise from +x):
   point lies within ``lane_radius`` of an agent's current position. Successors and
   predecessors come from the map's connectivity, restricted to the kept lanes. The map
   expansion has no lane-change relation, so lanes have no neighbours; it has no speed limits.
+  Lanes without an arcline path of 2 distinct points and connectivity tokens naming no usable
+  lane are dropped, reported as repairs (:class:`~ptnet.data.scenario.Repair`) of the map file,
+  which the preprocessing summary counts and names.
 - **Traffic controls**: stop lines whose ``stop_line_type`` is in ``stop_line_types``
   (default STOP_SIGN and TRAFFIC_LIGHT: places a vehicle must or may have to stop; YIELD,
   PED_CROSSING and TURN_STOP lines are left out by default, the last two lie inside junctions
@@ -56,14 +59,18 @@ from typing import Any
 import numpy as np
 
 from ptnet.data.scenario import (
+    DEGENERATE_LANE,
     MIN_DISTINCT_POINT_SPACING,
     STOP_LINE,
     STOP_SIGN,
+    UNKNOWN_LANE_LINK,
     Lane,
+    Repair,
     Scenario,
     ScenarioError,
     Track,
     TrafficControl,
+    listed,
 )
 
 log = logging.getLogger(__name__)
@@ -122,7 +129,7 @@ DEFAULT_STOP_LINE_TYPES = ("STOP_SIGN", "TRAFFIC_LIGHT")
 PREDICTION_SCENES = Path("maps", "prediction", "prediction_scenes.json")
 MAP_FOLDER = Path("maps", "expansion")
 
-CONVERTER_VERSION = 1
+CONVERTER_VERSION = 2
 """Bump when the conversion changes, so cached samples are rebuilt."""
 
 
@@ -208,10 +215,30 @@ def finite_difference_velocity(
 
 @functools.lru_cache(maxsize=1)
 def _open_dataset(root: str, version: str) -> tuple[Any, Any]:
-    """``(NuScenes, PredictHelper)`` of the tables in ``root/version``."""
+    """``(NuScenes, PredictHelper)`` of the tables in ``root/version``.
+
+    Raises:
+        _RecordError: the devkit cannot load the tables; the message names the first table
+            file that is no valid JSON, where one is.
+    """
     devkit = import_devkit()
-    nusc = devkit.NuScenes(version=version, dataroot=root, verbose=False)
+    try:
+        nusc = devkit.NuScenes(version=version, dataroot=root, verbose=False)
+    except Exception as error:  # the devkit's errors do not say which table is broken
+        raise _RecordError(_table_problem(Path(root, version), error)) from error
     return nusc, devkit.PredictHelper(nusc)
+
+
+def _table_problem(tables: Path, error: Exception) -> str:
+    """Why the devkit could not load the tables in ``tables``: the first table file that is no
+    valid JSON, else the devkit's own ``error``."""
+    for table in TABLES:
+        path = tables / f"{table}.json"
+        try:
+            json.loads(path.read_text())
+        except (OSError, ValueError) as problem:
+            return f"{path}: unreadable ({type(problem).__name__}: {problem})"
+    return f"{tables}: the devkit cannot load the tables ({type(error).__name__}: {error})"
 
 
 @dataclass(frozen=True)
@@ -292,6 +319,7 @@ class _MapGraph:
         successors / predecessors: per lane, connected tokens (all lanes of the map).
         boxes: ``[L, 4]`` centerline bounds ``(x_min, y_min, x_max, y_max)``.
         controls: ``(lane id, kind, position [2])`` per stop line crossing a centerline.
+        repairs: lanes and connections dropped from the map file.
     """
 
     lane_ids: list[str]
@@ -300,6 +328,7 @@ class _MapGraph:
     predecessors: list[tuple[str, ...]]
     boxes: np.ndarray
     controls: list[tuple[str, str, np.ndarray]]
+    repairs: tuple[Repair, ...] = ()
 
     def scene(
         self, points: np.ndarray, radius: float
@@ -368,14 +397,14 @@ def _map_graph(
     """The prepared lane graph of ``root/maps/expansion/<location>.json``."""
     devkit = import_devkit()
     nmap = devkit.NuScenesMap(dataroot=root, map_name=location)
-    lane_ids, centerlines, successors, predecessors = [], [], [], []
+    lane_ids, centerlines, successors, predecessors, degenerate = [], [], [], [], []
     with _reading("lane / lane_connector / arcline_path_3 / connectivity"):
         for record in nmap.lane + nmap.lane_connector:
             token = record["token"]
             paths = nmap.arcline_path_3.get(token)
             centerline = _centerline(devkit.discretize_lane(paths, resolution)) if paths else None
             if centerline is None or len(centerline) < 2:
-                log.debug("nuScenes map %s: lane %s has no usable arcline path", location, token)
+                degenerate.append(token)
                 continue
             lane_ids.append(token)
             centerlines.append(centerline)
@@ -401,7 +430,37 @@ def _map_graph(
                 position = _crossing(devkit.LineString(centerlines[k]), polygon)
                 if position is not None:
                     controls.append((lane_ids[k], kind, position))
-    return _MapGraph(lane_ids, centerlines, successors, predecessors, boxes, controls)
+    map_file = Path(root, MAP_FOLDER, f"{location}.json")
+    known = set(lane_ids)
+    unknown = [
+        f"{token}.{name} -> {other}"
+        for name, links in (("outgoing", successors), ("incoming", predecessors))
+        for token, others in zip(lane_ids, links, strict=True)
+        for other in others
+        if other not in known
+    ]
+    repairs = []
+    if degenerate:
+        repairs.append(
+            Repair(
+                DEGENERATE_LANE,
+                len(degenerate),
+                f"{map_file}: lane/lane_connector [{listed(degenerate)}]: field arcline_path_3 "
+                "gives no centerline of 2 distinct points; lanes dropped",
+            )
+        )
+    if unknown:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_LINK,
+                len(unknown),
+                f"{map_file}: connectivity: {len(unknown)} link(s) to no usable lane, removed: "
+                + listed(unknown),
+            )
+        )
+    return _MapGraph(
+        lane_ids, centerlines, successors, predecessors, boxes, controls, tuple(repairs)
+    )
 
 
 # -- the source ---------------------------------------------------------------------------------
@@ -547,6 +606,10 @@ class NuScenesSource:
             sort_keys=True,
         )
 
+    def _table(self, name: str) -> Path:
+        """The file of table ``name``."""
+        return self.root / self.version / f"{name}.json"
+
     def _index(self) -> _ChallengeIndex:
         return _challenge_index(
             str(self.root), self.version, tuple(sorted(self.challenge_splits.items()))
@@ -576,8 +639,8 @@ class NuScenesSource:
         if challenge is None:
             yield record, "not a scene with challenge samples in the configured splits"
             return
-        nusc, helper = _open_dataset(str(self.root), self.version)
         try:
+            nusc, helper = _open_dataset(str(self.root), self.version)
             grid, location = self._scene_grid(nusc, record)
         except _RecordError as error:
             yield record, str(error)
@@ -605,17 +668,25 @@ class NuScenesSource:
             if scene is None:
                 raise _RecordError(f"scene: no scene named {scene_name!r}")
             token = scene["first_sample_token"]
-        samples, times = [], []
+        samples, stamps = [], []
         with _reading("sample"):
             while token:
                 sample = nusc.get("sample", token)
                 samples.append(token)
-                times.append(1e-6 * float(sample["timestamp"]))
+                stamps.append(int(sample["timestamp"]))
                 token = sample["next"]
         with _reading("log"):
             location = nusc.get("log", scene["log_token"])["location"]
+        for k in range(1, len(stamps)):
+            if stamps[k] <= stamps[k - 1]:
+                raise _RecordError(
+                    f"{self._table('sample')}: field timestamp: keyframe {samples[k]} of scene "
+                    f"{scene_name} is not later than the one before it ({stamps[k]} <= "
+                    f"{stamps[k - 1]} us)"
+                )
         index = {token: i for i, token in enumerate(samples)}
-        return _SceneGrid(scene_name, samples, index, np.asarray(times)), location
+        times = 1e-6 * np.asarray(stamps, dtype=float)
+        return _SceneGrid(scene_name, samples, index, times), location
 
     def _scenario(
         self,
@@ -659,6 +730,7 @@ class NuScenesSource:
             lanes=lanes,
             tracks=tracks,
             traffic_controls=controls,
+            repairs=graph.repairs,
         )
 
     def _track(
@@ -689,8 +761,17 @@ class NuScenesSource:
             for record in [*past, annotation, *future]:
                 step = grid.index[record["sample_token"]] - now + h
                 if 0 <= step < num_steps:
-                    position[step] = np.asarray(record["translation"], dtype=float)[:2]
-                    heading[step] = quaternion_yaw(record["rotation"])
+                    pose = {
+                        k: np.asarray(record[k], dtype=float) for k in ("translation", "rotation")
+                    }
+                    for name, values in pose.items():
+                        if not np.all(np.isfinite(values)):
+                            raise _RecordError(
+                                f"{self._table('sample_annotation')}: record {record['token']}: "
+                                f"field {name}: non-finite value(s) {values.tolist()}"
+                            )
+                    position[step] = pose["translation"][:2]
+                    heading[step] = quaternion_yaw(pose["rotation"])
                     valid[step] = True
             velocity = finite_difference_velocity(position, valid, times, h)
             speed = helper.get_velocity_for_agent(instance, sample)

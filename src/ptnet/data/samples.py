@@ -22,7 +22,7 @@ import torch
 
 from ptnet.data.geometry import polyline_curvature, project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import LaneIndex, PathConfig, PathCounts, generate_goal_paths
-from ptnet.data.scenario import Scenario
+from ptnet.data.scenario import Repair, Scenario
 from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
 
 log = logging.getLogger(__name__)
@@ -44,6 +44,9 @@ class SampleConfig:
         actor_types: track types that are predicted.
         min_motion: an actor whose positions over the window all stay within this distance of
             its current position is parked and skipped.
+        max_step_speed: an actor that moves faster than this (m/s) between two consecutive
+            steps of the window has a teleport jump (a tracking error: an id switch, a bad
+            detection) and is dropped, counted as ``teleport``; 70 m/s is 7 m per 0.1 s step.
         match_distance: largest cross-track distance of the future from a matching path.
         match_heading: largest heading difference of the future from a matching path.
         goal_feature_stride: every this many path points enter the goal-node features.
@@ -56,6 +59,7 @@ class SampleConfig:
 
     actor_types: tuple[str, ...] = ("vehicle",)
     min_motion: float = 2.0
+    max_step_speed: float = 70.0
     match_distance: float = 1.5
     match_heading: float = 0.6
     goal_feature_stride: int = 5
@@ -67,6 +71,10 @@ class SampleConfig:
         object.__setattr__(self, "actor_types", tuple(self.actor_types))
         if self.min_motion < 0:
             raise ValueError(f"data.samples.min_motion must be >= 0, got {self.min_motion}")
+        if not self.max_step_speed > 0:
+            raise ValueError(
+                f"data.samples.max_step_speed must be > 0 m/s, got {self.max_step_speed}"
+            )
         if not self.match_distance > 0:
             raise ValueError(f"data.samples.match_distance must be > 0, got {self.match_distance}")
         if self.goal_feature_stride < 1:
@@ -75,7 +83,12 @@ class SampleConfig:
 
 @dataclass
 class PreprocessSummary:
-    """What preprocessing read, kept and dropped, and why. Logged after every build."""
+    """What preprocessing read, kept and dropped, and why. Logged after every build.
+
+    ``map_repairs`` maps the detail of each :class:`~ptnet.data.scenario.Repair` the converters
+    reported to ``(kind, count)``; keyed by detail, a map file shared by many scenarios counts
+    once.
+    """
 
     scenarios_read: int = 0
     scenarios_skipped: Counter = field(default_factory=Counter)
@@ -87,6 +100,7 @@ class PreprocessSummary:
     map_free_labels: int = 0
     ground_truth_checked: int = 0
     ground_truth_violations: Counter = field(default_factory=Counter)
+    map_repairs: dict[str, tuple[str, int]] = field(default_factory=dict)
 
     def merge(self, other: PreprocessSummary) -> None:
         """Add the counts of ``other`` (from another worker) into this summary."""
@@ -100,12 +114,21 @@ class PreprocessSummary:
         self.map_free_labels += other.map_free_labels
         self.ground_truth_checked += other.ground_truth_checked
         self.ground_truth_violations.update(other.ground_truth_violations)
+        self.map_repairs.update(other.map_repairs)
+
+    def add_repairs(self, repairs: Iterable[Repair]) -> None:
+        """Note the map repairs of a scenario (a detail seen before is not counted again)."""
+        for repair in repairs:
+            self.map_repairs[repair.detail] = (repair.kind, repair.count)
 
     def skip_scenario(self, name: str, reason: str) -> None:
         self.scenarios_skipped[reason] += 1
         self.skipped_names.append(f"{name}: {reason}")
 
     def lines(self) -> list[str]:
+        repaired = Counter()
+        for kind, count in self.map_repairs.values():
+            repaired[kind] += count
         out = [
             f"scenarios read: {self.scenarios_read}, "
             f"skipped: {sum(self.scenarios_skipped.values())}"
@@ -122,10 +145,16 @@ class PreprocessSummary:
                 f"{key} {self.ground_truth_violation_rate(key):.2%}"
                 for key in (*VIOLATION_KEYS, "any")
             ),
+            f"map elements dropped by the converter: {sum(repaired.values())}"
+            + "".join(f", {k}: {v}" for k, v in sorted(repaired.items())),
         ]
         out += [f"skipped {name}" for name in self.skipped_names[:20]]
         if len(self.skipped_names) > 20:
             out.append(f"... and {len(self.skipped_names) - 20} more skipped scenarios")
+        details = sorted(self.map_repairs)
+        out += [f"repaired {detail}" for detail in details[:20]]
+        if len(details) > 20:
+            out.append(f"... and {len(details) - 20} more repairs")
         return out
 
     def ground_truth_violation_rate(self, key: str) -> float:
@@ -205,6 +234,7 @@ class SampleBuilder:
         """Samples of one scenario and its lane centerlines near the actors, or None if it
         has no usable actor or must be skipped (counted in the summary)."""
         self.summary.scenarios_read += 1
+        self.summary.add_repairs(scenario.repairs)
         c, h, t = scenario.current_index, self.history_steps, self.future_steps
         if abs(scenario.dt - self.dt) > 1e-6:
             self.summary.skip_scenario(scenario.id, f"dt {scenario.dt} s != configured {self.dt}")
@@ -222,6 +252,10 @@ class SampleBuilder:
                 self.summary.actors_dropped["not_to_predict"] += 1
             elif not np.all(track.valid[window]):
                 self.summary.actors_dropped["incomplete_track"] += 1
+            elif np.max(np.linalg.norm(np.diff(track.position[window], axis=0), axis=1)) > (
+                self.config.max_step_speed * self.dt
+            ):
+                self.summary.actors_dropped["teleport"] += 1
             elif np.max(np.linalg.norm(track.position[window] - track.position[c], axis=1)) < (
                 self.config.min_motion
             ):
@@ -398,6 +432,7 @@ class SampleBuilder:
             "edge_features": edge,
             "origin": origin,
             "yaw": yaw,
+            "track_id": [actor.id for actor in actors],
         }
 
 
@@ -422,6 +457,7 @@ class SampleShard:
 
     Attributes:
         scene_ids / log_ids / scene_lanes: per scene that kept at least one sample.
+        track_ids: per sample, the track id of its actor.
         arrays: name -> ``[N, ...]``, or None when no scene kept a sample.
         summary: what was read, kept and dropped.
     """
@@ -429,6 +465,7 @@ class SampleShard:
     scene_ids: list[str] = field(default_factory=list)
     log_ids: list[str] = field(default_factory=list)
     scene_lanes: list[list[np.ndarray]] = field(default_factory=list)
+    track_ids: list[str] = field(default_factory=list)
     arrays: dict[str, np.ndarray] | None = None
     summary: PreprocessSummary = field(default_factory=PreprocessSummary)
 
@@ -445,6 +482,7 @@ class SampleShard:
             shard.scene_ids = [b[0] for b in built]
             shard.log_ids = [b[1] for b in built]
             shard.scene_lanes = [b[3] for b in built]
+            shard.track_ids = [track for b in built for track in b[2].pop("track_id")]
             shard.arrays = {key: np.concatenate([b[2][key] for b in built]) for key in built[0][2]}
             shard.arrays["scene"] = np.concatenate(
                 [np.full(len(b[2]["history"]), i) for i, b in enumerate(built)]
@@ -481,6 +519,7 @@ def stack_shards(shards: list[SampleShard]) -> SampleSet:
         [i for shard in kept for i in shard.log_ids],
         [lanes for shard in kept for lanes in shard.scene_lanes],
         summary,
+        [track for shard in kept for track in shard.track_ids],
     )
 
 
@@ -510,6 +549,7 @@ class SampleSet:
         scene_ids / log_ids: per scene; ``tensors["scene"]`` indexes them.
         scene_lanes: per scene, lane centerlines near its actors (world frame) for plots.
         summary: how preprocessing went.
+        track_ids: per sample, the track id of its actor.
     """
 
     tensors: dict[str, torch.Tensor]
@@ -517,9 +557,21 @@ class SampleSet:
     log_ids: list[str]
     scene_lanes: list[list[np.ndarray]]
     summary: PreprocessSummary
+    track_ids: list[str]
 
     def __len__(self) -> int:
         return len(self.tensors["history"])
+
+    def subset(self, index: torch.Tensor) -> SampleSet:
+        """The samples at ``index`` ``[K]`` (scenes, lanes and summary are shared)."""
+        return SampleSet(
+            {key: value[index] for key, value in self.tensors.items()},
+            self.scene_ids,
+            self.log_ids,
+            self.scene_lanes,
+            self.summary,
+            [self.track_ids[i] for i in index.tolist()],
+        )
 
     def sample_logs(self) -> np.ndarray:
         """Log id of every sample ``[N]``."""

@@ -6,7 +6,10 @@ counter-clockwise from +x). Everything downstream (goal paths, labels, features,
 reads only this structure, so a new dataset needs nothing but a converter to it.
 
 Construction validates the data and raises :class:`ScenarioError` naming the scenario and the
-field that is wrong, so a converter never hands a broken scenario to the sample builder.
+field that is wrong, so a converter never hands a broken scenario to the sample builder. Where a
+converter repairs its input to meet the contract instead (drops a degenerate lane, removes a link
+to a lane the map lacks), it says so in :attr:`Scenario.repairs`, which the preprocessing summary
+counts and names.
 """
 
 from __future__ import annotations
@@ -21,6 +24,12 @@ STOP_LINE = "stop_line"
 
 MIN_DISTINCT_POINT_SPACING = 1e-3
 """Two centerline points closer than this (metres) count as one point."""
+
+DEGENERATE_LANE = "degenerate_lane"
+"""Repair kind: a lane whose centerline has fewer than 2 distinct points, dropped."""
+UNKNOWN_LANE_LINK = "unknown_lane_link"
+"""Repair kind: a successor, predecessor or neighbour id naming no lane of the map (or a
+dropped one), removed."""
 
 
 class ScenarioError(ValueError):
@@ -47,6 +56,28 @@ class Lane:
     left_neighbours: tuple[str, ...] = ()
     right_neighbours: tuple[str, ...] = ()
     speed_limit: float | None = None
+
+
+@dataclass(frozen=True)
+class Repair:
+    """Elements a converter dropped from one map file so that its scenarios meet the contract.
+
+    Attributes:
+        kind: what was dropped, :data:`DEGENERATE_LANE` or :data:`UNKNOWN_LANE_LINK`.
+        count: how many elements.
+        detail: names the file, the field and the elements; scenarios sharing a map file carry
+            the same detail, and the summary counts each detail once.
+    """
+
+    kind: str
+    count: int
+    detail: str
+
+
+def listed(items: list[str], limit: int = 10) -> str:
+    """``items`` joined by commas, cut after ``limit`` with how many more there are."""
+    more = f", ... ({len(items) - limit} more)" if len(items) > limit else ""
+    return ", ".join(items[:limit]) + more
 
 
 @dataclass(frozen=True)
@@ -98,6 +129,7 @@ class Scenario:
         lanes: lane id -> lane.
         tracks: all agents.
         traffic_controls: stop signs and stop lines.
+        repairs: what the converter dropped from the source map to meet the contract.
     """
 
     id: str
@@ -107,6 +139,7 @@ class Scenario:
     lanes: dict[str, Lane]
     tracks: list[Track]
     traffic_controls: list[TrafficControl] = field(default_factory=list)
+    repairs: tuple[Repair, ...] = ()
 
     def __post_init__(self) -> None:
         validate_scenario(self)
