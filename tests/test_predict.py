@@ -64,19 +64,22 @@ def test_predict_writes_every_actor_and_mode_in_the_world_frame(trained):
     assert len(list((out / "scenes").glob("*.png"))) == 2
 
 
-def test_predict_scenarios_in_memory(trained):
+def test_predict_scenarios_in_memory_needs_only_the_history(trained):
     make_config, checkpoint = trained
-    cfg = predict_config(make_config, checkpoint)
-    module = load_module(cfg, checkpoint)
-    scenario = t_junction_scenario("left")
-    table = predict_scenarios(module, [scenario], SampleConfig(), 20, 60, 0.1)
+    module = load_module(predict_config(make_config, checkpoint), checkpoint)
+    ended = t_junction_scenario("left", future=0)  # recorded up to the current step only
+    table = predict_scenarios(module, [ended], SampleConfig(), 20, 60, 0.1)
     rows = table.to_pydict()
     # the stem actor has three goals (left, right, map-free): one row per goal and mode
     assert rows["scene_id"] == ["t-junction"] * 3 and rows["track_id"] == ["car"] * 3
-    assert rows["goal_index"] == [0, 1, 2]
+    assert rows["goal_index"] == [0, 1, 2] and all(len(x) == 60 for x in rows["x"])
     assert sum(rows["probability"]) == pytest.approx(1.0, abs=1e-5)
-    current = scenario.tracks[0].position[scenario.current_index]
+    current = ended.tracks[0].position[ended.current_index]
     assert rows["origin_x"][0] == pytest.approx(current[0], abs=1e-4)
+    # the future, where recorded, changes nothing: inputs never see it
+    recorded = predict_scenarios(module, [t_junction_scenario("left")], SampleConfig(), 20, 60, 0.1)
+    np.testing.assert_allclose(recorded.to_pydict()["x"], rows["x"], atol=1e-5)
+    np.testing.assert_allclose(recorded.to_pydict()["probability"], rows["probability"], atol=1e-6)
 
 
 def test_a_checkpoint_of_another_model_or_size_gives_a_clear_error(trained):

@@ -144,8 +144,13 @@ def predict_scenarios(
     dt: float,
 ):
     """Predictions (a ``pyarrow.Table``, module docstring) for scenarios in memory, built with
-    the sample settings the model was trained with (``cfg.data.samples`` and the time grid)."""
-    sample_set = build_samples(list(scenarios), samples, history_steps, future_steps, dt)
+    the sample settings the model was trained with (``cfg.data.samples`` and the time grid).
+
+    Only the history is used: the scenarios may end at their current step, and every actor of
+    a predicted type with a complete history is predicted (parked ones too)."""
+    sample_set = build_samples(
+        list(scenarios), samples, history_steps, future_steps, dt, with_future=False
+    )
     return prediction_table(module, sample_set)
 
 

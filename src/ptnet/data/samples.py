@@ -220,10 +220,24 @@ def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -
 
 
 class SampleBuilder:
-    """Turns scenarios into actor samples (numpy), accumulating a :class:`PreprocessSummary`."""
+    """Turns scenarios into actor samples (numpy), accumulating a :class:`PreprocessSummary`.
 
-    def __init__(self, config: SampleConfig, history_steps: int, future_steps: int, dt: float):
+    With ``with_future=False`` (prediction from scenarios that end at the current step) an
+    actor needs only its history: every actor of a predicted type with a complete history
+    becomes a sample (parked ones too), and the ground-truth fields (``future``,
+    ``future_heading``, ``future_speed``) are zeros and ``goal_match`` is all False.
+    """
+
+    def __init__(
+        self,
+        config: SampleConfig,
+        history_steps: int,
+        future_steps: int,
+        dt: float,
+        with_future: bool = True,
+    ):
         self.config = config
+        self.with_future = with_future
         self.history_steps = history_steps
         self.future_steps = future_steps
         self.dt = dt
@@ -239,10 +253,11 @@ class SampleBuilder:
         if abs(scenario.dt - self.dt) > 1e-6:
             self.summary.skip_scenario(scenario.id, f"dt {scenario.dt} s != configured {self.dt}")
             return None
-        if c - h < 0 or c + t >= scenario.num_steps:
+        last = c + t if self.with_future else c
+        if c - h < 0 or last >= scenario.num_steps:
             self.summary.skip_scenario(scenario.id, "window exceeds the recorded steps")
             return None
-        window = slice(c - h, c + t + 1)
+        window = slice(c - h, last + 1)
         actors = []
         for track in scenario.tracks:
             self.summary.actors_seen += 1
@@ -256,13 +271,14 @@ class SampleBuilder:
                 self.config.max_step_speed * self.dt
             ):
                 self.summary.actors_dropped["teleport"] += 1
-            elif np.max(np.linalg.norm(track.position[window] - track.position[c], axis=1)) < (
-                self.config.min_motion
-            ):
+            elif self.with_future and np.max(
+                np.linalg.norm(track.position[window] - track.position[c], axis=1)
+            ) < (self.config.min_motion):
                 self.summary.actors_dropped["parked"] += 1
             else:
                 actors.append(track)
-        actors = self._check_ground_truth(scenario, actors)
+        if self.with_future:
+            actors = self._check_ground_truth(scenario, actors)
         if not actors:
             return None
         return self._build_actors(scenario, actors), self._scene_lanes(scenario, actors)
@@ -358,9 +374,15 @@ class SampleBuilder:
         def frame(values: np.ndarray) -> np.ndarray:
             return to_frame(values, origin[:, None], yaw[:, None])
 
-        position = np.stack([a.position[c - h : c + t + 1] for a in actors])
-        heading = np.stack([a.heading[c - h : c + t + 1] for a in actors])
-        velocity = np.stack([a.velocity[c - h : c + t + 1] for a in actors])
+        def window(values: np.ndarray) -> np.ndarray:
+            """History, current step and future; without a future, the current state held."""
+            if self.with_future:
+                return values[c - h : c + t + 1]
+            return np.concatenate([values[c - h : c + 1], np.repeat(values[c : c + 1], t, 0)])
+
+        position = np.stack([window(a.position) for a in actors])
+        heading = np.stack([window(a.heading) for a in actors])
+        velocity = np.stack([window(a.velocity) for a in actors])
         local = frame(position)
         history, future = local[:, : h + 1], local[:, h + 1 :]
         rel_heading = wrap_angle(heading - yaw[:, None])
@@ -385,7 +407,10 @@ class SampleBuilder:
         match = fits & mask & ~map_free
         no_lane_match = ~match.any(-1)
         match |= map_free & no_lane_match[:, None]
-        self.summary.map_free_labels += int(no_lane_match.sum())
+        if self.with_future:
+            self.summary.map_free_labels += int(no_lane_match.sum())
+        else:
+            match[:] = False
 
         edge_along, edge_cross, _ = project_onto_polylines(
             np.broadcast_to(rollout[:, None], (a_count, num_goals, t, 2)), near
@@ -423,7 +448,7 @@ class SampleBuilder:
             "current_accel": accel,
             "future": future,
             "future_heading": future_heading,
-            "future_speed": speeds[:, h + 1 :],
+            "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
             "goal_paths": paths,
             "goal_features": goal_features,
             "goal_mask": mask,
@@ -529,14 +554,16 @@ def build_samples(
     history_steps: int,
     future_steps: int,
     dt: float,
+    with_future: bool = True,
 ) -> SampleSet:
     """The samples of scenarios in memory, built in this process (datasets on disk go through
-    the sharded, parallel cache of :mod:`ptnet.data.cache`).
+    the sharded, parallel cache of :mod:`ptnet.data.cache`); ``with_future`` as in
+    :class:`SampleBuilder`.
 
     ``scenarios`` may also yield ``(name, reason)`` pairs for records that could not be read;
     they are counted and named in the summary, as are scenarios whose building fails.
     """
-    builder = SampleBuilder(config, history_steps, future_steps, dt)
+    builder = SampleBuilder(config, history_steps, future_steps, dt, with_future)
     return stack_shards([SampleShard.build(builder, scenarios)])
 
 
