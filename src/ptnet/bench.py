@@ -14,8 +14,9 @@ reference measured in the same process, as a ratio; the targets are the issue's.
 5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
    load of its parquet and map (skipped without the AV2 samples or the ``av2`` package);
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
-Memory: bytes autograd saves for backward in one training step of each model (the bulk of a
-step's peak memory; activations of the rollout included).
+Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
+the peak resident memory of training steps above the memory before them, each model in a
+fresh process.
 """
 
 from __future__ import annotations
@@ -178,6 +179,39 @@ def saved_bytes(module, batch: Batch) -> int:
     return sum(storages.values())
 
 
+def _status_kib(field: str) -> int:
+    """A ``/proc/self/status`` memory field (``VmRSS``, ``VmHWM``) in KiB."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise KeyError(field)
+
+
+def _step_peak_rss(model: str) -> float:
+    """In a fresh process: peak resident memory during 3 training steps of ``model`` (1T) on
+    the scene batch, above the resident memory before them (MiB). Linux: the peak is reset
+    through ``/proc/self/clear_refs`` after the batch and module are built and one warm-up
+    step has run."""
+    torch.set_num_threads(1)
+    batch = scene_batch()
+    module = modules(temporal_modes=1)[model]
+    step = training_step(module, batch)
+    step()
+    Path("/proc/self/clear_refs").write_text("5")
+    before = _status_kib("VmRSS")
+    for _ in range(3):
+        step()
+    return (_status_kib("VmHWM") - before) / 1024
+
+
+def step_peak_memory(model: str) -> float:
+    """:func:`_step_peak_rss` of ``model`` measured in a spawned process (MiB)."""
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_step_peak_rss, (model,))
+
+
 def bench_models(repeats: int) -> None:
     batch = scene_batch()
     nets = modules(temporal_modes=MODES)
@@ -232,6 +266,14 @@ def bench_models(repeats: int) -> None:
         None,
         unit="MiB",
     )
+    if Path("/proc/self/clear_refs").exists():
+        report(
+            "   peak memory of a training step (above resident): PTNet vs GoalNet",
+            step_peak_memory("ptnet"),
+            step_peak_memory("goalnet"),
+            None,
+            unit="MiB",
+        )
 
 
 def bench_data(repeats: int, cache_dir: Path) -> None:
