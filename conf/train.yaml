@@ -18,7 +18,7 @@ task: train
 task_name: ${task}
 predict:
   split: null        # train, val or test; null predicts every sample
-  max_figures: 20    # scene figures written (one per scene)
+  max_figures: 20    # scene figures written, one per scene (null: every scene)
 seed: 0
 # Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
 # killed run with `hydra.run.dir=<its dir> ckpt_path=last`); null starts fresh.
