@@ -3,9 +3,10 @@
 Every figure is the median over ``repeats`` timed runs (after warm-up runs), printed next to its
 reference measured in the same process, as a ratio; the targets are the issue's. What is timed:
 
-1. decoder: everything after the encoder, forward + backward, on the same embeddings:
-   PTNet's temporal-profile head and Pure Pursuit rollout vs GoalNet's path-frame head and
-   path-to-Cartesian conversion (64 actors x 6 goals x 3 temporal modes, 6 s at 10 Hz);
+1. decoder: everything after the encoder (``net.decode``), forward + backward, on the same
+   embeddings: PTNet's temporal-profile head and Pure Pursuit rollout vs GoalNet's path-frame
+   head and path-to-Cartesian conversion (64 actors x 6 goals x 3 temporal modes, 6 s at
+   10 Hz);
 2. training step: a whole PTNet step (forward, loss, backward, optimizer) vs GoalNet's, same
    batch, same encoder;
 3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet;
@@ -40,7 +41,6 @@ from ptnet.data.synthetic.generate import (
     generate_scenarios,
     moving_vehicle_samples,
 )
-from ptnet.models.path_frame import cartesian_to_path, path_to_cartesian
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 ACTORS, GOALS, MODES = 64, 6, 3
@@ -118,28 +118,14 @@ def modules(temporal_modes: int = 1, future_steps: int = 60) -> dict:
 
 
 def after_encoder(net, batch: Batch, embeddings) -> Callable[[], None]:
-    """Forward + backward of the part of ``net`` after the encoder, on fixed embeddings."""
-    from ptnet.models.goalnet import GoalNet
+    """Forward + backward of ``net.decode`` (all after the encoder) on fixed embeddings."""
 
     def run() -> None:
         actor, edges, goals = (e.detach().requires_grad_() for e in embeddings)
-        if isinstance(net, GoalNet):
-            along_res, cross_res, heading_res, logits = net.head(actor, edges, goals)
-            b, g, n, _ = along_res.shape
-            start_along, start_cross = cartesian_to_path(
-                batch.goal_paths, torch.zeros_like(batch.goal_paths[:, :, :1])
-            )
-            base = start_along + batch.current_speed[:, None, None] * net.times
-            paths = batch.goal_paths[:, :, None].expand(b, g, n, *batch.goal_paths.shape[2:])
-            points, tangent = path_to_cartesian(
-                paths, base[:, :, None] + along_res, start_cross[:, :, None] + cross_res
-            )
-            total = points.sum() + (tangent + heading_res).sum() + logits.sum()
-        else:
-            accelerations, logits = net.head(actor, edges, goals)
-            rollout = net.decoder(batch.goal_paths, accelerations, batch.current_speed)
-            total = rollout.positions.sum() + rollout.headings.sum() + logits.sum()
-        total.backward()
+        prediction = net.decode(batch, actor, edges, goals)
+        real = prediction.mode_mask
+        total = prediction.trajectories[real].sum() + prediction.headings[real].sum()
+        (total + prediction.log_probs[real].sum()).backward()
 
     return run
 

@@ -90,7 +90,8 @@ def _shard_path(directory: Path, index: int) -> Path:
     return directory / f"shard-{index:05d}.pt"
 
 
-def _save_atomically(value: object, path: Path) -> None:
+def save_atomically(value: object, path: Path) -> None:
+    """``torch.save`` to a partial file, then rename: readers never see half a file."""
     partial = path.with_name(f"{path.name}.partial-{os.getpid()}")
     torch.save(value, partial)
     partial.replace(path)
@@ -185,7 +186,7 @@ def build_cache(
         results = map(_build_shard, pending)
     try:
         for index, shard in results:
-            _save_atomically(vars(shard), _shard_path(directory, index))
+            save_atomically(vars(shard), _shard_path(directory, index))
             bar.update(len(plan["shards"][index]))
     finally:
         bar.close()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ptnet.data.batch import Batch
-from ptnet.data.cache import ScenarioSource, build_cache, load_cache
+from ptnet.data.cache import ScenarioSource, build_cache, load_cache, save_atomically
 from ptnet.data.samples import SampleBuilder, SampleConfig, SampleSet
 
 log = logging.getLogger(__name__)
@@ -329,9 +328,7 @@ class TrajectoryDataModule(L.LightningDataModule):
             log.info("reusing cached %s from %s", name, path)
             return torch.load(path)
         value = compute()
-        partial = path.with_suffix(f".partial-{os.getpid()}")
-        torch.save(value, partial)
-        partial.replace(path)
+        save_atomically(value, path)
         log.info("cached %s at %s", name, path)
         return value
 

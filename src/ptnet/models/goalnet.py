@@ -7,7 +7,7 @@ PTNet's (encoder, goal paths, mode layout, loss).
 from __future__ import annotations
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
 from ptnet.models.encoder import GoalGraphEncoder
@@ -38,7 +38,11 @@ class GoalNet(nn.Module):
         self.register_buffer("times", dt * torch.arange(1, head.future_steps + 1), persistent=False)
 
     def forward(self, batch: Batch) -> Prediction:
-        actor, edges, goals = self.encoder(batch)
+        return self.decode(batch, *self.encoder(batch))
+
+    def decode(self, batch: Batch, actor: Tensor, edges: Tensor, goals: Tensor) -> Prediction:
+        """Everything after the encoder: ``actor [B, D]``, ``edges``/``goals [B, G, D]``
+        embeddings -> the prediction."""
         along_res, cross_res, heading_res, logits = self.head(actor, edges, goals)
         b, g, n, t = along_res.shape
         start_along, start_cross = cartesian_to_path(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
 from ptnet.models.encoder import GoalGraphEncoder
@@ -30,7 +30,11 @@ class PTNet(nn.Module):
         self.decoder = decoder
 
     def forward(self, batch: Batch) -> Prediction:
-        actor, edges, goals = self.encoder(batch)
+        return self.decode(batch, *self.encoder(batch))
+
+    def decode(self, batch: Batch, actor: Tensor, edges: Tensor, goals: Tensor) -> Prediction:
+        """Everything after the encoder (head and Pure Pursuit): ``actor [B, D]``,
+        ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
         accelerations, logits = self.head(actor, edges, goals)
         rollout = self.decoder(batch.goal_paths, accelerations, batch.current_speed)
         b, g, n, t = accelerations.shape
