@@ -1,3 +1,4 @@
+import pytest
 import torch
 from hydra.utils import instantiate
 
@@ -100,7 +101,8 @@ def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
     )
 
 
-def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel():
+@pytest.mark.parametrize("implementation", ["fused", "reference"])
+def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel(implementation):
     batch = junction_batch()
     for decoder, keys in (
         ({}, ("curvature", "traversal_accel_min", "traversal_accel_max")),
@@ -109,7 +111,7 @@ def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel():
             ("curvature", "traversal_accel_min", "traversal_accel_max", "centripetal_accel"),
         ),
     ):
-        prediction = make_net(temporal_modes=3, **decoder)(batch)
+        prediction = make_net(temporal_modes=3, implementation=implementation, **decoder)(batch)
         b, m = prediction.log_probs.shape
         violations = feasibility_violations(
             prediction.trajectories,
@@ -129,3 +131,6 @@ def test_model_configs_build_the_nets(make_config):
         assert module.net.head.temporal_modes == modes
     plus = instantiate(make_config("model=ptnet_plus", tiny=False).model.module)
     assert plus.net.decoder.max_centripetal_accel == 9.0
+    assert plus.net.decoder.implementation == "auto"
+    reference = make_config("model=ptnet", "model.decoder.implementation=reference", tiny=False)
+    assert instantiate(reference.model.module).net.decoder.implementation == "reference"

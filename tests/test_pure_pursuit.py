@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import pytest
@@ -19,6 +20,9 @@ from ptnet.models.pure_pursuit import (
 
 K = 0.3 - DEFAULT_CURVATURE_MARGIN
 """The default curvature saturation, 1/m."""
+
+BOTH = pytest.mark.parametrize("implementation", ["fused", "reference"])
+"""Guarantee tests run on both rollout implementations."""
 
 
 def polyline(curvatures: torch.Tensor, back: float, lateral: float = 0.0, heading: float = 0.0):
@@ -181,14 +185,17 @@ def test_gradcheck():
     assert torch.autograd.gradcheck(rollout, (paths, accelerations, speed))
 
 
-def test_padded_and_degenerate_paths_stay_finite():
+@BOTH
+def test_padded_and_degenerate_paths_stay_finite(implementation):
     padded = torch.zeros(160, 2)
     repeated = straight_path().repeat_interleave(3, dim=0)[:160]  # zero-length segments
     stub = torch.cat([straight_path()[:12], straight_path()[11:12].expand(148, 2)])  # ends early
     paths = torch.stack([padded, repeated, stub, padded]).requires_grad_()
     accelerations = torch.tensor([0.0, 8.0, 8.0, -8.0])[:, None].repeat(1, 40).requires_grad_()
     speed = torch.tensor([0.0, 20.0, 15.0, 10.0], requires_grad=True)
-    result = pure_pursuit_rollout(paths, accelerations, speed, output_dt=0.1)
+    result = pure_pursuit_rollout(
+        paths, accelerations, speed, output_dt=0.1, implementation=implementation
+    )
     assert all_finite(*result)
     sum(t.sum() for t in result).backward()
     assert all_finite(paths.grad, accelerations.grad, speed.grad)
@@ -232,6 +239,7 @@ def test_decoder_broadcasts_over_goals_and_modes():
         ({"output_dt": 0.1, "curvature_margin": 0.3}, "curvature_margin"),
         ({"output_dt": 0.1, "accel_bounds": (1.0, 8.0)}, "accel_bounds"),
         ({"output_dt": 0.1, "search_window": 1}, "search_window"),
+        ({"output_dt": 0.1, "implementation": "cuda"}, "implementation"),
     ],
 )
 def test_bad_configuration_raises(kwargs, message):
@@ -262,11 +270,15 @@ accel_values = st.one_of(st.sampled_from([-8.0, 8.0, 0.0]), st.floats(-8.0, 8.0)
 
 @st.composite
 def scenes(draw):
-    """A smooth-ish random path (curvature knots interpolated over 161 points at 1 m spacing,
-    starting behind the actor, sometimes offset sideways), a speed and an acceleration profile."""
+    """A smooth-ish random path (curvature knots interpolated over 401 points at 1 m spacing,
+    starting behind the actor, sometimes offset sideways), a speed and an acceleration profile.
+
+    The path is longer than the farthest the actor gets in 6 s (40 m/s and 8 m/s^2: 384 m):
+    past a path's end the target falls back to a point behind the actor, and the gradient of
+    that unstable tracking can overflow (README, known limitations)."""
     knots = torch.tensor(draw(st.lists(st.floats(-0.4, 0.4), min_size=6, max_size=6)))
     curvature = torch.nn.functional.interpolate(
-        knots[None, None], size=161, mode="linear", align_corners=True
+        knots[None, None], size=401, mode="linear", align_corners=True
     )[0, 0]
     lateral = draw(st.one_of(st.just(0.0), st.floats(-5.0, 5.0)))
     heading = draw(st.floats(-0.5, 0.5))
@@ -281,14 +293,19 @@ def scenes(draw):
     return path, torch.tensor(profile), torch.tensor(speed), lookahead
 
 
+@BOTH
 @settings(max_examples=120, deadline=None)
-@given(scenes())
-def test_property_finite_and_feasible(scene):
+@given(scene=scenes())
+def test_property_finite_and_feasible(implementation, scene):
     path, profile, speed, lookahead = scene
     for max_centripetal in (None, 9.0):
         inputs = [t.clone().requires_grad_() for t in (path, profile, speed)]
         result = pure_pursuit_rollout(
-            *inputs, output_dt=0.1, lookahead=lookahead, max_centripetal_accel=max_centripetal
+            *inputs,
+            output_dt=0.1,
+            lookahead=lookahead,
+            max_centripetal_accel=max_centripetal,
+            implementation=implementation,
         )
         assert all_finite(*result)
         sum(t.sum() for t in result).backward()
@@ -300,8 +317,11 @@ def test_property_finite_and_feasible(scene):
         assert not any(bool(found[key]) for key in keys), {k: bool(found[k]) for k in keys}
 
 
+@BOTH
 @pytest.mark.parametrize("substeps", [2, 5, 9, 20])
-def test_coarse_outputs_keep_the_curvature_limit_within_the_stated_condition(substeps):
+def test_coarse_outputs_keep_the_curvature_limit_within_the_stated_condition(
+    substeps, implementation
+):
     output_dt = 0.1 * substeps
     speed_cap = 2.5 / (K * output_dt)
     steps = max(60 // substeps, 3)
@@ -319,7 +339,12 @@ def test_coarse_outputs_keep_the_curvature_limit_within_the_stated_condition(sub
     speed = speed_cap * torch.rand(count, generator=generator)
     for lookahead in (10.0, 1.5):
         result = pure_pursuit_rollout(
-            paths, accelerations, speed, output_dt=output_dt, lookahead=lookahead
+            paths,
+            accelerations,
+            speed,
+            output_dt=output_dt,
+            lookahead=lookahead,
+            implementation=implementation,
         )
         within = torch.maximum(result.speeds.amax(-1), speed) <= speed_cap
         assert within.float().mean() > 0.3
@@ -338,14 +363,14 @@ def loop_then_straight(radius: float = 3.0, spacing: float = 0.5) -> torch.Tenso
     return torch.cat([behind, loop, straight])
 
 
-def test_coarse_outputs_can_violate_beyond_the_condition():
+@BOTH
+def test_coarse_outputs_can_violate_beyond_the_condition(implementation):
     path, speed = loop_then_straight(), torch.tensor(8.0)
-    fine = pure_pursuit_rollout(path, torch.zeros(100), speed, output_dt=0.1, lookahead=2.0)
+    rollout = functools.partial(pure_pursuit_rollout, lookahead=2.0, implementation=implementation)
+    fine = rollout(path, torch.zeros(100), speed, output_dt=0.1)
     assert not violations(fine, 0.1)["curvature"]
     for output_dt, expected in [(1.0, False), (2.5, True)]:
         assert (8.0 * output_dt * K > 2.5) == expected
-        result = pure_pursuit_rollout(
-            path, torch.zeros(round(10 / output_dt)), speed, output_dt=output_dt, lookahead=2.0
-        )
+        result = rollout(path, torch.zeros(round(10 / output_dt)), speed, output_dt=output_dt)
         torch.testing.assert_close(result.positions[-1], fine.positions[-1])
         assert bool(violations(result, output_dt)["curvature"]) == expected

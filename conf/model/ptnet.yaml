@@ -13,6 +13,7 @@ decoder:
   max_curvature: 0.3   # 1/m, the paper's M_c
   max_centripetal_accel: null
   accel_bounds: [-8.0, 8.0]
+  implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:

@@ -14,7 +14,14 @@ reference measured in the same process, as a ratio; the targets are the issue's.
    synthetic town's generation rate;
 5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
    load of its parquet and map (skipped without the AV2 samples or the ``av2`` package);
+6. the trainer: iterations per second of the real Lightning ``Trainer`` loop on the default
+   config (``python train.py``'s data, model and batch size), PTNet vs GoalNet, with the
+   training time of the default job that follows, and the slowdown of a PTNet run next to a
+   process that keeps one core busy;
+7. the fused rollout's first call in a fresh process: JIT compile with an empty numba cache,
+   then the load from that cache by a second process;
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
+Figures 1-3 are measured at each of ``--threads`` (torch's and numba's intra-op threads).
 Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
 the peak resident memory of training steps above the memory before them, each model in a
 fresh process.
@@ -23,13 +30,20 @@ fresh process.
 from __future__ import annotations
 
 import argparse
+import json
+import logging
+import multiprocessing as mp
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+import lightning as L
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
@@ -41,6 +55,7 @@ from ptnet.data.synthetic.generate import (
     generate_scenarios,
     moving_vehicle_samples,
 )
+from ptnet.train import set_threads
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 ACTORS, GOALS, MODES = 64, 6, 3
@@ -192,13 +207,11 @@ def _step_peak_rss(model: str) -> float:
 
 def step_peak_memory(model: str) -> float:
     """:func:`_step_peak_rss` of ``model`` measured in a spawned process (MiB)."""
-    import multiprocessing as mp
-
     with mp.get_context("spawn").Pool(1) as pool:
         return pool.apply(_step_peak_rss, (model,))
 
 
-def bench_models(repeats: int) -> None:
+def bench_models(repeats: int, memory: bool) -> None:
     batch = scene_batch()
     nets = modules(temporal_modes=MODES)
     embeddings = nets["ptnet"].net.encoder(batch)
@@ -206,7 +219,7 @@ def bench_models(repeats: int) -> None:
         "1. decoder fwd+bwd (64x6x3, 6 s): PTNet vs GoalNet",
         median_seconds(after_encoder(nets["ptnet"].net, batch, embeddings), repeats),
         median_seconds(after_encoder(nets["goalnet"].net, batch, embeddings), repeats),
-        2.0,
+        1.0,
     )
     for horizon in (3, 6, 12):
         steps = 10 * horizon
@@ -242,8 +255,10 @@ def bench_models(repeats: int) -> None:
         "3. scene inference (64 actors, 1T, no grad): PTNet vs GoalNet",
         median_seconds(inference(nets["ptnet"], batch), repeats),
         median_seconds(inference(nets["goalnet"], batch), repeats),
-        1.3,
+        1.2,
     )
+    if not memory:
+        return
     ptnet_bytes, goalnet_bytes = (saved_bytes(nets[m], batch) for m in ("ptnet", "goalnet"))
     report(
         "   memory saved for backward per step: PTNet vs GoalNet",
@@ -337,6 +352,128 @@ def bench_av2(repeats: int, root: Path) -> None:
     )
 
 
+class _BatchClock(L.Callback):
+    """Wall time from the start of training batch ``skip`` to the end of the last batch."""
+
+    def __init__(self, skip: int):
+        self.skip = skip
+        self.start = self.end = 0.0
+        self.batches = 0
+
+    def on_train_batch_start(self, trainer, module, batch, batch_idx) -> None:
+        if batch_idx == self.skip:
+            self.start = time.perf_counter()
+
+    def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx) -> None:
+        self.end = time.perf_counter()
+        self.batches = batch_idx + 1 - self.skip
+
+
+def trainer_seconds_per_batch(model: str, batches: int, cache_dir: Path | None) -> tuple:
+    """Seconds per training batch of the real ``Trainer`` loop on the default config with
+    ``model`` (after 5 warm-up batches; no validation, logging or checkpoints), and the
+    number of training batches in one epoch of the default job."""
+    overrides = [f"model={model}"] + ([f"data.cache_dir={cache_dir}"] if cache_dir else [])
+    cfg = bench_config(*overrides)
+    L.seed_everything(cfg.seed)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    epoch_batches = len(datamodule.train_dataloader())
+    clock = _BatchClock(skip=5)
+    trainer = L.Trainer(
+        accelerator="cpu",
+        devices=1,
+        max_epochs=1,
+        limit_train_batches=batches + clock.skip,
+        limit_val_batches=0,
+        gradient_clip_val=cfg.trainer.gradient_clip_val,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[clock],
+    )
+    trainer.fit(instantiate(cfg.model.module), datamodule=datamodule)
+    return (clock.end - clock.start) / clock.batches, epoch_batches
+
+
+def _keep_one_core_busy() -> None:
+    while True:
+        pass
+
+
+def bench_trainer(batches: int, cache_dir: Path | None) -> None:
+    default_threads = bench_config().threads
+    set_threads(default_threads)
+    ptnet, epoch_batches = trainer_seconds_per_batch("ptnet", batches, cache_dir)
+    goalnet, _ = trainer_seconds_per_batch("goalnet", batches, cache_dir)
+    report(
+        f"6. trainer loop, default config, threads={default_threads}: PTNet vs GoalNet",
+        ptnet,
+        goalnet,
+        1.3,
+    )
+    epochs = bench_config().trainer.max_epochs
+    print(
+        f"   {1 / ptnet:.1f} vs {1 / goalnet:.1f} it/s; the default job's training: "
+        f"{epochs} epochs x {epoch_batches} batches = {epochs * epoch_batches * ptnet:.0f} s "
+        f"for PTNet, {epochs * epoch_batches * goalnet:.0f} s for GoalNet (without validation)",
+        flush=True,
+    )
+    for threads in sorted({default_threads, 2}):
+        set_threads(threads)
+        idle = ptnet
+        if threads != default_threads:
+            idle = trainer_seconds_per_batch("ptnet", batches, cache_dir)[0]
+        spinner = mp.get_context("spawn").Process(target=_keep_one_core_busy, daemon=True)
+        spinner.start()
+        try:
+            busy = trainer_seconds_per_batch("ptnet", batches, cache_dir)[0]
+        finally:
+            spinner.terminate()
+            spinner.join()
+        report(
+            f"   PTNet trainer next to one busy core vs idle, threads={threads}",
+            busy,
+            idle,
+            2.5 if threads == default_threads else None,
+        )
+    set_threads(default_threads)
+
+
+_FIRST_CALL = (
+    "import json, time; start = time.perf_counter(); "
+    "from ptnet.models import pure_pursuit_fused as f; "
+    "seconds = f.warm_up(); "
+    "print(json.dumps([time.perf_counter() - start, seconds, f.kernels_loaded_from_cache()]))"
+)
+
+
+def bench_jit() -> None:
+    """First call of the fused rollout in two fresh processes sharing an empty numba cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        runs = [
+            json.loads(
+                subprocess.run(
+                    [sys.executable, "-c", _FIRST_CALL],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    check=True,
+                ).stdout
+            )
+            for _ in range(2)
+        ]
+    (cold_total, cold, _), (warm_total, warm, hits) = runs
+    print(
+        f"7. fused rollout, first call in a fresh process: {cold:.1f} s compiling (empty numba "
+        f"cache; {cold_total:.1f} s with the import), {warm:.2f} s loading {hits} of 2 kernels "
+        f"from the cache ({warm_total:.1f} s with the import)",
+        flush=True,
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
@@ -347,12 +484,33 @@ def main(argv: list[str] | None = None) -> None:
         help="the AV2 samples folder (holding motion_forecasting/)",
     )
     parser.add_argument("--cache-dir", type=Path, default=Path(".cache/ptnet-bench"))
+    parser.add_argument(
+        "--threads", default="1,2", help="comma-separated intra-op thread counts for figures 1-3"
+    )
+    parser.add_argument(
+        "--trainer-batches", type=int, default=80, help="timed batches per trainer run (6)"
+    )
+    parser.add_argument(
+        "--trainer-cache-dir",
+        type=Path,
+        default=None,
+        help="sample cache of the default config for figure 6 (default: the config's own)",
+    )
+    parser.add_argument("--skip-trainer", action="store_true", help="skip figure 6")
     args = parser.parse_args(argv)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats}")
+    for name in ("lightning.pytorch", "lightning.fabric"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {args.repeats}")
     start = time.perf_counter()
-    bench_models(args.repeats)
+    for position, threads in enumerate(int(t) for t in args.threads.split(",")):
+        print(f"--- {set_threads(threads)} intra-op threads", flush=True)
+        bench_models(args.repeats, memory=position == 0)
+    set_threads(bench_config().threads)
     bench_data(args.repeats, args.cache_dir)
     bench_av2(args.repeats, args.av2)
+    if not args.skip_trainer:
+        bench_trainer(args.trainer_batches, args.trainer_cache_dir)
+    bench_jit()
     print(f"benchmark done in {time.perf_counter() - start:.0f} s")
 
 

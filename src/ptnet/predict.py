@@ -29,6 +29,7 @@ from ptnet.data.geometry import from_frame, to_frame
 from ptnet.data.samples import SampleConfig, SampleSet, build_samples
 from ptnet.data.scenario import Scenario
 from ptnet.lit_module import TrajectoryModule
+from ptnet.train import set_threads
 from ptnet.viz.plots import ActorPrediction, plot_scenes
 
 log = logging.getLogger(__name__)
@@ -196,6 +197,7 @@ def run_predict(cfg: DictConfig) -> Path:
 
     if cfg.get("ckpt_path") in (None, "last"):
         raise ValueError("task=predict needs ckpt_path=<checkpoint file>")
+    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
     module = load_module(cfg, cfg.ckpt_path)
     datamodule = instantiate(cfg.data)
     datamodule.setup()

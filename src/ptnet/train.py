@@ -12,7 +12,26 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.validation import require_at_least
+
 log = logging.getLogger(__name__)
+
+
+def set_threads(threads: int | None) -> int:
+    """Set torch's intra-op thread count (and numba's, for the fused Pure Pursuit rollout) to
+    ``threads``, or keep torch's default (all cores) for None; returns the count in force."""
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int):
+            raise ValueError(f"threads must be a positive integer or null, got {threads!r}")
+        require_at_least("threads", threads, 1)
+        torch.set_num_threads(threads)
+    count = torch.get_num_threads()
+    try:
+        import numba
+    except ImportError:
+        return count
+    numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
+    return count
 
 
 def _instantiate_all(group: DictConfig | None) -> list:
@@ -47,6 +66,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
         return json.loads(finished.read_text())
     L.seed_everything(cfg.seed, workers=True)
     output_dir.mkdir(parents=True, exist_ok=True)
+    threads = cfg.get("threads")
+    log.info("intra-op threads: %d (threads=%s)", set_threads(threads), threads)
 
     datamodule = instantiate(cfg.data)
     module = instantiate(cfg.model.module)

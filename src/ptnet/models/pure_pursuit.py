@@ -6,6 +6,12 @@ bounded curvature and bounded acceleration, i.e. physically feasible by construc
 rollout is differentiable in the accelerations and in the path points, so the model trains end to
 end through it.
 
+Two implementations of the same law (``implementation=``, see :data:`IMPLEMENTATIONS`): the
+torch operations below, the reference, which runs on any device under autograd; and the fused
+CPU rollout of :mod:`ptnet.models.pure_pursuit_fused`, compiled loops with a hand-derived
+adjoint, about 6x faster (README, Performance). They agree to float64 rounding in outputs and
+gradients (property-tested), and every guarantee below is tested on both.
+
 Frame and units: the actor frame (x forward, y left), the actor at the origin heading along +x.
 Metres, seconds, radians, m/s, m/s^2; curvature in 1/m, positive = turning left.
 
@@ -56,7 +62,10 @@ How the guarantees are kept (the known traps):
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
+from types import ModuleType
 from typing import NamedTuple
 
 import torch
@@ -87,6 +96,13 @@ step at 40 m/s."""
 
 _SPEED_EPS = 1e-6
 _DT_TOLERANCE = 1e-6
+
+IMPLEMENTATIONS = ("auto", "fused", "reference")
+"""Rollout implementations: ``fused`` (numba loops with a hand-written adjoint, CPU tensors;
+:mod:`ptnet.models.pure_pursuit_fused`), ``reference`` (the torch operations below, any device,
+autograd), ``auto`` (fused on the CPU where numba imports, else reference)."""
+
+log = logging.getLogger(__name__)
 
 
 class RolloutResult(NamedTuple):
@@ -121,6 +137,36 @@ def _substeps(output_dt: float, sim_dt: float) -> int:
     return ratio
 
 
+@functools.cache
+def _fused_module() -> ModuleType | None:
+    """:mod:`ptnet.models.pure_pursuit_fused`, or None (logged once) where numba is missing."""
+    try:
+        from ptnet.models import pure_pursuit_fused
+    except ImportError as error:
+        log.warning("fused Pure Pursuit rollout unavailable (%s): using the torch reference", error)
+        return None
+    return pure_pursuit_fused
+
+
+def _fused_for(implementation: str, device: torch.device) -> ModuleType | None:
+    """The fused module when ``implementation`` (checked by :func:`_check_config`) asks for it
+    on ``device``, else None."""
+    if implementation == "reference" or (implementation == "auto" and device.type != "cpu"):
+        return None
+    if device.type != "cpu":
+        raise ValueError(
+            f"the fused rollout runs on CPU tensors, got {device}: use "
+            "model.decoder.implementation=auto or reference"
+        )
+    fused = _fused_module()
+    if fused is None and implementation == "fused":
+        raise ImportError(
+            "model.decoder.implementation=fused needs numba (pip install numba); "
+            "implementation=auto falls back to the torch reference"
+        )
+    return fused
+
+
 def _check_config(
     lookahead: float,
     max_curvature: float,
@@ -129,7 +175,13 @@ def _check_config(
     curvature_margin: float,
     accel_margin: float,
     search_window: int,
+    implementation: str = "auto",
 ) -> None:
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(
+            f"model.decoder.implementation must be one of {', '.join(IMPLEMENTATIONS)}, "
+            f"got {implementation!r}"
+        )
     if not lookahead > 0:
         raise ValueError(f"model.decoder.lookahead must be > 0 m, got {lookahead}")
     if not 0 <= curvature_margin < max_curvature:
@@ -154,12 +206,12 @@ def _check_config(
 
 
 def _segment_table(paths: Tensor) -> Tensor:
-    """``[M, P, 2]`` polylines to ``[M * (P - 1), 5]`` segment rows: start x, start y, dx, dy and
-    squared length, metres."""
+    """``[M, P, 2]`` polylines to ``[M * (P - 1), 7]`` segment rows: start x, start y, dx, dy,
+    squared length, end x and end y, metres."""
     start = paths[:, :-1]
     delta = paths[:, 1:] - start
     sq_len = (delta * delta).sum(-1, keepdim=True)
-    return torch.cat([start, delta, sq_len], dim=-1).reshape(-1, 5)
+    return torch.cat([start, delta, sq_len, paths[:, 1:]], dim=-1).reshape(-1, 7)
 
 
 def _target_point(
@@ -178,10 +230,13 @@ def _target_point(
     the path from the circle of radius ``lookahead`` around ``(x, y)``; without one, falls back to
     the end point of the window's segment whose squared distance from the actor is closest to
     ``lookahead**2`` (the nearest point when the path is farther than the lookahead, the
-    farthest one when all of the window is inside the circle, e.g. past the path's end).
+    farthest one when all of the window is inside the circle, e.g. past the path's end), the
+    first one of equal distances. The distance is that of the end point itself, so coincident
+    points (a zero-length segment after the segment that ends there) tie exactly and the
+    earlier segment wins, whatever the rounding of the actor's position.
 
     Args:
-        table: ``[M_p * S, 5]`` segment rows from :func:`_segment_table`.
+        table: ``[M_p * S, 7]`` segment rows from :func:`_segment_table`.
         row: ``[M]`` row of each actor's segment 0 in ``table``.
         segment: ``[M]`` segment of the previous target (search start).
         offsets: ``[W]`` segment offsets searched.
@@ -197,8 +252,8 @@ def _target_point(
     # The search only picks a segment: it runs without autograd, and the exit point is then
     # recomputed, differentiably, on the chosen segment alone (same operations, same values).
     with torch.no_grad():
-        seg = table.index_select(0, (row[:, None] + index).reshape(-1)).view(*index.shape, 5)
-        start_x, start_y, delta_x, delta_y, sq_len = seg.unbind(-1)
+        seg = table.index_select(0, (row[:, None] + index).reshape(-1)).view(*index.shape, 7)
+        start_x, start_y, delta_x, delta_y, sq_len, end_x, end_y = seg.unbind(-1)
         rel_x = start_x - x[:, None]
         rel_y = start_y - y[:, None]
         half_b = rel_x * delta_x + rel_y * delta_y
@@ -212,17 +267,16 @@ def _target_point(
         valid = usable & (exit_s >= 0) & (exit_s <= 1)
         # One argmin picks the first exit (keys -W .. -1 for exits, in window order) or,
         # without one, the fallback (keys = misses >= 0).
-        end_x = rel_x + delta_x
-        end_y = rel_y + delta_y
+        end_x = end_x - x[:, None]
+        end_y = end_y - y[:, None]
         miss = (end_x * end_x + end_y * end_y - sq_lookahead).abs()
         key = torch.where(valid, offsets - float(len(offsets)), miss)
         column = key.argmin(-1, keepdim=True)
         found = valid.gather(1, column).squeeze(1)
         chosen_index = index.gather(1, column).squeeze(1)
 
-    start_x, start_y, delta_x, delta_y, sq_len = table.index_select(0, row + chosen_index).unbind(
-        -1
-    )
+    chosen = table.index_select(0, row + chosen_index)
+    start_x, start_y, delta_x, delta_y, sq_len = chosen[:, :5].unbind(-1)
     rel_x = start_x - x
     rel_y = start_y - y
     half_b = rel_x * delta_x + rel_y * delta_y
@@ -248,6 +302,7 @@ def pure_pursuit_rollout(
     curvature_margin: float = DEFAULT_CURVATURE_MARGIN,
     accel_margin: float = DEFAULT_ACCEL_MARGIN,
     search_window: int = DEFAULT_SEARCH_WINDOW,
+    implementation: str = "auto",
 ) -> RolloutResult:
     """Execute acceleration profiles along goal paths with a differentiable Pure Pursuit tracker.
 
@@ -292,6 +347,8 @@ def pure_pursuit_rollout(
         curvature_margin: 1/m subtracted from ``max_curvature`` against float rounding.
         accel_margin: m/s^2 by which ``accel_bounds`` are shrunk against float rounding.
         search_window: segments searched for the target per sim step after the first.
+        implementation: one of :data:`IMPLEMENTATIONS`; ``fused`` and ``reference`` give the
+            same outputs and gradients (to float64 rounding; tested).
 
     The leading dimensions of the three inputs are broadcast together (to ``[...]``); paths
     shared by several rows (e.g. over temporal modes) are not copied.
@@ -313,6 +370,7 @@ def pure_pursuit_rollout(
         curvature_margin,
         accel_margin,
         search_window,
+        implementation,
     )
     if paths.ndim < 2 or paths.shape[-1] != 2 or paths.shape[-2] < 2:
         raise ValueError(f"paths must be [..., P, 2] with P >= 2, got {tuple(paths.shape)}")
@@ -338,31 +396,93 @@ def pure_pursuit_rollout(
     )
     device = paths.device
     num_points = paths.shape[-2]
-    num_segments = num_points - 1
     num_steps = accelerations.shape[-1]
     path_batch = paths.shape[:-2]
 
-    table = _segment_table(paths.to(dtype).reshape(-1, num_points, 2))
-    path_rows = torch.arange(math.prod(path_batch), device=device).reshape(path_batch)
-    row = path_rows.expand(batch).reshape(-1) * num_segments
+    flat_paths = paths.to(dtype).reshape(-1, num_points, 2)
+    path_rows = torch.arange(flat_paths.shape[0], device=device).reshape(path_batch)
+    rows = path_rows.expand(batch).reshape(-1)
     low, high = accel_bounds
     commands = accelerations.to(dtype).clamp(low + accel_margin, high - accel_margin)
-    commands = commands.expand(*batch, num_steps).reshape(-1, num_steps).unbind(-1)
+    commands = commands.expand(*batch, num_steps).reshape(-1, num_steps)
     speed = initial_speed.to(dtype).expand(batch).reshape(-1)
+    curvature_limit = max_curvature - curvature_margin
 
+    fused = _fused_for(implementation, device)
+    if fused is not None:
+        law = fused.Law(
+            substeps=substeps,
+            window=search_window,
+            sim_dt=float(sim_dt),
+            sq_lookahead=float(lookahead * lookahead),
+            curvature_limit=float(curvature_limit),
+            max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
+            min_segment_sq=MIN_SEGMENT_LENGTH**2,
+            tangency=TANGENCY_TOLERANCE,
+            max_heading_step=MAX_HEADING_STEP,
+            speed_eps=_SPEED_EPS,
+        )
+        columns = fused.fused_rollout(
+            flat_paths.double(), commands.double(), speed.double(), rows, law
+        )
+    else:
+        columns = _reference_columns(
+            flat_paths,
+            rows,
+            commands,
+            speed,
+            substeps=substeps,
+            sim_dt=sim_dt,
+            lookahead=lookahead,
+            curvature_limit=curvature_limit,
+            max_centripetal_accel=max_centripetal_accel,
+            search_window=search_window,
+        )
+    xs, ys, headings, speeds, accels, curvatures = (
+        column.to(dtype).reshape(*batch, num_steps) for column in columns
+    )
+    return RolloutResult(
+        positions=torch.stack([xs, ys], dim=-1),
+        headings=headings,
+        speeds=speeds,
+        accelerations=accels,
+        curvatures=curvatures,
+    )
+
+
+def _reference_columns(
+    flat_paths: Tensor,
+    rows: Tensor,
+    commands: Tensor,
+    speed: Tensor,
+    *,
+    substeps: int,
+    sim_dt: float,
+    lookahead: float,
+    curvature_limit: float,
+    max_centripetal_accel: float | None,
+    search_window: int,
+) -> tuple[Tensor, ...]:
+    """The rollout in torch operations (autograd differentiates it): lane ``r`` of ``R``
+    executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
+    (``[M, P, 2]``). Returns x, y, heading, speed, executed acceleration and curvature, each
+    ``[R, T]``."""
+    num_segments = flat_paths.shape[1] - 1
+    table = _segment_table(flat_paths)
+    row = rows * num_segments
     size = speed.shape[0]
-    x = torch.zeros(size, dtype=dtype, device=device)
+    x = torch.zeros(size, dtype=speed.dtype, device=speed.device)
     y = torch.zeros_like(x)
     heading = torch.zeros_like(x)
-    segment = torch.zeros(size, dtype=torch.long, device=device)
-    full_offsets = torch.arange(num_segments, device=device)
+    segment = torch.zeros(size, dtype=torch.long, device=speed.device)
+    full_offsets = torch.arange(num_segments, device=speed.device)
     window_offsets = full_offsets[:search_window]
-    curvature_limit = max_curvature - curvature_margin
     sq_lookahead = lookahead * lookahead
+    step_commands = commands.unbind(-1)
 
     outputs: list[tuple[Tensor, ...]] = []
     accel_sum = curvature_sum = torch.zeros_like(x)
-    for step in range(num_steps * substeps):
+    for step in range(len(step_commands) * substeps):
         offsets = full_offsets if step == 0 else window_offsets
         target_x, target_y, segment = _target_point(
             table, row, segment, offsets, num_segments, x, y, lookahead
@@ -377,7 +497,7 @@ def pure_pursuit_rollout(
             )
         curvature = limit * torch.tanh(2 * lateral / (sq_lookahead * limit))
         turn = travel * curvature
-        accel = commands[step // substeps] * torch.cos(0.5 * turn)
+        accel = step_commands[step // substeps] * torch.cos(0.5 * turn)
 
         x = x + cos_h * travel
         y = y + sin_h * travel
@@ -389,25 +509,14 @@ def pure_pursuit_rollout(
         if (step + 1) % substeps == 0:
             outputs.append((x, y, heading, speed, accel_sum / substeps, curvature_sum / substeps))
             accel_sum = curvature_sum = torch.zeros_like(x)
-
-    xs, ys, headings, speeds, accels, curvatures = (
-        torch.stack(column, dim=-1).reshape(*batch, num_steps)
-        for column in zip(*outputs, strict=True)
-    )
-    return RolloutResult(
-        positions=torch.stack([xs, ys], dim=-1),
-        headings=headings,
-        speeds=speeds,
-        accelerations=accels,
-        curvatures=curvatures,
-    )
+    return tuple(torch.stack(column, dim=-1) for column in zip(*outputs, strict=True))
 
 
 class PurePursuitDecoder(nn.Module):
     """PTNet decoder: executes ``N`` acceleration profiles per goal path with Pure Pursuit.
 
     Holds the keyword configuration of :func:`pure_pursuit_rollout` (see there for units and
-    the guarantees) and has no parameters.
+    the guarantees, and :data:`IMPLEMENTATIONS` for ``implementation``) and has no parameters.
     """
 
     def __init__(
@@ -422,6 +531,7 @@ class PurePursuitDecoder(nn.Module):
         curvature_margin: float = DEFAULT_CURVATURE_MARGIN,
         accel_margin: float = DEFAULT_ACCEL_MARGIN,
         search_window: int = DEFAULT_SEARCH_WINDOW,
+        implementation: str = "auto",
     ) -> None:
         super().__init__()
         _substeps(output_dt, sim_dt)
@@ -433,6 +543,7 @@ class PurePursuitDecoder(nn.Module):
             curvature_margin,
             accel_margin,
             search_window,
+            implementation,
         )
         self.output_dt = output_dt
         self.sim_dt = sim_dt
@@ -443,6 +554,7 @@ class PurePursuitDecoder(nn.Module):
         self.curvature_margin = curvature_margin
         self.accel_margin = accel_margin
         self.search_window = search_window
+        self.implementation = implementation
 
     def forward(self, paths: Tensor, accelerations: Tensor, initial_speed: Tensor) -> RolloutResult:
         """Roll out every temporal mode of every goal path.
@@ -480,4 +592,5 @@ class PurePursuitDecoder(nn.Module):
             curvature_margin=self.curvature_margin,
             accel_margin=self.accel_margin,
             search_window=self.search_window,
+            implementation=self.implementation,
         )

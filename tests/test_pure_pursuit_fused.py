@@ -1,0 +1,261 @@
+"""The fused rollout (numba forward and hand-derived adjoint) against the torch reference."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torch import Tensor
+
+from ptnet.models import pure_pursuit_fused
+from ptnet.models.pure_pursuit import (
+    MAX_HEADING_STEP,
+    MIN_SEGMENT_LENGTH,
+    TANGENCY_TOLERANCE,
+    _fused_for,
+    pure_pursuit_rollout,
+)
+from tests.test_pure_pursuit import polyline
+
+FORWARD_TOLERANCE = 1e-10
+GRADIENT_TOLERANCE = 1e-8
+
+
+def rollouts(paths, accelerations, speed, **kwargs):
+    """Outputs and input gradients (of a fixed random weighting of every output) of both
+    implementations: ``{"fused": (outputs, grads), "reference": (...)}``."""
+    results = {}
+    for implementation in ("fused", "reference"):
+        inputs = [t.detach().clone().requires_grad_() for t in (paths, accelerations, speed)]
+        result = pure_pursuit_rollout(*inputs, implementation=implementation, **kwargs)
+        generator = torch.Generator().manual_seed(0)
+        weights = [torch.randn(t.shape, generator=generator, dtype=t.dtype) for t in result]
+        sum((t * w).sum() for t, w in zip(result, weights, strict=True)).backward()
+        results[implementation] = (result, [t.grad for t in inputs])
+    return results
+
+
+def per_distinct_point(grad: Tensor, paths: Tensor) -> Tensor:
+    """Path gradients ``[..., P, 2]`` summed over each run of coincident consecutive points.
+
+    A target that falls back to the end of a zero-length segment is the end of the segment
+    before it as well; which of the two coincident points gets its gradient is decided by a
+    tie of squared distances, i.e. by the last bit of the actor's position, where the two
+    implementations' sin/cos may differ. The sum over the run is what both must agree on."""
+    new_point = torch.ones(paths.shape[:-1], dtype=torch.long)
+    new_point[..., 1:] = (paths[..., 1:, :] != paths[..., :-1, :]).any(-1).long()
+    run = new_point.cumsum(-1) - 1
+    return torch.zeros_like(grad).scatter_add_(-2, run[..., None].expand_as(grad), grad)
+
+
+def conditioning(paths, accelerations, speed, **kwargs) -> tuple[float, float]:
+    """How far the reference's own outputs and gradients move when the initial speed moves by
+    1e-15 relative (a few ulps): ``(max output change, max gradient change / gradient scale)``.
+
+    A Pure Pursuit lane with a short lookahead at high speed, or one past its path's end
+    steering to a point behind it, amplifies rounding exponentially over the steps; there the
+    two implementations (whose sin, cos and tanh differ in the last bit) can agree only as well
+    as the reference agrees with itself."""
+    base = rollouts(paths, accelerations, speed, **kwargs)["reference"]
+    moved = rollouts(paths, accelerations, speed * (1 + 1e-15), **kwargs)["reference"]
+    outputs = max(
+        float((a - b).abs().max().detach()) for a, b in zip(base[0], moved[0], strict=True)
+    )
+    grads = max(
+        float((a - b).abs().max() / b.abs().max().clamp(min=1e-300))
+        for a, b in zip(base[1], moved[1], strict=True)
+    )
+    return outputs, grads
+
+
+def assert_same(results, paths: Tensor, conditioned: tuple[float, float] = (0.0, 0.0)):
+    """Forward to ``FORWARD_TOLERANCE`` and gradients to ``GRADIENT_TOLERANCE`` relative, each
+    widened by twice the reference's own ``conditioned`` change (see :func:`conditioning`)."""
+    (fused, fused_grads), (reference, reference_grads) = results["fused"], results["reference"]
+    forward_tolerance = FORWARD_TOLERANCE + 2 * conditioned[0]
+    gradient_tolerance = GRADIENT_TOLERANCE + 2 * conditioned[1]
+    for name, got, want in zip(fused._fields, fused, reference, strict=True):
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        torch.testing.assert_close(got, want, rtol=0, atol=forward_tolerance, msg=name)
+    fused_grads[0] = per_distinct_point(fused_grads[0], paths)
+    reference_grads[0] = per_distinct_point(reference_grads[0], paths)
+    names = ("paths", "accelerations", "initial_speed")
+    for name, got, want in zip(names, fused_grads, reference_grads, strict=True):
+        scale = float(torch.where(torch.isfinite(want), want, 0.0).abs().max())
+        torch.testing.assert_close(
+            got,
+            want,
+            rtol=gradient_tolerance,
+            atol=gradient_tolerance * scale,
+            equal_nan=True,
+            msg=name,
+        )
+
+
+@st.composite
+def goal_scenes(draw):
+    """G goal paths with N temporal modes each (``[G, 1, P, 2]`` paths, ``[G, N, T]``
+    profiles, ``[G, 1]`` speeds): smooth random curvature, sideways offsets, repeated points
+    (degenerate segments), zero-padded tails, paths that end inside the horizon and all-zero
+    padded goals."""
+    goals = draw(st.integers(1, 4))
+    modes = draw(st.integers(1, 3))
+    steps = draw(st.integers(1, 30))
+    points = 80
+    paths = []
+    for _ in range(goals):
+        kind = draw(st.sampled_from(["smooth", "repeated", "short", "padded"]))
+        if kind == "padded":
+            paths.append(torch.zeros(points, 2, dtype=torch.float64))
+            continue
+        knots = torch.tensor(draw(st.lists(st.floats(-0.4, 0.4), min_size=4, max_size=4)))
+        curvature = torch.nn.functional.interpolate(
+            knots.double()[None, None], size=points, mode="linear", align_corners=True
+        )[0, 0]
+        path = polyline(
+            curvature,
+            back=draw(st.floats(0.0, 8.0)),
+            lateral=draw(st.one_of(st.just(0.0), st.floats(-12.0, 12.0))),
+            heading=draw(st.floats(-0.6, 0.6)),
+        )
+        if kind == "repeated":
+            path = path.repeat_interleave(2, dim=0)[:points]
+        elif kind == "short":
+            end = draw(st.integers(2, 30))
+            tail = path[end - 1 : end] if draw(st.booleans()) else torch.zeros(1, 2).double()
+            path = torch.cat([path[:end], tail.expand(points - end, 2)])
+        paths.append(path)
+    accel = st.one_of(st.sampled_from([-8.0, 8.0, 0.0, -20.0]), st.floats(-9.0, 9.0))
+    profiles = draw(st.lists(accel, min_size=goals * modes * steps, max_size=goals * modes * steps))
+    speeds = draw(
+        st.lists(st.one_of(st.just(0.0), st.floats(0.0, 35.0)), min_size=goals, max_size=goals)
+    )
+    return (
+        torch.stack(paths)[:, None],
+        torch.tensor(profiles, dtype=torch.float64).reshape(goals, modes, steps),
+        torch.tensor(speeds, dtype=torch.float64)[:, None],
+    )
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    scene=goal_scenes(),
+    substeps=st.sampled_from([1, 2, 5]),
+    lookahead=st.sampled_from([10.0, 4.0, 1.5]),
+    max_centripetal_accel=st.sampled_from([None, 9.0]),
+    search_window=st.sampled_from([16, 2]),
+)
+def test_property_fused_equals_the_reference(
+    scene, substeps, lookahead, max_centripetal_accel, search_window
+):
+    """Forward to 1e-10 (float64) and gradients with respect to paths, accelerations and speed
+    to 1e-8 relative, for ptnet (no centripetal limit) and ptnet_plus; on ill-conditioned
+    lanes to within the reference's own rounding sensitivity (:func:`conditioning`)."""
+    paths, accelerations, speed = scene
+    kwargs = {
+        "output_dt": 0.1 * substeps,
+        "lookahead": lookahead,
+        "max_centripetal_accel": max_centripetal_accel,
+        "search_window": search_window,
+    }
+    results = rollouts(paths, accelerations, speed, **kwargs)
+    try:
+        assert_same(results, paths)
+    except AssertionError:
+        assert_same(results, paths, conditioning(paths, accelerations, speed, **kwargs))
+
+
+def law(substeps: int, max_centripetal: float, lookahead: float = 6.0):
+    return pure_pursuit_fused.Law(
+        substeps=substeps,
+        window=16,
+        sim_dt=0.1,
+        sq_lookahead=lookahead**2,
+        curvature_limit=0.295,
+        max_centripetal=max_centripetal,
+        min_segment_sq=MIN_SEGMENT_LENGTH**2,
+        tangency=TANGENCY_TOLERANCE,
+        max_heading_step=MAX_HEADING_STEP,
+        speed_eps=1e-6,
+    )
+
+
+@pytest.mark.parametrize("max_centripetal", [0.0, 9.0])
+def test_gradcheck_of_the_function(max_centripetal):
+    """Two paths shared by three lanes (lanes 0 and 2 on path 0), 2 sim steps per output."""
+    curvature = torch.tensor([[0.02], [-0.25]], dtype=torch.float64).expand(2, 40)
+    paths = polyline(curvature, back=3.3, lateral=0.4).requires_grad_()
+    steps = torch.arange(6, dtype=torch.float64)
+    commands = torch.stack(
+        [0.5 * torch.sin(steps), -0.3 + 0.1 * steps, 2.0 - 0.2 * steps]
+    ).requires_grad_()
+    speed = torch.tensor([8.0, 11.0, 4.0], dtype=torch.float64, requires_grad=True)
+    rows = torch.tensor([0, 1, 0])
+
+    def rollout(p, a, v):
+        return pure_pursuit_fused.FusedRollout.apply(p, a, v, rows, law(2, max_centripetal))
+
+    assert torch.autograd.gradcheck(rollout, (paths, commands, speed))
+
+
+def test_float32_inputs_give_float32_outputs_and_gradients_close_to_the_reference():
+    curvature = torch.full((3, 60), 0.05)
+    paths = polyline(curvature, back=4.0, lateral=0.5)
+    accelerations = torch.linspace(-3.0, 3.0, 3 * 40).reshape(3, 40)
+    speed = torch.tensor([0.0, 6.0, 14.0])
+    results = rollouts(paths, accelerations, speed, output_dt=0.1)
+    (fused, fused_grads), (reference, reference_grads) = results["fused"], results["reference"]
+    for got, want in zip([*fused, *fused_grads], [*reference, *reference_grads], strict=True):
+        assert got.dtype == torch.float32
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-4)
+
+
+def test_without_grad_the_forward_kernel_alone_gives_the_same_outputs():
+    paths = polyline(torch.full((2, 50), -0.04, dtype=torch.float64), back=2.0)
+    accelerations = torch.tensor([[1.0] * 20, [-2.0] * 20], dtype=torch.float64)
+    speed = torch.tensor([5.0, 9.0], dtype=torch.float64)
+    with torch.no_grad():
+        plain = pure_pursuit_rollout(paths, accelerations, speed, output_dt=0.1)
+    tracked = pure_pursuit_rollout(
+        paths, accelerations.requires_grad_(), speed, output_dt=0.1, implementation="fused"
+    )
+    for got, want in zip(plain, tracked, strict=True):
+        assert torch.equal(got, want.detach())
+    assert tracked.positions.grad_fn is not None
+
+
+def test_auto_uses_the_fused_rollout_on_the_cpu_and_the_reference_elsewhere():
+    assert _fused_for("auto", torch.device("cpu")) is pure_pursuit_fused
+    assert _fused_for("auto", torch.device("cuda")) is None
+    assert _fused_for("reference", torch.device("cpu")) is None
+    with pytest.raises(ValueError, match="CPU tensors"):
+        _fused_for("fused", torch.device("cuda"))
+
+
+def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_path):
+    """Two fresh processes sharing a numba cache folder: the first compiles, the second
+    loads both kernels."""
+    script = (
+        "from ptnet.models import pure_pursuit_fused as f; "
+        "f.warm_up(); print(f.kernels_loaded_from_cache())"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    root = Path(__file__).resolve().parents[1]
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", script],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=root,
+            check=True,
+        )
+        for _ in range(2)
+    ]
+    assert [run.stdout.strip() for run in runs] == ["0", "2"]
