@@ -112,3 +112,21 @@ def test_the_datamodule_uses_the_sources_own_splits_and_warns_on_overlap(tmp_pat
     with caplog.at_level("WARNING"):
         overlapping.setup()
     assert "train and test splits overlap in 1 of 2 logs" in caplog.text
+
+
+def _build_in_a_joblib_worker(source, directory):
+    return build(source, directory, records_per_shard=2, workers=2).scene_ids
+
+
+def test_a_build_inside_a_joblib_sweep_job_runs_in_process(tmp_path):
+    """A joblib (loky) worker, as `hydra/launcher=parallel` runs sweep jobs, cannot spawn the
+    build's worker pool: the build runs in the job's process and gives the same samples."""
+    from joblib import Parallel, delayed
+
+    source = ListSource(TURNS, broken={"log2"})
+    (scene_ids,) = Parallel(n_jobs=2, backend="loky", timeout=120)(
+        [delayed(_build_in_a_joblib_worker)(source, tmp_path / "in-worker")]
+    )
+    serial = build(source, tmp_path / "serial", records_per_shard=2, workers=0)
+    assert scene_ids == serial.scene_ids
+    assert_same_samples(load_cache(tmp_path / "in-worker"), serial)

@@ -103,6 +103,16 @@ def _write_index(directory: Path, plan: dict) -> None:
     partial.replace(directory / "index.json")
 
 
+def _why_no_worker_pool() -> str | None:
+    """Why this process cannot start a pool of spawned workers, or None where it can."""
+    if mp.current_process().daemon:
+        return "a daemonic process cannot have children"
+    method = mp.get_start_method(allow_none=True)
+    if method not in (None, *mp.get_all_start_methods()):
+        return f"this process starts its children with {method!r} (e.g. a joblib sweep job)"
+    return None
+
+
 def _load_shard(path: Path) -> SampleShard:
     return SampleShard(**torch.load(path, weights_only=False))
 
@@ -175,7 +185,10 @@ def build_cache(
         disable=not progress,
         mininterval=2.0,
     )
-    if workers > 1 and len(pending) > 1:
+    no_pool = _why_no_worker_pool() if workers > 1 and len(pending) > 1 else None
+    if no_pool:
+        log.info("building the samples in this process, not in %d workers: %s", workers, no_pool)
+    if workers > 1 and len(pending) > 1 and not no_pool:
         pool = mp.get_context("spawn").Pool(
             min(workers, len(pending)), _init_worker, (source, builder)
         )
