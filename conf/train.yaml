@@ -21,8 +21,8 @@ predict:
   max_figures: 20    # scene figures written, one per scene (null: every scene)
 seed: 0
 # torch's (and the fused rollout's numba) intra-op threads; null: torch's default (all cores).
-# 1 is measured to train as fast as 2 on 2 cores and not to slow down next to a busy core
-# (README, Performance); give each of n parallel sweep jobs cores / n.
+# On 2 cores 1 trains within about 20 % of 2 and does not slow down next to a busy core, where
+# 2 threads slow down 3-5x (README, Performance); give each of n parallel sweep jobs cores / n.
 threads: 1
 # Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
 # killed run with `hydra.run.dir=<its dir> ckpt_path=last`); null starts fresh.

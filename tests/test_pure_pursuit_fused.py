@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import Tensor
 
+from ptnet.bench import first_calls_in_fresh_processes
 from ptnet.models import pure_pursuit_fused
 from ptnet.models.pure_pursuit import (
     MAX_HEADING_STEP,
@@ -241,21 +237,5 @@ def test_auto_uses_the_fused_rollout_on_the_cpu_and_the_reference_elsewhere():
 def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_path):
     """Two fresh processes sharing a numba cache folder: the first compiles, the second
     loads both kernels."""
-    script = (
-        "from ptnet.models import pure_pursuit_fused as f; "
-        "f.warm_up(); print(f.kernels_loaded_from_cache())"
-    )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    root = Path(__file__).resolve().parents[1]
-    runs = [
-        subprocess.run(
-            [sys.executable, "-c", script],
-            capture_output=True,
-            text=True,
-            env=env,
-            cwd=root,
-            check=True,
-        )
-        for _ in range(2)
-    ]
-    assert [run.stdout.strip() for run in runs] == ["0", "2"]
+    runs = first_calls_in_fresh_processes(tmp_path)
+    assert [kernels_from_cache for *_, kernels_from_cache in runs] == [0, 2]

@@ -369,16 +369,20 @@ class _BatchClock(L.Callback):
         self.batches = batch_idx + 1 - self.skip
 
 
-def trainer_seconds_per_batch(model: str, batches: int, cache_dir: Path | None) -> tuple:
-    """Seconds per training batch of the real ``Trainer`` loop on the default config with
-    ``model`` (after 5 warm-up batches; no validation, logging or checkpoints), and the
-    number of training batches in one epoch of the default job."""
-    overrides = [f"model={model}"] + ([f"data.cache_dir={cache_dir}"] if cache_dir else [])
-    cfg = bench_config(*overrides)
-    L.seed_everything(cfg.seed)
+def default_datamodule(cache_dir: Path | None):
+    """The default config's DataModule, set up (its sample cache built if missing)."""
+    cfg = bench_config(*([f"data.cache_dir={cache_dir}"] if cache_dir else []))
     datamodule = instantiate(cfg.data)
     datamodule.setup()
-    epoch_batches = len(datamodule.train_dataloader())
+    return datamodule
+
+
+def trainer_seconds_per_batch(model: str, datamodule, batches: int) -> float:
+    """Seconds per training batch of the real ``Trainer`` loop with the default config's
+    ``model`` on ``datamodule`` (after 5 warm-up batches; no validation, logging or
+    checkpoints)."""
+    cfg = bench_config(f"model={model}")
+    L.seed_everything(cfg.seed)
     clock = _BatchClock(skip=5)
     trainer = L.Trainer(
         accelerator="cpu",
@@ -394,7 +398,7 @@ def trainer_seconds_per_batch(model: str, batches: int, cache_dir: Path | None) 
         callbacks=[clock],
     )
     trainer.fit(instantiate(cfg.model.module), datamodule=datamodule)
-    return (clock.end - clock.start) / clock.batches, epoch_batches
+    return (clock.end - clock.start) / clock.batches
 
 
 def _keep_one_core_busy() -> None:
@@ -403,32 +407,32 @@ def _keep_one_core_busy() -> None:
 
 
 def bench_trainer(batches: int, cache_dir: Path | None) -> None:
-    default_threads = bench_config().threads
-    set_threads(default_threads)
-    ptnet, epoch_batches = trainer_seconds_per_batch("ptnet", batches, cache_dir)
-    goalnet, _ = trainer_seconds_per_batch("goalnet", batches, cache_dir)
+    cfg = bench_config()
+    set_threads(cfg.threads)
+    datamodule = default_datamodule(cache_dir)
+    epoch_batches = len(datamodule.train_dataloader())
+    ptnet = trainer_seconds_per_batch("ptnet", datamodule, batches)
+    goalnet = trainer_seconds_per_batch("goalnet", datamodule, batches)
     report(
-        f"6. trainer loop, default config, threads={default_threads}: PTNet vs GoalNet",
+        f"6. trainer loop, default config, threads={cfg.threads}: PTNet vs GoalNet",
         ptnet,
         goalnet,
         1.3,
     )
-    epochs = bench_config().trainer.max_epochs
+    epochs = cfg.trainer.max_epochs
     print(
         f"   {1 / ptnet:.1f} vs {1 / goalnet:.1f} it/s; the default job's training: "
         f"{epochs} epochs x {epoch_batches} batches = {epochs * epoch_batches * ptnet:.0f} s "
         f"for PTNet, {epochs * epoch_batches * goalnet:.0f} s for GoalNet (without validation)",
         flush=True,
     )
-    for threads in sorted({default_threads, 2}):
+    for threads in sorted({cfg.threads, 2}):
         set_threads(threads)
-        idle = ptnet
-        if threads != default_threads:
-            idle = trainer_seconds_per_batch("ptnet", batches, cache_dir)[0]
+        idle = trainer_seconds_per_batch("ptnet", datamodule, batches)
         spinner = mp.get_context("spawn").Process(target=_keep_one_core_busy, daemon=True)
         spinner.start()
         try:
-            busy = trainer_seconds_per_batch("ptnet", batches, cache_dir)[0]
+            busy = trainer_seconds_per_batch("ptnet", datamodule, batches)
         finally:
             spinner.terminate()
             spinner.join()
@@ -436,9 +440,9 @@ def bench_trainer(batches: int, cache_dir: Path | None) -> None:
             f"   PTNet trainer next to one busy core vs idle, threads={threads}",
             busy,
             idle,
-            2.5 if threads == default_threads else None,
+            2.5 if threads == cfg.threads else None,
         )
-    set_threads(default_threads)
+    set_threads(cfg.threads)
 
 
 _FIRST_CALL = (
@@ -449,23 +453,31 @@ _FIRST_CALL = (
 )
 
 
+def first_calls_in_fresh_processes(cache_dir: Path, processes: int = 2) -> list[list]:
+    """The fused rollout's first call in ``processes`` fresh processes, one after the other,
+    sharing numba's cache folder ``cache_dir``: ``[seconds with the import, seconds of the
+    call, kernels loaded from the cache]`` for each."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
+    return [
+        json.loads(
+            subprocess.run(
+                [sys.executable, "-c", _FIRST_CALL],
+                capture_output=True,
+                text=True,
+                env=env,
+                check=True,
+            ).stdout
+        )
+        for _ in range(processes)
+    ]
+
+
 def bench_jit() -> None:
     """First call of the fused rollout in two fresh processes sharing an empty numba cache."""
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        runs = [
-            json.loads(
-                subprocess.run(
-                    [sys.executable, "-c", _FIRST_CALL],
-                    capture_output=True,
-                    text=True,
-                    env=env,
-                    check=True,
-                ).stdout
-            )
-            for _ in range(2)
-        ]
-    (cold_total, cold, _), (warm_total, warm, hits) = runs
+        (cold_total, cold, _), (warm_total, warm, hits) = first_calls_in_fresh_processes(
+            Path(cache)
+        )
     print(
         f"7. fused rollout, first call in a fresh process: {cold:.1f} s compiling (empty numba "
         f"cache; {cold_total:.1f} s with the import), {warm:.2f} s loading {hits} of 2 kernels "

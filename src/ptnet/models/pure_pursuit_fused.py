@@ -3,10 +3,10 @@
 The same sim-step law as the reference :func:`ptnet.models.pure_pursuit.pure_pursuit_rollout`
 (see there for the law, the units and the guarantees), written as one numba loop over rollout
 lanes and sim steps instead of about 75 small tensor operations per step. The forward pass
-saves only what the backward pass needs: the state at the start of every sim step
-(x, y, heading, speed) and the chosen target segment (with whether the lookahead circle was
-left on it). The backward pass recomputes each step from that state and runs the step's adjoint
-in reverse order. Both compute in float64 whatever the input dtype.
+saves only what the backward pass needs: the state at the start of every sim step (x, y, the
+heading's cosine and sine, speed) and the chosen target segment (with whether the lookahead
+circle was left on it). The backward pass recomputes each step from that state and runs the
+step's adjoint in reverse order. Both compute in float64 whatever the input dtype.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
 same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
@@ -48,68 +48,84 @@ class Law(NamedTuple):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _segment(paths, m, j, x, y, law):
+    """Segment ``j`` of path ``m`` seen from an actor at ``(x, y)``: ``(start_x, start_y,
+    delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc)``, with ``rel`` the start relative
+    to the actor and ``disc`` the (quarter) discriminant of the segment's line with the
+    lookahead circle, ``half_b^2 - sq_len (|rel|^2 - L^2)``."""
+    start_x = paths[m, j, 0]
+    start_y = paths[m, j, 1]
+    delta_x = paths[m, j + 1, 0] - start_x
+    delta_y = paths[m, j + 1, 1] - start_y
+    sq_len = delta_x * delta_x + delta_y * delta_y
+    rel_x = start_x - x
+    rel_y = start_y - y
+    half_b = rel_x * delta_x + rel_y * delta_y
+    disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - law.sq_lookahead)
+    return start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _search(paths, m, first, count, x, y, law):
     """Target segment of an actor at ``(x, y)`` on path ``m``: the first of segments
     ``first .. first + count - 1`` (clipped to the last) on which the path leaves the lookahead
     circle, else the first of those whose end point's squared distance is closest to ``L^2``.
-    Returns ``(segment, found)``."""
+    Returns ``(segment, found, fraction)``: the target is ``start + fraction delta`` of that
+    segment (the circle's exit, or its end point)."""
     last = paths.shape[1] - 2
     best = -1
     best_miss = 0.0
     for k in range(count):
         j = min(first + k, last)
-        start_x = paths[m, j, 0]
-        start_y = paths[m, j, 1]
-        delta_x = paths[m, j + 1, 0] - start_x
-        delta_y = paths[m, j + 1, 1] - start_y
-        sq_len = delta_x * delta_x + delta_y * delta_y
-        rel_x = start_x - x
-        rel_y = start_y - y
-        half_b = rel_x * delta_x + rel_y * delta_y
-        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - law.sq_lookahead)
+        sq_len, _, _, half_b, disc = _segment(paths, m, j, x, y, law)[4:]
         if sq_len > law.min_segment_sq and disc > law.tangency * sq_len * law.sq_lookahead:
             exit_s = (sqrt(disc) - half_b) / sq_len
             if exit_s >= 0.0 and exit_s <= 1.0:
-                return j, True
+                return j, True, exit_s
         end_x = paths[m, j + 1, 0] - x
         end_y = paths[m, j + 1, 1] - y
         miss = abs(end_x * end_x + end_y * end_y - law.sq_lookahead)
         if best < 0 or miss < best_miss:
             best = j
             best_miss = miss
-    return best, False
+    return best, False, 1.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _target(paths, m, j, found, x, y, law):
     """Target point on segment ``j`` of path ``m``: the circle's exit point when ``found``,
-    else the segment's end point."""
-    start_x = paths[m, j, 0]
-    start_y = paths[m, j, 1]
-    delta_x = paths[m, j + 1, 0] - start_x
-    delta_y = paths[m, j + 1, 1] - start_y
-    fraction = 1.0
-    if found:
-        sq_len = delta_x * delta_x + delta_y * delta_y
-        rel_x = start_x - x
-        rel_y = start_y - y
-        half_b = rel_x * delta_x + rel_y * delta_y
-        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - law.sq_lookahead)
-        fraction = (sqrt(disc) - half_b) / sq_len
-    return start_x + fraction * delta_x, start_y + fraction * delta_y
+    else the segment's end point. Returns ``(target_x, target_y, fraction)`` and the
+    :func:`_segment` quantities."""
+    geometry = _segment(paths, m, j, x, y, law)
+    start_x, start_y, delta_x, delta_y, sq_len, _, _, half_b, disc = geometry
+    fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
+    return start_x + fraction * delta_x, start_y + fraction * delta_y, fraction, geometry
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _limits(speed, law):
-    """Curvature saturation ``K_t`` of a speed and its parts: ``(limit, heading_limit,
-    centripetal_limit)`` (the last +inf without a centripetal limit)."""
-    heading_limit = law.max_heading_step / max(speed * law.sim_dt, law.speed_eps)
+def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law):
+    """The sim step's steering toward the target from the state at its start (position,
+    cosine and sine of the heading, speed):
+    ``(cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+    curvature, turn)``; ``limit = K_t`` is ``min(heading_limit, curvature_limit,
+    centripetal_limit)`` (the last +inf without a centripetal limit) and the curvature is
+    ``limit tanh(u)`` with ``u = 2 lateral / (L^2 limit)``."""
+    lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
+    travel = speed * law.sim_dt
+    heading_limit = law.max_heading_step / max(travel, law.speed_eps)
     limit = min(heading_limit, law.curvature_limit)
     centripetal_limit = inf
     if law.max_centripetal > 0.0:
         centripetal_limit = law.max_centripetal / max(speed * speed, law.speed_eps)
         limit = min(limit, centripetal_limit)
-    return limit, heading_limit, centripetal_limit
+    u = 2.0 * lateral / (law.sq_lookahead * limit)
+    tanh_u = tanh(u)
+    curvature = limit * tanh_u
+    turn = travel * curvature
+    return (
+        cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+        curvature, turn,
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -125,21 +141,21 @@ def _lane_forward(paths, m, commands, r, speed, law, outputs, state, segments, s
     curvature_sum = 0.0
     for step in range(commands.shape[1] * law.substeps):
         count = num_segments if step == 0 else min(law.window, num_segments)
-        segment, found = _search(paths, m, segment, count, x, y, law)
+        segment, found, fraction = _search(paths, m, segment, count, x, y, law)
+        start_x = paths[m, segment, 0]
+        start_y = paths[m, segment, 1]
+        target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
+        target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
+        steering = _steer(target_x, target_y, x, y, cos(heading), sin(heading), speed, law)
+        cos_h, sin_h, travel = steering[0], steering[1], steering[3]
+        curvature, turn = steering[9], steering[10]
         if save:
             state[r, step, 0] = x
             state[r, step, 1] = y
-            state[r, step, 2] = heading
-            state[r, step, 3] = speed
+            state[r, step, 2] = cos_h
+            state[r, step, 3] = sin_h
+            state[r, step, 4] = speed
             segments[r, step] = segment if found else -1 - segment
-        target_x, target_y = _target(paths, m, segment, found, x, y, law)
-        cos_h = cos(heading)
-        sin_h = sin(heading)
-        lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
-        travel = speed * law.sim_dt
-        limit = _limits(speed, law)[0]
-        curvature = limit * tanh(2.0 * lateral / (law.sq_lookahead * limit))
-        turn = travel * curvature
         accel = commands[r, step // law.substeps] * cos(0.5 * turn)
         x = x + cos_h * travel
         y = y + sin_h * travel
@@ -199,21 +215,17 @@ def _lane_backward(
         # The step again, from its saved state.
         x = state[r, step, 0]
         y = state[r, step, 1]
-        heading = state[r, step, 2]
-        speed = state[r, step, 3]
+        cos_h = state[r, step, 2]
+        sin_h = state[r, step, 3]
+        speed = state[r, step, 4]
         code = segments[r, step]
         found = code >= 0
         j = code if found else -1 - code
-        target_x, target_y = _target(paths, m, j, found, x, y, law)
-        cos_h = cos(heading)
-        sin_h = sin(heading)
-        lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
-        travel = speed * dt
-        limit, heading_limit, centripetal_limit = _limits(speed, law)
-        u = 2.0 * lateral / (law.sq_lookahead * limit)
-        tanh_u = tanh(u)
-        curvature = limit * tanh_u
-        turn = travel * curvature
+        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, law)
+        (
+            _, _, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+            curvature, turn,
+        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law)  # fmt: skip
         command = commands[r, k]
         cos_half = cos(0.5 * turn)
 
@@ -264,29 +276,19 @@ def _lane_backward(
         adj_speed += adj_travel * dt
 
         # target = start + fraction delta: fraction is the circle's exit (found) or 1
-        start_x = paths[m, j, 0]
-        start_y = paths[m, j, 1]
-        delta_x = paths[m, j + 1, 0] - start_x
-        delta_y = paths[m, j + 1, 1] - start_y
+        _, _, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = geometry
         adj_start_x = adj_target_x
         adj_start_y = adj_target_y
-        adj_delta_x = adj_target_x
-        adj_delta_y = adj_target_y
+        adj_delta_x = fraction * adj_target_x
+        adj_delta_y = fraction * adj_target_y
         if found:
-            sq_len = delta_x * delta_x + delta_y * delta_y
-            rel_x = start_x - x
-            rel_y = start_y - y
-            half_b = rel_x * delta_x + rel_y * delta_y
+            # fraction = (sqrt(disc) - half_b) / sq_len, disc = half_b^2 - sq_len offset
+            root = sqrt(disc)
             offset = rel_x * rel_x + rel_y * rel_y - law.sq_lookahead
-            root = sqrt(half_b * half_b - sq_len * offset)
-            fraction = (root - half_b) / sq_len
             adj_fraction = adj_target_x * delta_x + adj_target_y * delta_y
-            adj_delta_x = fraction * adj_target_x
-            adj_delta_y = fraction * adj_target_y
-            adj_root = adj_fraction / sq_len
             adj_half_b = -adj_fraction / sq_len
             adj_sq_len = -adj_fraction * fraction / sq_len
-            adj_disc = adj_root / (2.0 * root)
+            adj_disc = adj_fraction / (sq_len * 2.0 * root)
             adj_half_b += 2.0 * half_b * adj_disc
             adj_sq_len -= offset * adj_disc
             adj_offset = -sq_len * adj_disc
@@ -336,12 +338,13 @@ def _float64(tensor: Tensor) -> np.ndarray:
 
 def _run_forward(paths, rows, commands, speed, law: Law, save: bool):
     """The forward kernel on numpy inputs: ``[6, R, T]`` outputs, the saved state
-    ``[R, steps, 4]`` and segment codes ``[R, steps]`` (``-1 - segment`` where the circle is
-    not left on it; both empty without ``save``) and the lane grouping."""
+    ``[R, steps, 5]`` (x, y, cosine and sine of the heading, speed) and segment codes
+    ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
+    ``save``) and the lane grouping."""
     lanes, num_steps = commands.shape
     saved = lanes if save else 0
     outputs = np.empty((len(COLUMNS), lanes, num_steps))
-    state = np.empty((saved, num_steps * law.substeps, 4))
+    state = np.empty((saved, num_steps * law.substeps, 5))
     segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
     lane_order, group_starts = _lane_groups(rows)
     _forward_kernel(
