@@ -72,15 +72,17 @@ def expected_straight(v0: float, profile: list[float], dt: float) -> tuple[list,
     return xs, vs
 
 
+@BOTH
 @pytest.mark.parametrize("back", [5.0, 30.0])
 @pytest.mark.parametrize("substeps", [1, 3])
-def test_straight_path_follows_the_profile(back, substeps):
+def test_straight_path_follows_the_profile(back, substeps, implementation):
     profile = [2.0] * 10 + [-6.0] * 15 + [1.0] * 5
     dt = 0.1
     result = pure_pursuit_rollout(
         straight_path(back),
         torch.tensor(profile),
         torch.tensor(5.0),
+        implementation=implementation,
         output_dt=dt * substeps,
         sim_dt=dt,
         accel_margin=0.0,
@@ -99,20 +101,28 @@ def test_straight_path_follows_the_profile(back, substeps):
     assert result.speeds.min() == 0  # the -6 m/s^2 phase stops the actor
 
 
-def test_commands_are_clamped_to_the_bounds():
+@BOTH
+def test_commands_are_clamped_to_the_bounds(implementation):
     result = pure_pursuit_rollout(
-        straight_path(), torch.tensor([20.0, -20.0, -20.0]), torch.tensor(10.0), output_dt=0.1
+        straight_path(),
+        torch.tensor([20.0, -20.0, -20.0]),
+        torch.tensor(10.0),
+        implementation=implementation,
+        output_dt=0.1,
     )
     torch.testing.assert_close(
         result.accelerations, torch.tensor([7.95, -7.95, -7.95]), atol=1e-4, rtol=0
     )
 
 
+@BOTH
 @pytest.mark.parametrize("side", [1.0, -1.0])
-def test_circular_path_is_followed(side):
+def test_circular_path_is_followed(side, implementation):
     radius = 20.0
     path = circle_path(radius, behind=5.0, length=120.0) * torch.tensor([1.0, side])
-    result = pure_pursuit_rollout(path, torch.zeros(80), torch.tensor(10.0), output_dt=0.1)
+    result = pure_pursuit_rollout(
+        path, torch.zeros(80), torch.tensor(10.0), implementation=implementation, output_dt=0.1
+    )
     centre = torch.tensor([0.0, side * radius])
     distance = (result.positions - centre).norm(dim=-1)
     assert (distance[30:] - radius).abs().max() < 0.5
@@ -122,17 +132,24 @@ def test_circular_path_is_followed(side):
     torch.testing.assert_close(result.speeds, torch.full((80,), 10.0))
 
 
-def test_sharper_path_is_followed_at_the_curvature_limit():
+@BOTH
+def test_sharper_path_is_followed_at_the_curvature_limit(implementation):
     radius = 2.0
     path = circle_path(radius, behind=1.0, length=4 * math.pi * radius, spacing=0.25)
     result = pure_pursuit_rollout(
-        path, torch.zeros(35), torch.tensor(5.0), output_dt=0.1, lookahead=1.0
+        path,
+        torch.zeros(35),
+        torch.tensor(5.0),
+        implementation=implementation,
+        output_dt=0.1,
+        lookahead=1.0,
     )
     assert result.curvatures.max() <= K
     torch.testing.assert_close(result.curvatures[3:], torch.full((32,), K), atol=1e-4, rtol=0)
 
 
-def test_target_is_the_first_exit_of_a_path_that_comes_back():
+@BOTH
+def test_target_is_the_first_exit_of_a_path_that_comes_back(implementation):
     """A hairpin: out along y = 0 to x = 15, a U-turn of radius 2, back along y = 4. The circle
     of radius 10 is left at (10, 0) first and at (-9.2, 4) later: the first exit is followed."""
     out = torch.stack([torch.arange(-3.0, 15.0, 0.5), torch.zeros(36)], dim=-1)
@@ -140,16 +157,21 @@ def test_target_is_the_first_exit_of_a_path_that_comes_back():
     turn = torch.stack([15 + 2 * torch.sin(arc), 2 - 2 * torch.cos(arc)], dim=-1)
     back = torch.stack([torch.arange(15.0, -40.0, -0.5), torch.full((110,), 4.0)], dim=-1)
     path = torch.cat([out, turn, back])
-    result = pure_pursuit_rollout(path, torch.zeros(5), torch.tensor(5.0), output_dt=0.1)
+    result = pure_pursuit_rollout(
+        path, torch.zeros(5), torch.tensor(5.0), implementation=implementation, output_dt=0.1
+    )
     assert result.curvatures.abs().max() < 1e-6
     assert result.positions[:, 1].abs().max() < 1e-6
 
 
-def test_standing_actor_with_negative_profile_stays():
+@BOTH
+def test_standing_actor_with_negative_profile_stays(implementation):
     path = straight_path().requires_grad_()
     accelerations = torch.full((30,), -8.0, requires_grad=True)
     speed = torch.tensor(0.0, requires_grad=True)
-    result = pure_pursuit_rollout(path, accelerations, speed, output_dt=0.1)
+    result = pure_pursuit_rollout(
+        path, accelerations, speed, implementation=implementation, output_dt=0.1
+    )
     assert torch.equal(result.positions, torch.zeros(30, 2))
     assert torch.equal(result.speeds, torch.zeros(30))
     assert torch.equal(result.accelerations, torch.zeros(30))
@@ -157,10 +179,15 @@ def test_standing_actor_with_negative_profile_stays():
     assert all_finite(path.grad, accelerations.grad, speed.grad)
 
 
-def test_braking_actor_stops_and_stays_stopped():
+@BOTH
+def test_braking_actor_stops_and_stays_stopped(implementation):
     circle = circle_path(30.0, behind=5.0, length=100.0)
     result = pure_pursuit_rollout(
-        circle, torch.full((60,), -3.0), torch.tensor(10.0), output_dt=0.1
+        circle,
+        torch.full((60,), -3.0),
+        torch.tensor(10.0),
+        implementation=implementation,
+        output_dt=0.1,
     )
     stopped = result.speeds == 0
     assert stopped[40:].all() and not stopped[:30].any()
@@ -171,7 +198,8 @@ def test_braking_actor_stops_and_stays_stopped():
     assert all_finite(*result)
 
 
-def test_gradcheck():
+@BOTH
+def test_gradcheck(implementation):
     curvature = torch.tensor([[0.02], [-0.03]], dtype=torch.float64).expand(2, 40)
     paths = polyline(curvature, back=3.3, lateral=0.4).requires_grad_()
     steps = torch.arange(6, dtype=torch.float64)
@@ -179,7 +207,9 @@ def test_gradcheck():
     speed = torch.tensor([8.0, 11.0], dtype=torch.float64, requires_grad=True)
 
     def rollout(p, a, v):
-        result = pure_pursuit_rollout(p, a, v, output_dt=0.2, lookahead=6.0)
+        result = pure_pursuit_rollout(
+            p, a, v, implementation=implementation, output_dt=0.2, lookahead=6.0
+        )
         return result.positions, result.headings, result.speeds
 
     assert torch.autograd.gradcheck(rollout, (paths, accelerations, speed))
