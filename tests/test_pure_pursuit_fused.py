@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 import torch
 from hypothesis import given, settings
@@ -239,3 +243,23 @@ def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_pa
     loads both kernels."""
     runs = first_calls_in_fresh_processes(tmp_path)
     assert [kernels_from_cache for *_, kernels_from_cache in runs] == [0, 2]
+
+
+@pytest.mark.parametrize(
+    "set_one_thread",
+    ["from ptnet.train import set_threads; set_threads(1)", "torch.set_num_threads(1)"],
+)
+def test_the_fused_rollout_keeps_torchs_thread_count(set_one_thread):
+    """Starting numba's OpenMP thread pool resets OpenMP's thread count to NUMBA_NUM_THREADS
+    (2 here), and torch shares that runtime: after the first fused rollout of a fresh process,
+    torch still runs on the one thread it was set to."""
+    script = (
+        f"import torch; {set_one_thread}; "
+        "from ptnet.models import pure_pursuit_fused as f; f.warm_up(); "
+        "print(torch.get_num_threads())"
+    )
+    env = {**os.environ, "NUMBA_NUM_THREADS": "2"}
+    run = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True
+    )
+    assert run.stdout.strip() == "1"

@@ -24,14 +24,17 @@ def set_threads(threads: int | None) -> int:
         if isinstance(threads, bool) or not isinstance(threads, int):
             raise ValueError(f"threads must be a positive integer or null, got {threads!r}")
         require_at_least("threads", threads, 1)
-        torch.set_num_threads(threads)
-    count = torch.get_num_threads()
+    count = torch.get_num_threads() if threads is None else threads
     try:
         import numba
+
+        from ptnet.models import pure_pursuit_fused  # noqa: F401  (starts numba's threads)
     except ImportError:
-        return count
-    numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
-    return count
+        pass
+    else:
+        numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
+    torch.set_num_threads(count)
+    return torch.get_num_threads()
 
 
 def _instantiate_all(group: DictConfig | None) -> list:

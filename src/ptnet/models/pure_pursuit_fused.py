@@ -23,6 +23,7 @@ import time
 from math import cos, inf, sin, sqrt, tanh
 from typing import NamedTuple
 
+import numba
 import numpy as np
 import torch
 from numba import njit, prange
@@ -30,6 +31,19 @@ from torch import Tensor
 
 COLUMNS = ("x", "y", "heading", "speed", "acceleration", "curvature")
 """The kernels' output columns, each ``[R, T]``."""
+
+
+def _start_numba_threads() -> None:
+    """Start numba's thread pool now and keep torch's intra-op thread count. With numba's
+    OpenMP threading layer, starting the pool (on the first parallel kernel or the first
+    ``numba.set_num_threads``) resets OpenMP's thread count to ``NUMBA_NUM_THREADS``, and torch
+    shares that OpenMP runtime: a run set to 1 thread would silently train on all cores."""
+    threads = torch.get_num_threads()
+    numba.get_num_threads()
+    torch.set_num_threads(threads)
+
+
+_start_numba_threads()
 
 
 class Law(NamedTuple):
