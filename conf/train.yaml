@@ -2,6 +2,8 @@
 defaults:
   - _self_
   - data: synthetic
+  # the benchmark suite of the top-k metrics: conf/metrics/<data option>.yaml unless set
+  - metrics: ${data}
   - model: ptnet
   - trainer: default
   - logger: default

@@ -10,6 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ptnet.metrics.benchmarks import Av2Suite, NuScenesSuite
 from ptnet.metrics.feasibility import (
     VIOLATION_KEYS,
     FeasibilityLimits,
@@ -21,7 +22,8 @@ from ptnet.metrics.trajectory import (
     along_cross_track,
     along_cross_track_errors,
     displacement_errors,
-    min_over_top_k,
+    most_probable_mode,
+    rank_modes,
 )
 
 F64 = torch.float64
@@ -403,14 +405,27 @@ def test_curved_path_agrees_with_explicit_resampling_at_10_cm():
     torch.testing.assert_close(ate[0, 1, :20], torch.full((20,), 4.0, dtype=F64), atol=0.02, rtol=0)
 
 
-def test_min_over_top_k():
-    values = torch.tensor([[5.0, 1.0, 3.0, 0.0]])
-    log_probs = torch.tensor([[-1.0, -3.0, -2.0, 0.0]])  # mode 3 is the most probable ...
-    mask = torch.tensor([[True, True, True, False]])  # ... but invalid
-    assert min_over_top_k(values, log_probs, mask, 1).tolist() == [5.0]
-    assert min_over_top_k(values, log_probs, mask, 2).tolist() == [3.0]
-    assert min_over_top_k(values, log_probs, mask, 3).tolist() == [1.0]
-    assert min_over_top_k(values, log_probs, mask, 10).tolist() == [1.0]
+def test_rank_modes_by_probability_lower_index_first_among_equals_invalid_last():
+    log_probs = torch.tensor(
+        [
+            [-1.0, -3.0, -2.0, 0.0],  # mode 3 is the most probable ...
+            [-2.0, -1.0, -1.0, -1.0],  # three equal: index order
+            [-torch.inf, -1.0, -torch.inf, -torch.inf],  # probability 0 still ranks before invalid
+        ]
+    )
+    mask = torch.tensor(
+        [[True, True, True, False], [True, True, True, True], [True, True, False, True]]
+    )  # ... but invalid
+    assert rank_modes(log_probs, mask).tolist() == [[0, 2, 1, 3], [1, 2, 3, 0], [1, 0, 3, 2]]
+    assert most_probable_mode(log_probs, mask).tolist() == [0, 1, 1]
+
+
+def test_rank_modes_rejects_nan_and_infinite_log_probs_of_valid_modes():
+    mask = torch.tensor([[True, True, False]])
+    for bad in (torch.nan, torch.inf):
+        with pytest.raises(ValueError, match="must not be NaN or \\+inf"):
+            rank_modes(torch.tensor([[0.0, bad, 0.0]]), mask)
+    assert rank_modes(torch.tensor([[0.0, -1.0, torch.nan]]), mask).tolist() == [[0, 1, 2]]
 
 
 def test_trajectory_bad_shapes_raise():
@@ -423,7 +438,7 @@ def test_trajectory_bad_shapes_raise():
     with pytest.raises(ValueError, match="start_position / start_heading must have shapes"):
         along_cross_track(gt, gt, start[0], heading)
     with pytest.raises(ValueError, match="mode_mask must be a bool tensor"):
-        min_over_top_k(torch.zeros(1, 2), torch.zeros(1, 2), torch.ones(1, 2), 1)
+        rank_modes(torch.zeros(1, 2), torch.ones(1, 2))
 
 
 # --------------------------------------------------------------------------------------------
@@ -485,17 +500,6 @@ HAND_MADE_EXPECTED = {
     "min_fde": (1 + 0.5) / 2,
     "best_ate": (0 + 0.5) / 2,
     "best_cte": (1 + 0) / 2,
-    # top 1 is the most probable; actor 1's FDE of exactly 2 m is not a miss
-    "min_ade_k1": (3 + 1.25) / 2,
-    "min_fde_k1": (3 + 2) / 2,
-    "miss_rate_k1": (1 + 0) / 2,
-    # top 2 holds both best modes; actor 0 has only two valid modes for k = 5
-    "min_ade_k2": 0.75,
-    "min_fde_k2": 0.75,
-    "miss_rate_k2": 0.0,
-    "min_ade_k5": 0.75,
-    "min_fde_k5": 0.75,
-    "miss_rate_k5": 0.0,
     "ate_1s": 1.5,
     "cte_1s": (0 + 1) / 2,
     "de_1s": (3 + 1) / 2,
@@ -511,14 +515,58 @@ HAND_MADE_EXPECTED = {
 }
 
 
+# The same by the Argoverse 2 rules, k = 1, 2, 5 (actor 0 has two valid modes, so k = 5 is k = 2).
+# Actor 0, top 2 = modes 1, 0: the min-FDE mode is 0, p = 0.3 / 0.8 -> brier 1 + 0.625^2.
+# Actor 1, top 2 = modes 0, 1: the min-FDE mode is 1, p = 0.4 / 1.0; top 5 adds mode 2 (p e^-5).
+# At k = 1 p normalises to 1; actor 1's FDE of exactly 2 m is no miss (> 2 m misses).
+AV2_HAND_MADE_EXPECTED = {
+    "min_ade_k1": (3 + 1.25) / 2,
+    "min_fde_k1": (3 + 2) / 2,
+    "miss_rate_k1": (1 + 0) / 2,
+    "brier_min_fde_k1": (3 + 2) / 2,
+    "min_ade_k2": (1 + 0.5) / 2,
+    "min_fde_k2": (1 + 0.5) / 2,
+    "miss_rate_k2": 0.0,
+    "brier_min_fde_k2": (1 + 0.625**2 + 0.5 + 0.6**2) / 2,
+    "min_ade_k5": (1 + 0.5) / 2,
+    "min_fde_k5": (1 + 0.5) / 2,
+    "miss_rate_k5": 0.0,
+    "brier_min_fde_k5": (1 + 0.625**2 + 0.5 + (1 - 0.4 / (1 + math.exp(-5))) ** 2) / 2,
+}
+
+# By the nuScenes rules: a miss is a top k whose every mode's largest error is >= 2 m, so actor
+# 1's most probable mode (errors 0.5, 1, 1.5, 2 m) misses at k = 1.
+NUSCENES_HAND_MADE_EXPECTED = {
+    "min_ade_k1": (3 + 1.25) / 2,
+    "min_fde_k1": (3 + 2) / 2,
+    "miss_rate_k1": 1.0,
+    "min_ade_k2": (1 + 0.5) / 2,
+    "min_fde_k2": (1 + 0.5) / 2,
+    "miss_rate_k2": 0.0,
+    "min_ade_k5": (1 + 0.5) / 2,
+    "min_fde_k5": (1 + 0.5) / 2,
+    "miss_rate_k5": 0.0,
+}
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, F64])
-def test_trajectory_error_metrics_hand_made_batch(dtype):
-    metric = TrajectoryErrorMetrics(dt=DT_COARSE, future_steps=4, top_k=(1, 2, 5))
+@pytest.mark.parametrize(
+    "suite, suite_expected",
+    [
+        (None, {}),
+        (Av2Suite(top_k=(1, 2, 5), monitor="min_ade_k5"), AV2_HAND_MADE_EXPECTED),
+        (NuScenesSuite(top_k=(1, 2, 5), monitor="min_ade_k5"), NUSCENES_HAND_MADE_EXPECTED),
+    ],
+    ids=["ours", "av2", "nuscenes"],
+)
+def test_trajectory_error_metrics_hand_made_batch(dtype, suite, suite_expected):
+    metric = TrajectoryErrorMetrics(DT_COARSE, 4, suite)
     metric.update(**hand_made_batch(dtype))
     result = metric.compute()
-    assert set(result) == set(HAND_MADE_EXPECTED)
-    for key, expected in HAND_MADE_EXPECTED.items():
-        assert result[key].item() == pytest.approx(expected, abs=1e-5), key
+    expected = HAND_MADE_EXPECTED | suite_expected
+    assert set(result) == set(expected)
+    for key, value in expected.items():
+        assert result[key].item() == pytest.approx(value, abs=1e-5), key
 
 
 def test_min_ade_and_min_fde_are_minimised_independently():
@@ -529,7 +577,7 @@ def test_min_ade_and_min_fde_are_minimised_independently():
     mode0 = gt[0].clone()
     mode0[3, 1] += 3.0
     trajectories = torch.stack([mode0, gt[0] + torch.tensor([0.0, 1.0])])[None]
-    metric = TrajectoryErrorMetrics(dt=DT_COARSE, future_steps=4, top_k=(2,))
+    metric = TrajectoryErrorMetrics(DT_COARSE, 4, NuScenesSuite(top_k=(2,), monitor="min_ade_k2"))
     metric.update(
         trajectories,
         torch.tensor([[-1.0, -2.0]]),
@@ -565,12 +613,12 @@ def random_batch(batch: int, seed: int) -> dict[str, torch.Tensor]:
 def test_trajectory_error_metrics_accumulate_and_merge_like_one_batch():
     first, second = hand_made_batch(), random_batch(3, seed=1)
     joined = {key: torch.cat([first[key], second[key]]) for key in first}
-    whole = TrajectoryErrorMetrics(dt=DT_COARSE, future_steps=4)
+    whole = TrajectoryErrorMetrics(DT_COARSE, 4, Av2Suite())
     whole.update(**joined)
-    accumulated = TrajectoryErrorMetrics(dt=DT_COARSE, future_steps=4)
+    accumulated = TrajectoryErrorMetrics(DT_COARSE, 4, Av2Suite())
     accumulated.update(**first)
     accumulated.update(**second)
-    merged, other = (TrajectoryErrorMetrics(dt=DT_COARSE, future_steps=4) for _ in range(2))
+    merged, other = (TrajectoryErrorMetrics(DT_COARSE, 4, Av2Suite()) for _ in range(2))
     merged.update(**first)
     other.update(**second)
     merged.merge_state(other)  # what a DDP sum-reduction does across ranks
@@ -582,9 +630,9 @@ def test_trajectory_error_metrics_accumulate_and_merge_like_one_batch():
 
 
 def test_trajectory_error_metrics_horizon_keys_at_10_hz():
-    metric = TrajectoryErrorMetrics(dt=0.1, future_steps=30, top_k=(6,))
+    metric = TrajectoryErrorMetrics(dt=0.1, future_steps=30, suite=Av2Suite())
     assert metric.horizons == {1: 9, 2: 19, 3: 29}
-    assert {"de_3s", "best_cte_1s", "min_fde_k6", "miss_rate_k6"} <= set(metric.result_keys)
+    assert {"de_3s", "best_cte_1s", "min_fde_k6", "brier_min_fde_k6"} <= set(metric.result_keys)
     assert "de_4s" not in metric.result_keys
 
 

@@ -86,6 +86,10 @@ def test_training_on_real_av2_data_runs_end_to_end(make_config, samples_root, na
     written = json.loads((Path(cfg.paths.output_dir) / "test_metrics.json").read_text())
     assert written == metrics and metrics["test/min_ade"] == metrics["test/min_ade"]
     assert metrics["test/viol_curvature"] == 0.0
+    assert metrics["metric_suite"] == "av2"
+    for key in ("min_ade_k6", "min_fde_k6", "miss_rate_k6", "brier_min_fde_k6", "min_fde_k1"):
+        assert metrics[f"test/{key}"] == metrics[f"test/{key}"], key
+    assert metrics["test/min_fde_k1"] == metrics["test/fde"]
 
 
 @pytest.mark.slow
@@ -102,6 +106,20 @@ def test_training_on_nuscenes_runs_end_to_end(make_config, nuscenes_root):
     assert metrics["test/min_ade"] == metrics["test/min_ade"]
     assert metrics["test/viol_curvature"] == 0.0
     assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
+    assert metrics["metric_suite"] == "nuscenes"
+    for k in (1, 5, 10):
+        for name in ("min_ade", "min_fde", "miss_rate"):
+            assert metrics[f"test/{name}_k{k}"] == metrics[f"test/{name}_k{k}"], (name, k)
+    assert 0.0 <= metrics["test/off_road_rate"] <= 1.0
+    assert "test/brier_min_fde_k6" not in metrics
+
+
+def test_the_off_road_rate_needs_a_map_with_a_drivable_area(make_config):
+    cfg = make_config("metrics=nuscenes", "debug=fdr")
+    with pytest.raises(ValueError, match="set metrics.off_road=false"):
+        run(cfg)
+    metrics = run(make_config("metrics=nuscenes", "metrics.off_road=false", "debug=fdr"))
+    assert metrics["metric_suite"] == "nuscenes" and "test/off_road_rate" not in metrics
 
 
 def test_nuscenes_batches_feed_ptnet(make_config, nuscenes_root):

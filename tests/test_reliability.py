@@ -52,7 +52,10 @@ def finish(process: subprocess.Popen, timeout: float = 300) -> str:
 
 
 def metrics_of(tmp_path: Path, name: str) -> dict[str, float]:
-    return json.loads((tmp_path / name / "test_metrics.json").read_text())
+    """The run's test metrics, without the suite's name (the town's is always ``av2``)."""
+    written = json.loads((tmp_path / name / "test_metrics.json").read_text())
+    assert written.pop("metric_suite") == "av2"
+    return written
 
 
 # -- numerical safety ---------------------------------------------------------------------------

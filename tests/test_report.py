@@ -131,3 +131,26 @@ def test_the_slurm_launcher_composes_with_a_sweep():
     assert launcher.partition == "gpu" and launcher.timeout_min == 240
     assert launcher.submitit_folder.endswith("multirun/sample_efficiency/.submitit/%j")
     assert cfg.hydra.sweeper.params["data.train_fraction"] == "0.1,0.25,0.5,1.0"
+
+
+def test_the_report_and_runs_csv_name_the_metric_suite_and_warn_when_runs_mix_them(tmp_path):
+    fake_run(tmp_path, "a", "ptnet", 1, 1.0, 0, {"metric_suite": "av2"} | metrics(2.0))
+    fake_run(tmp_path, "b", "goalnet", 1, 1.0, 0, {"metric_suite": "av2"} | metrics(3.0))
+    report = write_report(tmp_path).read_text()
+    assert "follow the **av2** suite's rules" in report and "mix" not in report
+    header = (tmp_path / "report" / "runs.csv").read_text().splitlines()[0].split(",")
+    assert header[6] == "metric_suite" and "metric_suite" not in header[7:]
+
+    fake_run(tmp_path, "c", "mtp", None, 1.0, 0, {"metric_suite": "nuscenes"} | metrics(4.0))
+    fake_run(tmp_path, "d", "cv", None, 1.0, 0, metrics(5.0))  # written before suites existed
+    report = write_report(tmp_path).read_text()
+    assert (
+        "**The runs mix metric suites: av2 (2 runs), nuscenes (1 runs), unrecorded (1 runs).**"
+        in report
+    )
+    assert [r.metric_suite for r in collect_runs(tmp_path)] == [
+        "av2",
+        "av2",
+        "nuscenes",
+        "unrecorded",
+    ]

@@ -42,6 +42,7 @@ def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
     assert written == metrics
     missing = [k for k in REQUIRED_KEYS if k not in metrics]
     assert not missing, f"missing keys: {missing}"
+    assert metrics.pop("metric_suite") == "av2"
     assert all(v == v for v in metrics.values()), "NaN in test metrics"
     assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
 

@@ -1,7 +1,7 @@
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  monitor: val/min_ade_k5   # best of the 5 most probable modes: fair across 1 to 1000+ modes
+  monitor: val/${metrics.monitor}   # the suite's choice, e.g. min_ade_k6 (av2), min_ade_k5 (nuscenes)
   mode: min
   save_last: true
   filename: "epoch{epoch:03d}"

@@ -11,3 +11,4 @@ module:
   scheduler: null
   dt: ${data.dt}
   future_steps: ${data.future_steps}
+  metrics: ${metrics}

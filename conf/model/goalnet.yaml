@@ -37,3 +37,4 @@ module:
     T_max: ${trainer.max_epochs}
   dt: ${data.dt}
   future_steps: ${data.future_steps}
+  metrics: ${metrics}

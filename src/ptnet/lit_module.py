@@ -10,7 +10,10 @@ from torch import nn
 from torchmetrics import MinMetric
 
 from ptnet.data.batch import Batch
-from ptnet.metrics.metrics import FeasibilityMetrics, TrajectoryErrorMetrics
+from ptnet.data.geometry import from_frame
+from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite, NuScenesSuite
+from ptnet.metrics.metrics import FeasibilityMetrics, OffRoadRate, TrajectoryErrorMetrics
+from ptnet.metrics.trajectory import rank_modes
 from ptnet.models.prediction import Prediction
 
 
@@ -25,6 +28,9 @@ class TrajectoryModule(L.LightningModule):
         scheduler: a partial LR scheduler constructor taking the optimizer, or None.
         dt: seconds between future steps.
         future_steps: T.
+        metrics: the benchmark suite of the top-k keys (the ``metrics=`` config group); None
+            is :class:`~ptnet.metrics.benchmarks.Av2Suite`, the README's choice for the town.
+            Checkpoints are selected on its ``monitor`` key.
     """
 
     def __init__(
@@ -35,24 +41,43 @@ class TrajectoryModule(L.LightningModule):
         scheduler: Callable | None,
         dt: float,
         future_steps: int,
+        metrics: BenchmarkSuite | None = None,
     ):
         super().__init__()
-        self.save_hyperparameters(logger=False, ignore=["net", "loss"])
+        self.save_hyperparameters(logger=False, ignore=["net", "loss", "metrics"])
         self.net = net
         self.loss = loss
-        self.val_errors = TrajectoryErrorMetrics(dt=dt, future_steps=future_steps)
-        self.test_errors = TrajectoryErrorMetrics(dt=dt, future_steps=future_steps)
+        self.suite = metrics if metrics is not None else Av2Suite()
+        self.val_errors = TrajectoryErrorMetrics(dt, future_steps, self.suite)
+        self.test_errors = TrajectoryErrorMetrics(dt, future_steps, self.suite)
         self.test_feasibility = FeasibilityMetrics(dt=dt)
         self.gt_feasibility = FeasibilityMetrics(dt=dt)
-        self.val_best_min_ade_k5 = MinMetric()
+        self.test_off_road = OffRoadRate()
+        self.val_best = MinMetric()
+        self.drivable_area = None
+
+    @property
+    def scores_off_road(self) -> bool:
+        """Whether the suite asks for the off-road rate (nuScenes)."""
+        return isinstance(self.suite, NuScenesSuite) and self.suite.off_road
 
     def setup(self, stage: str) -> None:
         """Let a net derive data-dependent constants (anchors, trajectory sets) from the
         training split before fitting: nets with such constants implement
         ``fit_to_data(datamodule)`` and keep the result in buffers, so checkpoints carry it."""
+        datamodule = self.trainer.datamodule
         fit_to_data = getattr(self.net, "fit_to_data", None)
-        if stage == "fit" and fit_to_data is not None and self.trainer.datamodule is not None:
-            fit_to_data(self.trainer.datamodule)
+        if stage == "fit" and fit_to_data is not None and datamodule is not None:
+            fit_to_data(datamodule)
+        if self.scores_off_road and stage in ("fit", "test"):
+            source = getattr(datamodule, "source", None)
+            if not hasattr(source, "drivable_area"):
+                raise ValueError(
+                    f"metrics.off_road=true scores the off-road rate on a drivable-area map, "
+                    f"which the data source {getattr(source, 'name', source)!r} has none of "
+                    f"(data=nuscenes has one): set metrics.off_road=false"
+                )
+            self.drivable_area = source.drivable_area()
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         """Record the net's class, so that loading into another model fails clearly."""
@@ -137,8 +162,9 @@ class TrajectoryModule(L.LightningModule):
         values = self.val_errors.compute()
         self.val_errors.reset()
         self.log_dict({f"val/{k}": v for k, v in values.items()}, sync_dist=False)
-        self.val_best_min_ade_k5(values["min_ade_k5"])
-        self.log("val/min_ade_k5_best", self.val_best_min_ade_k5.compute(), prog_bar=True)
+        monitor = self.suite.monitor
+        self.val_best(values[monitor])
+        self.log(f"val/{monitor}_best", self.val_best.compute(), prog_bar=True)
 
     def test_step(self, batch: Batch, batch_idx: int) -> dict[str, Prediction]:
         prediction, losses = self.model_step(batch)
@@ -158,13 +184,36 @@ class TrajectoryModule(L.LightningModule):
             batch.start_position,
             batch.start_heading,
         )
+        if self.drivable_area is not None:
+            self._update_off_road(prediction, batch)
         return {"prediction": prediction}
+
+    def _update_off_road(self, prediction: Prediction, batch: Batch) -> None:
+        """Score the suite's top ``off_road_modes`` valid modes of every actor on the map."""
+        order = rank_modes(prediction.log_probs, prediction.mode_mask)
+        top = order[:, : self.suite.off_road_modes]
+        evaluated = torch.zeros_like(prediction.mode_mask).scatter(
+            1, top, prediction.mode_mask.gather(1, top)
+        )
+        world = from_frame(
+            prediction.trajectories.detach().cpu().double().numpy(),
+            batch.origin.cpu().double().numpy()[:, None, None],
+            batch.yaw.cpu().double().numpy()[:, None, None],
+        )
+        scene_ids = self.trainer.datamodule.sample_set.scene_ids
+        off_road = self.drivable_area.off_road(
+            [scene_ids[i] for i in batch.scene.tolist()], world, evaluated.cpu().numpy()
+        )
+        self.test_off_road.update(torch.from_numpy(off_road).to(evaluated.device), evaluated)
 
     def on_test_epoch_end(self) -> None:
         values = {f"test/{k}": v for k, v in self.test_errors.compute().items()}
         values |= {f"test/{k}": v for k, v in self.test_feasibility.compute().items()}
         values |= {f"gt/{k}": v for k, v in self.gt_feasibility.compute().items()}
-        for metric in (self.test_errors, self.test_feasibility, self.gt_feasibility):
+        if self.drivable_area is not None:
+            values |= {f"test/{k}": v for k, v in self.test_off_road.compute().items()}
+        metrics = (self.test_errors, self.test_feasibility, self.gt_feasibility, self.test_off_road)
+        for metric in metrics:
             metric.reset()
         self.log_dict(values)
 

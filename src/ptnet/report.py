@@ -64,6 +64,9 @@ class RunRecord:
     train_fraction: float
     seed: int
     metrics: dict[str, float]
+    metric_suite: str
+    """The benchmark suite the run's top-k keys follow (``unrecorded`` for runs before it was
+    written)."""
 
 
 def variant_name(model: str, temporal_modes: int | None) -> str:
@@ -81,6 +84,8 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
         cfg = OmegaConf.load(config_path)
         model = str(cfg.model.name)
         modes = cfg.model.get("temporal_modes")
+        written = json.loads(metrics_path.read_text())
+        suite = str(written.pop("metric_suite", "unrecorded"))
         records.append(
             RunRecord(
                 path=metrics_path.parent,
@@ -89,7 +94,8 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
                 temporal_modes=None if modes is None else int(modes),
                 train_fraction=float(cfg.data.train_fraction),
                 seed=int(cfg.seed),
-                metrics={k: float(v) for k, v in json.loads(metrics_path.read_text()).items()},
+                metrics={k: float(v) for k, v in written.items()},
+                metric_suite=suite,
             )
         )
     return records
@@ -278,7 +284,16 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(
-            ["run", "variant", "model", "temporal_modes", "train_fraction", "seed", *keys]
+            [
+                "run",
+                "variant",
+                "model",
+                "temporal_modes",
+                "train_fraction",
+                "seed",
+                "metric_suite",
+                *keys,
+            ]
         )
         for r in records:
             writer.writerow(
@@ -289,10 +304,28 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
                     r.temporal_modes,
                     r.train_fraction,
                     r.seed,
+                    r.metric_suite,
                     *(r.metrics.get(k, "") for k in keys),
                 ]
             )
     return path
+
+
+def suite_sentence(records: list[RunRecord]) -> str:
+    """Which benchmark suite the runs' top-k metrics follow, and a warning where they mix."""
+    suites = sorted({r.metric_suite for r in records})
+    if len(suites) == 1:
+        return (
+            f"Top-k metrics (`*_k<k>`) follow the **{suites[0]}** suite's rules (README, "
+            f"Metrics); numbers from different suites are not comparable."
+        )
+    counts = ", ".join(
+        f"{suite} ({sum(r.metric_suite == suite for r in records)} runs)" for suite in suites
+    )
+    return (
+        f"**The runs mix metric suites: {counts}.** Their top-k metrics (`*_k<k>`) follow "
+        f"different rules and are not comparable; `runs.csv` names each run's suite."
+    )
 
 
 def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
@@ -310,6 +343,7 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
         f"(all runs: `runs.csv`). Numbers are mean ± sample std over seeds. The paper's "
         f"columns are its published nuScenes results, a **different dataset**, for reference "
         f"only.",
+        suite_sentence(records),
         "## Table 1: most-probable-mode trajectory errors (full training data)",
         table1(records),
         "## Table 2: feasibility violation rates (full training data)",

@@ -58,9 +58,11 @@ def execute(cfg: DictConfig) -> None:
         run(cfg)
 
 
-def run(cfg: DictConfig) -> dict[str, float]:
+def run(cfg: DictConfig) -> dict[str, float | str]:
     """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
-    checkpoint; write ``<output_dir>/test_metrics.json`` and return its content."""
+    checkpoint; write ``<output_dir>/test_metrics.json`` and return its content: the ``test/``
+    and ``gt/`` metrics (floats) and ``metric_suite``, the name of the benchmark suite whose
+    rules the top-k keys follow."""
     os.environ.setdefault("WANDB_MODE", "offline")
     output_dir = Path(cfg.paths.output_dir)
     finished = output_dir / "test_metrics.json"
@@ -94,7 +96,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
         log.info("model %s has nothing to train: testing it as it is", type(module.net).__name__)
     trainer.test(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
 
-    metrics = {
+    metrics: dict[str, float | str] = {"metric_suite": module.suite.name}
+    metrics |= {
         name: float(value)
         for name, value in sorted(trainer.callback_metrics.items())
         if name.startswith(("test/", "gt/")) and torch.as_tensor(value).numel() == 1

@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
+from ptnet.metrics.benchmarks import BenchmarkSuite
 from ptnet.metrics.feasibility import (
     DEFAULT_LIMITS,
     VIOLATION_KEYS,
@@ -22,8 +23,7 @@ from ptnet.metrics.trajectory import (
     along_cross_track_errors,
     best_mode,
     displacement_errors,
-    min_over_top_k,
-    most_probable_mode,
+    rank_modes,
 )
 
 
@@ -52,20 +52,20 @@ def _add_sum_state(metric: Metric, name: str) -> None:
 
 
 class TrajectoryErrorMetrics(Metric):
-    """Displacement and along-/cross-track errors of multi-modal predictions.
+    """Displacement and along-/cross-track errors of multi-modal predictions, with the top-k
+    keys of a benchmark suite.
 
     Every key is a mean over actors (of a mean over the T steps where the key is one):
 
-    * most-probable mode (highest log-probability among the valid modes): ``ade``, ``fde``,
-      ``ate``, ``cte``;
+    * most-probable mode (the first of :func:`~ptnet.metrics.trajectory.rank_modes`): ``ade``,
+      ``fde``, ``ate``, ``cte``;
     * best-matching mode (lowest ADE among the valid modes): ``min_ade``, ``best_ate``,
       ``best_cte``; ``min_fde`` is the lowest FDE among the valid modes, minimised on its own;
-    * for each k in ``top_k``, over the k most probable valid modes (all valid modes if fewer):
-      ``min_ade_k{k}``, ``min_fde_k{k}`` (each minimised on its own) and ``miss_rate_k{k}``
-      (fraction of actors with ``min_fde_k{k} > miss_threshold``);
     * at every whole second s of the horizon (step t with ``(t + 1) dt = s``): ``de_{s}s``,
       ``ate_{s}s``, ``cte_{s}s`` of the most-probable mode and ``best_de_{s}s``,
-      ``best_ate_{s}s``, ``best_cte_{s}s`` of the best-matching mode.
+      ``best_ate_{s}s``, ``best_cte_{s}s`` of the best-matching mode;
+    * the keys of ``suite`` (:mod:`ptnet.metrics.benchmarks`), e.g. ``min_ade_k6`` by the
+      Argoverse 2 rules.
 
     Errors are in metres; ``mode_mask`` False marks invalid modes, which are never chosen.
     """
@@ -78,39 +78,34 @@ class TrajectoryErrorMetrics(Metric):
         self,
         dt: float,
         future_steps: int,
-        top_k: tuple[int, ...] = (1, 5),
-        miss_threshold: float = 2.0,
+        suite: BenchmarkSuite | None = None,
         **kwargs: Any,
     ) -> None:
         """
         Args:
             dt: seconds between future steps.
             future_steps: T, the number of future steps of every update.
-            top_k: mode counts for the top-k keys, each >= 1.
-            miss_threshold: metres; an FDE above it is a miss.
+            suite: the benchmark whose top-k keys to add; None adds none.
             kwargs: passed to :class:`torchmetrics.Metric`.
         """
         super().__init__(**kwargs)
-        if dt <= 0 or future_steps < 1 or any(k < 1 for k in top_k):
+        if dt <= 0 or future_steps < 1:
             raise ValueError(
-                f"need dt > 0, future_steps >= 1 and every top_k >= 1, got dt={dt}, "
-                f"future_steps={future_steps}, top_k={top_k}"
+                f"need dt > 0 and future_steps >= 1, got dt={dt}, future_steps={future_steps}"
             )
         self.dt = dt
         self.future_steps = future_steps
-        self.top_k = tuple(top_k)
-        self.miss_threshold = miss_threshold
+        self.suite = suite
         self.horizons: dict[int, int] = {}  # whole second s -> step index t, (t + 1) dt = s
         for step in range(future_steps):
             seconds = (step + 1) * dt
             if abs(seconds - round(seconds)) < 1e-6:
                 self.horizons[round(seconds)] = step
         keys = ["ade", "fde", "ate", "cte", "min_ade", "min_fde", "best_ate", "best_cte"]
-        for k in self.top_k:
-            keys += [f"min_ade_k{k}", f"min_fde_k{k}", f"miss_rate_k{k}"]
         for prefix in ("", "best_"):
             for s in self.horizons:
                 keys += [f"{prefix}{name}_{s}s" for name in ("ate", "cte", "de")]
+        keys += list(suite.keys if suite is not None else ())
         self.result_keys: tuple[str, ...] = tuple(keys)
         _add_sum_state(self, "actors")
         for key in self.result_keys:
@@ -152,8 +147,9 @@ class TrajectoryErrorMetrics(Metric):
         de = displacement_errors(trajectories, gt)  # [B, M, T]
         ade, fde = de.mean(-1), de[..., -1]  # [B, M]
         values: dict[str, Tensor] = {}
+        order = rank_modes(log_probs, mode_mask)
         selections = (
-            ("", "ade", "fde", most_probable_mode(log_probs, mode_mask)),
+            ("", "ade", "fde", order[:, 0]),
             ("best_", "min_ade", "min_fde", best_mode(ade, mode_mask)),
         )
         for prefix, ade_key, fde_key, mode in selections:
@@ -174,15 +170,12 @@ class TrajectoryErrorMetrics(Metric):
                 values[f"{prefix}ate_{s}s"] = ate_m[:, step]
                 values[f"{prefix}cte_{s}s"] = cte_m[:, step]
                 values[f"{prefix}de_{s}s"] = de_m[:, step]
-        values["min_fde"] = min_over_top_k(fde, log_probs, mode_mask, fde.shape[1])
-        for k in self.top_k:
-            values[f"min_ade_k{k}"] = min_over_top_k(ade, log_probs, mode_mask, k)
-            min_fde = min_over_top_k(fde, log_probs, mode_mask, k)
-            values[f"min_fde_k{k}"] = min_fde
-            values[f"miss_rate_k{k}"] = (min_fde > self.miss_threshold).to(de.dtype)
+        values["min_fde"] = torch.where(mode_mask, fde, torch.inf).amin(-1)
+        if self.suite is not None:
+            values |= self.suite.values(de, log_probs, mode_mask, order)
         for key, value in values.items():
             name = f"sum_{key}"
-            setattr(self, name, getattr(self, name) + value.sum().to(torch.float64))
+            setattr(self, name, getattr(self, name) + value.to(torch.float64).sum())
         self.actors = self.actors + trajectories.shape[0]
 
     def compute(self) -> dict[str, Tensor]:
@@ -260,3 +253,43 @@ class FeasibilityMetrics(Metric):
             f"viol_{key}": getattr(self, f"viol_{key}") / self.trajectories
             for key in VIOLATION_KEYS
         }
+
+
+class OffRoadRate(Metric):
+    """nuScenes' ``OffRoadRate``: per actor, the fraction of its evaluated modes that leave the
+    drivable area, averaged over actors (``compute()`` returns ``off_road_rate``).
+
+    Which points are off road is the map's business
+    (:meth:`ptnet.data.nuscenes.NuScenesDrivableArea.off_road`); this class only averages.
+    """
+
+    full_state_update = False
+    higher_is_better = False
+    is_differentiable = False
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        _add_sum_state(self, "actors")
+        _add_sum_state(self, "sum_off_road_rate")
+
+    def update(self, off_road: Tensor, evaluated: Tensor) -> None:
+        """
+        Args:
+            off_road: ``[B, M]`` bool, True for modes not entirely on the drivable area.
+            evaluated: ``[B, M]`` bool, the modes each actor is scored on (at least one).
+        """
+        if off_road.shape != evaluated.shape or off_road.ndim != 2:
+            raise ValueError(
+                f"off_road and evaluated must both have shape [B, M], got "
+                f"{tuple(off_road.shape)} and {tuple(evaluated.shape)}"
+            )
+        counts = evaluated.sum(-1)
+        if bool((counts == 0).any()):
+            raise ValueError("every actor needs at least one evaluated mode")
+        rate = (off_road & evaluated).sum(-1).to(torch.float64) / counts.to(torch.float64)
+        self.sum_off_road_rate = self.sum_off_road_rate + rate.sum()
+        self.actors = self.actors + off_road.shape[0]
+
+    def compute(self) -> dict[str, Tensor]:
+        """``off_road_rate`` (float64 scalar; NaN before any update)."""
+        return {"off_road_rate": self.sum_off_road_rate / self.actors}

@@ -175,14 +175,32 @@ def _check_modes(values: Tensor, mode_mask: Tensor, name: str) -> None:
         raise ValueError(f"mode_mask must be a bool tensor, got {mode_mask.dtype}")
 
 
-def most_probable_mode(log_probs: Tensor, mode_mask: Tensor) -> Tensor:
-    """Index ``[B]`` of the valid mode with the highest ``log_probs [B, M]``.
+def rank_modes(log_probs: Tensor, mode_mask: Tensor) -> Tensor:
+    """Mode indices ``[B, M]`` of each actor, most probable first: the one ranking of modes
+    every metric uses.
 
-    ``mode_mask [B, M]`` (bool) marks the valid modes; invalid modes are never chosen while an
-    actor has a valid mode.
+    Valid modes (``mode_mask [B, M]`` True) come first, by descending ``log_probs [B, M]``;
+    modes of equal probability keep their index order (the lower index ranks first); the
+    invalid modes follow. The top k of an actor are the first ``min(k, valid modes)`` entries.
+
+    Raises:
+        ValueError: shapes differ, or a valid mode's log-probability is NaN or ``+inf``.
     """
     _check_modes(log_probs, mode_mask, "log_probs")
-    return torch.where(mode_mask, log_probs, -torch.inf).argmax(-1)
+    valid_log_probs = log_probs[mode_mask]
+    if bool(valid_log_probs.isnan().any()) or bool((valid_log_probs == torch.inf).any()):
+        raise ValueError("log_probs of valid modes must not be NaN or +inf")
+    masked = torch.where(mode_mask, log_probs, -torch.inf)
+    by_probability = masked.sort(dim=-1, descending=True, stable=True).indices
+    invalid_last = (~mode_mask.gather(-1, by_probability)).to(torch.uint8)
+    return by_probability.gather(-1, invalid_last.sort(dim=-1, stable=True).indices)
+
+
+def most_probable_mode(log_probs: Tensor, mode_mask: Tensor) -> Tensor:
+    """Index ``[B]`` of the first mode of :func:`rank_modes`: the valid mode with the highest
+    ``log_probs [B, M]``, the lowest index among equals. ``mode_mask [B, M]`` (bool) marks the
+    valid modes."""
+    return rank_modes(log_probs, mode_mask)[:, 0]
 
 
 def best_mode(ade: Tensor, mode_mask: Tensor) -> Tensor:
@@ -192,26 +210,3 @@ def best_mode(ade: Tensor, mode_mask: Tensor) -> Tensor:
     """
     _check_modes(ade, mode_mask, "ade")
     return torch.where(mode_mask, ade, torch.inf).argmin(-1)
-
-
-def min_over_top_k(values: Tensor, log_probs: Tensor, mode_mask: Tensor, k: int) -> Tensor:
-    """Minimum of ``values [B, M]`` over the ``k`` most probable valid modes of each actor.
-
-    Args:
-        values: ``[B, M]`` per-mode errors, e.g. ADE or FDE in metres.
-        log_probs: ``[B, M]`` mode log-probabilities.
-        mode_mask: ``[B, M]`` bool, the valid modes; an actor with fewer than ``k`` valid modes
-            uses all of them.
-        k: number of modes, >= 1.
-
-    Returns:
-        ``[B]``, ``inf`` for an actor with no valid mode.
-    """
-    _check_modes(values, mode_mask, "values")
-    _check_modes(log_probs, mode_mask, "log_probs")
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    masked = torch.where(mode_mask, log_probs, -torch.inf)
-    top = masked.topk(min(k, values.shape[1]), dim=-1).indices  # [B, k]
-    chosen = torch.where(mode_mask.gather(-1, top), values.gather(-1, top), torch.inf)
-    return chosen.amin(-1)

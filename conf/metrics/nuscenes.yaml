@@ -1,0 +1,10 @@
+# Top-k metrics by the nuScenes prediction challenge's rules (nuscenes-devkit's MinADEK, MinFDEK,
+# MissRateTopK, OffRoadRate): minADE and minFDE each minimised on its own over the k most probable
+# modes; a miss is a top k whose every mode strays >= 2 m at some step; the off-road rate needs a
+# drivable-area map (data=nuscenes). Chosen by data=nuscenes; `metrics=<suite>` overrides it.
+_target_: ptnet.metrics.benchmarks.NuScenesSuite
+top_k: [1, 5, 10]
+miss_threshold: 2.0    # m
+monitor: min_ade_k5    # the key (val/<key>) checkpoints are selected on, lower is better
+off_road: true         # test/off_road_rate; false for data without a drivable-area map
+off_road_modes: 10     # the top modes of each actor it is over (the challenge takes up to 25)
