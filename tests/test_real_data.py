@@ -1,14 +1,18 @@
 """Real data end to end: the AV2 recordings in ``../shared/data/av2`` and the nuScenes-format
 fixture go through the configs, the sample cache, PTNet and GoalNet, and a whole training run."""
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 
 import pytest
 import torch
 from hydra.utils import instantiate
 
+from ptnet.lit_module import off_road_modes
 from ptnet.metrics.feasibility import feasibility_violations
+from ptnet.models.prediction import Prediction
 from ptnet.train import run
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
@@ -134,3 +138,28 @@ def test_nuscenes_batches_feed_ptnet(make_config, nuscenes_root):
         prediction = net(batch)
     assert prediction.trajectories.shape[2] == 12
     assert torch.isfinite(prediction.trajectories[prediction.mode_mask]).all()
+
+
+def test_off_road_modes_place_the_actor_frames_on_the_map(make_config, nuscenes_root):
+    cfg = make_config(
+        "data=nuscenes", f"data.root={nuscenes_root}", "data.preprocess_workers=0", tiny=False
+    )
+    datamodule, batch = first_test_batch(cfg)
+    assert (batch.yaw == 0).all()  # the fixture's cars head east: turn their frames by 90 deg
+    quarter = torch.tensor([[0.0, 1.0], [-1.0, 0.0]])  # frame x = world y, frame y = world -x
+    batch = dataclasses.replace(batch, yaw=batch.yaw + math.pi / 2, future=batch.future @ quarter.T)
+    scene_ids = [datamodule.sample_set.scene_ids[i] for i in batch.scene.tolist()]
+    area = datamodule.source.drivable_area()
+    left = batch.future + torch.tensor([12.0, 0.0])  # 12 m north of each car: off the road
+    prediction = Prediction(
+        torch.stack([left, batch.future], 1),
+        torch.log(torch.tensor([[0.4, 0.6]])).expand(len(batch), 2),
+        torch.ones(len(batch), 2, dtype=torch.bool),
+    )
+    off_road, evaluated = off_road_modes(area, scene_ids, prediction, batch, modes=10)
+    assert evaluated.all()
+    assert off_road[:, 0].all(), "12 m north of the lane is off the road"
+    assert not off_road[:, 1].any(), "the recorded futures stay on the road"
+    off_road, evaluated = off_road_modes(area, scene_ids, prediction, batch, modes=1)
+    assert evaluated[:, 1].all() and not evaluated[:, 0].any()  # the more probable mode only
+    assert not off_road.any()

@@ -17,6 +17,35 @@ from ptnet.metrics.trajectory import rank_modes
 from ptnet.models.prediction import Prediction
 
 
+def off_road_modes(
+    drivable_area, scene_ids: list[str], prediction: Prediction, batch: Batch, modes: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which of each actor's top ``modes`` valid modes leave the drivable area.
+
+    Args:
+        drivable_area: has ``off_road(scene_ids, world [B, M, T, 2], evaluated [B, M])``, e.g.
+            :class:`ptnet.data.nuscenes.NuScenesDrivableArea`.
+        scene_ids: the scenario id of each of the ``B`` actors.
+        prediction: trajectories in the actor frames.
+        batch: the actors (``origin``, ``yaw`` place their frames in the map).
+        modes: how many of the ranked modes to score.
+
+    Returns:
+        ``(off_road, evaluated)``, both ``[B, M]`` bool on the prediction's device.
+    """
+    top = rank_modes(prediction.log_probs, prediction.mode_mask)[:, :modes]
+    evaluated = torch.zeros_like(prediction.mode_mask).scatter(
+        1, top, prediction.mode_mask.gather(1, top)
+    )
+    world = from_frame(
+        prediction.trajectories.detach().cpu().double().numpy(),
+        batch.origin.cpu().double().numpy()[:, None, None],
+        batch.yaw.cpu().double().numpy()[:, None, None],
+    )
+    off_road = drivable_area.off_road(scene_ids, world, evaluated.cpu().numpy())
+    return torch.from_numpy(off_road).to(evaluated.device), evaluated
+
+
 class TrajectoryModule(L.LightningModule):
     """Wraps a net (``Batch -> Prediction``) and its loss; logs the project's metrics.
 
@@ -189,22 +218,15 @@ class TrajectoryModule(L.LightningModule):
         return {"prediction": prediction}
 
     def _update_off_road(self, prediction: Prediction, batch: Batch) -> None:
-        """Score the suite's top ``off_road_modes`` valid modes of every actor on the map."""
-        order = rank_modes(prediction.log_probs, prediction.mode_mask)
-        top = order[:, : self.suite.off_road_modes]
-        evaluated = torch.zeros_like(prediction.mode_mask).scatter(
-            1, top, prediction.mode_mask.gather(1, top)
-        )
-        world = from_frame(
-            prediction.trajectories.detach().cpu().double().numpy(),
-            batch.origin.cpu().double().numpy()[:, None, None],
-            batch.yaw.cpu().double().numpy()[:, None, None],
-        )
         scene_ids = self.trainer.datamodule.sample_set.scene_ids
-        off_road = self.drivable_area.off_road(
-            [scene_ids[i] for i in batch.scene.tolist()], world, evaluated.cpu().numpy()
+        off_road, evaluated = off_road_modes(
+            self.drivable_area,
+            [scene_ids[i] for i in batch.scene.tolist()],
+            prediction,
+            batch,
+            self.suite.off_road_modes,
         )
-        self.test_off_road.update(torch.from_numpy(off_road).to(evaluated.device), evaluated)
+        self.test_off_road.update(off_road, evaluated)
 
     def on_test_epoch_end(self) -> None:
         values = {f"test/{k}": v for k, v in self.test_errors.compute().items()}
