@@ -1,4 +1,10 @@
-"""Specification of the trajectory-error and feasibility metrics, by hand-worked cases."""
+"""Specification of the trajectory-error and feasibility metrics, by hand-worked cases.
+
+ATE, CTE, the error-versus-horizon keys, the best-matching mode and the feasibility metrics are
+this project's own definitions (the paper's), with no official code to compare with: the cases
+below are worked by hand. The benchmark suites' top-k keys are also checked against the official
+av2 and nuScenes code in ``tests/test_benchmarks.py``.
+"""
 
 from __future__ import annotations
 

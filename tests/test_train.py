@@ -2,6 +2,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 from hydra.utils import instantiate
 
 from ptnet.train import run
@@ -64,3 +65,26 @@ def test_second_run_reuses_the_cache(make_config, caplog):
     with caplog.at_level("INFO"):
         run(cfg)
     assert "sample cache:" in caplog.text and "building" not in caplog.text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "suite, monitor",
+    [("av2", "min_ade_k6"), ("nuscenes", "min_ade_k5"), ("av2", "brier_min_fde_k6")],
+)
+def test_checkpoints_are_selected_on_the_suites_monitor_key(make_config, suite, monitor):
+    cfg = make_config(
+        f"metrics={suite}",
+        f"metrics.monitor={monitor}",
+        "trainer.max_epochs=2",
+        *(["metrics.off_road=false"] if suite == "nuscenes" else []),
+    )
+    metrics = run(cfg)
+    assert metrics["metric_suite"] == suite
+    best = torch.load(Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt", weights_only=False)[
+        "callbacks"
+    ]
+    (state,) = [v for k, v in best.items() if k.startswith("ModelCheckpoint")]
+    assert state["monitor"] == f"val/{monitor}"
+    assert torch.isfinite(state["best_model_score"])
+    assert Path(state["best_model_path"]).exists()
