@@ -470,7 +470,7 @@ def _map_graph(
 def _drivable_area_mask(root: str, location: str) -> np.ndarray:
     """The drivable area of ``root/maps/expansion/<location>.json`` as the challenge's
     ``OffRoadRate`` rasterises it: the whole map at 10 pixels per metre, row = y, column = x
-    (``[H, W]``; about 600 MB for the largest real map, so at most four are kept)."""
+    (``[H, W]``; 0.3 to 1.2 GB for each of the four real maps, all kept once loaded)."""
     devkit = import_devkit()
     nmap = devkit.NuScenesMap(dataroot=root, map_name=location)
     return nmap.get_map_mask(None, 0, ["drivable_area"], None)[0]
