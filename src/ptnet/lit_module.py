@@ -11,7 +11,7 @@ from torchmetrics import MinMetric
 
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
-from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite, NuScenesSuite
+from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite
 from ptnet.metrics.metrics import FeasibilityMetrics, OffRoadRate, TrajectoryErrorMetrics
 from ptnet.metrics.trajectory import rank_modes
 from ptnet.models.prediction import Prediction
@@ -85,11 +85,6 @@ class TrajectoryModule(L.LightningModule):
         self.val_best = MinMetric()
         self.drivable_area = None
 
-    @property
-    def scores_off_road(self) -> bool:
-        """Whether the suite asks for the off-road rate (nuScenes)."""
-        return isinstance(self.suite, NuScenesSuite) and self.suite.off_road
-
     def setup(self, stage: str) -> None:
         """Let a net derive data-dependent constants (anchors, trajectory sets) from the
         training split before fitting: nets with such constants implement
@@ -98,7 +93,7 @@ class TrajectoryModule(L.LightningModule):
         fit_to_data = getattr(self.net, "fit_to_data", None)
         if stage == "fit" and fit_to_data is not None and datamodule is not None:
             fit_to_data(datamodule)
-        if self.scores_off_road and stage in ("fit", "test"):
+        if self.suite.off_road and stage in ("fit", "test"):
             source = getattr(datamodule, "source", None)
             if not hasattr(source, "drivable_area"):
                 raise ValueError(

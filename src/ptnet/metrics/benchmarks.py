@@ -52,6 +52,10 @@ class BenchmarkSuite(ABC):
     """
 
     name: str = ""
+    off_road: bool = False
+    """Whether the suite also scores ``off_road_rate`` on the data's drivable-area map, over
+    each actor's top ``off_road_modes`` modes (test only)."""
+    off_road_modes: int = 0
 
     def __init__(self, top_k: Sequence[int], miss_threshold: float, monitor: str):
         if not top_k or any(isinstance(k, bool) or int(k) != k or k < 1 for k in top_k):
