@@ -70,7 +70,7 @@ def test_second_run_reuses_the_cache(make_config, caplog):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "suite, monitor",
-    [("av2", "min_ade_k6"), ("nuscenes", "min_ade_k5"), ("av2", "brier_min_fde_k6")],
+    [("av2", "brier_min_fde_k6"), ("nuscenes", "min_ade_k1"), ("av2", "min_ade_k6")],
 )
 def test_checkpoints_are_selected_on_the_suites_monitor_key(make_config, suite, monitor):
     cfg = make_config(

@@ -1,7 +1,7 @@
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  monitor: val/${metrics.monitor}   # the suite's choice, e.g. min_ade_k6 (av2), min_ade_k5 (nuscenes)
+  monitor: val/${metrics.monitor}   # the suite's choice, e.g. brier_min_fde_k6 (av2), min_ade_k1 (nuscenes)
   mode: min
   save_last: true
   filename: "epoch{epoch:03d}"

@@ -5,4 +5,5 @@
 _target_: ptnet.metrics.benchmarks.Av2Suite
 top_k: [1, 6]
 miss_threshold: 2.0    # m
-monitor: min_ade_k6    # the key (val/<key>) checkpoints are selected on, lower is better
+monitor: brier_min_fde_k6   # the key (val/<key>) checkpoints are selected on, lower is better;
+# it scores the probabilities too (a k = 6 minimum alone ignores which mode is ranked first)

@@ -5,6 +5,7 @@
 _target_: ptnet.metrics.benchmarks.NuScenesSuite
 top_k: [1, 5, 10]
 miss_threshold: 2.0    # m
-monitor: min_ade_k5    # the key (val/<key>) checkpoints are selected on, lower is better
+monitor: min_ade_k1    # the key (val/<key>) checkpoints are selected on, lower is better:
+# the most probable mode's ADE, so the classification counts (min_ade_k5 ignores it)
 off_road: true         # test/off_road_rate; false for data without a drivable-area map
 off_road_modes: 10     # the top modes of each actor it is over (the challenge takes up to 25)

@@ -3,6 +3,7 @@ name: goalnet
 temporal_modes: 1      # N: 1, 2, 3 give the paper's GoalNet-1T/2T/3T
 hidden_dim: 128
 lr: 1.0e-3
+separate_mode_network: true   # as PTNet's head; false: logits from the trajectory MLP
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:
@@ -21,6 +22,7 @@ module:
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
       temporal_modes: ${model.temporal_modes}
+      separate_mode_network: ${model.separate_mode_network}
     dt: ${data.dt}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss

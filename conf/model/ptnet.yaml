@@ -5,6 +5,7 @@ hidden_dim: 128
 max_accel: 8.0         # m/s^2, bound of the scaled tanh on the profiles
 profile_knots: 13      # profile values per mode over the horizon (every 0.5 s at 6 s)
 lr: 1.0e-3
+separate_mode_network: true   # the paper's mode network; false: logits from the profile MLP
 decoder:
   _target_: ptnet.models.pure_pursuit.PurePursuitDecoder
   output_dt: ${data.dt}
@@ -34,10 +35,12 @@ module:
       temporal_modes: ${model.temporal_modes}
       max_accel: ${model.max_accel}
       knots: ${model.profile_knots}
+      separate_mode_network: ${model.separate_mode_network}
     decoder: ${model.decoder}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
     regression_weight: 1.0
+    speed_weight: 1.0     # m/s error per step: keeps the late profile knots where the ground truth drives
   optimizer:
     _target_: torch.optim.AdamW
     _partial_: true

@@ -12,8 +12,14 @@ from torchmetrics import MinMetric
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
 from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite
-from ptnet.metrics.metrics import FeasibilityMetrics, OffRoadRate, TrajectoryErrorMetrics
-from ptnet.metrics.trajectory import rank_modes
+from ptnet.metrics.metrics import (
+    FeasibilityMetrics,
+    GoalMetrics,
+    JerkMetrics,
+    OffRoadRate,
+    TrajectoryErrorMetrics,
+)
+from ptnet.metrics.trajectory import nearest_goal, rank_modes
 from ptnet.models.prediction import Prediction
 
 
@@ -82,6 +88,9 @@ class TrajectoryModule(L.LightningModule):
         self.test_feasibility = FeasibilityMetrics(dt=dt)
         self.gt_feasibility = FeasibilityMetrics(dt=dt)
         self.test_off_road = OffRoadRate()
+        self.test_goals = GoalMetrics()
+        self.test_jerk = JerkMetrics(dt=dt)
+        self.gt_jerk = JerkMetrics(dt=dt)
         self.val_best = MinMetric()
         self.drivable_area = None
 
@@ -208,6 +217,32 @@ class TrajectoryModule(L.LightningModule):
             batch.start_position,
             batch.start_heading,
         )
+        mode_goal = prediction.goal_index
+        if mode_goal is None:
+            mode_goal = nearest_goal(
+                prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask
+            )
+        self.test_goals.update(
+            prediction.trajectories,
+            prediction.log_probs,
+            prediction.mode_mask,
+            mode_goal,
+            batch.goal_match,
+            batch.future,
+        )
+        self.test_jerk.update(
+            prediction.trajectories,
+            prediction.log_probs,
+            prediction.mode_mask,
+            batch.start_position,
+        )
+        single = torch.ones_like(prediction.mode_mask[:, :1])
+        self.gt_jerk.update(
+            batch.future[:, None],
+            torch.zeros_like(single, dtype=batch.future.dtype),
+            single,
+            batch.start_position,
+        )
         if self.drivable_area is not None:
             self._update_off_road(prediction, batch)
         return {"prediction": prediction}
@@ -226,10 +261,21 @@ class TrajectoryModule(L.LightningModule):
     def on_test_epoch_end(self) -> None:
         values = {f"test/{k}": v for k, v in self.test_errors.compute().items()}
         values |= {f"test/{k}": v for k, v in self.test_feasibility.compute().items()}
+        values |= {f"test/{k}": v for k, v in self.test_goals.compute().items()}
+        values |= {f"test/{k}": v for k, v in self.test_jerk.compute().items()}
         values |= {f"gt/{k}": v for k, v in self.gt_feasibility.compute().items()}
+        values |= {f"gt/{k}": v for k, v in self.gt_jerk.compute().items()}
         if self.drivable_area is not None:
             values |= {f"test/{k}": v for k, v in self.test_off_road.compute().items()}
-        metrics = (self.test_errors, self.test_feasibility, self.gt_feasibility, self.test_off_road)
+        metrics = (
+            self.test_errors,
+            self.test_feasibility,
+            self.gt_feasibility,
+            self.test_off_road,
+            self.test_goals,
+            self.test_jerk,
+            self.gt_jerk,
+        )
         for metric in metrics:
             metric.reset()
         self.log_dict(values)

@@ -38,15 +38,32 @@ class GoalModeLoss(nn.Module):
     target: ``heading_weight > 0`` adds the target-weighted smooth-L1 of the wrapped heading
     error. PTNet's headings follow from its rollout and need none (weight 0).
 
+    Nets that roll out speeds (PTNet) can also be taught them: ``speed_weight > 0`` adds the
+    target-weighted smooth-L1 of the speed error (m/s) at every step. The positions barely see
+    the last knots of an acceleration profile (a knot at 6 s moves the 6 s position by
+    centimetres), the speeds see every knot, so this term keeps the late profile where the
+    ground truth drives.
+
     Args:
         regression_weight: weight of the trajectory term.
         heading_weight: weight of the heading term.
+        speed_weight: weight of the speed term.
     """
 
-    def __init__(self, regression_weight: float = 1.0, heading_weight: float = 0.0):
+    def __init__(
+        self, regression_weight: float = 1.0, heading_weight: float = 0.0, speed_weight: float = 0.0
+    ):
         super().__init__()
+        for name, value in (
+            ("regression_weight", regression_weight),
+            ("heading_weight", heading_weight),
+            ("speed_weight", speed_weight),
+        ):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
         self.regression_weight = regression_weight
         self.heading_weight = heading_weight
+        self.speed_weight = speed_weight
 
     def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
         target = goal_mode_targets(prediction, batch)
@@ -72,4 +89,17 @@ class GoalModeLoss(nn.Module):
             ).mean(-1)
             losses["heading"] = (target * heading_error).sum(-1).mean()
             loss = loss + self.heading_weight * losses["heading"]
+        if self.speed_weight > 0:
+            if prediction.speeds is None:
+                raise ValueError(
+                    "speed_weight > 0 needs a net that predicts speeds (PTNet does); this net's "
+                    "prediction has none: set the loss's speed_weight to 0"
+                )
+            speed_error = F.smooth_l1_loss(
+                prediction.speeds,
+                batch.future_speed[:, None].expand_as(prediction.speeds),
+                reduction="none",
+            ).mean(-1)
+            losses["speed"] = (target * speed_error).sum(-1).mean()
+            loss = loss + self.speed_weight * losses["speed"]
         return {"loss": loss, **losses}

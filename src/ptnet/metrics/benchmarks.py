@@ -100,7 +100,7 @@ class Av2Suite(BenchmarkSuite):
         self,
         top_k: Sequence[int] = (1, 6),
         miss_threshold: float = 2.0,
-        monitor: str = "min_ade_k6",
+        monitor: str = "brier_min_fde_k6",
     ):
         super().__init__(top_k, miss_threshold, monitor)
 
@@ -143,7 +143,7 @@ class NuScenesSuite(BenchmarkSuite):
         self,
         top_k: Sequence[int] = (1, 5, 10),
         miss_threshold: float = 2.0,
-        monitor: str = "min_ade_k5",
+        monitor: str = "min_ade_k1",
         off_road: bool = True,
         off_road_modes: int = 10,
     ):

@@ -23,6 +23,7 @@ from ptnet.metrics.trajectory import (
     along_cross_track_errors,
     best_mode,
     displacement_errors,
+    longitudinal_jerk,
     rank_modes,
 )
 
@@ -293,3 +294,115 @@ class OffRoadRate(Metric):
     def compute(self) -> dict[str, Tensor]:
         """``off_road_rate`` (float64 scalar; NaN before any update)."""
         return {"off_road_rate": self.sum_off_road_rate / self.actors}
+
+
+class GoalMetrics(Metric):
+    """How well a net picks the goal the future follows (every net, goals or not).
+
+    ``compute()`` returns, as means over actors:
+
+    * ``goal_accuracy``: share of actors whose most probable mode (first of
+      :func:`~ptnet.metrics.trajectory.rank_modes`) belongs to a labelled goal;
+    * ``oracle_goal_ade`` / ``oracle_goal_fde``: errors of the most probable mode among the
+      modes of the labelled goals, what a perfect goal classifier would get from the net's
+      trajectories and temporal-mode probabilities. An actor none of whose labelled goals owns a
+      valid mode falls back to its most probable mode.
+
+    Which goal a mode belongs to is the net's ``goal_index`` where it has one, else the goal
+    path nearest the mode's final point (:func:`~ptnet.metrics.trajectory.nearest_goal`).
+    """
+
+    full_state_update = False
+    is_differentiable = False
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        for name in ("actors", "sum_goal_accuracy", "sum_oracle_goal_ade", "sum_oracle_goal_fde"):
+            _add_sum_state(self, name)
+
+    def update(
+        self,
+        trajectories: Tensor,
+        log_probs: Tensor,
+        mode_mask: Tensor,
+        mode_goal: Tensor,
+        goal_match: Tensor,
+        gt: Tensor,
+    ) -> None:
+        """
+        Args:
+            trajectories: ``[B, M, T, 2]`` metres.
+            log_probs / mode_mask: ``[B, M]`` as in :class:`TrajectoryErrorMetrics`.
+            mode_goal: ``[B, M]`` long, the goal index of every mode.
+            goal_match: ``[B, G]`` bool, the labelled goals.
+            gt: ``[B, T, 2]`` metres.
+        """
+        if tuple(mode_goal.shape) != tuple(mode_mask.shape):
+            raise ValueError(
+                f"mode_goal must have shape [B, M] = {tuple(mode_mask.shape)}, got "
+                f"{tuple(mode_goal.shape)}"
+            )
+        labelled = goal_match.gather(1, mode_goal) & mode_mask  # [B, M]
+        top = rank_modes(log_probs, mode_mask)[:, 0]
+        accurate = labelled.gather(1, top[:, None])[:, 0]
+        candidates = torch.where(labelled.any(-1, keepdim=True), labelled, mode_mask)
+        oracle = rank_modes(log_probs, candidates)[:, 0]
+        index = oracle[:, None, None, None].expand(-1, 1, *trajectories.shape[2:])
+        de = displacement_errors(trajectories.gather(1, index), gt)[:, 0]  # [B, T]
+        self.sum_goal_accuracy = self.sum_goal_accuracy + accurate.to(torch.float64).sum()
+        self.sum_oracle_goal_ade = self.sum_oracle_goal_ade + de.mean(-1).to(torch.float64).sum()
+        self.sum_oracle_goal_fde = self.sum_oracle_goal_fde + de[:, -1].to(torch.float64).sum()
+        self.actors = self.actors + trajectories.shape[0]
+
+    def compute(self) -> dict[str, Tensor]:
+        """The three means (float64 scalars; NaN before any update)."""
+        return {
+            key: getattr(self, f"sum_{key}") / self.actors
+            for key in ("goal_accuracy", "oracle_goal_ade", "oracle_goal_fde")
+        }
+
+
+JERK_COMFORT_LIMIT = 4.13
+"""m/s^3: the largest comfortable absolute longitudinal jerk, nuPlan's comfort threshold."""
+
+
+class JerkMetrics(Metric):
+    """Longitudinal jerk of the most probable mode (:func:`longitudinal_jerk`).
+
+    ``compute()`` returns ``jerk`` (mean over actors of the mean absolute jerk, m/s^3) and
+    ``jerk_over_limit`` (share of actors whose largest absolute jerk exceeds ``limit``). Score
+    the ground truth by passing it as a single mode.
+    """
+
+    full_state_update = False
+    higher_is_better = False
+    is_differentiable = False
+
+    def __init__(self, dt: float, limit: float = JERK_COMFORT_LIMIT, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        if dt <= 0 or not limit > 0:
+            raise ValueError(f"need dt > 0 and limit > 0, got dt={dt}, limit={limit}")
+        self.dt = dt
+        self.limit = limit
+        for name in ("actors", "sum_jerk", "sum_jerk_over_limit"):
+            _add_sum_state(self, name)
+
+    def update(
+        self, trajectories: Tensor, log_probs: Tensor, mode_mask: Tensor, start_position: Tensor
+    ) -> None:
+        """``trajectories [B, M, T, 2]`` metres, ``log_probs``/``mode_mask [B, M]``,
+        ``start_position [B, 2]``."""
+        top = rank_modes(log_probs, mode_mask)[:, 0]
+        index = top[:, None, None, None].expand(-1, 1, *trajectories.shape[2:])
+        jerk = longitudinal_jerk(trajectories.gather(1, index), start_position, self.dt)[:, 0]
+        self.sum_jerk = self.sum_jerk + jerk.abs().mean(-1).to(torch.float64).sum()
+        over = jerk.abs().amax(-1) > self.limit
+        self.sum_jerk_over_limit = self.sum_jerk_over_limit + over.to(torch.float64).sum()
+        self.actors = self.actors + trajectories.shape[0]
+
+    def compute(self) -> dict[str, Tensor]:
+        """``jerk`` and ``jerk_over_limit`` (float64 scalars; NaN before any update)."""
+        return {
+            "jerk": self.sum_jerk / self.actors,
+            "jerk_over_limit": self.sum_jerk_over_limit / self.actors,
+        }

@@ -210,3 +210,47 @@ def best_mode(ade: Tensor, mode_mask: Tensor) -> Tensor:
     """
     _check_modes(ade, mode_mask, "ade")
     return torch.where(mode_mask, ade, torch.inf).argmin(-1)
+
+
+def nearest_goal(points: Tensor, goal_paths: Tensor, goal_mask: Tensor) -> Tensor:
+    """Index ``[B, M]`` of the valid goal path nearest each point (ties: the lower index).
+
+    Args:
+        points: ``[B, M, 2]`` metres, e.g. the final points of M modes.
+        goal_paths: ``[B, G, P, 2]`` polylines, metres.
+        goal_mask: ``[B, G]`` bool; every actor needs a valid goal.
+
+    Returns:
+        ``[B, M]`` goal indices. Distances are to the polylines' segments; modes are processed in
+        chunks, so sets of 1000+ modes fit in memory.
+    """
+    if not bool(goal_mask.any(-1).all()):
+        raise ValueError("every actor needs at least one valid goal (a goal_mask row is all False)")
+    start, end = goal_paths[:, :, :-1], goal_paths[:, :, 1:]  # [B, G, S, 2]
+    delta = end - start
+    length2 = (delta * delta).sum(-1).clamp_min(MIN_SEGMENT_LENGTH**2)
+    chunks = []
+    for chunk in points.split(64, dim=1):
+        rel = chunk[:, :, None, None] - start[:, None]  # [B, C, G, S, 2]
+        t = ((rel * delta[:, None]).sum(-1) / length2[:, None]).clamp(0.0, 1.0)
+        distance = (rel - t[..., None] * delta[:, None]).norm(dim=-1).amin(-1)  # [B, C, G]
+        chunks.append(torch.where(goal_mask[:, None], distance, torch.inf).argmin(-1))
+    return torch.cat(chunks, dim=1)
+
+
+def longitudinal_jerk(trajectories: Tensor, start_position: Tensor, dt: float) -> Tensor:
+    """Jerk ``[B, M, T-2]`` (m/s^3) of the speed along each trajectory.
+
+    Speeds are the step lengths over ``dt`` of ``trajectories [B, M, T, 2]`` (metres) with
+    ``start_position [B, 2]`` prepended; jerk is their second difference over ``dt^2``, so it
+    sees the trajectory alone, not the current speed or acceleration.
+    """
+    if trajectories.ndim != 4 or trajectories.shape[2] < 3:
+        raise ValueError(
+            f"trajectories must have shape [B, M, T, 2] with T >= 3, got "
+            f"{tuple(trajectories.shape)}"
+        )
+    start = start_position[:, None, None].expand(-1, trajectories.shape[1], 1, 2)
+    points = torch.cat([start.to(trajectories), trajectories], dim=2)
+    speed = torch.linalg.vector_norm(points.diff(dim=2), dim=-1) / dt
+    return speed.diff(n=2, dim=-1) / dt**2

@@ -10,6 +10,36 @@ from ptnet.models.layers import MLP
 from ptnet.validation import require_at_least
 
 
+def _profile_and_mode_mlps(
+    hidden_dim: int, modes: int, values: int, separate_mode_network: bool
+) -> tuple[MLP, MLP | None]:
+    """The MLP of ``modes * values`` regression outputs per goal and, with
+    ``separate_mode_network``, the mode network of ``modes`` logits (without it the regression
+    MLP has one more output per mode, the logit). Every last layer starts at zero: zero
+    residuals (constant speed along every path) and uniform modes; random initial profiles
+    would brake some rollouts to a standstill, where the clamp at zero speed passes no
+    gradient."""
+    per_mode = values if separate_mode_network else values + 1
+    mlps = [MLP(3 * hidden_dim, hidden_dim, modes * per_mode)]
+    if separate_mode_network:
+        mlps.append(MLP(3 * hidden_dim, hidden_dim, modes))
+    for mlp in mlps:
+        nn.init.zeros_(mlp[-1].weight)
+        nn.init.zeros_(mlp[-1].bias)
+    return mlps[0], mlps[1] if separate_mode_network else None
+
+
+def _profiles_and_logits(
+    mlp: MLP, mode_mlp: MLP | None, features: Tensor, modes: int, values: int
+) -> tuple[Tensor, Tensor]:
+    """Regression outputs ``[B, G, N, values]`` and logits ``[B, G, N]`` of ``features
+    [B, G, 3 D]`` (see :func:`_profile_and_mode_mlps`)."""
+    if mode_mlp is None:
+        out = mlp(features).unflatten(-1, (modes, values + 1))
+        return out[..., :-1], out[..., -1]
+    return mlp(features).unflatten(-1, (modes, values)), mode_mlp(features)
+
+
 class TemporalProfileHead(nn.Module):
     """For every goal, N acceleration profiles over the horizon and one logit per profile.
 
@@ -19,12 +49,17 @@ class TemporalProfileHead(nn.Module):
     free of step-to-step jitter that the positions barely see; ``knots >= T`` predicts every
     step directly (on coarse grids such as nuScenes' 2 Hz the steps themselves are the knots).
 
+    The logits come from a mode network of their own, as in the paper, so that the profile
+    regression (whose gradients are much larger) does not drown the classification in shared
+    layers; ``separate_mode_network=False`` predicts both with one MLP.
+
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
         future_steps: T, steps per profile.
         temporal_modes: N, profiles per goal.
         max_accel: bound of the scaled tanh, m/s^2 (the paper's 8).
         knots: profile values predicted per mode, at least 2; capped at T.
+        separate_mode_network: logits from their own MLP (True) or from the profiles' MLP.
     """
 
     def __init__(
@@ -34,6 +69,7 @@ class TemporalProfileHead(nn.Module):
         temporal_modes: int = 1,
         max_accel: float = 8.0,
         knots: int = 13,
+        separate_mode_network: bool = True,
     ):
         super().__init__()
         require_at_least("model.temporal_modes", temporal_modes, 1)
@@ -45,19 +81,18 @@ class TemporalProfileHead(nn.Module):
         self.temporal_modes = temporal_modes
         self.max_accel = max_accel
         self.knots = knots
-        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * (knots + 1))
-        # Start from zero acceleration (constant speed along every path) and uniform modes:
-        # random initial profiles brake some rollouts to a standstill, where the clamp at zero
-        # speed passes no gradient, and their jitter is barely visible in the positions.
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        self.mlp, self.mode_mlp = _profile_and_mode_mlps(
+            hidden_dim, temporal_modes, knots, separate_mode_network
+        )
 
     def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
         """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
         ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``."""
         features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
-        out = self.mlp(features).unflatten(-1, (self.temporal_modes, self.knots + 1))
-        knots = self.max_accel * torch.tanh(out[..., :-1])
+        profiles, logits = _profiles_and_logits(
+            self.mlp, self.mode_mlp, features, self.temporal_modes, self.knots
+        )
+        knots = self.max_accel * torch.tanh(profiles)
         if self.knots != self.future_steps:
             knots = F.interpolate(
                 knots.flatten(0, -2)[:, None],
@@ -65,7 +100,7 @@ class TemporalProfileHead(nn.Module):
                 mode="linear",
                 align_corners=True,
             ).view(*knots.shape[:-1], -1)
-        return knots, out[..., -1]
+        return knots, logits
 
 
 class PathFrameHead(nn.Module):
@@ -75,13 +110,15 @@ class PathFrameHead(nn.Module):
 
     Outputs are residuals; the net adds them to a constant-speed motion along the path, the
     same starting point PTNet's zero-acceleration profiles give (the residual layer starts at
-    zero).
+    zero). The logits come from a separate mode network as in
+    :class:`TemporalProfileHead`, so both goal nets classify alike.
 
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
         future_steps: T.
         temporal_modes: N trajectories per goal.
         position_scale: metres per unit of the along/cross outputs.
+        separate_mode_network: logits from their own MLP (True) or from the trajectories' MLP.
     """
 
     def __init__(
@@ -90,15 +127,16 @@ class PathFrameHead(nn.Module):
         future_steps: int,
         temporal_modes: int = 1,
         position_scale: float = 10.0,
+        separate_mode_network: bool = True,
     ):
         super().__init__()
         require_at_least("model.temporal_modes", temporal_modes, 1)
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
         self.position_scale = position_scale
-        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * (3 * future_steps + 1))
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
+        self.mlp, self.mode_mlp = _profile_and_mode_mlps(
+            hidden_dim, temporal_modes, 3 * future_steps, separate_mode_network
+        )
 
     def forward(
         self, actor: Tensor, edges: Tensor, goals: Tensor
@@ -107,7 +145,9 @@ class PathFrameHead(nn.Module):
         ``[B, G, N, T]`` (metres), heading residuals ``[B, G, N, T]`` (radians) and logits
         ``[B, G, N]``."""
         features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
-        out = self.mlp(features).unflatten(-1, (self.temporal_modes, 3 * self.future_steps + 1))
         t = self.future_steps
-        along, cross, heading = out[..., :t], out[..., t : 2 * t], out[..., 2 * t : 3 * t]
-        return along * self.position_scale, cross * self.position_scale, heading, out[..., -1]
+        out, logits = _profiles_and_logits(
+            self.mlp, self.mode_mlp, features, self.temporal_modes, 3 * t
+        )
+        along, cross, heading = out[..., :t], out[..., t : 2 * t], out[..., 2 * t :]
+        return along * self.position_scale, cross * self.position_scale, heading, logits
