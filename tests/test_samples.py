@@ -41,7 +41,7 @@ def test_samples_are_in_the_actor_frame():
     np.testing.assert_allclose(arrays["future"][0, 0], [0.8, 0.0], atol=1e-6)
     assert arrays["current_speed"][0] == pytest.approx(8.0)
     # the stop sign 30 m ahead on both map paths (feature scaled by 1/10), none on map-free
-    stop_feature = arrays["goal_features"][0, :3, -5]
+    stop_feature = arrays["goal_features"][0, :3, -6]
     np.testing.assert_allclose(stop_feature, [3.0, 3.0, -0.1], atol=1e-6)
 
 

@@ -3,10 +3,21 @@
 For an actor, the map-based goal paths are the lane sequences reachable from the lanes whose
 centerline lies within ``search_radius`` of the actor and whose direction agrees with its heading,
 rolled out along successors (depth-first, branching at junctions) as far as the actor can get over
-the horizon, then continued along the straightest successor up to a fixed length. One map-free
-path runs straight along the direction of travel. Every path starts ``behind`` metres behind the
-actor, so that a pure-pursuit lookahead circle around the actor always intersects it, and is
-resampled at a fixed ``spacing``: all paths have the same number of points.
+the horizon, then continued along the straightest successor up to a fixed length.
+
+Beyond the paper, two kinds of goal paths cover what drivers do besides following their lane:
+
+* lane-change paths: for every start lane with a same-direction neighbour, the neighbour's lane
+  sequences, reached from the start lane's own path by a smooth (quintic) lateral transition over
+  ``lane_change_duration`` seconds of travel, so that Pure Pursuit changes lanes the way drivers
+  do instead of swerving onto a centreline 3.5 m away;
+* the map-free path turns: it starts along the direction of travel on the arc of the actor's
+  current path curvature (yaw rate / speed, capped at ``map_free_max_curvature``) and runs
+  straight once it has turned ``map_free_max_turn``.
+
+Every path starts ``behind`` metres behind the actor, so that a pure-pursuit lookahead circle
+around the actor always intersects it, and is resampled at a fixed ``spacing``: all paths have
+the same number of points.
 """
 
 from __future__ import annotations
@@ -15,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptnet.data.geometry import arc_length, resample_polyline, wrap_angle
+from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline, wrap_angle
 from ptnet.data.scenario import Scenario
 
 MAX_LANES_PER_SEQUENCE = 64
@@ -41,6 +52,13 @@ class PathConfig:
             straightest successor beyond it.
         reach_margin: extra length past the reach; at least the pure-pursuit lookahead.
         min_reach: branching covers at least this distance ahead.
+        lane_changes: add the lane-change paths into same-direction neighbour lanes.
+        lane_change_duration: seconds of travel (at the current speed) of the lateral
+            transition of a lane-change path, within ``lane_change_length``.
+        lane_change_length: ``(shortest, longest)`` transition length, metres.
+        map_free_max_curvature: cap on the map-free arc's curvature, 1/m.
+        map_free_max_turn: the map-free arc turns at most this much, radians, then runs
+            straight.
     """
 
     search_radius: float = 2.0
@@ -52,13 +70,33 @@ class PathConfig:
     reach_accel: float = 2.0
     reach_margin: float = 10.0
     min_reach: float = 30.0
+    lane_changes: bool = True
+    lane_change_duration: float = 4.0
+    lane_change_length: tuple[float, float] = (20.0, 60.0)
+    map_free_max_curvature: float = 0.1
+    map_free_max_turn: float = np.pi / 2
 
     def __post_init__(self) -> None:
-        for name in ("search_radius", "behind", "length", "spacing", "reach_margin"):
+        object.__setattr__(self, "lane_change_length", tuple(self.lane_change_length))
+        positive = ("search_radius", "behind", "length", "spacing", "reach_margin")
+        for name in (*positive, "lane_change_duration", "map_free_max_turn"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"data.paths.{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(
+                    f"data.samples.paths.{name} must be > 0, got {getattr(self, name)}"
+                )
         if self.max_paths < 1:
-            raise ValueError(f"data.paths.max_paths must be >= 1, got {self.max_paths}")
+            raise ValueError(f"data.samples.paths.max_paths must be >= 1, got {self.max_paths}")
+        shortest, longest = self.lane_change_length
+        if not 0 < shortest <= longest:
+            raise ValueError(
+                "data.samples.paths.lane_change_length must be (shortest, longest) with "
+                f"0 < shortest <= longest, got {self.lane_change_length}"
+            )
+        if not self.map_free_max_curvature >= 0:
+            raise ValueError(
+                "data.samples.paths.map_free_max_curvature must be >= 0, got "
+                f"{self.map_free_max_curvature}"
+            )
 
     @property
     def num_points(self) -> int:
@@ -77,13 +115,16 @@ class GoalPath:
 
     Attributes:
         points: ``[P, 2]`` resampled path, metres.
-        lane_ids: the lane sequence (empty for the map-free path).
-        is_map_free: True for the straight map-free path.
+        lane_ids: the lane sequence (empty for the map-free path; for a lane-change path the
+            sequence it changes into).
+        is_map_free: True for the map-free path.
+        is_lane_change: True for a lane-change path.
     """
 
     points: np.ndarray
     lane_ids: tuple[str, ...]
     is_map_free: bool
+    is_lane_change: bool = False
 
 
 @dataclass
@@ -91,6 +132,7 @@ class PathCounts:
     """What path generation did for one or more actors (added into the preprocessing summary)."""
 
     map_paths: int = 0
+    lane_change_paths: int = 0
     capped_paths: int = 0
     degenerate_paths: int = 0
     actors_without_lane: int = 0
@@ -144,6 +186,14 @@ class LaneIndex:
                 found[lane_id] = (float(dist[seg]), float(along))
         return sorted(((k, v[0], v[1]) for k, v in found.items()), key=lambda x: x[1])
 
+    def project(self, lane_id: str, position: np.ndarray) -> float:
+        """Arc length (metres) of the projection of ``position`` ``[2]`` onto a lane's
+        centerline (the end segments extend as rays)."""
+        along, _, _ = project_onto_polylines(
+            position[None], self.scenario.lanes[lane_id].centerline
+        )
+        return float(along[0])
+
     def _end_heading(self, lane_id: str) -> float:
         c = self.scenario.lanes[lane_id].centerline
         return float(np.arctan2(c[-1, 1] - c[-2, 1], c[-1, 0] - c[-2, 0]))
@@ -189,10 +239,45 @@ def actor_reach(speed: float, horizon: float, config: PathConfig) -> float:
     return float(np.clip(reach, config.min_reach, config.length))
 
 
-def map_free_path(position: np.ndarray, direction: float, config: PathConfig) -> GoalPath:
-    """The straight path along ``direction`` (radians) through ``position`` ``[2]``."""
-    unit = np.array([np.cos(direction), np.sin(direction)])
-    return GoalPath(position + config.stations[:, None] * unit, (), True)
+def map_free_path(
+    position: np.ndarray, direction: float, config: PathConfig, curvature: float = 0.0
+) -> GoalPath:
+    """The map-free path through ``position`` ``[2]`` along ``direction`` (radians): straight
+    behind the actor, ahead an arc of ``curvature`` (1/m, positive to the left, capped at
+    ``config.map_free_max_curvature``) until it has turned ``config.map_free_max_turn``, then
+    straight on."""
+    limit = config.map_free_max_curvature
+    curvature = float(np.clip(curvature, -limit, limit))
+    s = config.stations
+    local = np.stack([s, np.zeros_like(s)], axis=-1)  # straight, in the direction's frame
+    if abs(curvature) > 1e-9:
+        arc_end = config.map_free_max_turn / abs(curvature)
+        on_arc = np.clip(s, 0.0, arc_end)
+        angle = curvature * on_arc
+        local = np.stack([np.sin(angle) / curvature, (1.0 - np.cos(angle)) / curvature], axis=-1)
+        past = np.maximum(s - arc_end, 0.0)[:, None]
+        local = local + past * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        behind = s < 0
+        local[behind] = np.stack([s[behind], np.zeros(behind.sum())], axis=-1)
+    c, si = np.cos(direction), np.sin(direction)
+    world = np.stack([c * local[:, 0] - si * local[:, 1], si * local[:, 0] + c * local[:, 1]], -1)
+    return GoalPath(position + world, (), True)
+
+
+def lane_change_length(speed: float, config: PathConfig) -> float:
+    """Length (metres) of the lateral transition of a lane-change path at ``speed`` (m/s)."""
+    return float(np.clip(speed * config.lane_change_duration, *config.lane_change_length))
+
+
+def blend_into(
+    own: np.ndarray, target: np.ndarray, stations: np.ndarray, length: float
+) -> np.ndarray:
+    """``[P, 2]``: ``own`` until the actor (station 0), then a quintic lateral transition over
+    ``length`` metres into ``target`` (both ``[P, 2]`` at the same ``stations`` ``[P]``),
+    which it follows from there on. Zero slope and curvature change at both ends."""
+    u = np.clip(stations / length, 0.0, 1.0)[:, None]
+    weight = u**3 * (10.0 + u * (-15.0 + 6.0 * u))
+    return (1.0 - weight) * own + weight * target
 
 
 def generate_goal_paths(
@@ -203,39 +288,67 @@ def generate_goal_paths(
     speed: float,
     horizon: float,
     config: PathConfig,
+    curvature: float = 0.0,
 ) -> tuple[list[GoalPath], PathCounts]:
-    """Goal paths of one actor: map-based paths first, the map-free path last.
+    """Goal paths of one actor: the paths of its own lanes first, then the lane-change paths,
+    the map-free path last (the cap ``max_paths`` drops lane-change paths before lane paths).
 
     Args:
         index: the scenario's lane index.
         position: ``[2]`` actor position (world, metres).
         heading: box heading (radians), used to select lanes that agree with the actor.
         travel_direction: direction of the map-free path (radians).
-        speed: current speed (m/s), sets how far ahead paths branch.
+        speed: current speed (m/s), sets how far ahead paths branch and how long a lane
+            change takes.
         horizon: prediction horizon (seconds).
+        curvature: the actor's current path curvature (1/m), the map-free arc's.
     """
     counts = PathCounts()
     reach = actor_reach(speed, horizon, config)
-    paths: list[GoalPath] = []
+    lane_paths: list[GoalPath] = []
+    change_paths: list[GoalPath] = []
+
+    def add(points: np.ndarray, sequence: tuple[str, ...], lane_change: bool) -> None:
+        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        if not np.all(np.isfinite(points)) or np.any(steps < 0.5 * config.spacing):
+            counts.degenerate_paths += 1
+            return
+        if any(
+            np.max(np.linalg.norm(p.points - points, axis=1)) < DUPLICATE_DISTANCE
+            for p in (*lane_paths, *change_paths)
+        ):
+            return
+        kept = change_paths if lane_change else lane_paths
+        kept.append(GoalPath(points, sequence, False, lane_change))
+
     starts = index.nearby_lanes(position, heading, config)
     if not starts:
         counts.actors_without_lane = 1
+    start_ids = {lane_id for lane_id, _, _ in starts}
+    change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
+        own = None
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
-            polyline = index.sequence_polyline(sequence)
-            points = resample_polyline(polyline, along + config.stations)
-            steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-            if not np.all(np.isfinite(points)) or np.any(steps < 0.5 * config.spacing):
-                counts.degenerate_paths += 1
+            points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
+            own = points if own is None else own
+            add(points, sequence, False)
+        if not config.lane_changes or own is None:
+            continue
+        lane = index.scenario.lanes[lane_id]
+        for neighbour in lane.left_neighbours + lane.right_neighbours:
+            if neighbour in start_ids:  # close enough to be a start lane itself
                 continue
-            if any(
-                np.max(np.linalg.norm(p.points - points, axis=1)) < DUPLICATE_DISTANCE
-                for p in paths
-            ):
-                continue
-            paths.append(GoalPath(points, sequence, False))
-    counts.capped_paths = max(0, len(paths) - (config.max_paths - 1))
-    paths = paths[: config.max_paths - 1]
-    counts.map_paths = len(paths)
-    paths.append(map_free_path(position, travel_direction, config))
-    return paths, counts
+            neighbour_along = index.project(neighbour, position)
+            for sequence in index.lane_sequences(neighbour, neighbour_along, reach, config.length):
+                target = resample_polyline(
+                    index.sequence_polyline(sequence), neighbour_along + config.stations
+                )
+                add(blend_into(own, target, config.stations, change_length), sequence, True)
+    room = config.max_paths - 1
+    kept = lane_paths[:room]
+    kept += change_paths[: room - len(kept)]
+    counts.capped_paths = len(lane_paths) + len(change_paths) - len(kept)
+    counts.map_paths = len(kept)
+    counts.lane_change_paths = sum(p.is_lane_change for p in kept)
+    kept.append(map_free_path(position, travel_direction, config, curvature))
+    return kept, counts

@@ -5,9 +5,24 @@ position, x along its current heading, y to its left). Everything an actor needs
 fixed-shape arrays, goals padded to ``paths.max_paths`` with a mask, so a batch is one indexing
 operation on stacked tensors.
 
-Labels: a goal path matches the future when every future point stays within ``match_distance``
-of the path and the future heading agrees with the path's direction within ``match_heading``.
-The map-free path is the label only when no map-based path matches.
+Labels (the paper takes GoalNet's labelling; this rule deviates from a plain lateral threshold
+so that it fits how real drivers keep their lanes, see ``python -m ptnet.calibrate``): a lane path
+*fits* the future when
+
+* the future heading agrees with the path's direction within ``match_heading`` at every step,
+* and, for a path of the actor's own lanes, every future point stays within ``match_distance``
+  of it (a corridor wide enough for a driver who cuts a corner by 2 m or drifts within the
+  lane, narrower than the 3.5 m to the next lane's centreline), or, for a lane-change path, the
+  future ends on it: its mean distance over the last second is within
+  ``lane_change_end_distance``.
+
+The labels are the fitting paths whose end offset (mean distance over the last second) is within
+``match_margin`` of the best fitting path's: branches that share their geometry over the horizon
+are all labelled, and a vehicle that changes lanes is labelled with the lane it enters, not the
+one it leaves. The map-free path is the label only when no lane path fits; each such actor is
+counted under one reason (:data:`LABEL_KINDS`): its future leaves the map (a point farther than
+``off_map_distance`` from every lane centreline), it has no lane nearby, or its lanes fail the
+heading or the lateral test.
 """
 
 from __future__ import annotations
@@ -20,12 +35,30 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ptnet.data.geometry import polyline_curvature, project_onto_polylines, to_frame, wrap_angle
+from ptnet.data.geometry import (
+    polyline_curvature,
+    project_onto_polylines,
+    to_frame,
+    wrap_angle,
+)
 from ptnet.data.paths import LaneIndex, PathConfig, PathCounts, generate_goal_paths
 from ptnet.data.scenario import Repair, Scenario
 from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
 
 log = logging.getLogger(__name__)
+
+LABEL_KINDS = ("lane", "lane_change", "off_map", "no_lane", "heading", "lateral", "no_future")
+"""What labels an actor (``label_kind`` of a sample indexes this): a lane path of its own lanes,
+a lane-change path, or the map-free path, because the future leaves the map, no lane is near
+the actor, the lanes' directions disagree with the future's heading, or the future strays
+laterally from them; ``no_future`` for samples built without a future."""
+
+END_SECONDS = 1.0
+"""The end offset of a future from a path is its mean distance over this last stretch (s)."""
+
+MAP_FREE_MIN_SPEED = 2.0
+"""m/s: the map-free arc's curvature is the yaw rate over the speed, the speed taken at least
+this (a slow actor's yaw rate says little about its path)."""
 
 NO_STOP_DISTANCE = -1.0
 """Stop distance (metres) of a path with no stop control ahead (its ``has_stop`` flag is 0)."""
@@ -47,8 +80,15 @@ class SampleConfig:
         max_step_speed: an actor that moves faster than this (m/s) between two consecutive
             steps of the window has a teleport jump (a tracking error: an id switch, a bad
             detection) and is dropped, counted as ``teleport``; 70 m/s is 7 m per 0.1 s step.
-        match_distance: largest cross-track distance of the future from a matching path.
-        match_heading: largest heading difference of the future from a matching path.
+        match_distance: largest distance of the future from a fitting path of the actor's own
+            lanes (the lane corridor; see the module docstring).
+        match_heading: largest heading difference of the future from a fitting path.
+        lane_change_end_distance: largest end offset of the future from a fitting
+            lane-change path.
+        match_margin: the labels are the fitting paths whose end offset is within this of the
+            best fitting path's.
+        off_map_distance: a future point farther than this from every lane centreline has
+            left the map.
         goal_feature_stride: every this many path points enter the goal-node features.
         scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots.
         drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
@@ -60,8 +100,11 @@ class SampleConfig:
     actor_types: tuple[str, ...] = ("vehicle",)
     min_motion: float = 2.0
     max_step_speed: float = 70.0
-    match_distance: float = 1.5
+    match_distance: float = 2.5
     match_heading: float = 0.6
+    lane_change_end_distance: float = 1.5
+    match_margin: float = 0.5
+    off_map_distance: float = 4.0
     goal_feature_stride: int = 5
     scene_lane_radius: float = 60.0
     drop_infeasible_ground_truth: bool = False
@@ -75,8 +118,12 @@ class SampleConfig:
             raise ValueError(
                 f"data.samples.max_step_speed must be > 0 m/s, got {self.max_step_speed}"
             )
-        if not self.match_distance > 0:
-            raise ValueError(f"data.samples.match_distance must be > 0, got {self.match_distance}")
+        for name in ("match_distance", "match_heading", "lane_change_end_distance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.samples.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("match_margin", "off_map_distance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"data.samples.{name} must be >= 0, got {getattr(self, name)}")
         if self.goal_feature_stride < 1:
             raise ValueError("data.samples.goal_feature_stride must be >= 1")
 
@@ -98,6 +145,7 @@ class PreprocessSummary:
     actors_dropped: Counter = field(default_factory=Counter)
     paths: PathCounts = field(default_factory=PathCounts)
     map_free_labels: int = 0
+    label_kinds: Counter = field(default_factory=Counter)
     ground_truth_checked: int = 0
     ground_truth_violations: Counter = field(default_factory=Counter)
     map_repairs: dict[str, tuple[str, int]] = field(default_factory=dict)
@@ -112,6 +160,7 @@ class PreprocessSummary:
         self.actors_dropped.update(other.actors_dropped)
         self.paths.add(other.paths)
         self.map_free_labels += other.map_free_labels
+        self.label_kinds.update(other.label_kinds)
         self.ground_truth_checked += other.ground_truth_checked
         self.ground_truth_violations.update(other.ground_truth_violations)
         self.map_repairs.update(other.map_repairs)
@@ -135,10 +184,12 @@ class PreprocessSummary:
             + "".join(f", {k}: {v}" for k, v in sorted(self.scenarios_skipped.items())),
             f"actors seen: {self.actors_seen}, kept: {self.actors_kept}"
             + "".join(f", dropped {k}: {v}" for k, v in sorted(self.actors_dropped.items())),
-            f"map-based paths: {self.paths.map_paths}, capped: {self.paths.capped_paths}, "
+            f"map-based paths: {self.paths.map_paths} (lane changes: "
+            f"{self.paths.lane_change_paths}), capped: {self.paths.capped_paths}, "
             f"degenerate dropped: {self.paths.degenerate_paths}, actors with no lane nearby "
             f"(map-free path only): {self.paths.actors_without_lane}, "
             f"map-free labels: {self.map_free_labels}",
+            self.label_line(),
             f"ground truth of {self.ground_truth_checked} moving actors violating the "
             "feasibility limits: "
             + ", ".join(
@@ -157,6 +208,22 @@ class PreprocessSummary:
             out.append(f"... and {len(details) - 20} more repairs")
         return out
 
+    def label_line(self) -> str:
+        """Shares of the labelled actors by :data:`LABEL_KINDS`, and the lane-label share of
+        the actors whose future stays on the map."""
+        total = sum(self.label_kinds[k] for k in LABEL_KINDS if k != "no_future")
+        lane = self.label_kinds["lane"] + self.label_kinds["lane_change"]
+        on_map = total - self.label_kinds["off_map"]
+        shares = ", ".join(
+            f"{kind} {self.label_kinds[kind] / max(1, total):.1%}"
+            for kind in LABEL_KINDS
+            if kind != "no_future"
+        )
+        return (
+            f"labels of {total} actors: {shares}; lane labels (lane changes included) of the "
+            f"{on_map} whose future stays on the map: {lane / max(1, on_map):.1%}"
+        )
+
     def ground_truth_violation_rate(self, key: str) -> float:
         """Share of checked ground-truth futures violating limit ``key`` (or ``"any"``)."""
         return self.ground_truth_violations[key] / max(1, self.ground_truth_checked)
@@ -170,11 +237,13 @@ def _goal_features(
     paths: np.ndarray,
     stop_distance: np.ndarray,
     is_map_free: np.ndarray,
+    is_lane_change: np.ndarray,
     speed_limit: np.ndarray,
     stride: int,
 ) -> np.ndarray:
     """``[G, F_g]`` goal-node features (scaled by :data:`FEATURE_SCALE`): sampled geometry,
-    curvature, distance to the next stop control, has-stop, map-free, speed limit, has-limit."""
+    curvature, distance to the next stop control, has-stop, map-free, lane-change, speed limit,
+    has-limit."""
     sampled = paths[:, ::stride]
     curvature = polyline_curvature(paths)[:, ::stride]
     has_stop = stop_distance >= 0
@@ -187,6 +256,7 @@ def _goal_features(
                     np.where(has_stop, stop_distance, NO_STOP_DISTANCE) / FEATURE_SCALE,
                     has_stop,
                     is_map_free,
+                    is_lane_change,
                     np.nan_to_num(speed_limit) / FEATURE_SCALE,
                     np.isfinite(speed_limit),
                 ],
@@ -200,7 +270,7 @@ def _goal_features(
 def goal_feature_dim(config: SampleConfig) -> int:
     """Number of goal-node features produced for ``config``."""
     points = len(range(0, config.paths.num_points, config.goal_feature_stride))
-    return 3 * points + 5
+    return 3 * points + 6
 
 
 def actor_feature_dim(history_steps: int) -> int:
@@ -217,6 +287,78 @@ def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -
     t = np.minimum(times[None, :], stop_time[:, None])
     x = speed[:, None] * t + 0.5 * accel[:, None] * t**2
     return np.stack([x, np.zeros_like(x)], axis=-1)
+
+
+def label_goals(
+    cross: np.ndarray,
+    heading_error: np.ndarray,
+    lane_mask: np.ndarray,
+    lane_change: np.ndarray,
+    off_map: np.ndarray,
+    config: SampleConfig,
+    end_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The lane-path labels of A actors with G goals by the module's rule, and what labels
+    each actor.
+
+    Args:
+        cross: ``[A, G, T]`` signed distance of every future point from every path, metres.
+        heading_error: ``[A, G, T]`` absolute heading difference, radians.
+        lane_mask: ``[A, G]`` the real lane paths (no padding, no map-free path).
+        lane_change: ``[A, G]`` the lane-change paths among them.
+        off_map: ``[A]`` the futures that leave the map.
+        config: the thresholds.
+        end_steps: steps of the last stretch the end offset is averaged over.
+
+    Returns:
+        ``match [A, G]`` (lane paths only; the caller adds the map-free label) and
+        ``label_kind [A]`` indices into :data:`LABEL_KINDS`.
+    """
+    distance = np.abs(cross)
+    heading_fits = (heading_error.max(-1) <= config.match_heading) & lane_mask
+    end_offset = distance[..., -end_steps:].mean(-1)
+    lateral_fits = np.where(
+        lane_change,
+        end_offset <= config.lane_change_end_distance,
+        distance.max(-1) <= config.match_distance,
+    )
+    fits = heading_fits & lateral_fits
+    best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)
+    match = fits & (end_offset <= best + config.match_margin)
+    kind = np.select(
+        [
+            (match & ~lane_change).any(-1),
+            match.any(-1),
+            off_map,
+            ~lane_mask.any(-1),
+            (lateral_fits & lane_mask).any(-1),
+        ],
+        [LABEL_KINDS.index(k) for k in ("lane", "lane_change", "off_map", "no_lane", "heading")],
+        LABEL_KINDS.index("lateral"),
+    )
+    return match, kind
+
+
+def future_off_map(index: LaneIndex, future: np.ndarray, off_map_distance: float) -> np.ndarray:
+    """``[A]`` True where a future ``[A, T, 2]`` (world, metres) has a point farther than
+    ``off_map_distance`` from every lane centreline of the scenario (any direction)."""
+    if len(index.seg_lane) == 0:
+        return np.ones(len(future), bool)
+    start, delta = index.seg_start, index.seg_end - index.seg_start
+    length2 = np.maximum(np.einsum("sk,sk->s", delta, delta), 1e-12)
+    points = future.reshape(-1, 2)
+    nearest = np.full(len(points), np.inf)
+    for chunk in range(0, len(start), 4096):
+        a, d, l2 = (
+            start[chunk : chunk + 4096],
+            delta[chunk : chunk + 4096],
+            length2[chunk : chunk + 4096],
+        )
+        rel = points[:, None] - a[None]
+        t = np.clip(np.einsum("qsk,sk->qs", rel, d) / l2, 0.0, 1.0)
+        gap = np.linalg.norm(rel - t[..., None] * d, axis=-1).min(-1)
+        nearest = np.minimum(nearest, gap)
+    return (nearest.reshape(future.shape[:2]) > off_map_distance).any(-1)
 
 
 class SampleBuilder:
@@ -341,22 +483,34 @@ class SampleBuilder:
         paths = np.zeros((a_count, num_goals, num_points, 2))
         mask = np.zeros((a_count, num_goals), bool)
         map_free = np.zeros((a_count, num_goals), bool)
+        lane_change = np.zeros((a_count, num_goals), bool)
         stop_distance = np.full((a_count, num_goals), NO_STOP_DISTANCE)
         speed_limit = np.full((a_count, num_goals), np.nan)
         origin = np.stack([a.position[c] for a in actors])
         yaw = np.array([a.heading[c] for a in actors])
         speed = np.array([np.linalg.norm(a.velocity[c]) for a in actors])
+        yaw_rate = np.array([wrap_angle(a.heading[c] - a.heading[c - k]) for a in actors]) / (
+            k * dt
+        )
         for i, actor in enumerate(actors):
             vel = actor.velocity[c]
             direction = np.arctan2(vel[1], vel[0]) if speed[i] > 1.0 else yaw[i]
             goal_paths, counts = generate_goal_paths(
-                index, origin[i], yaw[i], direction, speed[i], t * dt, cfg.paths
+                index,
+                origin[i],
+                yaw[i],
+                direction,
+                speed[i],
+                t * dt,
+                cfg.paths,
+                curvature=yaw_rate[i] / max(speed[i], MAP_FREE_MIN_SPEED),
             )
             self.summary.paths.add(counts)
             for j, goal in enumerate(goal_paths):
                 paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
                 mask[i, j] = True
                 map_free[i, j] = goal.is_map_free
+                lane_change[i, j] = goal.is_lane_change
                 if goal.lane_ids:
                     limit = scenario.lanes[goal.lane_ids[0]].speed_limit
                     speed_limit[i, j] = np.nan if limit is None else limit
@@ -388,7 +542,6 @@ class SampleBuilder:
         rel_heading = wrap_angle(heading - yaw[:, None])
         speeds = np.linalg.norm(velocity, axis=-1)
         accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
-        yaw_rate = wrap_angle(heading[:, h] - heading[:, h - k]) / (k * dt)
 
         future_heading = rel_heading[:, h + 1 :]
         times = dt * np.arange(1, t + 1)
@@ -401,16 +554,22 @@ class SampleBuilder:
             np.broadcast_to(future[:, None], (a_count, num_goals, t, 2)), near
         )
         heading_error = np.abs(wrap_angle(future_heading[:, None] - path_heading))
-        fits = (np.abs(cross).max(-1) <= cfg.match_distance) & (
-            heading_error.max(-1) <= cfg.match_heading
-        )
-        match = fits & mask & ~map_free
-        no_lane_match = ~match.any(-1)
-        match |= map_free & no_lane_match[:, None]
         if self.with_future:
-            self.summary.map_free_labels += int(no_lane_match.sum())
+            match, label_kind = label_goals(
+                cross,
+                heading_error,
+                mask & ~map_free,
+                lane_change,
+                future_off_map(index, position[:, h + 1 :], cfg.off_map_distance),
+                cfg,
+                max(1, int(round(END_SECONDS / dt))),
+            )
+            match |= map_free & ~match.any(-1, keepdims=True)
+            self.summary.map_free_labels += int((label_kind >= LABEL_KINDS.index("off_map")).sum())
+            self.summary.label_kinds.update(LABEL_KINDS[kind] for kind in label_kind)
         else:
-            match[:] = False
+            match = np.zeros_like(mask)
+            label_kind = np.full(a_count, LABEL_KINDS.index("no_future"))
 
         edge_along, edge_cross, _ = project_onto_polylines(
             np.broadcast_to(rollout[:, None], (a_count, num_goals, t, 2)), near
@@ -424,6 +583,7 @@ class SampleBuilder:
                         paths[i],
                         stop_distance[i],
                         map_free[i],
+                        lane_change[i],
                         speed_limit[i],
                         cfg.goal_feature_stride,
                     )
@@ -454,6 +614,7 @@ class SampleBuilder:
             "goal_mask": mask,
             "goal_match": match,
             "goal_is_map_free": map_free,
+            "label_kind": label_kind,
             "edge_features": edge,
             "origin": origin,
             "yaw": yaw,
