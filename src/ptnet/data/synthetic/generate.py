@@ -92,7 +92,26 @@ class SyntheticTownConfig:
     """Speed-dependent steering limit: curvature <= this / speed^2 (tyre grip)."""
     acceleration_limits: Range = (-7.0, 3.5)
     stanley_gain: float = 1.5
-    """Cross-track gain of the Stanley steering controller, 1/s."""
+    """Cross-track gain of the rear-axle lane-keeping steering law, 1/s."""
+    corner_cut_left: Range = (0.4, 1.0)
+    corner_cut_right: Range = (0.15, 0.55)
+    """Per-driver offset (metres) towards the inside of left / right turns at full cut; from
+    ``python -m ptnet.calibrate``: real offsets in left / right turns lie +0.63 / -0.31 m from
+    the straight-lane mean (+0.35 m); the town reaches about 0.85 of the drawn amount (the
+    15 m curvature average is below full at the ends of a turn)."""
+    corner_cut_curvature: float = 0.05
+    """Path curvature (1/m, averaged over 15 m) at and above which the cut is full (below, in
+    proportion); the town's turns have |k| of 0.055 to 0.17."""
+    lane_drift_std: Range = (0.15, 0.45)
+    """Per-driver standard deviation of the slow lateral drift within the lane, metres; from
+    ``python -m ptnet.calibrate``: real within-vehicle offset std 0.25 m (p10 0.04, p90 0.53,
+    tracker noise included), measured within runs on one lane."""
+    lane_drift_time: Range = (2.0, 6.0)
+    """Per-driver time constant of the drift, seconds: real runs on one lane last 2 to 5 s
+    and still show the 0.25 m above (longer constants leave the town well below it)."""
+    max_lane_offset: float = 1.2
+    """Corner cut plus drift stay within this distance (metres) of the path (real left turns:
+    p90 1.84 m left of the lane centre)."""
 
     straight_weight: float = 2.0
     """At a junction, going straight is this many times as likely as each available turn."""
@@ -146,6 +165,12 @@ class SyntheticTownConfig:
     def recorded_steps(self) -> int:
         """Recording steps per log (both ends of ``log_duration`` included)."""
         return int(round(self.log_duration / self.dt)) + 1
+
+    @property
+    def sim_steps(self) -> int:
+        """Simulation steps from the start of the warm-up to the last recording, both in."""
+        ratio = int(round(self.dt / self.sim_dt))
+        return int(round(self.warmup / self.sim_dt)) + (self.recorded_steps - 1) * ratio + 1
 
     @property
     def window_starts(self) -> np.ndarray:

@@ -76,7 +76,11 @@ YIELD_TIME = 4.0
 way."""
 
 STANLEY_SOFTENING = 1.0
-"""Speed (m/s) added to the Stanley cross-track term's denominator so it stays finite at rest."""
+"""Speed (m/s) added to the cross-track term's denominator so it stays finite at rest."""
+
+CORNER_SMOOTHING = 15.0
+"""Metres of path (Hann window) over which the curvature behind the corner-cutting offset is
+averaged, so the offset builds up before a turn and fades after it."""
 
 SKIP_DECELERATION = 0.8
 """At the start a stop is skipped if making it would take more than this fraction of the
@@ -140,6 +144,40 @@ def sample_drivers(rng: np.random.Generator, count: int, config: SyntheticTownCo
     values["front_overhang"] = rng.uniform(*config.overhang, size=count)
     values["rear_overhang"] = rng.uniform(*config.overhang, size=count)
     return Drivers(**values)
+
+
+def sample_lane_keeping(
+    rng: np.random.Generator, count: int, steps: int, config: SyntheticTownConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Corner-cutting amounts ``[count, 2]`` (metres, left and right turns) and lane drift
+    ``[count, steps]`` (metres, + left, every ``sim_dt``) of ``count`` drivers.
+
+    The drift is an Ornstein-Uhlenbeck process passed through a first-order lag of the same
+    time constant (so the lateral offset is smooth), with per-driver stationary standard
+    deviation ``config.lane_drift_std`` and time constant ``config.lane_drift_time``, started
+    from its stationary distribution.
+    """
+    corner_cut = np.stack(
+        [
+            rng.uniform(*config.corner_cut_left, size=count),
+            rng.uniform(*config.corner_cut_right, size=count),
+        ],
+        axis=1,
+    )
+    std = rng.uniform(*config.lane_drift_std, size=count)
+    tau = rng.uniform(*config.lane_drift_time, size=count)
+    white = rng.standard_normal((steps + 1, count))
+    decay = np.exp(-config.sim_dt / tau)
+    # A lag of time constant tau halves the OU variance: drive it with sqrt(2) std.
+    innovation = np.sqrt(2.0 * (1.0 - decay**2)) * std
+    lag = config.sim_dt / tau
+    driver = np.sqrt(2.0) * std * white[0]
+    drift = np.empty((count, steps))
+    drift[:, 0] = std * rng.standard_normal(count)
+    for step in range(1, steps):
+        driver = decay * driver + innovation * white[step]
+        drift[:, step] = drift[:, step - 1] + lag * (driver - drift[:, step - 1])
+    return corner_cut, drift
 
 
 @dataclass(frozen=True)
@@ -373,6 +411,8 @@ class _Paths:
     Attributes:
         x, y: metres. heading: radians (unwrapped along each path). curvature: 1/m.
         speed: preview speed profile, m/s.
+        cut: corner-cutting offset of the driver (+ left, towards the inside of left turns),
+            metres. cut_slope: its derivative along the path.
         width: K. end: ``[M]`` usable arc length, metres.
     """
 
@@ -381,12 +421,34 @@ class _Paths:
     heading: np.ndarray
     curvature: np.ndarray
     speed: np.ndarray
+    cut: np.ndarray
+    cut_slope: np.ndarray
     width: int
     end: np.ndarray
 
 
-def _resample_paths(routes: list[Route], drivers: Drivers) -> _Paths:
-    """Uniformly resample ``routes`` and compute headings, curvature and the speed profile."""
+def _corner_cut(
+    curvature: np.ndarray, corner_cut: np.ndarray, config: SyntheticTownConfig
+) -> np.ndarray:
+    """``[M, K]`` lateral offset (metres, + left) towards the inside of the turns of paths with
+    ``curvature`` ``[M, K]`` (1/m): each driver's cut ``corner_cut`` ``[M, 2]`` (metres, left
+    and right turns) times the curvature averaged over :data:`CORNER_SMOOTHING` metres,
+    relative to ``config.corner_cut_curvature`` (full cut at and above it)."""
+    taps = np.hanning(int(CORNER_SMOOTHING / PATH_SPACING) + 2)[1:-1]
+    taps /= taps.sum()
+    half = len(taps) // 2
+    padded = np.pad(curvature, ((0, 0), (half, len(taps) - 1 - half)), mode="edge")
+    window = np.lib.stride_tricks.sliding_window_view(padded, len(taps), axis=1)
+    smooth = window @ taps
+    share = np.clip(smooth / config.corner_cut_curvature, -1.0, 1.0)
+    return np.where(share > 0.0, corner_cut[:, :1], corner_cut[:, 1:]) * share
+
+
+def _resample_paths(
+    routes: list[Route], drivers: Drivers, corner_cut: np.ndarray, config: SyntheticTownConfig
+) -> _Paths:
+    """Uniformly resample ``routes`` and compute headings, curvature, the speed profile and
+    the corner-cutting offset (``corner_cut`` ``[M, 2]`` metres per driver, left and right)."""
     lengths = np.array([route.length for route in routes])
     width = int(np.ceil(lengths.max() / PATH_SPACING)) + 8
     arcs = np.arange(width) * PATH_SPACING
@@ -415,12 +477,15 @@ def _resample_paths(routes: list[Route], drivers: Drivers) -> _Paths:
     decel = PROFILE_DECELERATION * drivers.comfortable_deceleration[:, None]
     reach = np.minimum.accumulate((target**2 + 2.0 * decel * arcs)[:, ::-1], axis=1)[:, ::-1]
     speed = np.sqrt(np.maximum(reach - 2.0 * decel * arcs, 0.0))
+    cut = _corner_cut(curvature, corner_cut, config)
     return _Paths(
         x=xs.ravel(),
         y=ys.ravel(),
         heading=heading.ravel(),
         curvature=curvature.ravel(),
         speed=speed.ravel(),
+        cut=cut.ravel(),
+        cut_slope=np.gradient(cut, PATH_SPACING, axis=1).ravel(),
         width=width,
         end=lengths,
     )
@@ -658,10 +723,13 @@ def simulate_logs(
             for item in fields(Drivers)
         }
     )
-    paths = _resample_paths(routes, drivers)
     initial_speed = np.concatenate([rng.uniform(0.3, 1.0, count) for rng in rngs])
+    keeping = [sample_lane_keeping(rng, count, config.sim_steps, config) for rng in rngs]
+    corner_cut = np.concatenate([cut for cut, _ in keeping])
+    drift = np.concatenate([d for _, d in keeping])
+    paths = _resample_paths(routes, drivers, corner_cut, config)
     plan = _make_plan(routes, towns, np.repeat(town_of_log, count), drivers, initial_speed)
-    x_rec, y_rec, heading_rec, speed_rec = _run(paths, drivers, plan, logs, config)
+    x_rec, y_rec, heading_rec, speed_rec = _run(paths, drivers, plan, drift, logs, config)
     records = config.recorded_steps
     position = np.zeros((logs, count + config.parked_per_log, records, 2))
     heading = np.zeros((logs, count + config.parked_per_log, records))
@@ -771,22 +839,63 @@ def _must_yield(
     return (clash & first).any(axis=2).ravel() & ~committed
 
 
+def _lane_keeping_steer(
+    x: np.ndarray,
+    y: np.ndarray,
+    heading: np.ndarray,
+    speed: np.ndarray,
+    arc: np.ndarray,
+    drift: np.ndarray,
+    sampler: _Sampler,
+    wheelbase: np.ndarray,
+    config: SyntheticTownConfig,
+) -> np.ndarray:
+    """Commanded steering angle ``[M]`` (radians) of the rear-axle lane-keeping law.
+
+    The reference is the path at rear-axle arc length ``arc`` shifted to the left by
+    ``clip(cut + drift, -max_lane_offset, max_lane_offset)`` (metres). With ``e`` the rear
+    axle's cross-track error to it (+ left), ``psi_e`` the heading error to its tangent and
+    ``k`` its curvature, the command is ``atan(wheelbase k) + psi_e - atan(gain e / (1 + v))``:
+    the kinematic bicycle turns its rear axle at curvature ``tan(steer) / wheelbase``, so on the
+    reference (``e = psi_e = 0``) the feed-forward alone holds it there, in steady turns too.
+    """
+    paths = sampler.paths
+    where = sampler.locate(arc)
+    path_heading = sampler.at(paths.heading, where)
+    curvature = sampler.at(paths.curvature, where)
+    lateral = np.cos(path_heading) * (y - sampler.at(paths.y, where)) - np.sin(path_heading) * (
+        x - sampler.at(paths.x, where)
+    )
+    limit = config.max_lane_offset
+    offset = np.clip(sampler.at(paths.cut, where) + drift, -limit, limit)
+    slope = sampler.at(paths.cut_slope, where)
+    reference_curvature = curvature / np.maximum(1.0 - curvature * offset, 0.5)
+    heading_error = np.angle(np.exp(1j * (path_heading + np.arctan(slope) - heading)))
+    return (
+        np.arctan(wheelbase * reference_curvature)
+        + heading_error
+        - np.arctan(config.stanley_gain * (lateral - offset) / (STANLEY_SOFTENING + speed))
+    )
+
+
 def _run(
     paths: _Paths,
     drivers: Drivers,
     plan: _Plan,
+    drift: np.ndarray,
     logs: int,
     config: SyntheticTownConfig,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Simulate all vehicles along ``paths`` as ``plan`` says; returns x, y, yaw, speed
-    ``[M, T]`` at the recording steps."""
+    """Simulate all vehicles along ``paths`` as ``plan`` says, each keeping the lateral offset
+    ``paths.cut + drift`` (``drift`` ``[M, config.sim_steps]`` metres, + left) from its path;
+    returns x, y, yaw, speed ``[M, T]`` at the recording steps."""
     sampler = _Sampler(paths)
     total = len(paths.end)
     rows = np.arange(total)
     dt = config.sim_dt
     ratio = int(round(config.dt / dt))
     warmup_steps = int(round(config.warmup / dt))
-    steps = warmup_steps + (config.recorded_steps - 1) * ratio
+    steps = config.sim_steps - 1
     lo, hi = config.acceleration_limits
     wheelbase = drivers.wheelbase
     end_target = paths.end - drivers.wheelbase - drivers.front_overhang - STOP_LINE_MARGIN
@@ -799,8 +908,7 @@ def _run(
     stops = plan.stops
     to_front = wheelbase + drivers.front_overhang
     arc = np.zeros(total)
-    front_arc = wheelbase.copy()
-    steer = np.arctan(wheelbase * sampler.at(paths.curvature, sampler.locate(front_arc)))
+    steer = np.arctan(wheelbase * sampler.at(paths.curvature, start))
     braking = speed**2 / (2.0 * SKIP_DECELERATION * -lo)
     next_stop = (stops < braking[:, None]).sum(axis=1)
     waited = np.zeros(total)
@@ -813,21 +921,9 @@ def _run(
             out[0, :, k], out[1, :, k], out[2, :, k], out[3, :, k] = x, y, heading, speed
         if step == steps:
             break
-        cos, sin = np.cos(heading), np.sin(heading)
-        fx, fy = x + wheelbase * cos, y + wheelbase * sin
-        front_arc = sampler.project(fx, fy, front_arc)
         arc = sampler.project(x, y, arc)
-
-        where = sampler.locate(front_arc)
-        path_heading = sampler.at(paths.heading, where)
-        cross_track = np.cos(path_heading) * (fy - sampler.at(paths.y, where)) - np.sin(
-            path_heading
-        ) * (fx - sampler.at(paths.x, where))
-        heading_error = np.angle(np.exp(1j * (path_heading - heading)))
-        command = (
-            heading_error
-            - np.arctan(config.stanley_gain * cross_track / (STANLEY_SOFTENING + speed))
-            + np.arctan(wheelbase * sampler.at(paths.curvature, where))
+        command = _lane_keeping_steer(
+            x, y, heading, speed, arc, drift[:, step], sampler, wheelbase, config
         )
         grip = np.arctan(wheelbase * config.max_lateral_acceleration / np.maximum(speed**2, 1e-6))
         limit = np.minimum(config.max_steering_angle, grip)
