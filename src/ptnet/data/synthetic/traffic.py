@@ -1,4 +1,4 @@
-"""Traffic simulation: heterogeneous drivers on random routes, IDM + Stanley, kinematic bicycle.
+"""Traffic simulation: varied drivers on random routes, IDM + lane keeping, kinematic bicycle.
 
 Each simulated vehicle follows a reference path built once from its route through the lane
 graph: at every junction it picks a movement (left / straight / right) at random, changing into
@@ -17,8 +17,15 @@ different logs never interact; pairwise terms are ``[L, N, N]``):
   ``stop_wait``, go), for the end of the path and, at intersections, for a vehicle with right of
   way on a crossing or merging connector (first come, first served; vehicles that can no longer
   stop comfortably go first);
-* lateral: the Stanley controller (front-axle cross-track and heading error plus a curvature
-  feed-forward), steering angle and rate limited, the angle also limited by the grip limit
+* lateral: rear-axle lane keeping (:func:`_lane_keeping_steer`): the curvature feed-forward
+  ``atan(wheelbase k)`` plus the rear axle's heading error and a Stanley-like cross-track term
+  ``-atan(gain e / (1 + v))``, so that without offsets the rear axle stays on the path, in
+  steady turns too (the curvature is counted once). The reference is shifted sideways by each
+  driver's behaviour: a corner cut towards the inside of left and right turns (a per-driver
+  amount times the path curvature averaged over 15 m, full at ``corner_cut_curvature``) plus a
+  smooth Ornstein-Uhlenbeck lane drift (per-driver std and time constant), together within
+  ``max_lane_offset``; these ranges come from ``python -m ptnet.calibrate`` on real AV2
+  recordings. The steering angle and rate are limited, the angle also by the grip limit
   ``max_lateral_acceleration / v^2``;
 * dynamics: the kinematic bicycle model about the rear axle; speed never negative and the
   acceleration within ``acceleration_limits``.
