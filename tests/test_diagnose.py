@@ -1,0 +1,176 @@
+"""Decoder floor (ptnet.metrics.decoder_floor) and manoeuvre classes (ptnet.metrics.manoeuvres)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from ptnet.data.batch import Batch
+from ptnet.metrics.decoder_floor import (
+    LABEL_KINDS,
+    decoder_floor,
+    ground_truth_accelerations,
+    label_kinds,
+)
+from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
+from ptnet.models.pure_pursuit import PurePursuitDecoder
+
+DT = 0.1
+STEPS = 60
+
+
+def drive(speeds: torch.Tensor, curvatures: torch.Tensor):
+    """Future ``(positions [T, 2], headings [T])`` of a point starting at the origin along +x,
+    integrating ``speeds [T]`` (m/s) and ``curvatures [T]`` (1/m) step by step."""
+    headings = torch.cumsum(speeds * curvatures * DT, 0, dtype=torch.float64)
+    previous = torch.cat([torch.zeros(1, dtype=torch.float64), headings[:-1]])
+    steps = torch.stack([torch.cos(previous), torch.sin(previous)], -1) * speeds[:, None] * DT
+    return torch.cumsum(steps, 0), headings
+
+
+def classify_one(speeds, curvatures=None, positions=None, headings=None, map_free=False) -> str:
+    speeds = torch.as_tensor(speeds, dtype=torch.float64)
+    if positions is None:
+        curvatures = torch.zeros(STEPS) if curvatures is None else curvatures
+        positions, headings = drive(speeds, curvatures)
+    classes = classify_manoeuvres(
+        positions[None], headings[None], speeds[None], speeds[:1], torch.tensor([map_free])
+    )
+    return MANOEUVRES[int(classes[0])]
+
+
+CRUISE = torch.full((STEPS,), 10.0)
+
+
+def test_straight_cruise_is_straight():
+    assert classify_one(CRUISE) == "straight"
+
+
+def test_arc_of_90_degrees_is_a_left_or_right_turn_by_its_sign():
+    # 60 m at 10 m/s on a 1/38 m arc: 1.58 rad
+    assert classify_one(CRUISE, torch.full((STEPS,), 1 / 38)) == "left_turn"
+    assert classify_one(CRUISE, torch.full((STEPS,), -1 / 38)) == "right_turn"
+
+
+def test_gentle_curve_with_5_m_of_lateral_offset_is_straight_not_a_lane_change():
+    # 60 m on a 320 m radius: 0.19 rad (a lane change's heading) and 5.5 m to the left, all of
+    # it explained by the arc
+    positions, headings = drive(CRUISE.double(), torch.full((STEPS,), 1 / 320))
+    assert positions[-1, 1] > 5.4
+    assert classify_one(CRUISE, positions=positions, headings=headings) == "straight"
+
+
+def test_cosine_lane_change_of_3_5_m_is_a_lane_change():
+    x = torch.arange(1, STEPS + 1, dtype=torch.float64)  # 10 m/s, 1 m per step
+    y = 1.75 * (1 - torch.cos(math.pi * torch.clamp(x / 40, max=1)))
+    headings = torch.atan(1.75 * math.pi / 40 * torch.sin(math.pi * torch.clamp(x / 40, max=1)))
+    positions = torch.stack([x, y], -1)
+    assert classify_one(CRUISE, positions=positions, headings=headings) == "lane_change"
+
+
+def test_braking_to_a_stop_and_pulling_away_is_stop_and_go():
+    speeds = torch.cat([torch.linspace(8, 0, 20), torch.zeros(10), torch.linspace(0, 6, 30)])
+    assert classify_one(speeds) == "stop_and_go"
+    assert classify_one(torch.full((STEPS,), 0.3)) == "straight", "never moving is no stop-and-go"
+
+
+def test_map_free_label_wins_over_the_shape_of_the_future():
+    assert classify_one(CRUISE, torch.full((STEPS,), 1 / 38), map_free=True) == "map_free"
+
+
+def test_heading_change_is_unwrapped_past_pi():
+    # a U-turn whose relative headings are wrapped to (-pi, pi]: still a left turn
+    positions, headings = drive(
+        torch.full((STEPS,), 5.0, dtype=torch.float64), torch.full((STEPS,), 0.12)
+    )
+    wrapped = torch.remainder(headings + math.pi, 2 * math.pi) - math.pi
+    assert headings[-1] > math.pi and wrapped[-1] < 0
+    assert (
+        classify_one(torch.full((STEPS,), 5.0), positions=positions, headings=wrapped)
+        == "left_turn"
+    )
+
+
+def test_ground_truth_profile_moves_the_speed_through_the_future_speeds():
+    profile = ground_truth_accelerations(
+        torch.tensor([[11.0, 11.0, 10.5]]), torch.tensor([10.0]), 0.1
+    )
+    torch.testing.assert_close(profile, torch.tensor([[10.0, 0.0, -5.0]]))
+
+
+def test_label_kind_prefers_a_lane_label_and_ignores_padded_goals():
+    match = torch.tensor([[True, True], [False, True], [False, False], [True, False]])
+    mask = torch.tensor([[True, True], [True, True], [True, True], [False, True]])
+    map_free = torch.tensor([[False, True], [False, True], [False, True], [False, True]])
+    kinds = [LABEL_KINDS[k] for k in label_kinds(match, mask, map_free)]
+    assert kinds == ["lane", "map_free", "none", "none"]
+
+
+def arc_path(curvature: float, lateral: float = 0.0) -> torch.Tensor:
+    """``[P, 2]`` path at 1 m spacing from 5 m behind the actor, bending at ``curvature`` (1/m)
+    from the actor on, ``lateral`` metres to its left."""
+    length = torch.arange(0.0, 156.0, dtype=torch.float64)
+    heading = curvature * length
+    ahead = torch.stack(
+        [torch.cumsum(torch.cos(heading), 0), torch.cumsum(torch.sin(heading), 0)], -1
+    )
+    ahead = ahead - ahead[:1]
+    behind = torch.stack(
+        [torch.arange(-5.0, 0.0, dtype=torch.float64), torch.zeros(5, dtype=torch.float64)], -1
+    )
+    return torch.cat([behind, ahead]) + torch.tensor([0.0, lateral], dtype=torch.float64)
+
+
+def batch_of(paths, match, future, future_heading, future_speed, current_speed) -> Batch:
+    """A :class:`Batch` with the fields the floor reads, zeros elsewhere."""
+    size, goals = match.shape
+    zeros = torch.zeros(size, dtype=torch.float64)
+    return Batch(
+        history=torch.zeros(size, 2, 2, dtype=torch.float64),
+        actor_features=torch.zeros(size, 1),
+        current_speed=current_speed,
+        current_accel=zeros,
+        future=future,
+        future_heading=future_heading,
+        future_speed=future_speed,
+        goal_paths=paths,
+        goal_features=torch.zeros(size, goals, 1),
+        goal_mask=torch.ones(size, goals, dtype=torch.bool),
+        goal_match=match,
+        goal_is_map_free=torch.zeros(size, goals, dtype=torch.bool),
+        edge_features=torch.zeros(size, goals, STEPS, 2),
+        origin=torch.zeros(size, 2),
+        yaw=zeros,
+        scene=torch.zeros(size, dtype=torch.long),
+    )
+
+
+@pytest.fixture(scope="module")
+def decoder() -> PurePursuitDecoder:
+    return PurePursuitDecoder(output_dt=DT, sim_dt=DT, lookahead=10.0, max_curvature=0.3).eval()
+
+
+@pytest.mark.parametrize("curvature, tolerance", [(0.0, 1e-9), (1 / 60, 1e-3), (1 / 20, 5e-3)])
+def test_floor_is_zero_for_a_future_the_decoder_drove_itself(decoder, curvature, tolerance):
+    """Actor 0's future is the decoder's rollout of a known profile along its path 0; its path
+    1, 3.5 m to the left, is labelled too and must not be the best; actor 1 has no label."""
+    path = arc_path(curvature)
+    paths = torch.stack([path, arc_path(curvature, lateral=3.5)])[None].expand(2, -1, -1, -1)
+    profile = torch.cat([torch.full((20,), 1.0), torch.zeros(20), torch.full((20,), -1.5)])
+    speed = torch.tensor([8.0, 8.0], dtype=torch.float64)
+    with torch.no_grad():
+        truth = decoder(paths[:, :1], profile.expand(2, 1, 1, -1).double(), speed)
+    match = torch.tensor([[True, True], [False, False]])
+    batch = batch_of(
+        paths,
+        match,
+        truth.positions[:, 0, 0],
+        truth.headings[:, 0, 0],
+        truth.speeds[:, 0, 0],
+        speed,
+    )
+    floor = decoder_floor(decoder, batch)
+    assert floor.ade[0] < tolerance and floor.fde[0] < 2 * tolerance
+    assert floor.ade[1].isnan() and floor.fde[1].isnan()
