@@ -1,13 +1,20 @@
-"""Decoder floor (ptnet.metrics.decoder_floor) and manoeuvre classes (ptnet.metrics.manoeuvres)."""
+"""Decoder floor (ptnet.metrics.decoder_floor), manoeuvre classes (ptnet.metrics.manoeuvres)
+and the diagnostic command (ptnet.diagnose)."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig, open_dict
 
 from ptnet.data.batch import Batch
+from ptnet.diagnose import run, summarise
 from ptnet.metrics.decoder_floor import (
     LABEL_KINDS,
     decoder_floor,
@@ -16,6 +23,7 @@ from ptnet.metrics.decoder_floor import (
 )
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.models.pure_pursuit import PurePursuitDecoder
+from tests.conftest import CONF_DIR
 
 DT = 0.1
 STEPS = 60
@@ -174,3 +182,85 @@ def test_floor_is_zero_for_a_future_the_decoder_drove_itself(decoder, curvature,
     floor = decoder_floor(decoder, batch)
     assert floor.ade[0] < tolerance and floor.fde[0] < 2 * tolerance
     assert floor.ade[1].isnan() and floor.fde[1].isnan()
+
+
+def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
+    none = LABEL_KINDS.index("none")
+    actors = {
+        "manoeuvre": torch.tensor([0, 0, 1]),
+        "label": torch.tensor([none, none, none]),
+        "ade": torch.full((3,), torch.nan),
+        "fde": torch.full((3,), torch.nan),
+    }
+    rows = summarise(actors)
+    assert rows["all"]["labelled"] == 0 and rows["all"]["ade_mean"] is None
+    assert rows["straight"]["share"] == pytest.approx(2 / 3)
+    assert rows["all"]["label_share"]["none"] == 1.0
+    assert (
+        rows["lane_labelled"]["actors"] == 0 and rows["lane_labelled"]["label_share"]["lane"] == 0
+    )
+
+
+QUICK_TOWN = [
+    "data=synthetic_quick",
+    "data.source.config.num_logs=4",
+    "data.source.config.log_duration=14",
+    "data.source.config.vehicles_per_log=10",
+    "data.preprocess_workers=0",
+]
+"""The quick town cut to 4 short logs (seconds to build)."""
+
+
+@pytest.fixture(scope="module")
+def diagnose_config(tmp_path_factory):
+    """Composes the diagnose config with outputs and a shared sample cache in a temporary
+    folder; each call gets its own output dir."""
+    root = tmp_path_factory.mktemp("diagnose")
+    runs = iter(range(1000))
+
+    def make(*overrides: str) -> DictConfig:
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+            cfg = compose(config_name="diagnose", overrides=[*QUICK_TOWN, *overrides])
+        with open_dict(cfg):
+            cfg.paths.root_dir = str(root)
+            cfg.paths.output_dir = str(root / f"run{next(runs)}")
+            cfg.paths.cache_dir = str(root / "cache")
+        return cfg
+
+    yield make
+    GlobalHydra.instance().clear()
+
+
+def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_config):
+    cfg = diagnose_config()
+    report = run(cfg)
+    written = json.loads((Path(cfg.paths.output_dir) / "diagnose.json").read_text())
+    assert written == report
+    assert list(written["rows"]) == [*MANOEUVRES, "all", "lane_labelled"]
+    assert set(written) == {"split", "profile", "decoder", "thresholds", "rows"}
+    assert written["decoder"]["lookahead"] == 10.0
+    rows = written["rows"]
+    assert sum(rows[name]["share"] for name in MANOEUVRES) == pytest.approx(1.0)
+    assert sum(rows[name]["actors"] for name in MANOEUVRES) == rows["all"]["actors"] > 0
+    assert set(rows["all"]["label_share"]) == set(LABEL_KINDS)
+    assert 0 <= rows["lane_labelled"]["ade_mean"] <= rows["lane_labelled"]["ade_p90"]
+    table = (Path(cfg.paths.output_dir) / "diagnose.txt").read_text()
+    assert "lane_labelled" in table and "map_free" in table
+
+
+def test_decoder_settings_and_split_are_overridable(diagnose_config):
+    everything = run(diagnose_config())["rows"]["all"]
+    short = run(diagnose_config("split=test", "model.decoder.lookahead=5"))
+    assert short["decoder"]["lookahead"] == 5.0
+    assert 0 < short["rows"]["all"]["actors"] < everything["actors"]
+
+
+def test_empty_split_stops_with_a_message_naming_it(diagnose_config):
+    with pytest.raises(ValueError, match="no actor sample in the test split"):
+        run(diagnose_config("split=test", "data.test_fraction=0"))
+
+
+def test_model_without_a_decoder_stops_with_a_message(diagnose_config):
+    with pytest.raises(ValueError, match="model=cv has no model.decoder"):
+        run(diagnose_config("model=cv"))

@@ -1,0 +1,13 @@
+# Decoder floor: `python -m ptnet.diagnose [split=test] [data=...] [model.decoder.<key>=...]`
+# (src/ptnet/diagnose.py). Composes the same data and model groups as train.yaml.
+defaults:
+  - _self_
+  - data: synthetic
+  - model: ptnet
+  - paths: default
+  - hydra: default
+
+task_name: diagnose
+split: null   # train, val or test; null: every sample
+seed: 0       # the data config's seeds interpolate it
+threads: 1    # torch's and numba's intra-op threads (see train.yaml)

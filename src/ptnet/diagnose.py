@@ -1,0 +1,202 @@
+"""Decoder-floor diagnostic: ``python -m ptnet.diagnose [split=test] [data=...] [model...=...]``.
+
+Executes every actor's ground-truth acceleration profile with the model's Pure Pursuit decoder
+along each of its labelled goal paths (:mod:`ptnet.metrics.decoder_floor`) and reports, per
+ground-truth manoeuvre class (:mod:`ptnet.metrics.manoeuvres`), the share of actors, the share
+of each label kind and the floor ADE / FDE (mean and 90th percentile, metres, over the labelled
+actors of the class), plus an ``all`` row and a ``lane_labelled`` row (actors with a lane label).
+Prints the table and writes ``diagnose.json`` and ``diagnose.txt`` into the run's output dir.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from ptnet.data.batch import Batch
+from ptnet.data.samples import SampleSet
+from ptnet.metrics import manoeuvres
+from ptnet.metrics.decoder_floor import LABEL_KINDS, decoder_floor, label_kinds
+from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
+from ptnet.models.pure_pursuit import PurePursuitDecoder
+from ptnet.train import set_threads
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+
+THRESHOLDS = (
+    "TURN_HEADING",
+    "LANE_CHANGE_LATERAL",
+    "LANE_CHANGE_HEADING",
+    "STOP_SPEED",
+    "MOVING_SPEED",
+)
+"""Names of the manoeuvre thresholds of :mod:`ptnet.metrics.manoeuvres`, reported in the JSON."""
+
+
+def actor_diagnostics(
+    decoder: PurePursuitDecoder, samples: SampleSet, batch_size: int
+) -> dict[str, torch.Tensor]:
+    """Per actor ``[N]``: manoeuvre class, label kind and floor ADE / FDE (NaN when unlabelled),
+    in batches of ``batch_size`` actors."""
+    parts: dict[str, list[torch.Tensor]] = {"manoeuvre": [], "label": [], "ade": [], "fde": []}
+    for start in range(0, len(samples), batch_size):
+        batch = Batch.from_tensors(samples.tensors, slice(start, start + batch_size))
+        kinds = label_kinds(batch.goal_match, batch.goal_mask, batch.goal_is_map_free)
+        parts["label"].append(kinds)
+        parts["manoeuvre"].append(
+            classify_manoeuvres(
+                batch.future,
+                batch.future_heading,
+                batch.future_speed,
+                batch.current_speed,
+                kinds == LABEL_KINDS.index("map_free"),
+            )
+        )
+        floor = decoder_floor(decoder, batch)
+        parts["ade"].append(floor.ade)
+        parts["fde"].append(floor.fde)
+    return {name: torch.cat(values) for name, values in parts.items()}
+
+
+def _mean_p90(values: torch.Tensor) -> tuple[float | None, float | None]:
+    values = values[~values.isnan()].double()
+    if len(values) == 0:
+        return None, None
+    return float(values.mean()), float(torch.quantile(values, 0.9))
+
+
+def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
+    """The report line of the actors selected by ``rows`` ``[N]`` (bool) among ``actors``."""
+    count = int(rows.sum())
+    kinds = actors["label"][rows]
+    ade_mean, ade_p90 = _mean_p90(actors["ade"][rows])
+    fde_mean, fde_p90 = _mean_p90(actors["fde"][rows])
+    return {
+        "actors": count,
+        "share": count / len(rows),
+        "label_share": {
+            kind: (int((kinds == i).sum()) / count if count else 0.0)
+            for i, kind in enumerate(LABEL_KINDS)
+        },
+        "labelled": int((kinds != LABEL_KINDS.index("none")).sum()),
+        "ade_mean": ade_mean,
+        "ade_p90": ade_p90,
+        "fde_mean": fde_mean,
+        "fde_p90": fde_p90,
+    }
+
+
+def summarise(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
+    """Report rows: one per manoeuvre class, then ``all`` and ``lane_labelled``."""
+    classes = actors["manoeuvre"]
+    rows = {name: summary_row(actors, classes == i) for i, name in enumerate(MANOEUVRES)}
+    rows["all"] = summary_row(actors, torch.ones_like(actors["label"], dtype=torch.bool))
+    rows["lane_labelled"] = summary_row(actors, actors["label"] == LABEL_KINDS.index("lane"))
+    return rows
+
+
+def format_table(rows: dict[str, dict]) -> str:
+    """The report rows as a fixed-width text table (shares in percent, errors in metres)."""
+
+    def number(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
+    header = (
+        f"{'class':<14}{'actors':>8}{'share':>8}{'lane':>8}{'map-free':>9}{'none':>8}"
+        f"{'ADE':>8}{'ADE p90':>9}{'FDE':>8}{'FDE p90':>9}"
+    )
+    lines = [header, "-" * len(header)]
+    for name, row in rows.items():
+        if name == "all":
+            lines.append("-" * len(header))
+        shares = row["label_share"]
+        lines.append(
+            f"{name:<14}{row['actors']:>8}{100 * row['share']:>7.1f}%"
+            f"{100 * shares['lane']:>7.1f}%{100 * shares['map_free']:>8.1f}%"
+            f"{100 * shares['none']:>7.1f}%{number(row['ade_mean']):>8}"
+            f"{number(row['ade_p90']):>9}{number(row['fde_mean']):>8}{number(row['fde_p90']):>9}"
+        )
+    return "\n".join(lines)
+
+
+def _samples(cfg: DictConfig) -> SampleSet:
+    """The samples of ``cfg.data``, all of them or those of the split ``cfg.split``."""
+    split = cfg.get("split")
+    if split is not None and split not in SPLITS:
+        raise ValueError(f"split must be one of {', '.join(SPLITS)} or null, got {split!r}")
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    samples = datamodule.sample_set
+    if split is not None:
+        samples = samples.subset(datamodule.split_indices[split])
+    if len(samples) == 0:
+        raise ValueError(
+            f"no actor sample in {'the ' + split + ' split of ' if split else ''}the data "
+            f"({datamodule.cache_path}): nothing to diagnose"
+        )
+    return samples
+
+
+def _decoder(cfg: DictConfig) -> PurePursuitDecoder:
+    if cfg.model.get("decoder") is None:
+        raise ValueError(
+            f"model={cfg.model.get('name')} has no model.decoder: the decoder floor needs a "
+            "Pure Pursuit model (model=ptnet or model=ptnet_plus)"
+        )
+    decoder = instantiate(cfg.model.decoder).eval()
+    if not math.isclose(decoder.output_dt, cfg.data.dt):
+        raise ValueError(
+            f"model.decoder.output_dt ({decoder.output_dt} s) must equal data.dt "
+            f"({cfg.data.dt} s): the ground-truth profile is taken per data step"
+        )
+    return decoder
+
+
+def run(cfg: DictConfig) -> dict:
+    """Build the samples, measure the decoder floor per manoeuvre class, print the table and
+    write ``diagnose.json`` / ``diagnose.txt`` into ``cfg.paths.output_dir``; returns the JSON
+    content."""
+    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
+    decoder = _decoder(cfg)
+    samples = _samples(cfg)
+    actors = actor_diagnostics(decoder, samples, cfg.data.eval_batch_size)
+    rows = summarise(actors)
+    if rows["all"]["labelled"] == 0:
+        log.warning(
+            "none of the %d actors has a labelled goal path (goal_match & goal_mask): the "
+            "decoder floor is undefined; check data.samples (match_distance, match_heading)",
+            len(samples),
+        )
+    report = {
+        "split": cfg.get("split"),
+        "profile": "a_t = (v_t - v_{t-1}) / dt, v_0 = current speed",
+        "decoder": OmegaConf.to_container(cfg.model.decoder, resolve=True),
+        "thresholds": {name: getattr(manoeuvres, name) for name in THRESHOLDS},
+        "rows": rows,
+    }
+    table = format_table(rows)
+    print(table)
+    output_dir = Path(cfg.paths.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / "diagnose.json").write_text(json.dumps(report, indent=2))
+    (output_dir / "diagnose.txt").write_text(table + "\n")
+    log.info("decoder floor written to %s", output_dir / "diagnose.json")
+    return report
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="diagnose")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
