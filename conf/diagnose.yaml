@@ -9,5 +9,6 @@ defaults:
 
 task_name: diagnose
 split: null   # train, val or test; null: every sample
+audit_samples: 12   # random samples drawn in label_audit.png (seeded by `seed`)
 seed: 0       # the data config's seeds interpolate it
 threads: 1    # torch's and numba's intra-op threads (see train.yaml)

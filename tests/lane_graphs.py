@@ -119,3 +119,33 @@ def junction_batch():
             for turn, speed in (("left", 6.0), ("left", 7.0), ("right", 8.5), ("right", 9.5))
         ]
     )
+
+
+LANE_WIDTH = 3.5
+
+
+def two_lane_road_lanes(length: float = 300.0) -> dict[str, Lane]:
+    """A straight road along +x with two same-direction lanes: ``right`` at y = 0 and ``left`` at
+    y = 3.5 m, neighbours of each other."""
+    lanes = [
+        Lane("right", straight((0, 0), (length, 0)), left_neighbours=("left",)),
+        Lane("left", straight((0, LANE_WIDTH), (length, LANE_WIDTH)), right_neighbours=("right",)),
+    ]
+    return {lane.id: lane for lane in lanes}
+
+
+def two_lane_scenario(
+    lateral, dt: float = 0.1, history: int = 20, future: int = 60, speed: float = 10.0
+) -> Scenario:
+    """One actor at ``speed`` along the right lane of :func:`two_lane_road_lanes`; its lateral
+    position (m, + left) at every step is ``lateral(time)`` with time 0 the current step."""
+    times = dt * np.arange(-history, future + 1)
+    positions = np.stack([50.0 + speed * times, lateral(times)], -1)
+    return Scenario(
+        id="two-lane",
+        log_id="log0",
+        dt=dt,
+        current_index=history,
+        lanes=two_lane_road_lanes(),
+        tracks=[track("car", positions, dt)],
+    )

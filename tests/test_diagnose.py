@@ -14,13 +14,9 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, open_dict
 
 from ptnet.data.batch import Batch
-from ptnet.diagnose import run, summarise
-from ptnet.metrics.decoder_floor import (
-    LABEL_KINDS,
-    decoder_floor,
-    ground_truth_accelerations,
-    label_kinds,
-)
+from ptnet.data.samples import LABEL_KINDS
+from ptnet.diagnose import LABEL_GROUPS, label_groups, run, summarise
+from ptnet.metrics.decoder_floor import decoder_floor, ground_truth_accelerations
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.models.pure_pursuit import PurePursuitDecoder
 from tests.conftest import CONF_DIR
@@ -108,12 +104,10 @@ def test_ground_truth_profile_moves_the_speed_through_the_future_speeds():
     torch.testing.assert_close(profile, torch.tensor([[10.0, 0.0, -5.0]]))
 
 
-def test_label_kind_prefers_a_lane_label_and_ignores_padded_goals():
-    match = torch.tensor([[True, True], [False, True], [False, False], [True, False]])
-    mask = torch.tensor([[True, True], [True, True], [True, True], [False, True]])
-    map_free = torch.tensor([[False, True], [False, True], [False, True], [False, True]])
-    kinds = [LABEL_KINDS[k] for k in label_kinds(match, mask, map_free)]
-    assert kinds == ["lane", "map_free", "none", "none"]
+def test_label_groups_gather_the_map_free_reasons():
+    kinds = torch.tensor([LABEL_KINDS.index(k) for k in LABEL_KINDS])
+    groups = [LABEL_GROUPS[g] for g in label_groups(kinds)]
+    assert groups == ["lane", "lane_change", *["map_free"] * 4, "none"]
 
 
 def arc_path(curvature: float, lateral: float = 0.0) -> torch.Tensor:
@@ -185,10 +179,11 @@ def test_floor_is_zero_for_a_future_the_decoder_drove_itself(decoder, curvature,
 
 
 def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
-    none = LABEL_KINDS.index("none")
+    none = LABEL_GROUPS.index("none")
     actors = {
         "manoeuvre": torch.tensor([0, 0, 1]),
         "label": torch.tensor([none, none, none]),
+        "label_kind": torch.full((3,), LABEL_KINDS.index("no_future")),
         "ade": torch.full((3,), torch.nan),
         "fde": torch.full((3,), torch.nan),
     }
@@ -238,12 +233,14 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
     written = json.loads((Path(cfg.paths.output_dir) / "diagnose.json").read_text())
     assert written == report
     assert list(written["rows"]) == [*MANOEUVRES, "all", "lane_labelled"]
-    assert set(written) == {"split", "profile", "decoder", "thresholds", "rows"}
+    assert set(written) == {"split", "profile", "decoder", "thresholds", "rows", "logs"}
+    assert (Path(cfg.paths.output_dir) / "label_audit.png").stat().st_size > 0
     assert written["decoder"]["lookahead"] == 10.0
     rows = written["rows"]
     assert sum(rows[name]["share"] for name in MANOEUVRES) == pytest.approx(1.0)
     assert sum(rows[name]["actors"] for name in MANOEUVRES) == rows["all"]["actors"] > 0
-    assert set(rows["all"]["label_share"]) == set(LABEL_KINDS)
+    assert set(rows["all"]["label_share"]) == set(LABEL_GROUPS)
+    assert set(rows["all"]["label_kind_share"]) == set(LABEL_KINDS)
     assert 0 <= rows["lane_labelled"]["ade_mean"] <= rows["lane_labelled"]["ade_p90"]
     table = (Path(cfg.paths.output_dir) / "diagnose.txt").read_text()
     assert "lane_labelled" in table and "map_free" in table

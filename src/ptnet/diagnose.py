@@ -3,9 +3,13 @@
 Executes every actor's ground-truth acceleration profile with the model's Pure Pursuit decoder
 along each of its labelled goal paths (:mod:`ptnet.metrics.decoder_floor`) and reports, per
 ground-truth manoeuvre class (:mod:`ptnet.metrics.manoeuvres`), the share of actors, the share
-of each label kind and the floor ADE / FDE (mean and 90th percentile, metres, over the labelled
-actors of the class), plus an ``all`` row and a ``lane_labelled`` row (actors with a lane label).
-Prints the table and writes ``diagnose.json`` and ``diagnose.txt`` into the run's output dir.
+of each label kind (:data:`LABEL_GROUPS`; the JSON also by the finer sample ``label_kind``) and
+the floor ADE / FDE (mean and 90th percentile, metres, over the labelled actors of the class),
+plus an ``all`` row and a ``lane_labelled`` row (actors with a lane or lane-change label).
+Then, per log, the shares of the label kinds and the lane-label share of the actors whose future
+stays on the map; and ``label_audit.png``, ``audit_samples`` random samples with their goal paths
+and labels. Prints the tables and writes ``diagnose.json``, ``diagnose.txt`` and the figure into
+the run's output dir.
 """
 
 from __future__ import annotations
@@ -21,16 +25,31 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleSet
+from ptnet.data.samples import LABEL_KINDS, SampleSet
 from ptnet.metrics import manoeuvres
-from ptnet.metrics.decoder_floor import LABEL_KINDS, decoder_floor, label_kinds
+from ptnet.metrics.decoder_floor import decoder_floor
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.models.pure_pursuit import PurePursuitDecoder
 from ptnet.train import set_threads
+from ptnet.viz.plots import LabelledSample, plot_label_audit
 
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
+
+LABEL_GROUPS = ("lane", "lane_change", "map_free", "none")
+"""The report's label columns: a lane path of the actor's own lanes, a lane-change path, the
+map-free path (for any of its reasons in :data:`~ptnet.data.samples.LABEL_KINDS`), no label
+(samples built without a future)."""
+
+
+def label_groups(label_kind: torch.Tensor) -> torch.Tensor:
+    """Sample ``label_kind`` ``[N]`` (indices into ``LABEL_KINDS``) -> indices into
+    :data:`LABEL_GROUPS`."""
+    named = {"lane": "lane", "lane_change": "lane_change", "no_future": "none"}
+    lookup = torch.tensor([LABEL_GROUPS.index(named.get(kind, "map_free")) for kind in LABEL_KINDS])
+    return lookup[label_kind.long()]
+
 
 THRESHOLDS = (
     "TURN_HEADING",
@@ -47,18 +66,27 @@ def actor_diagnostics(
 ) -> dict[str, torch.Tensor]:
     """Per actor ``[N]``: manoeuvre class, label kind and floor ADE / FDE (NaN when unlabelled),
     in batches of ``batch_size`` actors."""
-    parts: dict[str, list[torch.Tensor]] = {"manoeuvre": [], "label": [], "ade": [], "fde": []}
+    parts: dict[str, list[torch.Tensor]] = {
+        "manoeuvre": [],
+        "label": [],
+        "label_kind": [],
+        "ade": [],
+        "fde": [],
+    }
     for start in range(0, len(samples), batch_size):
-        batch = Batch.from_tensors(samples.tensors, slice(start, start + batch_size))
-        kinds = label_kinds(batch.goal_match, batch.goal_mask, batch.goal_is_map_free)
+        rows = slice(start, start + batch_size)
+        batch = Batch.from_tensors(samples.tensors, rows)
+        kind = samples.tensors["label_kind"][rows].long()
+        kinds = label_groups(kind)
         parts["label"].append(kinds)
+        parts["label_kind"].append(kind)
         parts["manoeuvre"].append(
             classify_manoeuvres(
                 batch.future,
                 batch.future_heading,
                 batch.future_speed,
                 batch.current_speed,
-                kinds == LABEL_KINDS.index("map_free"),
+                kinds == LABEL_GROUPS.index("map_free"),
             )
         )
         floor = decoder_floor(decoder, batch)
@@ -78,16 +106,21 @@ def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
     """The report line of the actors selected by ``rows`` ``[N]`` (bool) among ``actors``."""
     count = int(rows.sum())
     kinds = actors["label"][rows]
+    fine = actors["label_kind"][rows]
     ade_mean, ade_p90 = _mean_p90(actors["ade"][rows])
     fde_mean, fde_p90 = _mean_p90(actors["fde"][rows])
     return {
         "actors": count,
         "share": count / len(rows),
         "label_share": {
-            kind: (int((kinds == i).sum()) / count if count else 0.0)
+            group: (int((kinds == i).sum()) / count if count else 0.0)
+            for i, group in enumerate(LABEL_GROUPS)
+        },
+        "label_kind_share": {
+            kind: (int((fine == i).sum()) / count if count else 0.0)
             for i, kind in enumerate(LABEL_KINDS)
         },
-        "labelled": int((kinds != LABEL_KINDS.index("none")).sum()),
+        "labelled": int((kinds != LABEL_GROUPS.index("none")).sum()),
         "ade_mean": ade_mean,
         "ade_p90": ade_p90,
         "fde_mean": fde_mean,
@@ -100,7 +133,10 @@ def summarise(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
     classes = actors["manoeuvre"]
     rows = {name: summary_row(actors, classes == i) for i, name in enumerate(MANOEUVRES)}
     rows["all"] = summary_row(actors, torch.ones_like(actors["label"], dtype=torch.bool))
-    rows["lane_labelled"] = summary_row(actors, actors["label"] == LABEL_KINDS.index("lane"))
+    lane = (actors["label"] == LABEL_GROUPS.index("lane")) | (
+        actors["label"] == LABEL_GROUPS.index("lane_change")
+    )
+    rows["lane_labelled"] = summary_row(actors, lane)
     return rows
 
 
@@ -111,7 +147,8 @@ def format_table(rows: dict[str, dict]) -> str:
         return "-" if value is None else f"{value:.3f}"
 
     header = (
-        f"{'class':<14}{'actors':>8}{'share':>8}{'lane':>8}{'map-free':>9}{'none':>8}"
+        f"{'class':<14}{'actors':>8}{'share':>8}{'lane':>8}{'lane-chg':>9}{'map-free':>9}"
+        f"{'none':>7}"
         f"{'ADE':>8}{'ADE p90':>9}{'FDE':>8}{'FDE p90':>9}"
     )
     lines = [header, "-" * len(header)]
@@ -121,10 +158,71 @@ def format_table(rows: dict[str, dict]) -> str:
         shares = row["label_share"]
         lines.append(
             f"{name:<14}{row['actors']:>8}{100 * row['share']:>7.1f}%"
-            f"{100 * shares['lane']:>7.1f}%{100 * shares['map_free']:>8.1f}%"
-            f"{100 * shares['none']:>7.1f}%{number(row['ade_mean']):>8}"
+            f"{100 * shares['lane']:>7.1f}%{100 * shares['lane_change']:>8.1f}%"
+            f"{100 * shares['map_free']:>8.1f}%{100 * shares['none']:>6.1f}%"
+            f"{number(row['ade_mean']):>8}"
             f"{number(row['ade_p90']):>9}{number(row['fde_mean']):>8}{number(row['fde_p90']):>9}"
         )
+    return "\n".join(lines)
+
+
+def log_label_shares(samples: SampleSet) -> dict[str, dict]:
+    """Per log: its actors, the share of each sample ``label_kind``, and the lane-label share
+    (lane changes included) of the actors whose future stays on the map."""
+    logs = samples.sample_logs()
+    kinds = samples.tensors["label_kind"].numpy()
+    shares = {}
+    for log_id in sorted(set(logs)):
+        mine = kinds[logs == log_id]
+        counts = {kind: int((mine == i).sum()) for i, kind in enumerate(LABEL_KINDS)}
+        on_map = len(mine) - counts["off_map"]
+        shares[str(log_id)] = {
+            "actors": len(mine),
+            "label_kind_share": {kind: count / len(mine) for kind, count in counts.items()},
+            "lane_label_share_on_map": (
+                (counts["lane"] + counts["lane_change"]) / on_map if on_map else None
+            ),
+        }
+    return shares
+
+
+def audit_figure(samples: SampleSet, count: int, seed: int, path: Path) -> Path:
+    """:func:`~ptnet.viz.plots.plot_label_audit` of ``count`` random samples (seeded)."""
+    generator = torch.Generator().manual_seed(seed)
+    chosen = torch.randperm(len(samples), generator=generator)[:count].sort().values
+    logs = samples.sample_logs()
+    tensors = samples.tensors
+    panels = []
+    for i in chosen.tolist():
+        valid = tensors["goal_mask"][i].numpy()
+        panels.append(
+            LabelledSample(
+                title=f"{logs[i]} #{i}: {LABEL_KINDS[int(tensors['label_kind'][i])]}",
+                history=tensors["history"][i].numpy(),
+                future=tensors["future"][i].numpy(),
+                paths=tensors["goal_paths"][i].numpy()[valid],
+                labelled=tensors["goal_match"][i].numpy()[valid],
+                map_free=tensors["goal_is_map_free"][i].numpy()[valid],
+                lane_change=tensors["goal_is_lane_change"][i].numpy()[valid],
+            )
+        )
+    return plot_label_audit(panels, path)
+
+
+def format_log_shares(per_log: dict[str, dict], limit: int = 20) -> str:
+    """Per log (the first ``limit``): actors, lane-label share on the map and the map-free
+    reasons, as text."""
+    reasons = [k for k in LABEL_KINDS if k not in ("lane", "lane_change", "no_future")]
+    lines = [f"{'log':<40}{'actors':>7}{'lane on map':>12}" + "".join(f"{r:>9}" for r in reasons)]
+    for log_id, row in list(per_log.items())[:limit]:
+        share = row["lane_label_share_on_map"]
+        lines.append(
+            f"{log_id[-40:]:<40}{row['actors']:>7}"
+            + (f"{100 * share:>11.1f}%" if share is not None else f"{'-':>12}")
+            + "".join(f"{100 * row['label_kind_share'][r]:>8.1f}%" for r in reasons)
+        )
+    if len(per_log) > limit:
+        lines.append(f"... and {len(per_log) - limit} more logs (all in diagnose.json)")
     return "\n".join(lines)
 
 
@@ -176,17 +274,21 @@ def run(cfg: DictConfig) -> dict:
             "decoder floor is undefined; check data.samples (match_distance, match_heading)",
             len(samples),
         )
+    output_dir = Path(cfg.paths.output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    per_log = log_label_shares(samples)
+    audit = audit_figure(samples, cfg.audit_samples, cfg.seed, output_dir / "label_audit.png")
+    log.info("label audit figure of %d samples: %s", cfg.audit_samples, audit)
     report = {
         "split": cfg.get("split"),
         "profile": "a_t = (v_t - v_{t-1}) / dt, v_0 = current speed",
         "decoder": OmegaConf.to_container(cfg.model.decoder, resolve=True),
         "thresholds": {name: getattr(manoeuvres, name) for name in THRESHOLDS},
         "rows": rows,
+        "logs": per_log,
     }
-    table = format_table(rows)
+    table = format_table(rows) + "\n\n" + format_log_shares(per_log)
     print(table)
-    output_dir = Path(cfg.paths.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "diagnose.json").write_text(json.dumps(report, indent=2))
     (output_dir / "diagnose.txt").write_text(table + "\n")
     log.info("decoder floor written to %s", output_dir / "diagnose.json")

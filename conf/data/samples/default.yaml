@@ -3,8 +3,12 @@ _target_: ptnet.data.samples.SampleConfig
 actor_types: [vehicle]
 min_motion: 2.0        # m over the window; below it the actor is parked
 max_step_speed: 70.0   # m/s between two steps of the window; faster is a teleport jump, dropped
-match_distance: 1.5    # m, largest cross-track of a future that matches a path
-match_heading: 0.6     # rad
+# Labels (rule in src/ptnet/data/samples.py; thresholds from `python -m ptnet.calibrate`):
+match_distance: 2.5    # m, lane corridor: largest distance of a future from a fitting own-lane path
+match_heading: 0.6     # rad, largest heading difference from a fitting path
+lane_change_end_distance: 1.5  # m, largest end offset from a fitting lane-change path
+match_margin: 0.5      # m, labels: fitting paths whose end offset is within this of the best
+off_map_distance: 4.0  # m, a future point this far from every lane centreline has left the map
 goal_feature_stride: 5
 scene_lane_radius: 60.0
 drop_infeasible_ground_truth: false  # true: drop windows whose ground truth breaks the limits
@@ -15,7 +19,12 @@ paths:
   behind: 5.0
   length: 160.0
   spacing: 1.0
-  max_paths: 8
+  max_paths: 10        # map paths (lane, lane change) + the map-free path
   reach_accel: 2.0
   reach_margin: 10.0   # m, at least the pure-pursuit lookahead
   min_reach: 30.0
+  lane_changes: true   # lane-change paths into same-direction neighbour lanes
+  lane_change_duration: 4.0      # s of travel of a lane-change path's lateral transition
+  lane_change_length: [20.0, 60.0]  # m, bounds of that transition
+  map_free_max_curvature: 0.1    # 1/m, cap of the map-free arc (yaw rate / speed)
+  map_free_max_turn: 1.5708      # rad, the arc turns at most this much, then runs straight

@@ -19,7 +19,7 @@ from ptnet.data.samples import SampleBuilder, SampleConfig, SampleSet
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT_VERSION = 3
+CACHE_FORMAT_VERSION = 4
 """Bump when the sample layout changes, so old caches are rebuilt."""
 
 

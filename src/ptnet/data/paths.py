@@ -66,7 +66,7 @@ class PathConfig:
     behind: float = 5.0
     length: float = 160.0
     spacing: float = 1.0
-    max_paths: int = 8
+    max_paths: int = 10
     reach_accel: float = 2.0
     reach_margin: float = 10.0
     min_reach: float = 30.0

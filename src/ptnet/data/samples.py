@@ -339,26 +339,29 @@ def label_goals(
     return match, kind
 
 
-def future_off_map(index: LaneIndex, future: np.ndarray, off_map_distance: float) -> np.ndarray:
+def future_off_map(
+    index: LaneIndex, future: np.ndarray, near_lane: np.ndarray, off_map_distance: float
+) -> np.ndarray:
     """``[A]`` True where a future ``[A, T, 2]`` (world, metres) has a point farther than
-    ``off_map_distance`` from every lane centreline of the scenario (any direction)."""
+    ``off_map_distance`` from every lane centreline of the scenario (any direction).
+
+    ``near_lane [A, T]`` marks the points already known to be that close to a lane (to one of
+    the actor's lane paths); only the others are measured against the whole map.
+    """
+    far = np.zeros(future.shape[:2], bool)
+    points = future[~near_lane]
+    if len(points) == 0:
+        return far.any(-1)
     if len(index.seg_lane) == 0:
-        return np.ones(len(future), bool)
+        far[~near_lane] = True
+        return far.any(-1)
     start, delta = index.seg_start, index.seg_end - index.seg_start
     length2 = np.maximum(np.einsum("sk,sk->s", delta, delta), 1e-12)
-    points = future.reshape(-1, 2)
-    nearest = np.full(len(points), np.inf)
-    for chunk in range(0, len(start), 4096):
-        a, d, l2 = (
-            start[chunk : chunk + 4096],
-            delta[chunk : chunk + 4096],
-            length2[chunk : chunk + 4096],
-        )
-        rel = points[:, None] - a[None]
-        t = np.clip(np.einsum("qsk,sk->qs", rel, d) / l2, 0.0, 1.0)
-        gap = np.linalg.norm(rel - t[..., None] * d, axis=-1).min(-1)
-        nearest = np.minimum(nearest, gap)
-    return (nearest.reshape(future.shape[:2]) > off_map_distance).any(-1)
+    rel = points[:, None] - start[None]  # [Q, S, 2]
+    t = np.clip(np.einsum("qsk,sk->qs", rel, delta) / length2, 0.0, 1.0)
+    gap = np.linalg.norm(rel - t[..., None] * delta, axis=-1).min(-1)
+    far[~near_lane] = gap > off_map_distance
+    return far.any(-1)
 
 
 class SampleBuilder:
@@ -555,12 +558,14 @@ class SampleBuilder:
         )
         heading_error = np.abs(wrap_angle(future_heading[:, None] - path_heading))
         if self.with_future:
+            lane_paths = mask & ~map_free
+            near_lane = ((np.abs(cross) <= cfg.off_map_distance) & lane_paths[..., None]).any(1)
             match, label_kind = label_goals(
                 cross,
                 heading_error,
-                mask & ~map_free,
+                lane_paths,
                 lane_change,
-                future_off_map(index, position[:, h + 1 :], cfg.off_map_distance),
+                future_off_map(index, position[:, h + 1 :], near_lane, cfg.off_map_distance),
                 cfg,
                 max(1, int(round(END_SECONDS / dt))),
             )
@@ -614,6 +619,7 @@ class SampleBuilder:
             "goal_mask": mask,
             "goal_match": match,
             "goal_is_map_free": map_free,
+            "goal_is_lane_change": lane_change,
             "label_kind": label_kind,
             "edge_features": edge,
             "origin": origin,

@@ -24,9 +24,6 @@ from torch import Tensor
 from ptnet.data.batch import Batch
 from ptnet.models.pure_pursuit import PurePursuitDecoder
 
-LABEL_KINDS = ("lane", "map_free", "none")
-"""Label kinds of an actor: a lane path among its labels, only the map-free path, or no label."""
-
 
 class DecoderFloor(NamedTuple):
     """Per-actor floor errors, metres; NaN for actors without a labelled path.
@@ -58,17 +55,6 @@ def ground_truth_accelerations(future_speed: Tensor, current_speed: Tensor, dt: 
         )
     speeds = torch.cat([current_speed[:, None], future_speed], dim=1)
     return torch.diff(speeds, dim=1) / dt
-
-
-def label_kinds(goal_match: Tensor, goal_mask: Tensor, goal_is_map_free: Tensor) -> Tensor:
-    """``[B, G]`` label, goal and map-free masks to ``[B]`` indices into :data:`LABEL_KINDS`."""
-    labels = goal_match & goal_mask
-    lane = (labels & ~goal_is_map_free).any(1)
-    map_free = (labels & goal_is_map_free).any(1) & ~lane
-    kinds = torch.full(lane.shape, LABEL_KINDS.index("none"), dtype=torch.long, device=lane.device)
-    kinds[map_free] = LABEL_KINDS.index("map_free")
-    kinds[lane] = LABEL_KINDS.index("lane")
-    return kinds
 
 
 @torch.no_grad()

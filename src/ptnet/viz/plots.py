@@ -125,3 +125,67 @@ def plot_acceleration_profiles(actors: list[ActorPrediction], dt: float, path: P
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+@dataclass
+class LabelledSample:
+    """What a label-audit panel shows of one sample (numpy, actor frame).
+
+    Attributes:
+        title: e.g. the log and the label kind.
+        history: ``[H+1, 2]``; future: ``[T, 2]`` ground truth.
+        paths: ``[G, P, 2]`` the valid goal paths; labelled / map_free / lane_change: ``[G]``.
+    """
+
+    title: str
+    history: np.ndarray
+    future: np.ndarray
+    paths: np.ndarray
+    labelled: np.ndarray
+    map_free: np.ndarray
+    lane_change: np.ndarray
+
+
+def plot_label_audit(samples: list[LabelledSample], path: Path) -> Path:
+    """One panel per sample, in its actor frame: every goal path (thin grey; dashed for the
+    map-free path), the labelled ones thick (blue: lane, purple: lane change, orange: map-free),
+    the history (black) and the ground-truth future (green)."""
+    columns = min(4, max(1, len(samples)))
+    rows = int(np.ceil(max(1, len(samples)) / columns))
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 4.2 * rows), squeeze=False)
+    for ax, sample in zip(axes.flat, samples, strict=False):
+        for points, label, free, change in zip(
+            sample.paths, sample.labelled, sample.map_free, sample.lane_change, strict=True
+        ):
+            style = "--" if free else "-"
+            ax.plot(points[:, 0], points[:, 1], style, color="0.7", lw=0.8, zorder=1)
+            if label:
+                color = "tab:orange" if free else "tab:purple" if change else "tab:blue"
+                ax.plot(points[:, 0], points[:, 1], style, color=color, lw=2.5, zorder=2)
+        ax.plot(sample.history[:, 0], sample.history[:, 1], color="k", lw=1.5, zorder=3)
+        ax.plot(sample.future[:, 0], sample.future[:, 1], color="tab:green", lw=2, zorder=4)
+        reach = np.concatenate([sample.history, sample.future])
+        lo, hi = reach.min(0), reach.max(0)
+        centre, half = (lo + hi) / 2, max((hi - lo).max() / 2 + 8.0, 15.0)
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(sample.title, fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(samples) :]:
+        ax.axis("off")
+    colors = ("k", "tab:green", "tab:blue", "tab:purple", "tab:orange", "0.7")
+    names = (
+        "history",
+        "ground truth",
+        "lane label",
+        "lane-change label",
+        "map-free label",
+        "other goal paths",
+    )
+    handles = [plt.Line2D([], [], color=c, lw=2) for c in colors]
+    fig.legend(handles, names, loc="lower center", ncol=6, fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
