@@ -255,7 +255,7 @@ def test_the_stop_distance_feature_is_the_distance_to_the_stop_line(source, data
     turning = row["turning_car"]
     features = arrays["goal_features"][turning][arrays["goal_mask"][turning]]
     on_map = ~arrays["goal_is_map_free"][turning][arrays["goal_mask"][turning]]
-    stop_distance, has_stop = 10.0 * features[:, -5], features[:, -4]
+    stop_distance, has_stop = 10.0 * features[:, -6], features[:, -5]
     ahead = 155.0 - arrays["origin"][turning][0]  # 23 m to the middle of the stop line
     np.testing.assert_allclose(stop_distance[on_map], ahead, atol=0.5)
     assert has_stop[on_map].tolist() == [1.0] * on_map.sum() and on_map.sum() == 2

@@ -154,3 +154,26 @@ def test_the_report_and_runs_csv_name_the_metric_suite_and_warn_when_runs_mix_th
         "nuscenes",
         "unrecorded",
     ]
+
+
+def test_the_report_has_diagnostics_and_a_horizon_table_with_the_cte_crossover(tmp_path):
+    def run_metrics(ate_scale: float, cte_by_second: dict[int, float], accuracy: float) -> dict:
+        values = metrics(2.0)
+        values |= {f"test/best_ate_{s}s": s * ate_scale for s in (1, 2, 3)}
+        values |= {f"test/best_cte_{s}s": cte for s, cte in cte_by_second.items()}
+        return values | {"test/goal_accuracy": accuracy, "test/jerk": 1.5, "gt/jerk": 1.0}
+
+    fake_run(tmp_path, "a", "ptnet", 1, 1.0, 0, run_metrics(0.1, {1: 0.3, 2: 0.2, 3: 0.1}, 0.8))
+    fake_run(tmp_path, "b", "goalnet", 1, 1.0, 0, run_metrics(0.2, {1: 0.1, 2: 0.3, 3: 0.2}, 0.6))
+    fake_run(tmp_path, "c", "mtp", None, 1.0, 0, metrics(3.0))
+    report = write_report(tmp_path).read_text()
+    diagnostics = table_rows(report, "## Diagnostics")
+    header = diagnostics["header"]
+    assert diagnostics["ptnet-1T"][header.index("Goal accuracy") - 1] == "0.800"
+    assert diagnostics["mtp"][header.index("Goal accuracy") - 1] == "n/a"
+    assert diagnostics["ptnet-1T"][header.index("Jerk [m/s³]") - 1] == "1.500"
+    horizon = table_rows(report, "## Error versus horizon")
+    assert horizon["ATE ptnet-1T"] == ["0.100", "0.200", "0.300"]
+    assert horizon["CTE goalnet-1T"] == ["0.100", "0.300", "0.200"]
+    assert "at most goalnet-1T's at every horizon second" in report
+    assert "CTE is below goalnet-1T's from 2 s on" in report

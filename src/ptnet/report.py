@@ -24,6 +24,17 @@ GOAL_MODELS = ("ptnet", "ptnet_plus", "goalnet")
 """Models with temporal modes: their variants are named ``<model>-<N>T``."""
 
 TABLE1_METRICS = (("ATE", "test/ate"), ("CTE", "test/cte"), ("DE", "test/ade"))
+DIAGNOSTIC_METRICS = (
+    ("Goal accuracy", "test/goal_accuracy"),
+    ("Oracle-goal ADE [m]", "test/oracle_goal_ade"),
+    ("Oracle-goal FDE [m]", "test/oracle_goal_fde"),
+    ("Jerk [m/s³]", "test/jerk"),
+    ("Jerk over limit", "test/jerk_over_limit"),
+    ("GT jerk [m/s³]", "gt/jerk"),
+    ("GT jerk over limit", "gt/jerk_over_limit"),
+)
+"""Goal classification, oracle-goal errors and comfort (README, Metrics), per variant."""
+
 VIOLATION_METRICS = (
     ("Curvature", "viol_curvature"),
     ("Lateral speed", "viol_lateral_speed"),
@@ -181,6 +192,73 @@ def _violation_row(variant: str, runs: list[RunRecord], prefix: str) -> list[str
     return [variant, *cells, " / ".join(f"{v:g}" for v in paper) if paper else "—"]
 
 
+def diagnostics_table(records: list[RunRecord]) -> str:
+    """Goal accuracy, oracle-goal errors and jerk per variant (full training data); ``n/a``
+    where a run did not write a metric."""
+    full = [r for r in records if r.train_fraction == 1.0] or records
+    rows = [
+        [variant, str(len(runs))]
+        + [
+            str(summarise(r.metrics.get(key, math.nan) for r in runs))
+            for _, key in DIAGNOSTIC_METRICS
+        ]
+        for variant, runs in group_runs(full, lambda r: r.variant).items()
+    ]
+    return markdown_table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)
+
+
+def horizon_seconds(records: list[RunRecord]) -> list[int]:
+    """The horizon seconds with a ``test/best_ate_{s}s`` key in any run, ascending."""
+    return sorted(
+        {
+            int(k.split("_")[-1][:-1])
+            for r in records
+            for k in r.metrics
+            if k.startswith("test/best_ate_")
+        }
+    )
+
+
+def horizon_table(
+    records: list[RunRecord], ours: str = "ptnet-1T", reference: str = "goalnet-1T"
+) -> tuple[str, str]:
+    """Best-matching ATE and CTE per horizon second of ``ours`` and ``reference`` (full data,
+    mean ± std over seeds), and a sentence naming the seconds where ``ours``' mean ATE exceeds
+    the reference's and the first second from which its mean CTE stays below it (the CTE
+    crossover). Empty strings when either variant is missing."""
+    full = [r for r in records if r.train_fraction == 1.0]
+    groups = group_runs([r for r in full if r.variant in (ours, reference)], lambda r: r.variant)
+    seconds = horizon_seconds(full)
+    if ours not in groups or reference not in groups or not seconds:
+        return "", ""
+    stats = {
+        (variant, error, s): summarise(r.metrics.get(f"test/best_{error}_{s}s") for r in runs)
+        for variant, runs in groups.items()
+        for error in ("ate", "cte")
+        for s in seconds
+    }
+    rows = [
+        [f"{error.upper()} {variant}"] + [str(stats[variant, error, s]) for s in seconds]
+        for error in ("ate", "cte")
+        for variant in (ours, reference)
+    ]
+    table = markdown_table(["best-matching [m]"] + [f"{s} s" for s in seconds], rows)
+    worse_ate = [s for s in seconds if stats[ours, "ate", s].mean > stats[reference, "ate", s].mean]
+    ate = (
+        f"{ours}'s mean ATE is at most {reference}'s at every horizon second"
+        if not worse_ate
+        else f"{ours}'s mean ATE exceeds {reference}'s at {', '.join(f'{s} s' for s in worse_ate)}"
+    )
+    below = [stats[ours, "cte", s].mean < stats[reference, "cte", s].mean for s in seconds]
+    crossover = next((s for i, s in enumerate(seconds) if all(below[i:])), None)
+    cte = (
+        f"its mean CTE is below {reference}'s from {crossover} s on"
+        if crossover is not None
+        else f"its mean CTE is not below {reference}'s at the last horizon second"
+    )
+    return table, f"{ate}; {cte}."
+
+
 def horizon_figure(
     records: list[RunRecord], path: Path, variants: tuple[str, ...] = ("ptnet-1T", "goalnet-1T")
 ) -> Path | None:
@@ -188,14 +266,7 @@ def horizon_figure(
     full = [r for r in records if r.train_fraction == 1.0 and r.variant in variants]
     if not full:
         return None
-    seconds = sorted(
-        {
-            int(k.split("_")[-1][:-1])
-            for r in full
-            for k in r.metrics
-            if k.startswith("test/best_ate_")
-        }
-    )
+    seconds = horizon_seconds(full)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, error in zip(axes, ("ate", "cte"), strict=True):
         for variant, runs in group_runs(full, lambda r: r.variant).items():
@@ -351,10 +422,19 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
         "point; the paper's column lists curvature / lateral speed / centripetal / min "
         "traversal / max traversal.",
         table2(records),
+        "## Diagnostics: goal classification, oracle-goal errors, jerk (full training data)",
+        "Goal accuracy: share of actors whose most probable mode belongs to a labelled goal. "
+        "Oracle-goal: the most probable mode among the labelled goals' modes (a perfect goal "
+        "classifier). Jerk: mean absolute longitudinal jerk of the most probable mode and the "
+        "share of trajectories above the comfort limit (README, Metrics).",
+        diagnostics_table(records),
     ]
     horizon = horizon_figure(records, out_dir / "horizon.png")
     if horizon:
         sections += ["## Error versus horizon (best-matching mode)", f"![horizon]({horizon.name})"]
+        table, sentence = horizon_table(records)
+        if table:
+            sections += [table, sentence]
     efficiency, sentence = sample_efficiency(records, out_dir / "sample_efficiency.png")
     if efficiency and len({r.train_fraction for r in records}) > 1:
         sections += ["## Sample efficiency", f"![sample efficiency]({efficiency.name})", sentence]
