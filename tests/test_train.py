@@ -29,6 +29,13 @@ REQUIRED_KEYS = [
     "test/cte_6s",
     "test/de_3s",
     "test/best_ate_6s",
+    "test/goal_accuracy",
+    "test/oracle_goal_ade",
+    "test/oracle_goal_fde",
+    "test/jerk",
+    "test/jerk_over_limit",
+    "gt/jerk",
+    "gt/jerk_over_limit",
 ]
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml"))
