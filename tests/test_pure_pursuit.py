@@ -180,6 +180,35 @@ def test_standing_actor_with_negative_profile_stays(implementation):
 
 
 @BOTH
+def test_a_stop_passes_the_gradient_straight_through_the_clamp(implementation):
+    """An actor braked to a standstill at 1.7 s: the final position still responds to the
+    commands of the clamped steps (more acceleration, farther), and both implementations
+    give the same gradient."""
+    commands = torch.full((30,), -6.0, dtype=torch.float64, requires_grad=True)
+    result = pure_pursuit_rollout(
+        straight_path().double(),
+        commands,
+        torch.tensor(10.0, dtype=torch.float64),
+        implementation=implementation,
+        output_dt=0.1,
+    )
+    assert bool((result.speeds[20:] == 0).all())
+    (grad,) = torch.autograd.grad(result.positions[-1, 0], commands)
+    assert bool((grad[20:-1] > 0).all()), grad
+    other = "reference" if implementation == "fused" else "fused"
+    commands_again = commands.detach().clone().requires_grad_()
+    again = pure_pursuit_rollout(
+        straight_path().double(),
+        commands_again,
+        torch.tensor(10.0, dtype=torch.float64),
+        implementation=other,
+        output_dt=0.1,
+    )
+    (grad_again,) = torch.autograd.grad(again.positions[-1, 0], commands_again)
+    torch.testing.assert_close(grad, grad_again, rtol=1e-8, atol=1e-10)
+
+
+@BOTH
 def test_braking_actor_stops_and_stays_stopped(implementation):
     circle = circle_path(30.0, behind=5.0, length=100.0)
     result = pure_pursuit_rollout(

@@ -17,8 +17,7 @@ def _profile_and_mode_mlps(
     ``separate_mode_network``, the mode network of ``modes`` logits (without it the regression
     MLP has one more output per mode, the logit). Every last layer starts at zero: zero
     residuals (constant speed along every path) and uniform modes; random initial profiles
-    would brake some rollouts to a standstill, where the clamp at zero speed passes no
-    gradient."""
+    would brake some rollouts to a standstill from the first step."""
     per_mode = values if separate_mode_network else values + 1
     mlps = [MLP(3 * hidden_dim, hidden_dim, modes * per_mode)]
     if separate_mode_network:

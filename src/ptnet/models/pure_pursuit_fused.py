@@ -243,10 +243,9 @@ def _lane_backward(
         command = commands[r, k]
         cos_half = cos(0.5 * turn)
 
-        # new_speed = max(speed + accel dt, 0), and the output's sum adds (new_speed - speed) / dt
+        # new_speed = max(speed + accel dt, 0) with the clamp's gradient passed straight
+        # through, and the output's sum adds (new_speed - speed) / dt
         adj_raw = adj_speed + adj_accel_sum / dt
-        if speed + command * cos_half * dt < 0.0:
-            adj_raw = 0.0
         adj_speed = adj_raw - adj_accel_sum / dt
         adj_accel = adj_raw * dt
         # accel = command cos(turn / 2)
