@@ -179,11 +179,9 @@ def test_standing_actor_with_negative_profile_stays(implementation):
     assert all_finite(path.grad, accelerations.grad, speed.grad)
 
 
-@BOTH
-def test_a_stop_passes_the_gradient_straight_through_the_clamp(implementation):
-    """An actor braked to a standstill at 1.7 s: the final position still responds to the
-    commands of the clamped steps (more acceleration, farther), and both implementations
-    give the same gradient."""
+def braked_to_a_stop(implementation: str) -> tuple[RolloutResult, torch.Tensor]:
+    """An actor at 10 m/s braked at -6 m/s^2 for 3 s on a straight path (it stops at 1.7 s),
+    and the final along-path position's gradient with respect to the commands ``[30]``."""
     commands = torch.full((30,), -6.0, dtype=torch.float64, requires_grad=True)
     result = pure_pursuit_rollout(
         straight_path().double(),
@@ -192,20 +190,19 @@ def test_a_stop_passes_the_gradient_straight_through_the_clamp(implementation):
         implementation=implementation,
         output_dt=0.1,
     )
-    assert bool((result.speeds[20:] == 0).all())
     (grad,) = torch.autograd.grad(result.positions[-1, 0], commands)
+    return result, grad
+
+
+def test_a_stop_passes_the_gradient_straight_through_the_clamp():
+    """The final position still responds to the commands of the clamped steps (more
+    acceleration, farther), the same in both implementations."""
+    result, grad = braked_to_a_stop("fused")
+    assert bool((result.speeds[20:] == 0).all())
     assert bool((grad[20:-1] > 0).all()), grad
-    other = "reference" if implementation == "fused" else "fused"
-    commands_again = commands.detach().clone().requires_grad_()
-    again = pure_pursuit_rollout(
-        straight_path().double(),
-        commands_again,
-        torch.tensor(10.0, dtype=torch.float64),
-        implementation=other,
-        output_dt=0.1,
-    )
-    (grad_again,) = torch.autograd.grad(again.positions[-1, 0], commands_again)
-    torch.testing.assert_close(grad, grad_again, rtol=1e-8, atol=1e-10)
+    reference_result, reference_grad = braked_to_a_stop("reference")
+    assert bool((reference_result.speeds[20:] == 0).all())
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-8, atol=1e-10)
 
 
 @BOTH

@@ -25,7 +25,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import LABEL_KINDS, SampleSet
+from ptnet.data.samples import LABEL_KINDS, SampleSet, lane_label_share_on_map
 from ptnet.metrics import manoeuvres
 from ptnet.metrics.decoder_floor import decoder_floor
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
@@ -133,10 +133,8 @@ def summarise(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
     classes = actors["manoeuvre"]
     rows = {name: summary_row(actors, classes == i) for i, name in enumerate(MANOEUVRES)}
     rows["all"] = summary_row(actors, torch.ones_like(actors["label"], dtype=torch.bool))
-    lane = (actors["label"] == LABEL_GROUPS.index("lane")) | (
-        actors["label"] == LABEL_GROUPS.index("lane_change")
-    )
-    rows["lane_labelled"] = summary_row(actors, lane)
+    lane = torch.tensor([LABEL_GROUPS.index("lane"), LABEL_GROUPS.index("lane_change")])
+    rows["lane_labelled"] = summary_row(actors, torch.isin(actors["label"], lane))
     return rows
 
 
@@ -175,13 +173,10 @@ def log_label_shares(samples: SampleSet) -> dict[str, dict]:
     for log_id in sorted(set(logs)):
         mine = kinds[logs == log_id]
         counts = {kind: int((mine == i).sum()) for i, kind in enumerate(LABEL_KINDS)}
-        on_map = len(mine) - counts["off_map"]
         shares[str(log_id)] = {
             "actors": len(mine),
             "label_kind_share": {kind: count / len(mine) for kind, count in counts.items()},
-            "lane_label_share_on_map": (
-                (counts["lane"] + counts["lane_change"]) / on_map if on_map else None
-            ),
+            "lane_label_share_on_map": lane_label_share_on_map(counts)[1],
         }
     return shares
 

@@ -198,10 +198,7 @@ def diagnostics_table(records: list[RunRecord]) -> str:
     full = [r for r in records if r.train_fraction == 1.0] or records
     rows = [
         [variant, str(len(runs))]
-        + [
-            str(summarise(r.metrics.get(key, math.nan) for r in runs))
-            for _, key in DIAGNOSTIC_METRICS
-        ]
+        + [str(summarise(r.metrics.get(key) for r in runs)) for _, key in DIAGNOSTIC_METRICS]
         for variant, runs in group_runs(full, lambda r: r.variant).items()
     ]
     return markdown_table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)

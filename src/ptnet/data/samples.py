@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +52,15 @@ LABEL_KINDS = ("lane", "lane_change", "off_map", "no_lane", "heading", "lateral"
 a lane-change path, or the map-free path, because the future leaves the map, no lane is near
 the actor, the lanes' directions disagree with the future's heading, or the future strays
 laterally from them; ``no_future`` for samples built without a future."""
+
+
+def lane_label_share_on_map(counts: Mapping[str, int]) -> tuple[int, float | None]:
+    """From actor counts per label kind: the actors with a future that stays on the map, and
+    the share of them with a lane label, lane changes included (None when there are none)."""
+    on_map = sum(counts[k] for k in LABEL_KINDS if k not in ("no_future", "off_map"))
+    lane = counts["lane"] + counts["lane_change"]
+    return on_map, (lane / on_map if on_map else None)
+
 
 END_SECONDS = 1.0
 """The end offset of a future from a path is its mean distance over this last stretch (s)."""
@@ -212,8 +221,7 @@ class PreprocessSummary:
         """Shares of the labelled actors by :data:`LABEL_KINDS`, and the lane-label share of
         the actors whose future stays on the map."""
         total = sum(self.label_kinds[k] for k in LABEL_KINDS if k != "no_future")
-        lane = self.label_kinds["lane"] + self.label_kinds["lane_change"]
-        on_map = total - self.label_kinds["off_map"]
+        on_map, lane_share = lane_label_share_on_map(self.label_kinds)
         shares = ", ".join(
             f"{kind} {self.label_kinds[kind] / max(1, total):.1%}"
             for kind in LABEL_KINDS
@@ -221,7 +229,7 @@ class PreprocessSummary:
         )
         return (
             f"labels of {total} actors: {shares}; lane labels (lane changes included) of the "
-            f"{on_map} whose future stays on the map: {lane / max(1, on_map):.1%}"
+            f"{on_map} whose future stays on the map: {lane_share or 0.0:.1%}"
         )
 
     def ground_truth_violation_rate(self, key: str) -> float:
@@ -339,6 +347,10 @@ def label_goals(
     return match, kind
 
 
+OFF_MAP_SEGMENT_CHUNK = 4096
+"""Lane segments measured at once by :func:`future_off_map`."""
+
+
 def future_off_map(
     index: LaneIndex, future: np.ndarray, near_lane: np.ndarray, off_map_distance: float
 ) -> np.ndarray:
@@ -357,9 +369,12 @@ def future_off_map(
         return far.any(-1)
     start, delta = index.seg_start, index.seg_end - index.seg_start
     length2 = np.maximum(np.einsum("sk,sk->s", delta, delta), 1e-12)
-    rel = points[:, None] - start[None]  # [Q, S, 2]
-    t = np.clip(np.einsum("qsk,sk->qs", rel, delta) / length2, 0.0, 1.0)
-    gap = np.linalg.norm(rel - t[..., None] * delta, axis=-1).min(-1)
+    gap = np.full(len(points), np.inf)
+    for chunk in range(0, len(start), OFF_MAP_SEGMENT_CHUNK):  # bounds the [Q, S, 2] arrays
+        rows = slice(chunk, chunk + OFF_MAP_SEGMENT_CHUNK)
+        rel = points[:, None] - start[None, rows]
+        t = np.clip(np.einsum("qsk,sk->qs", rel, delta[rows]) / length2[rows], 0.0, 1.0)
+        gap = np.minimum(gap, np.linalg.norm(rel - t[..., None] * delta[rows], axis=-1).min(-1))
     far[~near_lane] = gap > off_map_distance
     return far.any(-1)
 
