@@ -2,7 +2,7 @@
 
 import sys
 
-from ptnet.sweep import main
+from ptnet.tasks.sweep import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,7 +4,7 @@
 import hydra
 from omegaconf import DictConfig
 
-from ptnet.train import execute
+from ptnet.tasks.train import execute
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")

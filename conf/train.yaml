@@ -15,7 +15,7 @@ defaults:
   - debug: null
 
 # train: fit and test (the default); predict: write predictions of ckpt_path for data (see
-# src/ptnet/predict.py), e.g. `python train.py task=predict ckpt_path=<file> data=...`.
+# src/ptnet/tasks/predict.py), e.g. `python train.py task=predict ckpt_path=<file> data=...`.
 task: train
 task_name: ${task}
 predict:

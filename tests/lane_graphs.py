@@ -104,7 +104,8 @@ def batch_of(scenarios: list[Scenario]):
     """The samples of ``scenarios`` (default sample config, 20 past / 60 future steps at
     0.1 s) as one Batch."""
     from ptnet.data.batch import Batch
-    from ptnet.data.samples import SampleConfig, build_samples
+    from ptnet.data.samples.builder import build_samples
+    from ptnet.data.samples.config import SampleConfig
 
     samples = build_samples(scenarios, SampleConfig(), 20, 60, 0.1)
     return Batch.from_tensors(samples.tensors, slice(None)).trim_goals()

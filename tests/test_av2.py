@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -13,8 +14,11 @@ import numpy as np
 import pytest
 import torch
 
-from ptnet.data.av2 import (
-    INSTALL_HINT,
+from ptnet.data.geometry import wrap_angle
+from ptnet.data.samples.builder import SampleBuilder
+from ptnet.data.samples.config import SampleConfig
+from ptnet.data.scenario import Scenario
+from ptnet.data.sources.av2 import (
     Av2MotionSource,
     Av2SensorSource,
     import_av2,
@@ -22,9 +26,7 @@ from ptnet.data.av2 import (
     sensor_type,
     smoothed_velocity,
 )
-from ptnet.data.geometry import wrap_angle
-from ptnet.data.samples import SampleBuilder, SampleConfig
-from ptnet.data.scenario import Scenario
+from ptnet.data.sources.base import install_hint
 from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
 
 SAMPLES = Path(
@@ -187,7 +189,7 @@ def test_sensor_categories_become_lowercase_types():
 def test_missing_av2_gives_the_install_hint(monkeypatch, tmp_path):
     for name in [n for n in sys.modules if n == "av2" or n.startswith("av2.")] + ["av2"]:
         monkeypatch.setitem(sys.modules, name, None)
-    with pytest.raises(ImportError, match=INSTALL_HINT.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ImportError, match=re.escape(install_hint("av2"))):
         Av2MotionSource(tmp_path, splits=ALL_VAL)
     with pytest.raises(ImportError, match="pip install -e"):
         Av2SensorSource(tmp_path, HISTORY, FUTURE, DT, splits=ALL_VAL)

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from ptnet.data.cache import build_cache, load_cache
-from ptnet.data.samples import SampleBuilder, SampleConfig
+from ptnet.data.samples.builder import SampleBuilder
+from ptnet.data.samples.config import SampleConfig
 from tests.test_datamodule import ListSource, make_datamodule
 
 TURNS = ["left", "right", "left", "right", "left"]

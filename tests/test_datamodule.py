@@ -4,7 +4,7 @@ import torch
 
 from ptnet.data.batch import Batch
 from ptnet.data.datamodule import TrajectoryDataModule, split_logs, training_subset
-from ptnet.data.samples import SampleConfig
+from ptnet.data.samples.config import SampleConfig
 from tests.lane_graphs import t_junction_scenario
 
 LOGS = [f"log{i:02d}" for i in range(40)]

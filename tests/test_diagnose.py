@@ -14,11 +14,11 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, open_dict
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import LABEL_KINDS
+from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.diagnose import LABEL_GROUPS, label_groups, run, summarise
 from ptnet.metrics.decoder_floor import decoder_floor, ground_truth_accelerations
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
-from ptnet.models.pure_pursuit import PurePursuitDecoder
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from tests.conftest import CONF_DIR
 
 DT = 0.1

@@ -1,12 +1,14 @@
 import torch
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, build_samples, feature_dims
+from ptnet.data.features import feature_dims
+from ptnet.data.samples.builder import build_samples
+from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss
-from ptnet.models.encoder import GoalGraphEncoder
-from ptnet.models.goalnet import GoalNet
-from ptnet.models.heads import PathFrameHead
-from ptnet.models.path_frame import cartesian_to_path, path_to_cartesian
+from ptnet.models.decoders.path_frame import cartesian_to_path, path_to_cartesian
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.heads.path_frame_regression import PathFrameHead
+from ptnet.models.nets.goalnet import GoalNet
 from tests.lane_graphs import t_junction_scenario
 
 F64 = torch.float64

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ptnet.data.synthetic import SyntheticTownConfig, traffic
+from ptnet.data.sources.synthetic import SyntheticTownConfig, traffic
 
 CONFIG = SyntheticTownConfig(
     num_logs=1, vehicles_per_log=1, parked_per_log=0, log_duration=40.0, warmup=0.0

@@ -23,7 +23,7 @@ from ptnet.metrics.feasibility import (
     feasibility_profile,
     feasibility_violations,
 )
-from ptnet.metrics.metrics import FeasibilityMetrics, TrajectoryErrorMetrics
+from ptnet.metrics.torch_metrics import FeasibilityMetrics, TrajectoryErrorMetrics
 from ptnet.metrics.trajectory import (
     along_cross_track,
     along_cross_track_errors,

@@ -4,11 +4,12 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.data.samples import SampleConfig, feature_dims
+from ptnet.data.features import feature_dims
+from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.mtp import MTPLoss, endpoint_angles, mtp_best_mode
-from ptnet.models.context import PooledContext
-from ptnet.models.encoder import GoalGraphEncoder
-from ptnet.models.mtp import MTP
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.encoders.pooled_context import PooledContext
+from ptnet.models.nets.mtp import MTP
 from ptnet.models.prediction import Prediction
 from tests.lane_graphs import batch_of, junction_batch, stem_scenario
 

@@ -12,11 +12,12 @@ import pytest
 
 pytest.importorskip("nuscenes")
 
-from ptnet.data import nuscenes as converter  # noqa: E402
 from ptnet.data.geometry import from_frame, wrap_angle  # noqa: E402
-from ptnet.data.nuscenes import NuScenesSource  # noqa: E402
-from ptnet.data.samples import SampleBuilder, SampleConfig  # noqa: E402
+from ptnet.data.samples.builder import SampleBuilder  # noqa: E402
+from ptnet.data.samples.config import SampleConfig  # noqa: E402
 from ptnet.data.scenario import STOP_LINE, STOP_SIGN, Scenario  # noqa: E402
+from ptnet.data.sources import nuscenes as converter  # noqa: E402
+from ptnet.data.sources.nuscenes import NuScenesSource  # noqa: E402
 from tests.nuscenes_fixture import (  # noqa: E402
     AGENTS,
     CHALLENGE_AGENTS,

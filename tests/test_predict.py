@@ -9,9 +9,9 @@ import pytest
 import torch
 from omegaconf import open_dict
 
-from ptnet.data.samples import SampleConfig
-from ptnet.predict import COLUMNS, load_module, predict_scenarios
-from ptnet.train import execute, run
+from ptnet.data.samples.config import SampleConfig
+from ptnet.tasks.predict import COLUMNS, load_module, predict_scenarios
+from ptnet.tasks.train import execute, run
 from tests.lane_graphs import t_junction_scenario
 
 

@@ -3,14 +3,15 @@ import torch
 from hydra.utils import instantiate
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, feature_dims
+from ptnet.data.features import feature_dims
+from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss, goal_mode_targets
 from ptnet.metrics.feasibility import feasibility_violations
-from ptnet.models.encoder import GoalGraphEncoder
-from ptnet.models.heads import TemporalProfileHead
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.heads.temporal_profile import TemporalProfileHead
+from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
-from ptnet.models.ptnet import PTNet
-from ptnet.models.pure_pursuit import PurePursuitDecoder
 from tests.lane_graphs import batch_of, junction_batch, stem_scenario
 
 CONFIG = SampleConfig()

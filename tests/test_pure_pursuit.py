@@ -1,4 +1,4 @@
-"""Tests of the differentiable Pure Pursuit decoder (ptnet.models.pure_pursuit)."""
+"""Tests of the differentiable Pure Pursuit decoder (ptnet.models.decoders.pure_pursuit)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ptnet.metrics.feasibility import feasibility_violations
-from ptnet.models.pure_pursuit import (
+from ptnet.models.decoders.pure_pursuit import (
     DEFAULT_CURVATURE_MARGIN,
     PurePursuitDecoder,
     RolloutResult,

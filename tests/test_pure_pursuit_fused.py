@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from torch import Tensor
 
 from ptnet.bench import first_calls_in_fresh_processes
-from ptnet.models import pure_pursuit_fused
-from ptnet.models.pure_pursuit import (
+from ptnet.models.decoders import pure_pursuit_fused
+from ptnet.models.decoders.pure_pursuit import (
     MAX_HEADING_STEP,
     MIN_SEGMENT_LENGTH,
     TANGENCY_TOLERANCE,
@@ -247,7 +247,7 @@ def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_pa
 
 @pytest.mark.parametrize(
     "set_one_thread",
-    ["from ptnet.train import set_threads; set_threads(1)", "torch.set_num_threads(1)"],
+    ["from ptnet.threads import set_threads; set_threads(1)", "torch.set_num_threads(1)"],
 )
 def test_the_fused_rollout_keeps_torchs_thread_count(set_one_thread):
     """Starting numba's OpenMP thread pool resets OpenMP's thread count to NUMBA_NUM_THREADS
@@ -255,7 +255,7 @@ def test_the_fused_rollout_keeps_torchs_thread_count(set_one_thread):
     torch still runs on the one thread it was set to."""
     script = (
         f"import torch; {set_one_thread}; "
-        "from ptnet.models import pure_pursuit_fused as f; f.warm_up(); "
+        "from ptnet.models.decoders import pure_pursuit_fused as f; f.warm_up(); "
         "print(torch.get_num_threads())"
     )
     env = {**os.environ, "NUMBA_NUM_THREADS": "2"}

@@ -13,7 +13,7 @@ from hydra.utils import instantiate
 from ptnet.lit_module import off_road_modes
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.prediction import Prediction
-from ptnet.train import run
+from ptnet.tasks.train import run
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
 

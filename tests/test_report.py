@@ -6,7 +6,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from ptnet.report import collect_runs, matching_fraction, write_report
-from ptnet.train import run
+from ptnet.tasks.train import run
 
 
 def fake_run(

@@ -9,14 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ptnet.data.scenario import STOP_SIGN, VEHICLE, Scenario
-from ptnet.data.synthetic import (
+from ptnet.data.sources.synthetic import (
     SyntheticTownConfig,
     build_town,
     generate_scenarios,
     moving_vehicle_samples,
     simulate_town_logs,
 )
-from ptnet.data.synthetic.town import LEFT, RIGHT, ROAD, STRAIGHT, Town
+from ptnet.data.sources.synthetic.town import LEFT, RIGHT, ROAD, STRAIGHT, Town
 from ptnet.metrics.feasibility import VIOLATION_KEYS, FeasibilityLimits, feasibility_violations
 
 SMALL = SyntheticTownConfig(

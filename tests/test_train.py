@@ -5,7 +5,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.train import run
+from ptnet.tasks.train import run
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 REQUIRED_KEYS = [

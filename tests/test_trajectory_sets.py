@@ -5,14 +5,16 @@ import pytest
 import torch
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, build_samples, feature_dims
+from ptnet.data.features import feature_dims
+from ptnet.data.samples.builder import build_samples
+from ptnet.data.samples.config import SampleConfig
 from ptnet.lit_module import TrajectoryModule
 from ptnet.losses.covernet import CoverNetLoss
 from ptnet.losses.multipath import MultiPathLoss
-from ptnet.models.context import PooledContext
-from ptnet.models.covernet import CoverNet
-from ptnet.models.encoder import GoalGraphEncoder
-from ptnet.models.multipath import MultiPath, MultiPathPrediction
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.encoders.pooled_context import PooledContext
+from ptnet.models.nets.covernet import CoverNet
+from ptnet.models.nets.multipath import MultiPath, MultiPathPrediction
 from ptnet.models.prediction import Prediction
 from ptnet.models.trajectory_sets import epsilon_coverage_set, kmeans_anchors
 from tests.lane_graphs import t_junction_scenario

@@ -21,7 +21,7 @@ num_workers: 0
 preprocess_workers: 2
 records_per_shard: 256   # scenarios per cache shard
 source:
-  _target_: ptnet.data.av2.Av2MotionSource
+  _target_: ptnet.data.sources.av2.Av2MotionSource
   root: ${data.root}
   # Folder of each split under root; two may name the same folder (train and test then
   # overlap, and the run warns). The AV2 test split withholds futures: evaluate on val.

@@ -21,7 +21,7 @@ num_workers: 0
 preprocess_workers: 2
 records_per_shard: 8   # logs per cache shard
 source:
-  _target_: ptnet.data.av2.Av2SensorSource
+  _target_: ptnet.data.sources.av2.Av2SensorSource
   root: ${data.root}
   history_steps: ${data.history_steps}
   future_steps: ${data.future_steps}

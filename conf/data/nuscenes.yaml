@@ -20,7 +20,7 @@ num_workers: 0
 preprocess_workers: 2
 records_per_shard: 16   # scenes per cache shard
 source:
-  _target_: ptnet.data.nuscenes.NuScenesSource
+  _target_: ptnet.data.sources.nuscenes.NuScenesSource
   root: ${data.root}
   version: v1.0-trainval
   # our split -> challenge split (train, train_val, val, mini_train, mini_val)

@@ -21,10 +21,10 @@ num_workers: 0
 preprocess_workers: 2   # processes building samples (0: in-process)
 records_per_shard: 4    # logs per cache shard (an interrupted build resumes shard by shard)
 source:
-  _target_: ptnet.data.synthetic.source.SyntheticSource
+  _target_: ptnet.data.sources.synthetic.source.SyntheticSource
   seed: 0
   config:
-    _target_: ptnet.data.synthetic.generate.SyntheticTownConfig
+    _target_: ptnet.data.sources.synthetic.generate.SyntheticTownConfig
     # Sizes; every other knob of SyntheticTownConfig (driver ranges, noise, turn radii, ...)
     # can be set with `+data.source.config.<name>=<value>`.
     num_logs: 48

@@ -9,13 +9,13 @@ lr: 1.0e-3
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:
-    _target_: ptnet.models.covernet.CoverNet
+    _target_: ptnet.models.nets.covernet.CoverNet
     context:
-      _target_: ptnet.models.context.PooledContext
+      _target_: ptnet.models.encoders.pooled_context.PooledContext
       encoder:
-        _target_: ptnet.models.encoder.GoalGraphEncoder
+        _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
         dims:
-          _target_: ptnet.data.samples.feature_dims
+          _target_: ptnet.data.features.feature_dims
           samples: ${data.samples}
           history_steps: ${data.history_steps}
           future_steps: ${data.future_steps}

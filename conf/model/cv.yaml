@@ -3,7 +3,7 @@ name: cv
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:
-    _target_: ptnet.models.cv.ConstantVelocity
+    _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
     future_steps: ${data.future_steps}
     dt: ${data.dt}
   loss: null

@@ -7,18 +7,18 @@ separate_mode_network: true   # as PTNet's head; false: logits from the trajecto
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:
-    _target_: ptnet.models.goalnet.GoalNet
+    _target_: ptnet.models.nets.goalnet.GoalNet
     encoder:
-      _target_: ptnet.models.encoder.GoalGraphEncoder
+      _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
       dims:
-        _target_: ptnet.data.samples.feature_dims
+        _target_: ptnet.data.features.feature_dims
         samples: ${data.samples}
         history_steps: ${data.history_steps}
         future_steps: ${data.future_steps}
       hidden_dim: ${model.hidden_dim}
       num_layers: 2
     head:
-      _target_: ptnet.models.heads.PathFrameHead
+      _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
       temporal_modes: ${model.temporal_modes}

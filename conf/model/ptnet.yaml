@@ -7,7 +7,7 @@ profile_knots: 13      # profile values per mode over the horizon (every 0.5 s a
 lr: 1.0e-3
 separate_mode_network: true   # the paper's mode network; false: logits from the profile MLP
 decoder:
-  _target_: ptnet.models.pure_pursuit.PurePursuitDecoder
+  _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
   output_dt: ${data.dt}
   sim_dt: 0.1          # s, simulation step
   lookahead: 10.0      # m, the paper's L
@@ -18,18 +18,18 @@ decoder:
 module:
   _target_: ptnet.lit_module.TrajectoryModule
   net:
-    _target_: ptnet.models.ptnet.PTNet
+    _target_: ptnet.models.nets.ptnet.PTNet
     encoder:
-      _target_: ptnet.models.encoder.GoalGraphEncoder
+      _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
       dims:
-        _target_: ptnet.data.samples.feature_dims
+        _target_: ptnet.data.features.feature_dims
         samples: ${data.samples}
         history_steps: ${data.history_steps}
         future_steps: ${data.future_steps}
       hidden_dim: ${model.hidden_dim}
       num_layers: 2
     head:
-      _target_: ptnet.models.heads.TemporalProfileHead
+      _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
       temporal_modes: ${model.temporal_modes}

@@ -49,13 +49,14 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import SampleConfig, build_samples
-from ptnet.data.synthetic.generate import (
+from ptnet.data.samples.builder import build_samples
+from ptnet.data.samples.config import SampleConfig
+from ptnet.data.sources.synthetic.generate import (
     SyntheticTownConfig,
     generate_scenarios,
     moving_vehicle_samples,
 )
-from ptnet.train import set_threads
+from ptnet.threads import set_threads
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 ACTORS, GOALS, MODES = 64, 6, 3
@@ -318,8 +319,8 @@ def bench_data(repeats: int, cache_dir: Path) -> None:
 
 
 def bench_av2(repeats: int, root: Path) -> None:
-    from ptnet.data.av2 import Av2MotionSource, import_av2
-    from ptnet.data.samples import SampleBuilder
+    from ptnet.data.samples.builder import SampleBuilder
+    from ptnet.data.sources.av2 import Av2MotionSource, import_av2
 
     folder = root / "motion_forecasting"
     if not folder.is_dir():
@@ -447,7 +448,7 @@ def bench_trainer(batches: int, cache_dir: Path | None) -> None:
 
 _FIRST_CALL = (
     "import json, time; start = time.perf_counter(); "
-    "from ptnet.models import pure_pursuit_fused as f; "
+    "from ptnet.models.decoders import pure_pursuit_fused as f; "
     "seconds = f.warm_up(); "
     "print(json.dumps([time.perf_counter() - start, seconds, f.kernels_loaded_from_cache()]))"
 )

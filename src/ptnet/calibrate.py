@@ -35,7 +35,7 @@ from ptnet.data.driving_stats import (
     measure_drive,
 )
 from ptnet.data.scenario import VEHICLE, Track
-from ptnet.data.synthetic.generate import SyntheticTownConfig, simulate_town_logs
+from ptnet.data.sources.synthetic.generate import SyntheticTownConfig, simulate_town_logs
 
 MIN_TRAVEL = 5.0
 """A run counts as moving when some step is this far (metres) from its first one."""
@@ -78,7 +78,7 @@ def vehicle_runs(tracks: list[Track]) -> list[np.ndarray]:
 
 def real_drives(root: Path) -> list[DriveSamples]:
     """Drives of the AV2 sensor logs and motion scenarios under ``root``."""
-    from ptnet.data.av2 import Av2MotionSource, Av2SensorSource
+    from ptnet.data.sources.av2 import Av2MotionSource, Av2SensorSource
 
     drives: list[DriveSamples] = []
     sensor = Av2SensorSource(root / "sensor", 20, 60, AV2_DT, splits=ALL_VAL)

@@ -25,12 +25,14 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.batch import Batch
-from ptnet.data.samples import LABEL_KINDS, SampleSet, lane_label_share_on_map
+from ptnet.data.samples.labels import LABEL_KINDS
+from ptnet.data.samples.store import SampleSet
+from ptnet.data.samples.summary import lane_label_share_on_map
 from ptnet.metrics import manoeuvres
 from ptnet.metrics.decoder_floor import decoder_floor
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
-from ptnet.models.pure_pursuit import PurePursuitDecoder
-from ptnet.train import set_threads
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
+from ptnet.threads import set_threads
 from ptnet.viz.plots import LabelledSample, plot_label_audit
 
 log = logging.getLogger(__name__)
@@ -39,7 +41,7 @@ SPLITS = ("train", "val", "test")
 
 LABEL_GROUPS = ("lane", "lane_change", "map_free", "none")
 """The report's label columns: a lane path of the actor's own lanes, a lane-change path, the
-map-free path (for any of its reasons in :data:`~ptnet.data.samples.LABEL_KINDS`), no label
+map-free path (for any of its reasons in :data:`~ptnet.data.samples.labels.LABEL_KINDS`), no label
 (samples built without a future)."""
 
 

@@ -12,7 +12,7 @@ from torchmetrics import MinMetric
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
 from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite
-from ptnet.metrics.metrics import (
+from ptnet.metrics.torch_metrics import (
     FeasibilityMetrics,
     GoalMetrics,
     JerkMetrics,
@@ -30,7 +30,7 @@ def off_road_modes(
 
     Args:
         drivable_area: has ``off_road(scene_ids, world [B, M, T, 2], evaluated [B, M])``, e.g.
-            :class:`ptnet.data.nuscenes.NuScenesDrivableArea`.
+            :class:`ptnet.data.sources.nuscenes.NuScenesDrivableArea`.
         scene_ids: the scenario id of each of the ``B`` actors.
         prediction: trajectories in the actor frames.
         batch: the actors (``origin``, ``yaw`` place their frames in the map).

@@ -13,7 +13,7 @@ class Batch:
     """A batch of B actor samples in their actor frames (x forward, y left; metres, radians).
 
     The three ``*_features`` fields are net inputs scaled to order one (lengths in 10 m, see
-    :data:`ptnet.data.samples.FEATURE_SCALE`); every other field is in physical units.
+    :data:`ptnet.data.features.FEATURE_SCALE`); every other field is in physical units.
 
     Attributes:
         history: ``[B, H+1, 2]`` past positions, the last one is the origin.

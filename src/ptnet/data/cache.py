@@ -23,41 +23,15 @@ import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Protocol
 
 import torch
 
-from ptnet.data.samples import SampleBuilder, SampleSet, SampleShard, stack_shards
+from ptnet.data.samples.builder import SampleBuilder, build_shard
+from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.scenario import Scenario
+from ptnet.data.sources.base import ScenarioSource
 
 log = logging.getLogger(__name__)
-
-
-class ScenarioSource(Protocol):
-    """A dataset converter.
-
-    Sources are pickled to the preprocessing workers, so they hold options only and open heavy
-    things (dataset tables, maps) lazily, once per process.
-    """
-
-    name: str
-
-    def cache_key(self) -> str:
-        """A string that changes whenever the scenarios this source yields change."""
-        ...
-
-    def records(self) -> list[str]:
-        """Sorted names of the units that load independently (a file, a log, a scene)."""
-        ...
-
-    def load(self, record: str) -> Iterator[Scenario | tuple[str, str]]:
-        """The scenarios of one record; ``(name, reason)`` for a part that cannot be read."""
-        ...
-
-    def splits(self) -> dict[str, list[str]] | None:
-        """Log ids of the dataset's own ``train``/``val``/``test`` splits, or None to split the
-        logs at random."""
-        ...
 
 
 _worker: tuple[ScenarioSource, SampleBuilder] | None = None
@@ -83,7 +57,7 @@ def _records_scenarios(
 def _build_shard(job: tuple[int, list[str]]) -> tuple[int, SampleShard]:
     index, records = job
     source, builder = _worker
-    return index, SampleShard.build(builder, _records_scenarios(source, records))
+    return index, build_shard(builder, _records_scenarios(source, records))
 
 
 def _shard_path(directory: Path, index: int) -> Path:

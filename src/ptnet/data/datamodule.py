@@ -14,12 +14,15 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ptnet.data.batch import Batch
-from ptnet.data.cache import ScenarioSource, build_cache, load_cache, save_atomically
-from ptnet.data.samples import SampleBuilder, SampleConfig, SampleSet
+from ptnet.data.cache import build_cache, load_cache, save_atomically
+from ptnet.data.samples.builder import SampleBuilder
+from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.store import SampleSet
+from ptnet.data.sources.base import ScenarioSource
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT_VERSION = 4
+CACHE_FORMAT_VERSION = 5
 """Bump when the sample layout changes, so old caches are rebuilt."""
 
 
@@ -124,7 +127,7 @@ class TrajectoryDataModule(L.LightningDataModule):
     """Builds (once, cached on disk) and serves actor samples from a scenario source.
 
     Args:
-        source: the dataset converter (see :class:`ptnet.data.cache.ScenarioSource`).
+        source: the dataset converter (see :class:`ptnet.data.sources.base.ScenarioSource`).
         root: the dataset folder the source reads (configs interpolate it into the source),
             or None for generated data; logged.
         samples: actor selection, paths and labels.

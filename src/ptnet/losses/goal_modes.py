@@ -14,7 +14,7 @@ def goal_mode_targets(prediction: Prediction, batch: Batch) -> Tensor:
     """Target mode probabilities ``[B, M]``: ``1/|G*|`` for each goal the future matches, times
     one-hot on that goal's temporal mode closest to the ground truth (mean L2 over steps).
 
-    Modes must be goal-major (mode ``g * N + n``), as :class:`ptnet.models.ptnet.PTNet` orders
+    Modes must be goal-major (mode ``g * N + n``), as :class:`ptnet.models.nets.ptnet.PTNet` orders
     them.
     """
     b, m, t, _ = prediction.trajectories.shape

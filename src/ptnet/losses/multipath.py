@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
-from ptnet.models.multipath import MultiPathPrediction
+from ptnet.models.nets.multipath import MultiPathPrediction
 
 
 def closest_anchor(anchors: Tensor, future: Tensor) -> Tensor:
@@ -46,7 +46,7 @@ class MultiPathLoss(nn.Module):
         ):
             raise ValueError(
                 "MultiPathLoss needs a MultiPathPrediction with log_std and anchors "
-                "(ptnet.models.multipath.MultiPath)"
+                "(ptnet.models.nets.multipath.MultiPath)"
             )
         target = closest_anchor(prediction.anchors.detach(), batch.future)
         rows = torch.arange(len(target), device=target.device)

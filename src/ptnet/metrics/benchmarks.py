@@ -18,7 +18,7 @@ what they compute over those modes:
   ``MinADEK``, ``MinFDEK``, ``MissRateTopK`` and ``OffRoadRate``): ``min_ade_k{k}`` and
   ``min_fde_k{k}`` are minimised each on its own over the top k; ``miss_rate_k{k}`` counts
   actors whose every top-k mode has a *maximum pointwise* error ``>= miss_threshold``;
-  ``off_road_rate`` (:class:`~ptnet.metrics.metrics.OffRoadRate`) is the fraction of an
+  ``off_road_rate`` (:class:`~ptnet.metrics.torch_metrics.OffRoadRate`) is the fraction of an
   actor's evaluated modes not entirely inside the map's drivable area, averaged over actors.
 
 All keys are means over actors, in metres except the rates. Numbers from different suites are
@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from ptnet.validation import require_at_least
+from ptnet.config_checks import require_at_least
 
 
 def _top_k(order: Tensor, mode_mask: Tensor, k: int) -> tuple[Tensor, Tensor]:

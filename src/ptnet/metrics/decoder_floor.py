@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from ptnet.data.batch import Batch
-from ptnet.models.pure_pursuit import PurePursuitDecoder
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 
 
 class DecoderFloor(NamedTuple):

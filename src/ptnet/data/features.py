@@ -1,0 +1,80 @@
+"""The feature contract between the sample builder and the nets: sizes, layout and scales of
+``actor_features``, ``goal_features`` and ``edge_features``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ptnet.data.geometry import polyline_curvature
+from ptnet.data.samples.config import SampleConfig
+
+NO_STOP_DISTANCE = -1.0
+"""Stop distance (metres) of a path with no stop control ahead (its ``has_stop`` flag is 0)."""
+
+FEATURE_SCALE = 10.0
+"""Net features (``actor_features``, ``goal_features``, ``edge_features``) carry lengths in
+units of 10 m, speeds in 10 m/s and curvature in 0.1 1/m, so that they are of order one; the
+physical tensors (``history``, ``future``, ``goal_paths``, speeds) stay in metres and m/s."""
+
+
+def goal_node_features(
+    paths: np.ndarray,
+    stop_distance: np.ndarray,
+    is_map_free: np.ndarray,
+    is_lane_change: np.ndarray,
+    speed_limit: np.ndarray,
+    stride: int,
+) -> np.ndarray:
+    """``[G, F_g]`` goal-node features (scaled by :data:`FEATURE_SCALE`): sampled geometry,
+    curvature, distance to the next stop control, has-stop, map-free, lane-change, speed limit,
+    has-limit."""
+    sampled = paths[:, ::stride]
+    curvature = polyline_curvature(paths)[:, ::stride]
+    has_stop = stop_distance >= 0
+    return np.concatenate(
+        [
+            sampled.reshape(len(paths), -1) / FEATURE_SCALE,
+            curvature * FEATURE_SCALE,
+            np.stack(
+                [
+                    np.where(has_stop, stop_distance, NO_STOP_DISTANCE) / FEATURE_SCALE,
+                    has_stop,
+                    is_map_free,
+                    is_lane_change,
+                    np.nan_to_num(speed_limit) / FEATURE_SCALE,
+                    np.isfinite(speed_limit),
+                ],
+                axis=-1,
+            ),
+        ],
+        axis=-1,
+    )
+
+
+def goal_feature_dim(config: SampleConfig) -> int:
+    """Number of goal-node features produced for ``config``."""
+    points = len(range(0, config.paths.num_points, config.goal_feature_stride))
+    return 3 * points + 6
+
+
+def actor_feature_dim(history_steps: int) -> int:
+    """Number of actor-node features for ``history_steps`` past steps."""
+    return 3 + 3 * (history_steps + 1)
+
+
+@dataclass(frozen=True)
+class FeatureDims:
+    """Sizes of the net inputs: actor ``F_a``, goal ``F_g`` and flattened edge ``T * 2``."""
+
+    actor: int
+    goal: int
+    edge: int
+
+
+def feature_dims(samples: SampleConfig, history_steps: int, future_steps: int) -> FeatureDims:
+    """The feature sizes the sample builder produces for this data config."""
+    return FeatureDims(
+        actor_feature_dim(history_steps), goal_feature_dim(samples), 2 * future_steps
+    )

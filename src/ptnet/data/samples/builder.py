@@ -1,0 +1,358 @@
+"""Sample building: actors, goal paths, labels and encoder features from scenarios.
+
+One sample is one actor of one scenario, expressed in its actor frame (origin at its current
+position, x along its current heading, y to its left). Everything an actor needs is stored as
+fixed-shape arrays, goals padded to ``paths.max_paths`` with a mask, so a batch is one indexing
+operation on stacked tensors. The labels follow :mod:`ptnet.data.samples.labels`, the features
+:mod:`ptnet.data.features`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import torch
+
+from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_features
+from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
+from ptnet.data.paths import LaneIndex, generate_goal_paths
+from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
+from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
+from ptnet.data.samples.summary import PreprocessSummary
+from ptnet.data.scenario import Scenario
+from ptnet.metrics.feasibility import feasibility_violations
+
+MAP_FREE_MIN_SPEED = 2.0
+"""m/s: the map-free arc's curvature is the yaw rate over the speed, the speed taken at least
+this (a slow actor's yaw rate says little about its path)."""
+
+
+def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Constant-acceleration rollouts ``[A, T, 2]`` along +x of the actor frame.
+
+    ``speed`` and ``accel`` are ``[A]`` (m/s, m/s^2); a decelerating actor stops and stays.
+    """
+    stop_time = np.where(accel < 0, speed / np.maximum(-accel, 1e-6), np.inf)
+    t = np.minimum(times[None, :], stop_time[:, None])
+    x = speed[:, None] * t + 0.5 * accel[:, None] * t**2
+    return np.stack([x, np.zeros_like(x)], axis=-1)
+
+
+class SampleBuilder:
+    """Turns scenarios into actor samples (numpy), accumulating a :class:`PreprocessSummary`.
+
+    With ``with_future=False`` (prediction from scenarios that end at the current step) an
+    actor needs only its history: every actor of a predicted type with a complete history
+    becomes a sample (parked ones too), and the ground-truth fields (``future``,
+    ``future_heading``, ``future_speed``) are zeros and ``goal_match`` is all False.
+    """
+
+    def __init__(
+        self,
+        config: SampleConfig,
+        history_steps: int,
+        future_steps: int,
+        dt: float,
+        with_future: bool = True,
+    ):
+        self.config = config
+        self.with_future = with_future
+        self.history_steps = history_steps
+        self.future_steps = future_steps
+        self.dt = dt
+        self.summary = PreprocessSummary()
+        self.derivative_steps = max(1, min(history_steps, int(round(0.5 / dt))))
+
+    def build(self, scenario: Scenario) -> tuple[dict[str, np.ndarray], list[np.ndarray]] | None:
+        """Samples of one scenario and its lane centerlines near the actors, or None if it
+        has no usable actor or must be skipped (counted in the summary)."""
+        self.summary.scenarios_read += 1
+        self.summary.add_repairs(scenario.repairs)
+        c, h, t = scenario.current_index, self.history_steps, self.future_steps
+        if abs(scenario.dt - self.dt) > 1e-6:
+            self.summary.skip_scenario(scenario.id, f"dt {scenario.dt} s != configured {self.dt}")
+            return None
+        last = c + t if self.with_future else c
+        if c - h < 0 or last >= scenario.num_steps:
+            self.summary.skip_scenario(scenario.id, "window exceeds the recorded steps")
+            return None
+        window = slice(c - h, last + 1)
+        actors = []
+        for track in scenario.tracks:
+            self.summary.actors_seen += 1
+            if track.type not in self.config.actor_types:
+                self.summary.actors_dropped["other_type"] += 1
+            elif not track.predict:
+                self.summary.actors_dropped["not_to_predict"] += 1
+            elif not np.all(track.valid[window]):
+                self.summary.actors_dropped["incomplete_track"] += 1
+            elif np.max(np.linalg.norm(np.diff(track.position[window], axis=0), axis=1)) > (
+                self.config.max_step_speed * self.dt
+            ):
+                self.summary.actors_dropped["teleport"] += 1
+            elif self.with_future and np.max(
+                np.linalg.norm(track.position[window] - track.position[c], axis=1)
+            ) < (self.config.min_motion):
+                self.summary.actors_dropped["parked"] += 1
+            else:
+                actors.append(track)
+        if self.with_future:
+            actors = self._check_ground_truth(scenario, actors)
+        if not actors:
+            return None
+        return self._build_actors(scenario, actors), self._scene_lanes(scenario, actors)
+
+    def _check_ground_truth(self, scenario: Scenario, actors: list) -> list:
+        """Count the actors whose ground-truth future violates the feasibility limits, and
+        drop them when the config says so."""
+        if not actors:
+            return actors
+        c, t = scenario.current_index, self.future_steps
+        origin = np.stack([a.position[c] for a in actors])
+        yaw = np.array([a.heading[c] for a in actors])
+        future = to_frame(
+            np.stack([a.position[c + 1 : c + t + 1] for a in actors]), origin[:, None], yaw[:, None]
+        )
+        heading = wrap_angle(
+            np.stack([a.heading[c + 1 : c + t + 1] for a in actors]) - yaw[:, None]
+        )
+        violations = feasibility_violations(
+            torch.from_numpy(future),
+            torch.from_numpy(heading),
+            torch.zeros(len(actors), 2, dtype=torch.float64),
+            torch.zeros(len(actors), dtype=torch.float64),
+            self.dt,
+        )
+        violates = torch.stack(list(violations.values())).any(0).numpy()
+        self.summary.ground_truth_checked += len(actors)
+        for key, value in violations.items():
+            self.summary.ground_truth_violations[key] += int(value.sum())
+        self.summary.ground_truth_violations["any"] += int(violates.sum())
+        if not self.config.drop_infeasible_ground_truth:
+            return actors
+        self.summary.actors_dropped["infeasible_ground_truth"] += int(violates.sum())
+        return [actor for actor, bad in zip(actors, violates, strict=True) if not bad]
+
+    def _scene_lanes(self, scenario: Scenario, actors: list) -> list[np.ndarray]:
+        centre = np.stack([a.position[scenario.current_index] for a in actors])
+        keep = []
+        for lane in scenario.lanes.values():
+            d = np.linalg.norm(lane.centerline[:, None] - centre[None], axis=-1)
+            if d.min() <= self.config.scene_lane_radius:
+                keep.append(lane.centerline.astype(np.float32))
+        return keep
+
+    def _build_actors(self, scenario: Scenario, actors: list) -> dict[str, np.ndarray]:
+        cfg, c, h, t, dt = (
+            self.config,
+            scenario.current_index,
+            self.history_steps,
+            self.future_steps,
+            self.dt,
+        )
+        k = self.derivative_steps
+        index = LaneIndex(scenario)
+        stops: dict[str, list[np.ndarray]] = {}
+        for control in scenario.traffic_controls:
+            stops.setdefault(control.lane_id, []).append(np.asarray(control.position, float))
+        num_goals, num_points = cfg.paths.max_paths, cfg.paths.num_points
+        a_count = len(actors)
+        paths = np.zeros((a_count, num_goals, num_points, 2))
+        mask = np.zeros((a_count, num_goals), bool)
+        map_free = np.zeros((a_count, num_goals), bool)
+        lane_change = np.zeros((a_count, num_goals), bool)
+        stop_distance = np.full((a_count, num_goals), NO_STOP_DISTANCE)
+        speed_limit = np.full((a_count, num_goals), np.nan)
+        origin = np.stack([a.position[c] for a in actors])
+        yaw = np.array([a.heading[c] for a in actors])
+        speed = np.array([np.linalg.norm(a.velocity[c]) for a in actors])
+        yaw_rate = np.array([wrap_angle(a.heading[c] - a.heading[c - k]) for a in actors]) / (
+            k * dt
+        )
+        for i, actor in enumerate(actors):
+            vel = actor.velocity[c]
+            direction = np.arctan2(vel[1], vel[0]) if speed[i] > 1.0 else yaw[i]
+            goal_paths, counts = generate_goal_paths(
+                index,
+                origin[i],
+                yaw[i],
+                direction,
+                speed[i],
+                t * dt,
+                cfg.paths,
+                curvature=yaw_rate[i] / max(speed[i], MAP_FREE_MIN_SPEED),
+            )
+            self.summary.paths.add(counts)
+            for j, goal in enumerate(goal_paths):
+                paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
+                mask[i, j] = True
+                map_free[i, j] = goal.is_map_free
+                lane_change[i, j] = goal.is_lane_change
+                if goal.lane_ids:
+                    limit = scenario.lanes[goal.lane_ids[0]].speed_limit
+                    speed_limit[i, j] = np.nan if limit is None else limit
+                    positions = [p for lane in goal.lane_ids for p in stops.get(lane, [])]
+                    if positions:
+                        local = to_frame(np.stack(positions), origin[i], yaw[i])
+                        along, _, _ = project_onto_polylines(local, paths[i, j])
+                        ahead = along - cfg.paths.behind
+                        ahead = ahead[
+                            ahead > 1e-6
+                        ]  # float noise: a control at the actor is behind it
+                        if len(ahead):
+                            stop_distance[i, j] = ahead.min()
+
+        def frame(values: np.ndarray) -> np.ndarray:
+            return to_frame(values, origin[:, None], yaw[:, None])
+
+        def window(values: np.ndarray) -> np.ndarray:
+            """History, current step and future; without a future, the current state held."""
+            if self.with_future:
+                return values[c - h : c + t + 1]
+            return np.concatenate([values[c - h : c + 1], np.repeat(values[c : c + 1], t, 0)])
+
+        position = np.stack([window(a.position) for a in actors])
+        heading = np.stack([window(a.heading) for a in actors])
+        velocity = np.stack([window(a.velocity) for a in actors])
+        local = frame(position)
+        history, future = local[:, : h + 1], local[:, h + 1 :]
+        rel_heading = wrap_angle(heading - yaw[:, None])
+        speeds = np.linalg.norm(velocity, axis=-1)
+        accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
+
+        future_heading = rel_heading[:, h + 1 :]
+        times = dt * np.arange(1, t + 1)
+        rollout = zero_jerk_rollout(speed, accel, times)
+        # Both projections only need the paths up to a little past the farthest point.
+        travelled = np.linalg.norm(np.diff(local[:, h:], axis=1), axis=-1).sum(-1)
+        reach = max(travelled.max(), rollout[:, -1, 0].max()) + cfg.paths.behind + 20.0
+        near = paths[:, :, : min(num_points, int(np.ceil(reach / cfg.paths.spacing)) + 2)]
+        along, cross, path_heading = project_onto_polylines(
+            np.broadcast_to(future[:, None], (a_count, num_goals, t, 2)), near
+        )
+        heading_error = np.abs(wrap_angle(future_heading[:, None] - path_heading))
+        if self.with_future:
+            lane_paths = mask & ~map_free
+            near_lane = ((np.abs(cross) <= cfg.off_map_distance) & lane_paths[..., None]).any(1)
+            match, label_kind = label_goals(
+                cross,
+                heading_error,
+                lane_paths,
+                lane_change,
+                future_off_map(index, position[:, h + 1 :], near_lane, cfg.off_map_distance),
+                cfg,
+                max(1, int(round(END_SECONDS / dt))),
+            )
+            match |= map_free & ~match.any(-1, keepdims=True)
+            self.summary.map_free_labels += int((label_kind >= LABEL_KINDS.index("off_map")).sum())
+            self.summary.label_kinds.update(LABEL_KINDS[kind] for kind in label_kind)
+        else:
+            match = np.zeros_like(mask)
+            label_kind = np.full(a_count, LABEL_KINDS.index("no_future"))
+
+        edge_along, edge_cross, _ = project_onto_polylines(
+            np.broadcast_to(rollout[:, None], (a_count, num_goals, t, 2)), near
+        )
+        edge = np.stack([edge_along - cfg.paths.behind, edge_cross], axis=-1)
+        edge = edge * mask[..., None, None] / FEATURE_SCALE
+        goal_features = (
+            np.stack(
+                [
+                    goal_node_features(
+                        paths[i],
+                        stop_distance[i],
+                        map_free[i],
+                        lane_change[i],
+                        speed_limit[i],
+                        cfg.goal_feature_stride,
+                    )
+                    for i in range(a_count)
+                ]
+            )
+            * mask[..., None]
+        )
+        actor_features = np.concatenate(
+            [
+                np.stack([speed / FEATURE_SCALE, accel, yaw_rate], -1),
+                history.reshape(a_count, -1) / FEATURE_SCALE,
+                speeds[:, : h + 1] / FEATURE_SCALE,
+            ],
+            axis=-1,
+        )
+        self.summary.actors_kept += a_count
+        return {
+            "history": history,
+            "actor_features": actor_features,
+            "current_speed": speed,
+            "current_accel": accel,
+            "future": future,
+            "future_heading": future_heading,
+            "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
+            "goal_paths": paths,
+            "goal_features": goal_features,
+            "goal_mask": mask,
+            "goal_match": match,
+            "goal_is_map_free": map_free,
+            "goal_is_lane_change": lane_change,
+            "label_kind": label_kind,
+            "edge_features": edge,
+            "origin": origin,
+            "yaw": yaw,
+            "track_id": [actor.id for actor in actors],
+        }
+
+
+def _build_item(builder: SampleBuilder, item: Scenario | tuple[str, str]):
+    """``(scene id, log id, arrays, lanes)`` of one record, or None if it yields nothing; a
+    record that cannot be read or built is counted and named in the builder's summary."""
+    if isinstance(item, tuple):
+        builder.summary.scenarios_read += 1
+        builder.summary.skip_scenario(*item)
+        return None
+    try:
+        built = builder.build(item)
+    except Exception as error:  # one bad record must never stop a long preprocessing run
+        builder.summary.skip_scenario(item.id, f"{type(error).__name__}: {error}")
+        return None
+    return None if built is None else (item.id, item.log_id, *built)
+
+
+def build_shard(
+    builder: SampleBuilder, scenarios: Iterable[Scenario | tuple[str, str]]
+) -> SampleShard:
+    """Build ``scenarios`` (or ``(name, reason)`` records) with ``builder``; failures are
+    skipped and counted, never raised. The builder's summary is reset first."""
+    builder.summary = PreprocessSummary()
+    built = [b for b in (_build_item(builder, item) for item in scenarios) if b is not None]
+    shard = SampleShard(summary=builder.summary)
+    if built:
+        shard.scene_ids = [b[0] for b in built]
+        shard.log_ids = [b[1] for b in built]
+        shard.scene_lanes = [b[3] for b in built]
+        shard.track_ids = [track for b in built for track in b[2].pop("track_id")]
+        shard.arrays = {key: np.concatenate([b[2][key] for b in built]) for key in built[0][2]}
+        shard.arrays["scene"] = np.concatenate(
+            [np.full(len(b[2]["history"]), i) for i, b in enumerate(built)]
+        )
+    return shard
+
+
+def build_samples(
+    scenarios: Iterable[Scenario | tuple[str, str]],
+    config: SampleConfig,
+    history_steps: int,
+    future_steps: int,
+    dt: float,
+    with_future: bool = True,
+) -> SampleSet:
+    """The samples of scenarios in memory, built in this process (datasets on disk go through
+    the sharded, parallel cache of :mod:`ptnet.data.cache`); ``with_future`` as in
+    :class:`SampleBuilder`.
+
+    ``scenarios`` may also yield ``(name, reason)`` pairs for records that could not be read;
+    they are counted and named in the summary, as are scenarios whose building fails.
+    """
+    builder = SampleBuilder(config, history_steps, future_steps, dt, with_future)
+    return stack_shards([build_shard(builder, scenarios)])

@@ -1,0 +1,66 @@
+"""Which actors become samples and how they are labelled: :class:`SampleConfig`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ptnet.data.paths import PathConfig
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """Which actors become samples and how they are labelled (metres, radians).
+
+    Attributes:
+        actor_types: track types that are predicted.
+        min_motion: an actor whose positions over the window all stay within this distance of
+            its current position is parked and skipped.
+        max_step_speed: an actor that moves faster than this (m/s) between two consecutive
+            steps of the window has a teleport jump (a tracking error: an id switch, a bad
+            detection) and is dropped, counted as ``teleport``; 70 m/s is 7 m per 0.1 s step.
+        match_distance: largest distance of the future from a fitting path of the actor's own
+            lanes (the lane corridor; see the module docstring).
+        match_heading: largest heading difference of the future from a fitting path.
+        lane_change_end_distance: largest end offset of the future from a fitting
+            lane-change path.
+        match_margin: the labels are the fitting paths whose end offset is within this of the
+            best fitting path's.
+        off_map_distance: a future point farther than this from every lane centreline has
+            left the map.
+        goal_feature_stride: every this many path points enter the goal-node features.
+        scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots.
+        drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
+            violates a feasibility limit (:data:`ptnet.metrics.feasibility.DEFAULT_LIMITS`), as
+            the paper did for noisy real tracks; the rates are counted in the summary either way.
+        paths: goal-path generation.
+    """
+
+    actor_types: tuple[str, ...] = ("vehicle",)
+    min_motion: float = 2.0
+    max_step_speed: float = 70.0
+    match_distance: float = 2.5
+    match_heading: float = 0.6
+    lane_change_end_distance: float = 1.5
+    match_margin: float = 0.5
+    off_map_distance: float = 4.0
+    goal_feature_stride: int = 5
+    scene_lane_radius: float = 60.0
+    drop_infeasible_ground_truth: bool = False
+    paths: PathConfig = field(default_factory=PathConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "actor_types", tuple(self.actor_types))
+        if self.min_motion < 0:
+            raise ValueError(f"data.samples.min_motion must be >= 0, got {self.min_motion}")
+        if not self.max_step_speed > 0:
+            raise ValueError(
+                f"data.samples.max_step_speed must be > 0 m/s, got {self.max_step_speed}"
+            )
+        for name in ("match_distance", "match_heading", "lane_change_end_distance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.samples.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("match_margin", "off_map_distance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"data.samples.{name} must be >= 0, got {getattr(self, name)}")
+        if self.goal_feature_stride < 1:
+            raise ValueError("data.samples.goal_feature_stride must be >= 1")

@@ -1,0 +1,127 @@
+"""What preprocessing read, kept and dropped, and why: :class:`PreprocessSummary`."""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from ptnet.data.paths import PathCounts
+from ptnet.data.samples.labels import LABEL_KINDS
+from ptnet.data.scenario import Repair
+from ptnet.metrics.feasibility import VIOLATION_KEYS
+
+log = logging.getLogger(__name__)
+
+
+def lane_label_share_on_map(counts: Mapping[str, int]) -> tuple[int, float | None]:
+    """From actor counts per label kind: the actors with a future that stays on the map, and
+    the share of them with a lane label, lane changes included (None when there are none)."""
+    on_map = sum(counts[k] for k in LABEL_KINDS if k not in ("no_future", "off_map"))
+    lane = counts["lane"] + counts["lane_change"]
+    return on_map, (lane / on_map if on_map else None)
+
+
+@dataclass
+class PreprocessSummary:
+    """What preprocessing read, kept and dropped, and why. Logged after every build.
+
+    ``map_repairs`` maps the detail of each :class:`~ptnet.data.scenario.Repair` the converters
+    reported to ``(kind, count)``; keyed by detail, a map file shared by many scenarios counts
+    once.
+    """
+
+    scenarios_read: int = 0
+    scenarios_skipped: Counter = field(default_factory=Counter)
+    skipped_names: list[str] = field(default_factory=list)
+    actors_seen: int = 0
+    actors_kept: int = 0
+    actors_dropped: Counter = field(default_factory=Counter)
+    paths: PathCounts = field(default_factory=PathCounts)
+    map_free_labels: int = 0
+    label_kinds: Counter = field(default_factory=Counter)
+    ground_truth_checked: int = 0
+    ground_truth_violations: Counter = field(default_factory=Counter)
+    map_repairs: dict[str, tuple[str, int]] = field(default_factory=dict)
+
+    def merge(self, other: PreprocessSummary) -> None:
+        """Add the counts of ``other`` (from another worker) into this summary."""
+        self.scenarios_read += other.scenarios_read
+        self.scenarios_skipped.update(other.scenarios_skipped)
+        self.skipped_names += other.skipped_names
+        self.actors_seen += other.actors_seen
+        self.actors_kept += other.actors_kept
+        self.actors_dropped.update(other.actors_dropped)
+        self.paths.add(other.paths)
+        self.map_free_labels += other.map_free_labels
+        self.label_kinds.update(other.label_kinds)
+        self.ground_truth_checked += other.ground_truth_checked
+        self.ground_truth_violations.update(other.ground_truth_violations)
+        self.map_repairs.update(other.map_repairs)
+
+    def add_repairs(self, repairs: Iterable[Repair]) -> None:
+        """Note the map repairs of a scenario (a detail seen before is not counted again)."""
+        for repair in repairs:
+            self.map_repairs[repair.detail] = (repair.kind, repair.count)
+
+    def skip_scenario(self, name: str, reason: str) -> None:
+        self.scenarios_skipped[reason] += 1
+        self.skipped_names.append(f"{name}: {reason}")
+
+    def lines(self) -> list[str]:
+        repaired = Counter()
+        for kind, count in self.map_repairs.values():
+            repaired[kind] += count
+        out = [
+            f"scenarios read: {self.scenarios_read}, "
+            f"skipped: {sum(self.scenarios_skipped.values())}"
+            + "".join(f", {k}: {v}" for k, v in sorted(self.scenarios_skipped.items())),
+            f"actors seen: {self.actors_seen}, kept: {self.actors_kept}"
+            + "".join(f", dropped {k}: {v}" for k, v in sorted(self.actors_dropped.items())),
+            f"map-based paths: {self.paths.map_paths} (lane changes: "
+            f"{self.paths.lane_change_paths}), capped: {self.paths.capped_paths}, "
+            f"degenerate dropped: {self.paths.degenerate_paths}, actors with no lane nearby "
+            f"(map-free path only): {self.paths.actors_without_lane}, "
+            f"map-free labels: {self.map_free_labels}",
+            self.label_line(),
+            f"ground truth of {self.ground_truth_checked} moving actors violating the "
+            "feasibility limits: "
+            + ", ".join(
+                f"{key} {self.ground_truth_violation_rate(key):.2%}"
+                for key in (*VIOLATION_KEYS, "any")
+            ),
+            f"map elements dropped by the converter: {sum(repaired.values())}"
+            + "".join(f", {k}: {v}" for k, v in sorted(repaired.items())),
+        ]
+        out += [f"skipped {name}" for name in self.skipped_names[:20]]
+        if len(self.skipped_names) > 20:
+            out.append(f"... and {len(self.skipped_names) - 20} more skipped scenarios")
+        details = sorted(self.map_repairs)
+        out += [f"repaired {detail}" for detail in details[:20]]
+        if len(details) > 20:
+            out.append(f"... and {len(details) - 20} more repairs")
+        return out
+
+    def label_line(self) -> str:
+        """Shares of the labelled actors by :data:`LABEL_KINDS`, and the lane-label share of
+        the actors whose future stays on the map."""
+        total = sum(self.label_kinds[k] for k in LABEL_KINDS if k != "no_future")
+        on_map, lane_share = lane_label_share_on_map(self.label_kinds)
+        shares = ", ".join(
+            f"{kind} {self.label_kinds[kind] / max(1, total):.1%}"
+            for kind in LABEL_KINDS
+            if kind != "no_future"
+        )
+        return (
+            f"labels of {total} actors: {shares}; lane labels (lane changes included) of the "
+            f"{on_map} whose future stays on the map: {lane_share or 0.0:.1%}"
+        )
+
+    def ground_truth_violation_rate(self, key: str) -> float:
+        """Share of checked ground-truth futures violating limit ``key`` (or ``"any"``)."""
+        return self.ground_truth_violations[key] / max(1, self.ground_truth_checked)
+
+    def log(self) -> None:
+        for line in self.lines():
+            log.info("preprocessing: %s", line)

@@ -1,0 +1,858 @@
+"""nuScenes as a scenario source: the prediction challenge's samples on the 2 Hz keyframe grid.
+
+One record is one scene; it yields one :class:`~ptnet.data.scenario.Scenario` per prediction
+challenge sample of that scene (the challenge tokens are ``"<instance>_<sample>"``), with
+``log_id`` = the scene name (splits are by scene) and ``id`` = ``"<scene name>-<sample token>"``.
+
+Conversion, in the global map frame (metres, radians counter-clockwise from +x):
+
+- **Time grid**: the scene's keyframes (2 Hz, ``dt`` = 0.5 s); ``history_steps`` before and
+  ``future_steps`` after the challenge sample (4 and 12 by default: 2 s and 6 s, current
+  index 4).
+  Keyframes outside the scene are invalid steps.
+- **Tracks**: every agent annotated at the challenge sample whose category maps to a type
+  (``category_types``, longest dotted prefix wins; unmapped categories such as barriers and
+  traffic cones are left out), with its past and future annotations from
+  :class:`nuscenes.prediction.PredictHelper`. Agents annotated only before or after the sample
+  are left out, and so is the ego vehicle (it is not annotated). ``valid`` is False where the
+  agent has no annotation; such steps hold zeros. ``heading`` is the yaw of the annotation's
+  rotation quaternion. ``predict`` is True only for the challenge instances of that sample.
+- **Velocity**: at the current step, ``PredictHelper.get_velocity_for_agent`` (the speed from
+  the previous annotation) along the direction of that displacement; zero where the helper has
+  none (NaN: no previous annotation within 1.5 s), since a forward difference would use the
+  future. At every other step, finite differences of the positions over the keyframe
+  timestamps: central where both neighbours are annotated, one-sided where one is, zero where
+  none is; the current step never borrows the next one.
+- **Lane graph**: lanes and lane connectors of the map expansion of the scene's log location,
+  discretised from their arcline paths every ``lane_resolution`` metres, kept when a centerline
+  point lies within ``lane_radius`` of an agent's current position. Successors and
+  predecessors come from the map's connectivity, restricted to the kept lanes. The map
+  expansion has no lane-change relation, so lanes have no neighbours; it has no speed limits.
+  Lanes without an arcline path of 2 distinct points and connectivity tokens naming no usable
+  lane are dropped, reported as repairs (:class:`~ptnet.data.scenario.Repair`) of the map file,
+  which the preprocessing summary counts and names.
+- **Traffic controls**: stop lines whose ``stop_line_type`` is in ``stop_line_types``
+  (default STOP_SIGN and TRAFFIC_LIGHT: places a vehicle must or may have to stop; YIELD,
+  PED_CROSSING and TURN_STOP lines are left out by default, the last two lie inside junctions
+  and bind only when pedestrians cross). A STOP_SIGN line becomes a
+  :data:`~ptnet.data.scenario.STOP_SIGN`, every other type a
+  :data:`~ptnet.data.scenario.STOP_LINE`, on every kept lane whose centerline crosses the stop
+  line polygon, at the middle of the centerline's part inside the polygon.
+
+The devkit is imported lazily (:func:`import_devkit`); the tables, the prediction helper and the
+maps are opened on first use, once per process, and are never pickled with the source.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType, SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from ptnet.data.scenario import (
+    DEGENERATE_LANE,
+    MIN_DISTINCT_POINT_SPACING,
+    STOP_LINE,
+    STOP_SIGN,
+    UNKNOWN_LANE_LINK,
+    Lane,
+    Repair,
+    Scenario,
+    ScenarioError,
+    Track,
+    TrafficControl,
+    listed,
+)
+from ptnet.data.sources.base import CONVERTER_VERSION, RecordError, install_hint
+
+log = logging.getLogger(__name__)
+
+KEYFRAME_DT = 0.5
+"""Seconds between nuScenes keyframes (samples)."""
+
+TABLES = (
+    "category",
+    "attribute",
+    "visibility",
+    "instance",
+    "sensor",
+    "calibrated_sensor",
+    "ego_pose",
+    "log",
+    "scene",
+    "sample",
+    "sample_data",
+    "sample_annotation",
+    "map",
+)
+"""The tables :class:`nuscenes.nuscenes.NuScenes` loads from ``<root>/<version>/``."""
+
+CHALLENGE_SPLITS = ("mini_train", "mini_val", "train", "train_val", "val")
+"""Split names :func:`nuscenes.eval.prediction.splits.get_prediction_challenge_split` accepts."""
+
+DEFAULT_SPLITS: Mapping[str, str] = MappingProxyType(
+    {"train": "train", "val": "train_val", "test": "val"}
+)
+"""Our split -> challenge split: the challenge is scored on the nuScenes test set, whose
+annotations are not public, so its "val" split tests and "train_val" (the first 200 train
+scenes, which the challenge holds out of "train") validates."""
+
+DEFAULT_CATEGORY_TYPES: Mapping[str, str] = MappingProxyType(
+    {
+        "vehicle.car": "vehicle",
+        "vehicle.emergency": "vehicle",
+        "vehicle.bus": "bus",
+        "vehicle.truck": "truck",
+        "vehicle.construction": "construction_vehicle",
+        "vehicle.trailer": "trailer",
+        "vehicle.motorcycle": "motorcycle",
+        "vehicle.bicycle": "bicycle",
+        "human.pedestrian": "pedestrian",
+        "animal": "animal",
+    }
+)
+"""Category-name prefix -> track type; a category matching no prefix is not an agent."""
+
+STOP_LINE_TYPES = ("STOP_SIGN", "TRAFFIC_LIGHT", "YIELD", "PED_CROSSING", "TURN_STOP")
+"""The map expansion's ``stop_line_type`` values."""
+
+DEFAULT_STOP_LINE_TYPES = ("STOP_SIGN", "TRAFFIC_LIGHT")
+
+PREDICTION_SCENES = Path("maps", "prediction", "prediction_scenes.json")
+MAP_FOLDER = Path("maps", "expansion")
+
+
+def import_devkit() -> SimpleNamespace:
+    """The nuscenes-devkit parts the converter uses (imported on first call).
+
+    Raises:
+        ImportError: the devkit (or one of its dependencies) is not installed; the message says
+            how to install it.
+    """
+    try:
+        from nuscenes.eval.prediction.splits import get_prediction_challenge_split
+        from nuscenes.map_expansion.arcline_path_utils import discretize_lane
+        from nuscenes.map_expansion.map_api import NuScenesMap
+        from nuscenes.nuscenes import NuScenes
+        from nuscenes.prediction import PredictHelper
+        from shapely.geometry import LineString
+    except ImportError as error:
+        raise ImportError(
+            f"the nuScenes converter needs nuscenes-devkit ({error}); {install_hint('nuscenes')}"
+        ) from error
+    return SimpleNamespace(
+        NuScenes=NuScenes,
+        PredictHelper=PredictHelper,
+        NuScenesMap=NuScenesMap,
+        discretize_lane=discretize_lane,
+        get_prediction_challenge_split=get_prediction_challenge_split,
+        LineString=LineString,
+    )
+
+
+@contextmanager
+def _reading(table: str) -> Iterator[None]:
+    """Turn a missing or malformed field met while reading ``table`` into a :class:`RecordError`
+    naming the table."""
+    try:
+        yield
+    except KeyError as error:
+        raise RecordError(f"{table}: missing field or unknown token {error}") from error
+    except (TypeError, ValueError, IndexError) as error:
+        raise RecordError(f"{table}: malformed record ({type(error).__name__}: {error})") from error
+
+
+def quaternion_yaw(rotation: Sequence[float]) -> float:
+    """Yaw (radians, about +z) of a rotation quaternion ``[w, x, y, z]``."""
+    w, x, y, z = (float(v) for v in rotation)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def finite_difference_velocity(
+    position: np.ndarray, valid: np.ndarray, times: np.ndarray, current_index: int
+) -> np.ndarray:
+    """Velocities ``[T, 2]`` (m/s) from positions ``[T, 2]`` (m) at ``times`` ``[T]`` (s).
+
+    Central differences where both neighbours are ``valid`` ``[T]``, one-sided where one is,
+    zero where none is or the step itself is invalid. Step ``current_index`` uses only its past.
+    """
+    steps = np.arange(len(valid))
+    has_before = np.zeros(len(valid), dtype=bool)
+    has_before[1:] = valid[1:] & valid[:-1]
+    has_after = np.zeros(len(valid), dtype=bool)
+    has_after[:-1] = valid[:-1] & valid[1:]
+    has_after[current_index] = False
+    before = np.where(has_before, steps - 1, steps)
+    after = np.where(has_after, steps + 1, steps)
+    moving = after != before
+    velocity = np.zeros((len(valid), 2))
+    velocity[moving] = (position[after[moving]] - position[before[moving]]) / (
+        times[after[moving]] - times[before[moving]]
+    )[:, None]
+    return velocity
+
+
+# -- opened once per process --------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=1)
+def _open_dataset(root: str, version: str) -> tuple[Any, Any]:
+    """``(NuScenes, PredictHelper)`` of the tables in ``root/version``.
+
+    Raises:
+        RecordError: the devkit cannot load the tables; the message names the first table
+            file that is no valid JSON, where one is.
+    """
+    devkit = import_devkit()
+    try:
+        nusc = devkit.NuScenes(version=version, dataroot=root, verbose=False)
+    except Exception as error:  # the devkit's errors do not say which table is broken
+        raise RecordError(_table_problem(Path(root, version), error)) from error
+    return nusc, devkit.PredictHelper(nusc)
+
+
+def _table_problem(tables: Path, error: Exception) -> str:
+    """Why the devkit could not load the tables in ``tables``: the first table file that is no
+    valid JSON, else the devkit's own ``error``."""
+    for table in TABLES:
+        path = tables / f"{table}.json"
+        try:
+            json.loads(path.read_text())
+        except (OSError, ValueError) as problem:
+            return f"{path}: unreadable ({type(problem).__name__}: {problem})"
+    return f"{tables}: the devkit cannot load the tables ({type(error).__name__}: {error})"
+
+
+@dataclass(frozen=True)
+class _ChallengeIndex:
+    """The configured challenge splits, by scene.
+
+    Attributes:
+        scenes: our split -> sorted scene names.
+        samples: scene name -> challenge sample token -> instance tokens to predict.
+    """
+
+    scenes: dict[str, list[str]]
+    samples: dict[str, dict[str, frozenset[str]]]
+
+
+def _read_column(path: Path, key: str, value: str) -> dict[str, Any]:
+    """``record[key] -> record[value]`` over the records of the JSON table at ``path``."""
+    try:
+        return {r[key]: r[value] for r in json.loads(path.read_text())}
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot read the table ({error})") from error
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"{path}: a record lacks the field {error}") from error
+
+
+@functools.lru_cache(maxsize=4)
+def _challenge_index(
+    root: str, version: str, splits: tuple[tuple[str, str], ...]
+) -> _ChallengeIndex:
+    """Scenes and challenge samples of ``splits`` (our split, challenge split) from the split
+    file and the ``sample`` and ``scene`` tables (read directly: no full table load)."""
+    devkit = import_devkit()
+    tables = Path(root, version)
+    scene_names = _read_column(tables / "scene.json", "token", "name")
+    sample_scene = {
+        sample: scene_names.get(scene)
+        for sample, scene in _read_column(tables / "sample.json", "token", "scene_token").items()
+    }
+    scenes: dict[str, list[str]] = {}
+    samples: dict[str, dict[str, set[str]]] = {}
+    owner: dict[str, str] = {}
+    for ours, challenge in splits:
+        unknown = 0
+        found: set[str] = set()
+        for token in devkit.get_prediction_challenge_split(challenge, dataroot=root):
+            instance, _, sample = token.partition("_")
+            scene = sample_scene.get(sample)
+            if scene is None:
+                unknown += 1
+                continue
+            if owner.setdefault(scene, ours) != ours:
+                raise ValueError(
+                    f"data.source.splits: scene {scene} is in both {owner[scene]!r} and {ours!r}"
+                )
+            found.add(scene)
+            samples.setdefault(scene, {}).setdefault(sample, set()).add(instance)
+        if unknown:
+            log.warning(
+                "nuScenes: %d challenge tokens of split %r name samples missing from %s",
+                unknown,
+                challenge,
+                tables / "sample.json",
+            )
+        scenes[ours] = sorted(found)
+    return _ChallengeIndex(
+        scenes,
+        {s: {t: frozenset(i) for t, i in by.items()} for s, by in samples.items()},
+    )
+
+
+@dataclass(frozen=True)
+class _MapGraph:
+    """The lanes and stop controls of one map expansion, prepared once.
+
+    Attributes:
+        lane_ids: lane and lane connector tokens with a usable centerline.
+        centerlines: ``[P, 2]`` per lane, metres.
+        successors / predecessors: per lane, connected tokens (all lanes of the map).
+        boxes: ``[L, 4]`` centerline bounds ``(x_min, y_min, x_max, y_max)``.
+        controls: ``(lane id, kind, position [2])`` per stop line crossing a centerline.
+        repairs: lanes and connections dropped from the map file.
+    """
+
+    lane_ids: list[str]
+    centerlines: list[np.ndarray]
+    successors: list[tuple[str, ...]]
+    predecessors: list[tuple[str, ...]]
+    boxes: np.ndarray
+    controls: list[tuple[str, str, np.ndarray]]
+    repairs: tuple[Repair, ...] = ()
+
+    def scene(
+        self, points: np.ndarray, radius: float
+    ) -> tuple[dict[str, Lane], list[TrafficControl]]:
+        """Lanes with a centerline point within ``radius`` (m) of any of ``points`` ``[A, 2]``,
+        their connections among themselves, and the stop controls on them."""
+        gap = np.maximum(
+            np.maximum(
+                self.boxes[None, :, :2] - points[:, None], points[:, None] - self.boxes[None, :, 2:]
+            ),
+            0.0,
+        )
+        candidates = np.flatnonzero(np.linalg.norm(gap, axis=-1).min(axis=0) <= radius)
+        kept = [
+            k
+            for k in candidates
+            if np.linalg.norm(self.centerlines[k][:, None] - points[None], axis=-1).min() <= radius
+        ]
+        ids = {self.lane_ids[k] for k in kept}
+        lanes = {
+            self.lane_ids[k]: Lane(
+                id=self.lane_ids[k],
+                centerline=self.centerlines[k],
+                successors=tuple(t for t in self.successors[k] if t in ids),
+                predecessors=tuple(t for t in self.predecessors[k] if t in ids),
+            )
+            for k in kept
+        }
+        controls = [
+            TrafficControl(kind, position, lane_id)
+            for lane_id, kind, position in self.controls
+            if lane_id in ids
+        ]
+        return lanes, controls
+
+
+def _centerline(poses: list[tuple[float, float, float]]) -> np.ndarray:
+    """``[P, 2]`` read-only points (metres) of discretised ``(x, y, yaw)`` poses, consecutive
+    duplicates (where arcline paths meet) removed. Read-only: every scenario of the process
+    shares them."""
+    points = np.asarray(poses, dtype=float).reshape(-1, 3)[:, :2]
+    if len(points):
+        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        points = points[np.concatenate([[True], steps > MIN_DISTINCT_POINT_SPACING])]
+    points.setflags(write=False)
+    return points
+
+
+def _crossing(line: Any, polygon: Any) -> np.ndarray | None:
+    """Middle ``[2]`` of the first part of ``line`` inside ``polygon`` (shapely), or None."""
+    inside = line.intersection(polygon)
+    if inside.is_empty:
+        return None
+    parts = getattr(inside, "geoms", [inside])
+    middles = [p.interpolate(0.5, normalized=True) if p.length > 0 else p.centroid for p in parts]
+    first = min(middles, key=line.project)
+    position = np.array([first.x, first.y])
+    position.setflags(write=False)
+    return position
+
+
+@functools.lru_cache(maxsize=4)
+def _map_graph(
+    root: str, location: str, resolution: float, stop_line_types: tuple[str, ...]
+) -> _MapGraph:
+    """The prepared lane graph of ``root/maps/expansion/<location>.json``."""
+    devkit = import_devkit()
+    nmap = devkit.NuScenesMap(dataroot=root, map_name=location)
+    lane_ids, centerlines, successors, predecessors, degenerate = [], [], [], [], []
+    with _reading("lane / lane_connector / arcline_path_3 / connectivity"):
+        for record in nmap.lane + nmap.lane_connector:
+            token = record["token"]
+            paths = nmap.arcline_path_3.get(token)
+            centerline = _centerline(devkit.discretize_lane(paths, resolution)) if paths else None
+            if centerline is None or len(centerline) < 2:
+                degenerate.append(token)
+                continue
+            lane_ids.append(token)
+            centerlines.append(centerline)
+            connections = nmap.connectivity.get(token, {"outgoing": [], "incoming": []})
+            successors.append(tuple(connections["outgoing"]))
+            predecessors.append(tuple(connections["incoming"]))
+    boxes = np.array([[*c.min(axis=0), *c.max(axis=0)] for c in centerlines]).reshape(-1, 4)
+    controls = []
+    with _reading("stop_line"):
+        for record in nmap.stop_line:
+            if record["stop_line_type"] not in stop_line_types:
+                continue
+            kind = STOP_SIGN if record["stop_line_type"] == "STOP_SIGN" else STOP_LINE
+            polygon = nmap.extract_polygon(record["polygon_token"])
+            x_min, y_min, x_max, y_max = polygon.bounds
+            near = np.flatnonzero(
+                (boxes[:, 0] <= x_max)
+                & (boxes[:, 2] >= x_min)
+                & (boxes[:, 1] <= y_max)
+                & (boxes[:, 3] >= y_min)
+            )
+            for k in near:
+                position = _crossing(devkit.LineString(centerlines[k]), polygon)
+                if position is not None:
+                    controls.append((lane_ids[k], kind, position))
+    map_file = Path(root, MAP_FOLDER, f"{location}.json")
+    known = set(lane_ids)
+    unknown = [
+        f"{token}.{name} -> {other}"
+        for name, links in (("outgoing", successors), ("incoming", predecessors))
+        for token, others in zip(lane_ids, links, strict=True)
+        for other in others
+        if other not in known
+    ]
+    repairs = []
+    if degenerate:
+        repairs.append(
+            Repair(
+                DEGENERATE_LANE,
+                len(degenerate),
+                f"{map_file}: lane/lane_connector [{listed(degenerate)}]: field arcline_path_3 "
+                "gives no centerline of 2 distinct points; lanes dropped",
+            )
+        )
+    if unknown:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_LINK,
+                len(unknown),
+                f"{map_file}: connectivity: {len(unknown)} link(s) to no usable lane, removed: "
+                + listed(unknown),
+            )
+        )
+    return _MapGraph(
+        lane_ids, centerlines, successors, predecessors, boxes, controls, tuple(repairs)
+    )
+
+
+# -- the source ---------------------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=4)
+def _drivable_area_mask(root: str, location: str) -> np.ndarray:
+    """The drivable area of ``root/maps/expansion/<location>.json`` as the challenge's
+    ``OffRoadRate`` rasterises it: the whole map at 10 pixels per metre, row = y, column = x
+    (``[H, W]``; 0.3 to 1.2 GB for each of the four real maps, all kept once loaded)."""
+    devkit = import_devkit()
+    nmap = devkit.NuScenesMap(dataroot=root, map_name=location)
+    return nmap.get_map_mask(None, 0, ["drivable_area"], None)[0]
+
+
+class NuScenesDrivableArea:
+    """Which predicted trajectories leave the drivable area, by the nuScenes prediction
+    challenge's ``OffRoadRate``: a mode is fitted with the devkit's cubic spline
+    (``OffRoadRate.interpolate_path``, 200 points), and it is off road when a point falls
+    outside the map or on a pixel of :func:`_drivable_area_mask` that is not drivable.
+
+    Args:
+        root: dataset root.
+        version: table folder (the scene of a sample names its map's location).
+    """
+
+    pixels_per_metre = 10
+    spline_points = 200
+
+    def __init__(self, root: str | Path, version: str):
+        self.root = str(root)
+        self.version = version
+
+    def location(self, scene_id: str) -> str:
+        """The map location of a scenario id ``"<scene name>-<sample token>"``."""
+        _, helper = _open_dataset(self.root, self.version)
+        sample = scene_id.rsplit("-", 1)[-1]
+        try:
+            return helper.get_map_name_from_sample_token(sample)
+        except KeyError as error:
+            raise ValueError(
+                f"scenario {scene_id!r}: sample {sample!r} is not in the tables at "
+                f"{Path(self.root, self.version)}"
+            ) from error
+
+    def off_road(
+        self, scene_ids: Sequence[str], trajectories: np.ndarray, evaluated: np.ndarray
+    ) -> np.ndarray:
+        """``[B, M]`` bool, True for evaluated modes not entirely on the drivable area.
+
+        Args:
+            scene_ids: ``B`` scenario ids, one per actor.
+            trajectories: ``[B, M, T, 2]`` metres, predicted positions in the map frame.
+            evaluated: ``[B, M]`` bool, the modes to check (the others are False).
+        """
+        from nuscenes.eval.prediction.metrics import OffRoadRate
+
+        if trajectories.ndim != 4 or trajectories.shape[:2] != evaluated.shape:
+            raise ValueError(
+                f"trajectories [B, M, T, 2] and evaluated [B, M] disagree: "
+                f"{trajectories.shape} and {evaluated.shape}"
+            )
+        result = np.zeros(evaluated.shape, dtype=bool)
+        for actor, scene_id in enumerate(scene_ids):
+            mask = _drivable_area_mask(self.root, self.location(scene_id))
+            rows, cols = mask.shape
+            for mode in np.flatnonzero(evaluated[actor]):
+                x, y = OffRoadRate.interpolate_path(trajectories[actor, mode], self.spline_points)
+                row = (y * self.pixels_per_metre).astype("int")
+                col = (x * self.pixels_per_metre).astype("int")
+                outside = (row < 0) | (row >= rows) | (col < 0) | (col >= cols)
+                result[actor, mode] = bool(outside.any()) or not bool(mask[row, col].all())
+        return result
+
+
+def _check_steps(value: int, key: str) -> int:
+    """The option ``data.source.<key>`` as a whole number of keyframe steps >= 1."""
+    if int(value) != value or value < 1:
+        raise ValueError(f"data.source.{key} must be an integer >= 1, got {value}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class _SceneGrid:
+    """A scene's keyframes: sample tokens ``[S]`` in time order, their index and times (s)."""
+
+    name: str
+    samples: list[str]
+    index: dict[str, int]
+    times: np.ndarray
+
+
+class NuScenesSource:
+    """The nuScenes prediction challenge as scenarios (see the module docstring).
+
+    Args:
+        root: dataset root (holds ``<version>/`` and ``maps/``).
+        version: table folder, e.g. ``"v1.0-trainval"`` or ``"v1.0-mini"``.
+        splits: our split (``train``/``val``/``test``) -> challenge split (one of
+            :data:`CHALLENGE_SPLITS`); only scenes of these splits are records.
+        history_steps / future_steps: keyframes before / after the challenge sample (the
+            defaults 4 and 12 are the challenge's 2 s and 6 s).
+        dt: seconds per step; must be 0.5, the keyframe spacing.
+        lane_resolution: metres between discretised centerline points.
+        lane_radius: lanes with a centerline point within this many metres of an agent's
+            current position are kept.
+        stop_line_types: ``stop_line_type`` values that become traffic controls.
+        category_types: category-name prefix -> track type.
+
+    Raises:
+        ValueError: an option is invalid or a file is missing; the message names the config key.
+        ImportError: nuscenes-devkit is not installed.
+    """
+
+    name = "nuscenes"
+
+    def __init__(
+        self,
+        root: str | Path,
+        version: str = "v1.0-trainval",
+        splits: Mapping[str, str] = DEFAULT_SPLITS,
+        history_steps: int = 4,
+        future_steps: int = 12,
+        dt: float = KEYFRAME_DT,
+        lane_resolution: float = 1.0,
+        lane_radius: float = 80.0,
+        stop_line_types: Sequence[str] = DEFAULT_STOP_LINE_TYPES,
+        category_types: Mapping[str, str] = DEFAULT_CATEGORY_TYPES,
+    ):
+        import_devkit()
+        self.root = Path(root).expanduser().resolve()
+        if not self.root.is_dir():
+            raise ValueError(f"data.root: nuScenes root {self.root} is not a folder")
+        self.version = str(version)
+        tables = self.root / self.version
+        if not tables.is_dir():
+            raise ValueError(f"data.source.version: no table folder {tables}")
+        missing = [f"{t}.json" for t in TABLES if not (tables / f"{t}.json").is_file()]
+        if missing:
+            raise ValueError(f"data.source.version: {tables} lacks the tables {missing}")
+        if not (self.root / PREDICTION_SCENES).is_file():
+            raise ValueError(
+                f"data.root: {self.root / PREDICTION_SCENES} (the prediction challenge split) is "
+                "missing; it comes with the map expansion download"
+            )
+        self.challenge_splits = dict(splits)
+        if not self.challenge_splits:
+            raise ValueError("data.source.splits must name at least one split")
+        for ours, challenge in self.challenge_splits.items():
+            if ours not in ("train", "val", "test") or challenge not in CHALLENGE_SPLITS:
+                raise ValueError(
+                    f"data.source.splits: {ours}: {challenge} is not <train|val|test>: "
+                    f"<one of {', '.join(CHALLENGE_SPLITS)}>"
+                )
+        if len(set(self.challenge_splits.values())) < len(self.challenge_splits):
+            raise ValueError(f"data.source.splits: a challenge split is used twice: {splits}")
+        if abs(dt - KEYFRAME_DT) > 1e-9:
+            raise ValueError(
+                f"data.source.dt must be {KEYFRAME_DT} s (the nuScenes keyframe spacing), got {dt}"
+            )
+        self.history_steps = _check_steps(history_steps, "history_steps")
+        self.future_steps = _check_steps(future_steps, "future_steps")
+        self.history_seconds = self.history_steps * KEYFRAME_DT
+        self.future_seconds = self.future_steps * KEYFRAME_DT
+        self.lane_resolution = float(lane_resolution)
+        self.lane_radius = float(lane_radius)
+        for key in ("lane_resolution", "lane_radius"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"data.source.{key} must be a positive number of metres")
+        self.stop_line_types = tuple(stop_line_types)
+        unknown = [t for t in self.stop_line_types if t not in STOP_LINE_TYPES]
+        if unknown:
+            raise ValueError(
+                f"data.source.stop_line_types: unknown {unknown}, expected some of "
+                f"{list(STOP_LINE_TYPES)}"
+            )
+        self.category_types = {str(k): str(v) for k, v in category_types.items()}
+        if not self.category_types or any(not v for v in self.category_types.values()):
+            raise ValueError(
+                "data.source.category_types must map category prefixes to non-empty types"
+            )
+
+    @property
+    def num_steps(self) -> int:
+        """Steps of every scenario: history, the current step and the future."""
+        return self.history_steps + 1 + self.future_steps
+
+    def cache_key(self) -> str:
+        """The options, the resolved root, and size and modification time of every table, map
+        expansion and the split file, as JSON."""
+        files = [self.root / self.version / f"{t}.json" for t in TABLES]
+        files += sorted((self.root / MAP_FOLDER).glob("*.json")) + [self.root / PREDICTION_SCENES]
+        stats = {}
+        for path in files:
+            stat = path.stat() if path.exists() else None
+            key = str(path.relative_to(self.root))
+            stats[key] = None if stat is None else [stat.st_size, stat.st_mtime_ns]
+        return json.dumps(
+            {
+                "converter": CONVERTER_VERSION,
+                "root": str(self.root),
+                "version": self.version,
+                "splits": self.challenge_splits,
+                "history_steps": self.history_steps,
+                "future_steps": self.future_steps,
+                "lane_resolution": self.lane_resolution,
+                "lane_radius": self.lane_radius,
+                "stop_line_types": self.stop_line_types,
+                "category_types": self.category_types,
+                "files": stats,
+            },
+            sort_keys=True,
+        )
+
+    def _table(self, name: str) -> Path:
+        """The file of table ``name``."""
+        return self.root / self.version / f"{name}.json"
+
+    def _index(self) -> _ChallengeIndex:
+        return _challenge_index(
+            str(self.root), self.version, tuple(sorted(self.challenge_splits.items()))
+        )
+
+    def records(self) -> list[str]:
+        """Sorted names of the scenes with challenge samples in the configured splits."""
+        return sorted(self._index().samples)
+
+    def splits(self) -> dict[str, list[str]]:
+        """Our split -> scene names (the scenarios' ``log_id``), as the challenge splits say."""
+        return dict(self._index().scenes)
+
+    def drivable_area(self) -> NuScenesDrivableArea:
+        """The maps' drivable area, for the ``off_road_rate`` of ``metrics=nuscenes``."""
+        return NuScenesDrivableArea(self.root, self.version)
+
+    def agent_type(self, category: str) -> str | None:
+        """Track type of a category name (longest matching dotted prefix), or None."""
+        matches = [
+            prefix
+            for prefix in self.category_types
+            if category == prefix or category.startswith(prefix + ".")
+        ]
+        return self.category_types[max(matches, key=len)] if matches else None
+
+    def load(self, record: str) -> Iterator[Scenario | tuple[str, str]]:
+        """Scenarios of the challenge samples of scene ``record``, in time order; ``(name,
+        reason)`` for the scene (no map) or a sample that cannot be converted."""
+        challenge = self._index().samples.get(record)
+        if challenge is None:
+            yield record, "not a scene with challenge samples in the configured splits"
+            return
+        try:
+            nusc, helper = _open_dataset(str(self.root), self.version)
+            grid, location = self._scene_grid(nusc, record)
+        except RecordError as error:
+            yield record, str(error)
+            return
+        map_file = self.root / MAP_FOLDER / f"{location}.json"
+        if not map_file.is_file():
+            yield record, f"map file {map_file} missing (log location {location!r})"
+            return
+        try:
+            graph = _map_graph(str(self.root), location, self.lane_resolution, self.stop_line_types)
+        except Exception as error:  # any unreadable map skips only its own scenes
+            yield record, f"map file {map_file}: {type(error).__name__}: {error}"
+            return
+        for sample in sorted(challenge, key=lambda token: grid.index.get(token, -1)):
+            name = f"{record}-{sample}"
+            try:
+                yield self._scenario(nusc, helper, graph, grid, sample, challenge[sample])
+            except (RecordError, ScenarioError) as error:
+                yield name, str(error)
+
+    def _scene_grid(self, nusc: Any, scene_name: str) -> tuple[_SceneGrid, str]:
+        """The keyframes of a scene and its log location."""
+        with _reading("scene"):
+            scene = next((s for s in nusc.scene if s["name"] == scene_name), None)
+            if scene is None:
+                raise RecordError(f"scene: no scene named {scene_name!r}")
+            token = scene["first_sample_token"]
+        samples, stamps = [], []
+        with _reading("sample"):
+            while token:
+                sample = nusc.get("sample", token)
+                samples.append(token)
+                stamps.append(int(sample["timestamp"]))
+                token = sample["next"]
+        with _reading("log"):
+            location = nusc.get("log", scene["log_token"])["location"]
+        for k in range(1, len(stamps)):
+            if stamps[k] <= stamps[k - 1]:
+                raise RecordError(
+                    f"{self._table('sample')}: field timestamp: keyframe {samples[k]} of scene "
+                    f"{scene_name} is not later than the one before it ({stamps[k]} <= "
+                    f"{stamps[k - 1]} us)"
+                )
+        index = {token: i for i, token in enumerate(samples)}
+        times = 1e-6 * np.asarray(stamps, dtype=float)
+        return _SceneGrid(scene_name, samples, index, times), location
+
+    def _scenario(
+        self,
+        nusc: Any,
+        helper: Any,
+        graph: _MapGraph,
+        grid: _SceneGrid,
+        sample: str,
+        to_predict: frozenset[str],
+    ) -> Scenario:
+        now = grid.index.get(sample)
+        if now is None:
+            raise RecordError(f"sample: challenge sample {sample} is not a keyframe of the scene")
+        offsets = np.arange(self.num_steps) - self.history_steps
+        steps = now + offsets
+        inside = (steps >= 0) & (steps < len(grid.samples))
+        times = np.where(
+            inside,
+            grid.times[np.clip(steps, 0, len(grid.samples) - 1)],
+            grid.times[now] + KEYFRAME_DT * offsets,
+        )
+        tracks = []
+        with _reading("sample_annotation"):
+            annotations = helper.get_annotations_for_sample(sample)
+        for annotation in annotations:
+            with _reading("instance / category"):
+                agent_type = self.agent_type(annotation["category_name"])
+            if agent_type is not None:
+                tracks.append(
+                    self._track(nusc, helper, grid, annotation, now, times, agent_type, to_predict)
+                )
+        if not tracks:
+            raise RecordError("sample_annotation: no annotated agent of a mapped category")
+        current = np.stack([t.position[self.history_steps] for t in tracks])
+        lanes, controls = graph.scene(current, self.lane_radius)
+        return Scenario(
+            id=f"{grid.name}-{sample}",
+            log_id=grid.name,
+            dt=KEYFRAME_DT,
+            current_index=self.history_steps,
+            lanes=lanes,
+            tracks=tracks,
+            traffic_controls=controls,
+            repairs=graph.repairs,
+        )
+
+    def _track(
+        self,
+        nusc: Any,
+        helper: Any,
+        grid: _SceneGrid,
+        annotation: dict,
+        now: int,
+        times: np.ndarray,
+        agent_type: str,
+        to_predict: frozenset[str],
+    ) -> Track:
+        """One agent on the grid around keyframe ``now``; ``times`` ``[T]`` are the grid's
+        keyframe timestamps (s)."""
+        h, num_steps = self.history_steps, self.num_steps
+        position = np.zeros((num_steps, 2))
+        heading = np.zeros(num_steps)
+        valid = np.zeros(num_steps, dtype=bool)
+        with _reading("sample_annotation"):
+            instance, sample = annotation["instance_token"], annotation["sample_token"]
+            past = helper.get_past_for_agent(
+                instance, sample, self.history_seconds, in_agent_frame=False, just_xy=False
+            )
+            future = helper.get_future_for_agent(
+                instance, sample, self.future_seconds, in_agent_frame=False, just_xy=False
+            )
+            for record in [*past, annotation, *future]:
+                step = grid.index[record["sample_token"]] - now + h
+                if 0 <= step < num_steps:
+                    pose = {
+                        k: np.asarray(record[k], dtype=float) for k in ("translation", "rotation")
+                    }
+                    for name, values in pose.items():
+                        if not np.all(np.isfinite(values)):
+                            raise RecordError(
+                                f"{self._table('sample_annotation')}: record {record['token']}: "
+                                f"field {name}: non-finite value(s) {values.tolist()}"
+                            )
+                    position[step] = pose["translation"][:2]
+                    heading[step] = quaternion_yaw(pose["rotation"])
+                    valid[step] = True
+            velocity = finite_difference_velocity(position, valid, times, h)
+            speed = helper.get_velocity_for_agent(instance, sample)
+            velocity[h] = 0.0
+            if np.isfinite(speed):
+                previous = nusc.get("sample_annotation", annotation["prev"])
+                displacement = position[h] - np.asarray(previous["translation"], dtype=float)[:2]
+                distance = np.linalg.norm(displacement)
+                if distance > 0:
+                    velocity[h] = speed * displacement / distance
+        return Track(
+            id=instance,
+            type=agent_type,
+            position=position,
+            heading=heading,
+            velocity=velocity,
+            valid=valid,
+            predict=instance in to_predict,
+        )

@@ -1,0 +1,605 @@
+"""Differentiable Pure Pursuit path tracking: the PTNet decoder.
+
+PTNet predicts, per goal path, a longitudinal acceleration profile and executes it with a Pure
+Pursuit path tracker. Every trajectory is therefore the rollout of a kinematic vehicle with
+bounded curvature and bounded acceleration, i.e. physically feasible by construction, and the
+rollout is differentiable in the accelerations and in the path points, so the model trains end to
+end through it.
+
+Two implementations of the same law (``implementation=``, see :data:`IMPLEMENTATIONS`): the
+torch operations below, the reference, which runs on any device under autograd; and the fused
+CPU rollout of :mod:`ptnet.models.decoders.pure_pursuit_fused`, compiled loops with a hand-derived
+adjoint, about 6x faster (README, Performance). They agree to float64 rounding in outputs and
+gradients (property-tested), and every guarantee below is tested on both.
+
+Frame and units: the actor frame (x forward, y left), the actor at the origin heading along +x.
+Metres, seconds, radians, m/s, m/s^2; curvature in 1/m, positive = turning left.
+
+Guarantees, checked by ``ptnet.metrics.feasibility.feasibility_violations`` on the rollout's
+``(positions, headings)`` with the actor's current state (origin, heading 0) prepended, under its
+default ``FeasibilityLimits`` (curvature 0.3 1/m, traversal acceleration [-12, 8] m/s^2,
+centripetal acceleration 10 m/s^2), with ``max_curvature <= 0.3`` and ``accel_bounds`` inside
+[-12, 8]:
+
+1. With ``output_dt == sim_dt`` the "curvature", "traversal_accel_min" and "traversal_accel_max"
+   columns are all False for any finite input: any paths (degenerate segments and all-zero
+   padded paths included), any accelerations and any ``initial_speed >= 0``. In float32 this
+   needs the rounding of the positions to stay below the margins, which holds while
+   ``ulp(max |position|) / sim_dt**2 < accel_margin / 2`` (at ``sim_dt = 0.1`` and the default
+   margins: positions within 2 km of the actor); float64 has no such condition.
+2. With ``max_centripetal_accel`` given, at most 9 m/s^2, ``output_dt == sim_dt`` and the default
+   ``sim_dt`` and ``accel_bounds``, the "centripetal_accel" column is False as well: the
+   metric's value of one sim step is at most ``2 sqrt(v0 v1) sin(d / 2) / dt <=
+   min(K v0^2, a_c) sqrt(v1 / v0)``, below 9.63 m/s^2 for ``a_c = 9`` (worst at v0 = 5.5 m/s).
+3. With ``output_dt = m * sim_dt``, ``m > 1``, and the default ``sim_dt``, ``accel_bounds`` and
+   margins, the "curvature" column stays False whenever ``v_max * output_dt * K <= 2.5``, with
+   ``v_max`` the largest speed reached (``initial_speed`` included) and
+   ``K = max_curvature - curvature_margin``: the actor travels at most 2.5 / K per output step.
+   Reason: by Schur's chord comparison a smooth curve of curvature <= K and length s <= pi / K
+   has a chord at least that of the circular arc of radius 1 / K and length s, so its
+   chord-based curvature is <= K up to ``v_max * output_dt * K = pi``. The sub-step polygon
+   is not smooth: under full braking its heading change outruns its chord by up to 1.8%
+   relative near pi, more than the 1.7% curvature margin, and by at most 1.2% up to 2.5 (the
+   maximum found by an adversarial search over curvature sequences, accelerations and speeds
+   for 2 <= m <= 40), which the margin covers. Beyond that, e.g. a loop followed by a straight
+   within one output step, the chord can be far shorter than the arc and the column can be True.
+   The traversal and centripetal columns are guaranteed only for ``output_dt == sim_dt``.
+
+How the guarantees are kept (the known traps):
+
+- Curvature: ``kappa = K * tanh(kappa_raw / K)`` never exceeds ``K``, and the metric's chord
+  curvature ``2 sin(|v dt kappa| / 2) / (v dt)`` of one sim step is at most ``|kappa|``.
+  ``curvature_margin`` keeps float32 rounding of headings and positions off the threshold.
+- Traversal acceleration: with consecutive sim-step speeds v0, v1 and heading change
+  ``d = v0 dt kappa`` between them, the metric's second difference projected on the central
+  velocity is ``(v1^2 - v0^2) / (dt |v0 u0 + v1 u1|)``, up to ``1 / cos(d / 2)`` times
+  ``(v1 - v0) / dt``. The executed acceleration is therefore the commanded one clamped to
+  ``accel_bounds`` shrunk by ``accel_margin`` and then scaled by ``cos(d / 2)``.
+- ``d`` is capped at :data:`MAX_HEADING_STEP` per sim step (through the same saturation), which
+  keeps ``cos(d / 2) >= cos(pi / 4)`` and the metric's central velocity well defined. The cap is
+  inactive below ``MAX_HEADING_STEP / (sim_dt K)`` (53 m/s at the defaults).
+
+Stops: the speed is clamped at zero (a vehicle brakes to a standstill, it does not reverse),
+and the clamp's gradient passes straight through (``d new_speed / d(speed + a dt) = 1`` also
+while clamped). A plain clamp passes none, so a rollout that stopped too early, short of the
+ground truth, could not learn to brake less (on the town's stop-and-go test actors, measured
+with PTNet-1T seed 0, this cut the best-matching ATE at 3 / 4 s from 0.77 / 1.05 m to
+0.71 / 0.96 m). Only gradients change; the forward pass, and so every guarantee, does not.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+from types import ModuleType
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+MIN_SEGMENT_LENGTH = 1e-3
+"""Path segments shorter than this (metres) are degenerate and never hold the target point."""
+
+MAX_HEADING_STEP = math.pi / 2
+"""Largest heading change (radians) in one sim step."""
+
+TANGENCY_TOLERANCE = 1e-6
+"""A segment whose line passes within ``lookahead * (1 - TANGENCY_TOLERANCE / 2)`` .. lookahead
+of the actor only grazes the lookahead circle and is not intersected (keeps gradients bounded)."""
+
+DEFAULT_CURVATURE_MARGIN = 5e-3
+"""1/m subtracted from ``max_curvature`` (1.7% of 0.3 1/m): float32 rounding of the metric's
+chord curvature stays below 1% relative for trajectories within 2 km (steps >= 0.05 m), and the
+rest covers the sub-step polygon of coarse outputs (guarantee 3 of the module docstring)."""
+
+DEFAULT_ACCEL_MARGIN = 0.05
+"""m/s^2 by which ``accel_bounds`` are shrunk: float32 rounding of the metric's second
+differences is about ``ulp(|position|) / sim_dt**2`` (0.025 m/s^2 at 2 km and 0.1 s)."""
+
+DEFAULT_SEARCH_WINDOW = 16
+"""Segments searched per sim step: 16 m at 1 m spacing, four times the 4 m travelled per 0.1 s
+step at 40 m/s."""
+
+_SPEED_EPS = 1e-6
+_DT_TOLERANCE = 1e-6
+
+IMPLEMENTATIONS = ("auto", "fused", "reference")
+"""Rollout implementations: ``fused`` (numba loops with a hand-written adjoint, CPU tensors;
+:mod:`ptnet.models.decoders.pure_pursuit_fused`), ``reference`` (the torch operations below,
+any device, autograd), ``auto`` (fused on the CPU where numba imports, else reference)."""
+
+log = logging.getLogger(__name__)
+
+
+class RolloutResult(NamedTuple):
+    """A Pure Pursuit rollout at the output steps ``t = output_dt, 2 output_dt, ..., T output_dt``.
+
+    Attributes:
+        positions: ``[..., T, 2]`` metres, actor frame.
+        headings: ``[..., T]`` radians, counter-clockwise from +x, not wrapped.
+        speeds: ``[..., T]`` m/s, >= 0.
+        accelerations: ``[..., T]`` executed longitudinal acceleration (after the bounds, the
+            turn scaling and the stop at zero speed), m/s^2, mean over the output step's sim steps.
+        curvatures: ``[..., T]`` executed curvature, 1/m, mean over the output step's sim steps.
+    """
+
+    positions: Tensor
+    headings: Tensor
+    speeds: Tensor
+    accelerations: Tensor
+    curvatures: Tensor
+
+
+def _substeps(output_dt: float, sim_dt: float) -> int:
+    """Number of sim steps per output step; raises ValueError unless it is a positive integer."""
+    if not (sim_dt > 0 and output_dt > 0):
+        raise ValueError(f"sim_dt and output_dt must be > 0, got {sim_dt=} and {output_dt=}")
+    ratio = round(output_dt / sim_dt)
+    if ratio < 1 or abs(ratio * sim_dt - output_dt) > _DT_TOLERANCE:
+        raise ValueError(
+            f"output_dt ({output_dt}) must be an integer multiple of sim_dt ({sim_dt}) within "
+            f"{_DT_TOLERANCE}"
+        )
+    return ratio
+
+
+@functools.cache
+def _fused_module() -> ModuleType | None:
+    """:mod:`ptnet.models.decoders.pure_pursuit_fused`, or None (logged once) where numba is
+    missing."""
+    try:
+        from ptnet.models.decoders import pure_pursuit_fused
+    except ImportError as error:
+        log.warning("fused Pure Pursuit rollout unavailable (%s): using the torch reference", error)
+        return None
+    return pure_pursuit_fused
+
+
+def _fused_for(implementation: str, device: torch.device) -> ModuleType | None:
+    """The fused module when ``implementation`` (checked by :func:`_check_config`) asks for it
+    on ``device``, else None."""
+    if implementation == "reference" or (implementation == "auto" and device.type != "cpu"):
+        return None
+    if device.type != "cpu":
+        raise ValueError(
+            f"the fused rollout runs on CPU tensors, got {device}: use "
+            "model.decoder.implementation=auto or reference"
+        )
+    fused = _fused_module()
+    if fused is None and implementation == "fused":
+        raise ImportError(
+            "model.decoder.implementation=fused needs numba (pip install numba); "
+            "implementation=auto falls back to the torch reference"
+        )
+    return fused
+
+
+def _check_config(
+    lookahead: float,
+    max_curvature: float,
+    max_centripetal_accel: float | None,
+    accel_bounds: tuple[float, float],
+    curvature_margin: float,
+    accel_margin: float,
+    search_window: int,
+    implementation: str = "auto",
+) -> None:
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(
+            f"model.decoder.implementation must be one of {', '.join(IMPLEMENTATIONS)}, "
+            f"got {implementation!r}"
+        )
+    if not lookahead > 0:
+        raise ValueError(f"model.decoder.lookahead must be > 0 m, got {lookahead}")
+    if not 0 <= curvature_margin < max_curvature:
+        raise ValueError(
+            f"need 0 <= curvature_margin < max_curvature, got {curvature_margin=} and "
+            f"{max_curvature=}"
+        )
+    if max_centripetal_accel is not None and not max_centripetal_accel > 0:
+        raise ValueError(f"max_centripetal_accel must be > 0 m/s^2, got {max_centripetal_accel}")
+    if accel_margin < 0:
+        raise ValueError(f"accel_margin must be >= 0 m/s^2, got {accel_margin}")
+    low, high = accel_bounds
+    if not low + accel_margin <= 0 <= high - accel_margin:
+        raise ValueError(
+            f"accel_bounds shrunk by accel_margin must contain 0, got {accel_bounds=} and "
+            f"{accel_margin=}"
+        )
+    if search_window < 2:
+        raise ValueError(
+            f"search_window must be >= 2 (to move on in the fallback), got {search_window}"
+        )
+
+
+def _segment_table(paths: Tensor) -> Tensor:
+    """``[M, P, 2]`` polylines to ``[M * (P - 1), 7]`` segment rows: start x, start y, dx, dy,
+    squared length, end x and end y, metres."""
+    start = paths[:, :-1]
+    delta = paths[:, 1:] - start
+    sq_len = (delta * delta).sum(-1, keepdim=True)
+    return torch.cat([start, delta, sq_len, paths[:, 1:]], dim=-1).reshape(-1, 7)
+
+
+def _target_point(
+    table: Tensor,
+    row: Tensor,
+    segment: Tensor,
+    offsets: Tensor,
+    num_segments: int,
+    x: Tensor,
+    y: Tensor,
+    lookahead: float,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Target point of every actor and the segment it lies on.
+
+    Searches segments ``segment + offsets`` (clipped to the last segment) for the first exit of
+    the path from the circle of radius ``lookahead`` around ``(x, y)``; without one, falls back to
+    the end point of the window's segment whose squared distance from the actor is closest to
+    ``lookahead**2`` (the nearest point when the path is farther than the lookahead, the
+    farthest one when all of the window is inside the circle, e.g. past the path's end), the
+    first one of equal distances. The distance is that of the end point itself, so coincident
+    points (a zero-length segment after the segment that ends there) tie exactly and the
+    earlier segment wins, whatever the rounding of the actor's position.
+
+    Args:
+        table: ``[M_p * S, 7]`` segment rows from :func:`_segment_table`.
+        row: ``[M]`` row of each actor's segment 0 in ``table``.
+        segment: ``[M]`` segment of the previous target (search start).
+        offsets: ``[W]`` segment offsets searched.
+        num_segments: S, segments per path.
+        x, y: ``[M]`` actor position, metres.
+        lookahead: circle radius, metres.
+
+    Returns:
+        target x, target y (``[M]``, metres) and the target's segment ``[M]``.
+    """
+    sq_lookahead = lookahead * lookahead
+    index = (segment[:, None] + offsets).clamp(max=num_segments - 1)
+    # The search only picks a segment: it runs without autograd, and the exit point is then
+    # recomputed, differentiably, on the chosen segment alone (same operations, same values).
+    with torch.no_grad():
+        seg = table.index_select(0, (row[:, None] + index).reshape(-1)).view(*index.shape, 7)
+        start_x, start_y, delta_x, delta_y, sq_len, end_x, end_y = seg.unbind(-1)
+        rel_x = start_x - x[:, None]
+        rel_y = start_y - y[:, None]
+        half_b = rel_x * delta_x + rel_y * delta_y
+        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
+        usable = (sq_len > MIN_SEGMENT_LENGTH**2) & (
+            disc > TANGENCY_TOLERANCE * sq_len * sq_lookahead
+        )
+        exit_s = (torch.sqrt(torch.where(usable, disc, 1.0)) - half_b) / torch.where(
+            usable, sq_len, 1.0
+        )
+        valid = usable & (exit_s >= 0) & (exit_s <= 1)
+        # One argmin picks the first exit (keys -W .. -1 for exits, in window order) or,
+        # without one, the fallback (keys = misses >= 0).
+        end_x = end_x - x[:, None]
+        end_y = end_y - y[:, None]
+        miss = (end_x * end_x + end_y * end_y - sq_lookahead).abs()
+        key = torch.where(valid, offsets - float(len(offsets)), miss)
+        column = key.argmin(-1, keepdim=True)
+        found = valid.gather(1, column).squeeze(1)
+        chosen_index = index.gather(1, column).squeeze(1)
+
+    chosen = table.index_select(0, row + chosen_index)
+    start_x, start_y, delta_x, delta_y, sq_len = chosen[:, :5].unbind(-1)
+    rel_x = start_x - x
+    rel_y = start_y - y
+    half_b = rel_x * delta_x + rel_y * delta_y
+    disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
+    exit_s = (torch.sqrt(torch.where(found, disc, 1.0)) - half_b) / torch.where(found, sq_len, 1.0)
+    fraction = torch.where(found, exit_s, 1.0)
+    target_x = start_x + fraction * delta_x
+    target_y = start_y + fraction * delta_y
+    return target_x, target_y, chosen_index
+
+
+def pure_pursuit_rollout(
+    paths: Tensor,
+    accelerations: Tensor,
+    initial_speed: Tensor,
+    *,
+    output_dt: float,
+    sim_dt: float = 0.1,
+    lookahead: float = 10.0,
+    max_curvature: float = 0.3,
+    max_centripetal_accel: float | None = None,
+    accel_bounds: tuple[float, float] = (-8.0, 8.0),
+    curvature_margin: float = DEFAULT_CURVATURE_MARGIN,
+    accel_margin: float = DEFAULT_ACCEL_MARGIN,
+    search_window: int = DEFAULT_SEARCH_WINDOW,
+    implementation: str = "auto",
+) -> RolloutResult:
+    """Execute acceleration profiles along goal paths with a differentiable Pure Pursuit tracker.
+
+    The actor starts at the origin heading along +x at ``initial_speed``. Each sim step:
+
+    1. Target point: the first exit, at or after the previous target's segment (segment 0 at the
+       start), of the path from the circle of radius ``lookahead`` L around the actor,
+       interpolated on its segment. The first step searches the whole path, later ones the
+       ``search_window`` segments from the previous target's segment. Fallback when none
+       exits there (path farther than L, actor past the path's end, target beyond the window):
+       the end point of the window's segment whose squared distance from the actor is closest
+       to L^2, i.e. the nearest window point when the path is out of reach and the farthest one
+       when the window lies inside the circle. Segments shorter than
+       :data:`MIN_SEGMENT_LENGTH` never hold the target, so all-zero padded paths steer to the
+       origin; outputs and gradients stay finite for them.
+    2. Curvature ``kappa_raw = 2 y_g / L^2`` (y_g the target's lateral coordinate in the
+       vehicle frame), saturated as ``kappa = K_t tanh(kappa_raw / K_t)`` with
+       ``K_t = min(max_curvature - curvature_margin, max_centripetal_accel / v^2,
+       MAX_HEADING_STEP / (v sim_dt))`` (the centripetal term only when given: "ptnet_plus").
+    3. Executed acceleration: the commanded one clamped to ``accel_bounds`` shrunk by
+       ``accel_margin``, times ``cos(v sim_dt kappa / 2)``.
+    4. Euler update from the state at the start of the step: ``x += cos(h) v dt``,
+       ``y += sin(h) v dt``, ``h += v dt kappa``, ``v = max(v + a dt, 0)`` (vehicles stop and
+       never reverse).
+
+    Guarantees: see the module docstring (zero curvature and traversal-acceleration violations
+    for ``output_dt == sim_dt``, zero centripetal violations as well with
+    ``max_centripetal_accel <= 9``, and the condition ``v_max * output_dt * K <= 2.5`` for the
+    curvature of coarser outputs).
+
+    Args:
+        paths: ``[..., P, 2]`` goal-path polylines in the actor frame, metres, P >= 2.
+        accelerations: ``[..., T]`` commanded acceleration per output step, m/s^2, held over its
+            sim steps.
+        initial_speed: ``[...]`` m/s, >= 0.
+        output_dt: seconds per output step, an integer multiple of ``sim_dt`` (within 1e-6).
+        sim_dt: seconds per simulation step.
+        lookahead: Pure Pursuit lookahead distance L, metres.
+        max_curvature: curvature limit, 1/m.
+        max_centripetal_accel: optional centripetal acceleration limit, m/s^2.
+        accel_bounds: (min, max) commanded acceleration, m/s^2.
+        curvature_margin: 1/m subtracted from ``max_curvature`` against float rounding.
+        accel_margin: m/s^2 by which ``accel_bounds`` are shrunk against float rounding.
+        search_window: segments searched for the target per sim step after the first.
+        implementation: one of :data:`IMPLEMENTATIONS`; ``fused`` and ``reference`` give the
+            same outputs and gradients (to float64 rounding; tested).
+
+    The leading dimensions of the three inputs are broadcast together (to ``[...]``); paths
+    shared by several rows (e.g. over temporal modes) are not copied.
+
+    Returns:
+        :class:`RolloutResult` with ``[..., T, 2]`` positions and ``[..., T]`` headings, speeds,
+        executed accelerations and curvatures at ``t = output_dt, ..., T output_dt``.
+
+    Raises:
+        ValueError: on bad shapes, non-floating inputs, a negative initial speed, an
+            ``output_dt`` that is not a multiple of ``sim_dt`` or an invalid configuration.
+    """
+    substeps = _substeps(output_dt, sim_dt)
+    _check_config(
+        lookahead,
+        max_curvature,
+        max_centripetal_accel,
+        accel_bounds,
+        curvature_margin,
+        accel_margin,
+        search_window,
+        implementation,
+    )
+    if paths.ndim < 2 or paths.shape[-1] != 2 or paths.shape[-2] < 2:
+        raise ValueError(f"paths must be [..., P, 2] with P >= 2, got {tuple(paths.shape)}")
+    if accelerations.ndim < 1 or accelerations.shape[-1] < 1:
+        raise ValueError(f"accelerations must be [..., T] with T >= 1, got {accelerations.shape}")
+    tensors = (paths, accelerations, initial_speed)
+    if not all(t.is_floating_point() for t in tensors):
+        raise ValueError("paths, accelerations and initial_speed must be floating point")
+    try:
+        batch = torch.broadcast_shapes(
+            paths.shape[:-2], accelerations.shape[:-1], initial_speed.shape
+        )
+    except RuntimeError as error:
+        raise ValueError(
+            f"leading dimensions do not broadcast: paths {tuple(paths.shape)}, accelerations "
+            f"{tuple(accelerations.shape)}, initial_speed {tuple(initial_speed.shape)}"
+        ) from error
+    if bool((initial_speed < 0).any()):
+        raise ValueError("initial_speed must be >= 0 m/s")
+
+    dtype = torch.promote_types(
+        torch.promote_types(paths.dtype, accelerations.dtype), initial_speed.dtype
+    )
+    device = paths.device
+    num_points = paths.shape[-2]
+    num_steps = accelerations.shape[-1]
+    path_batch = paths.shape[:-2]
+
+    flat_paths = paths.to(dtype).reshape(-1, num_points, 2)
+    path_rows = torch.arange(flat_paths.shape[0], device=device).reshape(path_batch)
+    rows = path_rows.expand(batch).reshape(-1)
+    low, high = accel_bounds
+    commands = accelerations.to(dtype).clamp(low + accel_margin, high - accel_margin)
+    commands = commands.expand(*batch, num_steps).reshape(-1, num_steps)
+    speed = initial_speed.to(dtype).expand(batch).reshape(-1)
+    curvature_limit = max_curvature - curvature_margin
+
+    fused = _fused_for(implementation, device)
+    if fused is not None:
+        law = fused.Law(
+            substeps=substeps,
+            window=search_window,
+            sim_dt=float(sim_dt),
+            sq_lookahead=float(lookahead * lookahead),
+            curvature_limit=float(curvature_limit),
+            max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
+            min_segment_sq=MIN_SEGMENT_LENGTH**2,
+            tangency=TANGENCY_TOLERANCE,
+            max_heading_step=MAX_HEADING_STEP,
+            speed_eps=_SPEED_EPS,
+        )
+        columns = fused.fused_rollout(
+            flat_paths.double(), commands.double(), speed.double(), rows, law
+        )
+    else:
+        columns = _reference_columns(
+            flat_paths,
+            rows,
+            commands,
+            speed,
+            substeps=substeps,
+            sim_dt=sim_dt,
+            lookahead=lookahead,
+            curvature_limit=curvature_limit,
+            max_centripetal_accel=max_centripetal_accel,
+            search_window=search_window,
+        )
+    xs, ys, headings, speeds, accels, curvatures = (
+        column.to(dtype).reshape(*batch, num_steps) for column in columns
+    )
+    return RolloutResult(
+        positions=torch.stack([xs, ys], dim=-1),
+        headings=headings,
+        speeds=speeds,
+        accelerations=accels,
+        curvatures=curvatures,
+    )
+
+
+def _reference_columns(
+    flat_paths: Tensor,
+    rows: Tensor,
+    commands: Tensor,
+    speed: Tensor,
+    *,
+    substeps: int,
+    sim_dt: float,
+    lookahead: float,
+    curvature_limit: float,
+    max_centripetal_accel: float | None,
+    search_window: int,
+) -> tuple[Tensor, ...]:
+    """The rollout in torch operations (autograd differentiates it): lane ``r`` of ``R``
+    executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
+    (``[M, P, 2]``). Returns x, y, heading, speed, executed acceleration and curvature, each
+    ``[R, T]``."""
+    num_segments = flat_paths.shape[1] - 1
+    table = _segment_table(flat_paths)
+    row = rows * num_segments
+    size = speed.shape[0]
+    x = torch.zeros(size, dtype=speed.dtype, device=speed.device)
+    y = torch.zeros_like(x)
+    heading = torch.zeros_like(x)
+    segment = torch.zeros(size, dtype=torch.long, device=speed.device)
+    full_offsets = torch.arange(num_segments, device=speed.device)
+    window_offsets = full_offsets[:search_window]
+    sq_lookahead = lookahead * lookahead
+    step_commands = commands.unbind(-1)
+
+    outputs: list[tuple[Tensor, ...]] = []
+    accel_sum = curvature_sum = torch.zeros_like(x)
+    for step in range(len(step_commands) * substeps):
+        offsets = full_offsets if step == 0 else window_offsets
+        target_x, target_y, segment = _target_point(
+            table, row, segment, offsets, num_segments, x, y, lookahead
+        )
+        cos_h, sin_h = torch.cos(heading), torch.sin(heading)
+        lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
+        travel = speed * sim_dt
+        limit = (MAX_HEADING_STEP / travel.clamp(min=_SPEED_EPS)).clamp(max=curvature_limit)
+        if max_centripetal_accel is not None:
+            limit = torch.minimum(
+                limit, max_centripetal_accel / (speed * speed).clamp(min=_SPEED_EPS)
+            )
+        curvature = limit * torch.tanh(2 * lateral / (sq_lookahead * limit))
+        turn = travel * curvature
+        accel = step_commands[step // substeps] * torch.cos(0.5 * turn)
+
+        x = x + cos_h * travel
+        y = y + sin_h * travel
+        heading = heading + turn
+        raw_speed = speed + accel * sim_dt  # the clamp's gradient passes straight through
+        new_speed = raw_speed + (raw_speed.clamp(min=0) - raw_speed).detach()
+        accel_sum = accel_sum + (new_speed - speed) / sim_dt
+        curvature_sum = curvature_sum + curvature
+        speed = new_speed
+        if (step + 1) % substeps == 0:
+            outputs.append((x, y, heading, speed, accel_sum / substeps, curvature_sum / substeps))
+            accel_sum = curvature_sum = torch.zeros_like(x)
+    return tuple(torch.stack(column, dim=-1) for column in zip(*outputs, strict=True))
+
+
+class PurePursuitDecoder(nn.Module):
+    """PTNet decoder: executes ``N`` acceleration profiles per goal path with Pure Pursuit.
+
+    Holds the keyword configuration of :func:`pure_pursuit_rollout` (see there for units and
+    the guarantees, and :data:`IMPLEMENTATIONS` for ``implementation``) and has no parameters.
+    """
+
+    def __init__(
+        self,
+        *,
+        output_dt: float,
+        sim_dt: float = 0.1,
+        lookahead: float = 10.0,
+        max_curvature: float = 0.3,
+        max_centripetal_accel: float | None = None,
+        accel_bounds: tuple[float, float] = (-8.0, 8.0),
+        curvature_margin: float = DEFAULT_CURVATURE_MARGIN,
+        accel_margin: float = DEFAULT_ACCEL_MARGIN,
+        search_window: int = DEFAULT_SEARCH_WINDOW,
+        implementation: str = "auto",
+    ) -> None:
+        super().__init__()
+        _substeps(output_dt, sim_dt)
+        _check_config(
+            lookahead,
+            max_curvature,
+            max_centripetal_accel,
+            accel_bounds,
+            curvature_margin,
+            accel_margin,
+            search_window,
+            implementation,
+        )
+        self.output_dt = output_dt
+        self.sim_dt = sim_dt
+        self.lookahead = lookahead
+        self.max_curvature = max_curvature
+        self.max_centripetal_accel = max_centripetal_accel
+        self.accel_bounds = (float(accel_bounds[0]), float(accel_bounds[1]))
+        self.curvature_margin = curvature_margin
+        self.accel_margin = accel_margin
+        self.search_window = search_window
+        self.implementation = implementation
+
+    def forward(self, paths: Tensor, accelerations: Tensor, initial_speed: Tensor) -> RolloutResult:
+        """Roll out every temporal mode of every goal path.
+
+        Args:
+            paths: ``[B, G, P, 2]`` goal paths in the actor frame, metres.
+            accelerations: ``[B, G, N, T]`` commanded accelerations, m/s^2.
+            initial_speed: ``[B]`` m/s, >= 0.
+
+        Returns:
+            :class:`RolloutResult` with ``[B, G, N, T, 2]`` positions and ``[B, G, N, T]`` rest.
+        """
+        if paths.ndim != 4 or accelerations.ndim != 4 or initial_speed.ndim != 1:
+            raise ValueError(
+                "expected paths [B, G, P, 2], accelerations [B, G, N, T] and initial_speed [B], "
+                f"got {tuple(paths.shape)}, {tuple(accelerations.shape)}, "
+                f"{tuple(initial_speed.shape)}"
+            )
+        batch, goals = paths.shape[:2]
+        if accelerations.shape[:2] != (batch, goals) or initial_speed.shape[0] != batch:
+            raise ValueError(
+                f"B and G disagree: paths {tuple(paths.shape)}, accelerations "
+                f"{tuple(accelerations.shape)}, initial_speed {tuple(initial_speed.shape)}"
+            )
+        return pure_pursuit_rollout(
+            paths[:, :, None],
+            accelerations,
+            initial_speed[:, None, None],
+            output_dt=self.output_dt,
+            sim_dt=self.sim_dt,
+            lookahead=self.lookahead,
+            max_curvature=self.max_curvature,
+            max_centripetal_accel=self.max_centripetal_accel,
+            accel_bounds=self.accel_bounds,
+            curvature_margin=self.curvature_margin,
+            accel_margin=self.accel_margin,
+            search_window=self.search_window,
+            implementation=self.implementation,
+        )

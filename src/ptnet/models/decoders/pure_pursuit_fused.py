@@ -1,0 +1,447 @@
+"""Fused CPU Pure Pursuit rollout: compiled loops for the forward pass and its hand-derived adjoint.
+
+The same sim-step law as the reference
+:func:`ptnet.models.decoders.pure_pursuit.pure_pursuit_rollout` (see there for the law, the units
+and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
+small tensor operations per step. The forward pass saves only what the backward pass needs: the
+state at the start of every sim step (x, y, the heading's cosine and sine, speed) and the chosen
+target segment (with whether the lookahead circle was left on it). The backward pass recomputes
+each step from that state and runs the step's adjoint in reverse order. Both compute in float64
+whatever the input dtype.
+
+Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
+same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
+threads (``numba.set_num_threads``; the training run sets it to torch's intra-op thread count).
+
+The kernels compile on first use (seconds) and numba caches them on disk (``cache=True``: in
+``__pycache__`` next to this file, or in numba's user-wide cache folder where that is not
+writable), so later processes only load them.
+"""
+
+from __future__ import annotations
+
+import time
+from math import cos, inf, sin, sqrt, tanh
+from typing import NamedTuple
+
+import numba
+import numpy as np
+import torch
+from numba import njit, prange
+from torch import Tensor
+
+COLUMNS = ("x", "y", "heading", "speed", "acceleration", "curvature")
+"""The kernels' output columns, each ``[R, T]``."""
+
+
+def _start_numba_threads() -> None:
+    """Start numba's thread pool now and keep torch's intra-op thread count. With numba's
+    OpenMP threading layer, starting the pool (on the first parallel kernel or the first
+    ``numba.set_num_threads``) resets OpenMP's thread count to ``NUMBA_NUM_THREADS``, and torch
+    shares that OpenMP runtime: a run set to 1 thread would silently train on all cores."""
+    threads = torch.get_num_threads()
+    numba.get_num_threads()
+    torch.set_num_threads(threads)
+
+
+_start_numba_threads()
+
+
+class Law(NamedTuple):
+    """Everything the kernels need besides the tensors (see ``pure_pursuit_rollout``)."""
+
+    substeps: int  # sim steps per output step
+    window: int  # segments searched per sim step after the first
+    sim_dt: float  # s
+    sq_lookahead: float  # m^2
+    curvature_limit: float  # 1/m, max_curvature - curvature_margin
+    max_centripetal: float  # m/s^2, 0 for no centripetal limit
+    min_segment_sq: float  # m^2, shorter segments never hold the target
+    tangency: float  # relative discriminant below which the circle only grazes a segment
+    max_heading_step: float  # rad per sim step
+    speed_eps: float  # clamp of speeds in the curvature limits
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _segment(paths, m, j, x, y, law):
+    """Segment ``j`` of path ``m`` seen from an actor at ``(x, y)``: ``(start_x, start_y,
+    delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc)``, with ``rel`` the start relative
+    to the actor and ``disc`` the (quarter) discriminant of the segment's line with the
+    lookahead circle, ``half_b^2 - sq_len (|rel|^2 - L^2)``."""
+    start_x = paths[m, j, 0]
+    start_y = paths[m, j, 1]
+    delta_x = paths[m, j + 1, 0] - start_x
+    delta_y = paths[m, j + 1, 1] - start_y
+    sq_len = delta_x * delta_x + delta_y * delta_y
+    rel_x = start_x - x
+    rel_y = start_y - y
+    half_b = rel_x * delta_x + rel_y * delta_y
+    disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - law.sq_lookahead)
+    return start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _search(paths, m, first, count, x, y, law):
+    """Target segment of an actor at ``(x, y)`` on path ``m``: the first of segments
+    ``first .. first + count - 1`` (clipped to the last) on which the path leaves the lookahead
+    circle, else the first of those whose end point's squared distance is closest to ``L^2``.
+    Returns ``(segment, found, fraction)``: the target is ``start + fraction delta`` of that
+    segment (the circle's exit, or its end point)."""
+    last = paths.shape[1] - 2
+    best = -1
+    best_miss = 0.0
+    for k in range(count):
+        j = min(first + k, last)
+        sq_len, _, _, half_b, disc = _segment(paths, m, j, x, y, law)[4:]
+        if sq_len > law.min_segment_sq and disc > law.tangency * sq_len * law.sq_lookahead:
+            exit_s = (sqrt(disc) - half_b) / sq_len
+            if exit_s >= 0.0 and exit_s <= 1.0:
+                return j, True, exit_s
+        end_x = paths[m, j + 1, 0] - x
+        end_y = paths[m, j + 1, 1] - y
+        miss = abs(end_x * end_x + end_y * end_y - law.sq_lookahead)
+        if best < 0 or miss < best_miss:
+            best = j
+            best_miss = miss
+    return best, False, 1.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _target(paths, m, j, found, x, y, law):
+    """Target point on segment ``j`` of path ``m``: the circle's exit point when ``found``,
+    else the segment's end point. Returns ``(target_x, target_y, fraction)`` and the
+    :func:`_segment` quantities."""
+    geometry = _segment(paths, m, j, x, y, law)
+    start_x, start_y, delta_x, delta_y, sq_len, _, _, half_b, disc = geometry
+    fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
+    return start_x + fraction * delta_x, start_y + fraction * delta_y, fraction, geometry
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law):
+    """The sim step's steering toward the target from the state at its start (position,
+    cosine and sine of the heading, speed):
+    ``(cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+    curvature, turn)``; ``limit = K_t`` is ``min(heading_limit, curvature_limit,
+    centripetal_limit)`` (the last +inf without a centripetal limit) and the curvature is
+    ``limit tanh(u)`` with ``u = 2 lateral / (L^2 limit)``."""
+    lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
+    travel = speed * law.sim_dt
+    heading_limit = law.max_heading_step / max(travel, law.speed_eps)
+    limit = min(heading_limit, law.curvature_limit)
+    centripetal_limit = inf
+    if law.max_centripetal > 0.0:
+        centripetal_limit = law.max_centripetal / max(speed * speed, law.speed_eps)
+        limit = min(limit, centripetal_limit)
+    u = 2.0 * lateral / (law.sq_lookahead * limit)
+    tanh_u = tanh(u)
+    curvature = limit * tanh_u
+    turn = travel * curvature
+    return (
+        cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+        curvature, turn,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _lane_forward(paths, m, commands, r, speed, law, outputs, state, segments, save):
+    """Roll out lane ``r`` on path ``m`` from ``speed``; writes ``outputs[:, r]`` and, with
+    ``save``, the per-sim-step ``state[r]`` and ``segments[r]``."""
+    num_segments = paths.shape[1] - 1
+    x = 0.0
+    y = 0.0
+    heading = 0.0
+    segment = 0
+    accel_sum = 0.0
+    curvature_sum = 0.0
+    for step in range(commands.shape[1] * law.substeps):
+        count = num_segments if step == 0 else min(law.window, num_segments)
+        segment, found, fraction = _search(paths, m, segment, count, x, y, law)
+        start_x = paths[m, segment, 0]
+        start_y = paths[m, segment, 1]
+        target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
+        target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
+        steering = _steer(target_x, target_y, x, y, cos(heading), sin(heading), speed, law)
+        cos_h, sin_h, travel = steering[0], steering[1], steering[3]
+        curvature, turn = steering[9], steering[10]
+        if save:
+            state[r, step, 0] = x
+            state[r, step, 1] = y
+            state[r, step, 2] = cos_h
+            state[r, step, 3] = sin_h
+            state[r, step, 4] = speed
+            segments[r, step] = segment if found else -1 - segment
+        accel = commands[r, step // law.substeps] * cos(0.5 * turn)
+        x = x + cos_h * travel
+        y = y + sin_h * travel
+        heading = heading + turn
+        new_speed = max(speed + accel * law.sim_dt, 0.0)
+        accel_sum = accel_sum + (new_speed - speed) / law.sim_dt
+        curvature_sum = curvature_sum + curvature
+        speed = new_speed
+        if (step + 1) % law.substeps == 0:
+            k = step // law.substeps
+            outputs[0, r, k] = x
+            outputs[1, r, k] = y
+            outputs[2, r, k] = heading
+            outputs[3, r, k] = speed
+            outputs[4, r, k] = accel_sum / law.substeps
+            outputs[5, r, k] = curvature_sum / law.substeps
+            accel_sum = 0.0
+            curvature_sum = 0.0
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _forward_kernel(
+    paths, rows, lane_order, group_starts, commands, speed, law, outputs, state, segments, save
+):
+    """Every lane; lanes ``lane_order[group_starts[g]:group_starts[g + 1]]`` share a path, and
+    groups run in parallel."""
+    for group in prange(group_starts.shape[0] - 1):
+        for i in range(group_starts[group], group_starts[group + 1]):
+            r = lane_order[i]
+            _lane_forward(
+                paths, rows[r], commands, r, speed[r], law, outputs, state, segments, save
+            )
+
+
+@njit(cache=True, error_model="numpy")
+def _lane_backward(
+    paths, m, commands, r, law, state, segments, grads, grad_paths, grad_commands, grad_speed
+):
+    """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads[:, r]``:
+    adds into ``grad_paths[m]`` and writes ``grad_commands[r]`` and ``grad_speed[r]``."""
+    substeps = law.substeps
+    dt = law.sim_dt
+    adj_x = 0.0
+    adj_y = 0.0
+    adj_heading = 0.0
+    adj_speed = 0.0
+    for step in range(commands.shape[1] * substeps - 1, -1, -1):
+        k = step // substeps
+        if (step + 1) % substeps == 0:
+            adj_x += grads[0, r, k]
+            adj_y += grads[1, r, k]
+            adj_heading += grads[2, r, k]
+            adj_speed += grads[3, r, k]
+        adj_accel_sum = grads[4, r, k] / substeps
+        adj_curvature = grads[5, r, k] / substeps
+
+        # The step again, from its saved state.
+        x = state[r, step, 0]
+        y = state[r, step, 1]
+        cos_h = state[r, step, 2]
+        sin_h = state[r, step, 3]
+        speed = state[r, step, 4]
+        code = segments[r, step]
+        found = code >= 0
+        j = code if found else -1 - code
+        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, law)
+        (
+            _, _, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
+            curvature, turn,
+        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law)  # fmt: skip
+        command = commands[r, k]
+        cos_half = cos(0.5 * turn)
+
+        # new_speed = max(speed + accel dt, 0) with the clamp's gradient passed straight
+        # through, and the output's sum adds (new_speed - speed) / dt
+        adj_raw = adj_speed + adj_accel_sum / dt
+        adj_speed = adj_raw - adj_accel_sum / dt
+        adj_accel = adj_raw * dt
+        # accel = command cos(turn / 2)
+        grad_commands[r, k] += adj_accel * cos_half
+        adj_turn = adj_heading - 0.5 * adj_accel * command * sin(0.5 * turn)
+        # x += cos_h travel, y += sin_h travel, heading += turn, turn = travel curvature
+        adj_cos = adj_x * travel
+        adj_sin = adj_y * travel
+        adj_travel = adj_x * cos_h + adj_y * sin_h + adj_turn * curvature
+        adj_curvature += adj_turn * travel
+        # curvature = limit tanh(u), u = 2 lateral / (L^2 limit)
+        sech2 = 1.0 - tanh_u * tanh_u
+        adj_lateral = adj_curvature * 2.0 * sech2 / law.sq_lookahead
+        adj_limit = adj_curvature * (tanh_u - u * sech2)
+        # limit = minimum(min(heading_limit, curvature_limit), centripetal_limit); ties split
+        capped = min(heading_limit, law.curvature_limit)
+        adj_capped = adj_limit
+        if law.max_centripetal > 0.0:
+            adj_centripetal = 0.0
+            if capped > centripetal_limit:
+                adj_capped = 0.0
+                adj_centripetal = adj_limit
+            elif capped == centripetal_limit:
+                adj_capped = 0.5 * adj_limit
+                adj_centripetal = 0.5 * adj_limit
+            sq_speed = speed * speed
+            if sq_speed >= law.speed_eps:
+                adj_speed -= (
+                    adj_centripetal * law.max_centripetal * 2.0 * speed / (sq_speed * sq_speed)
+                )
+        if heading_limit <= law.curvature_limit and travel >= law.speed_eps:
+            adj_travel -= adj_capped * law.max_heading_step / (travel * travel)
+        # lateral = cos_h (target_y - y) - sin_h (target_x - x)
+        adj_cos += adj_lateral * (target_y - y)
+        adj_sin -= adj_lateral * (target_x - x)
+        adj_target_x = -adj_lateral * sin_h
+        adj_target_y = adj_lateral * cos_h
+        adj_x += adj_lateral * sin_h
+        adj_y -= adj_lateral * cos_h
+        adj_heading += cos_h * adj_sin - sin_h * adj_cos
+        adj_speed += adj_travel * dt
+
+        # target = start + fraction delta: fraction is the circle's exit (found) or 1
+        _, _, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = geometry
+        adj_start_x = adj_target_x
+        adj_start_y = adj_target_y
+        adj_delta_x = fraction * adj_target_x
+        adj_delta_y = fraction * adj_target_y
+        if found:
+            # fraction = (sqrt(disc) - half_b) / sq_len, disc = half_b^2 - sq_len offset
+            root = sqrt(disc)
+            offset = rel_x * rel_x + rel_y * rel_y - law.sq_lookahead
+            adj_fraction = adj_target_x * delta_x + adj_target_y * delta_y
+            adj_half_b = -adj_fraction / sq_len
+            adj_sq_len = -adj_fraction * fraction / sq_len
+            adj_disc = adj_fraction / (sq_len * 2.0 * root)
+            adj_half_b += 2.0 * half_b * adj_disc
+            adj_sq_len -= offset * adj_disc
+            adj_offset = -sq_len * adj_disc
+            adj_rel_x = 2.0 * rel_x * adj_offset + delta_x * adj_half_b
+            adj_rel_y = 2.0 * rel_y * adj_offset + delta_y * adj_half_b
+            adj_delta_x += rel_x * adj_half_b + 2.0 * delta_x * adj_sq_len
+            adj_delta_y += rel_y * adj_half_b + 2.0 * delta_y * adj_sq_len
+            adj_start_x += adj_rel_x
+            adj_start_y += adj_rel_y
+            adj_x -= adj_rel_x
+            adj_y -= adj_rel_y
+        grad_paths[m, j, 0] += adj_start_x - adj_delta_x
+        grad_paths[m, j, 1] += adj_start_y - adj_delta_y
+        grad_paths[m, j + 1, 0] += adj_delta_x
+        grad_paths[m, j + 1, 1] += adj_delta_y
+    grad_speed[r] = adj_speed
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _backward_kernel(
+    paths, rows, lane_order, group_starts, commands, law, state, segments, grads, grad_paths,
+    grad_commands, grad_speed,
+):  # fmt: skip
+    """Adjoint of :func:`_forward_kernel`; a path's lanes run on one thread, so no two threads
+    add to the same path gradient."""
+    for group in prange(group_starts.shape[0] - 1):
+        for i in range(group_starts[group], group_starts[group + 1]):
+            r = lane_order[i]
+            _lane_backward(
+                paths, rows[r], commands, r, law, state, segments, grads, grad_paths,
+                grad_commands, grad_speed,
+            )  # fmt: skip
+
+
+def _lane_groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lanes sorted by path row and where each row's run starts: ``(lane_order [R],
+    group_starts [G + 1])`` for the G distinct rows."""
+    lane_order = np.argsort(rows, kind="stable")
+    boundaries = np.flatnonzero(np.diff(rows[lane_order])) + 1
+    group_starts = np.concatenate([[0], boundaries, [len(rows)]]).astype(np.int64)
+    return lane_order.astype(np.int64), group_starts
+
+
+def _float64(tensor: Tensor) -> np.ndarray:
+    return tensor.detach().to(torch.float64).contiguous().numpy()
+
+
+def _run_forward(paths, rows, commands, speed, law: Law, save: bool):
+    """The forward kernel on numpy inputs: ``[6, R, T]`` outputs, the saved state
+    ``[R, steps, 5]`` (x, y, cosine and sine of the heading, speed) and segment codes
+    ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
+    ``save``) and the lane grouping."""
+    lanes, num_steps = commands.shape
+    saved = lanes if save else 0
+    outputs = np.empty((len(COLUMNS), lanes, num_steps))
+    state = np.empty((saved, num_steps * law.substeps, 5))
+    segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
+    lane_order, group_starts = _lane_groups(rows)
+    _forward_kernel(
+        paths, rows, lane_order, group_starts, commands, speed, law, outputs, state, segments, save
+    )
+    return outputs, state, segments, lane_order, group_starts
+
+
+class FusedRollout(torch.autograd.Function):
+    """``(paths [M, P, 2], commands [R, T], initial_speed [R], rows [R], law)`` to the six
+    :data:`COLUMNS`, each ``[R, T]`` float64: lane ``r`` executes the (already clamped)
+    commanded accelerations ``commands[r]`` along path ``rows[r]``. Differentiable in paths,
+    commands and initial speed through the hand-derived adjoint."""
+
+    @staticmethod
+    def forward(ctx, paths, commands, initial_speed, rows, law):
+        inputs = (_float64(paths), rows.detach().to(torch.int64).contiguous().numpy())
+        commands_np = _float64(commands)
+        outputs, state, segments, lane_order, group_starts = _run_forward(
+            *inputs, commands_np, _float64(initial_speed), law, save=True
+        )
+        ctx.kernel_inputs = (*inputs, lane_order, group_starts, commands_np, law)
+        ctx.saved_state = (state, segments)
+        return tuple(torch.from_numpy(column) for column in outputs)
+
+    @staticmethod
+    def backward(ctx, *grad_outputs):
+        paths, rows, lane_order, group_starts, commands, law = ctx.kernel_inputs
+        state, segments = ctx.saved_state
+        grads = np.zeros((len(COLUMNS), *commands.shape))
+        for column, grad in enumerate(grad_outputs):
+            if grad is not None:
+                grads[column] = _float64(grad)
+        grad_paths = np.zeros(paths.shape)
+        grad_commands = np.zeros(commands.shape)
+        grad_speed = np.zeros(commands.shape[0])
+        _backward_kernel(
+            paths, rows, lane_order, group_starts, commands, law, state, segments, grads,
+            grad_paths, grad_commands, grad_speed,
+        )  # fmt: skip
+        return (
+            torch.from_numpy(grad_paths),
+            torch.from_numpy(grad_commands),
+            torch.from_numpy(grad_speed),
+            None,
+            None,
+        )
+
+
+def fused_rollout(
+    paths: Tensor, commands: Tensor, initial_speed: Tensor, rows: Tensor, law: Law
+) -> tuple[Tensor, ...]:
+    """The six :data:`COLUMNS` (``[R, T]`` float64) of :class:`FusedRollout`; where autograd is
+    not needed (no grad mode, or no input requires grad) the forward kernel runs alone and
+    saves nothing."""
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (paths, commands, initial_speed)):
+        return FusedRollout.apply(paths, commands, initial_speed, rows, law)
+    outputs = _run_forward(
+        _float64(paths),
+        rows.detach().to(torch.int64).contiguous().numpy(),
+        _float64(commands),
+        _float64(initial_speed),
+        law,
+        save=False,
+    )[0]
+    return tuple(torch.from_numpy(column) for column in outputs)
+
+
+def warm_up() -> float:
+    """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
+    law values: the kernels' types do not depend on them); returns the seconds it took."""
+    start = time.perf_counter()
+    law = Law(1, 4, 0.1, 25.0, 0.295, 9.0, 1e-6, 1e-6, 1.5, 1e-6)
+    path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
+    commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
+    speed = torch.ones(1, dtype=torch.float64)
+    columns = fused_rollout(path, commands, speed, torch.zeros(1, dtype=torch.long), law)
+    columns[0].sum().backward()
+    return time.perf_counter() - start
+
+
+def kernels_loaded_from_cache() -> int:
+    """How many of the two kernels numba loaded from its disk cache in this process."""
+    return sum(
+        sum(kernel.stats.cache_hits.values()) > 0 for kernel in (_forward_kernel, _backward_kernel)
+    )

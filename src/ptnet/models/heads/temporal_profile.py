@@ -1,0 +1,73 @@
+"""PTNet's temporal-profile head: N acceleration profiles per goal and their logits."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from ptnet.config_checks import require_at_least
+from ptnet.models.heads.mlps import profile_and_mode_mlps, profiles_and_logits
+
+
+class TemporalProfileHead(nn.Module):
+    """For every goal, N acceleration profiles over the horizon and one logit per profile.
+
+    A profile is predicted at ``knots`` evenly spaced times over the horizon, squashed by a
+    scaled tanh into ``(-max_accel, max_accel)`` m/s^2, and interpolated linearly to the T
+    steps (a convex combination, so the bound holds at every step). Knots keep the profiles
+    free of step-to-step jitter that the positions barely see; ``knots >= T`` predicts every
+    step directly (on coarse grids such as nuScenes' 2 Hz the steps themselves are the knots).
+
+    The logits come from a mode network of their own, as in the paper, so that the profile
+    regression (whose gradients are much larger) does not drown the classification in shared
+    layers; ``separate_mode_network=False`` predicts both with one MLP.
+
+    Args:
+        hidden_dim: size of the actor, edge and goal embeddings.
+        future_steps: T, steps per profile.
+        temporal_modes: N, profiles per goal.
+        max_accel: bound of the scaled tanh, m/s^2 (the paper's 8).
+        knots: profile values predicted per mode, at least 2; capped at T.
+        separate_mode_network: logits from their own MLP (True) or from the profiles' MLP.
+    """
+
+    def __init__(
+        self,
+        hidden_dim: int,
+        future_steps: int,
+        temporal_modes: int = 1,
+        max_accel: float = 8.0,
+        knots: int = 13,
+        separate_mode_network: bool = True,
+    ):
+        super().__init__()
+        require_at_least("model.temporal_modes", temporal_modes, 1)
+        require_at_least("model.profile_knots", knots, 2)
+        knots = min(knots, future_steps)
+        if not max_accel > 0:
+            raise ValueError(f"model.max_accel must be > 0 m/s^2, got {max_accel}")
+        self.future_steps = future_steps
+        self.temporal_modes = temporal_modes
+        self.max_accel = max_accel
+        self.knots = knots
+        self.mlp, self.mode_mlp = profile_and_mode_mlps(
+            hidden_dim, temporal_modes, knots, separate_mode_network
+        )
+
+    def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
+        """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
+        ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``."""
+        features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
+        profiles, logits = profiles_and_logits(
+            self.mlp, self.mode_mlp, features, self.temporal_modes, self.knots
+        )
+        knots = self.max_accel * torch.tanh(profiles)
+        if self.knots != self.future_steps:
+            knots = F.interpolate(
+                knots.flatten(0, -2)[:, None],
+                size=self.future_steps,
+                mode="linear",
+                align_corners=True,
+            ).view(*knots.shape[:-1], -1)
+        return knots, logits

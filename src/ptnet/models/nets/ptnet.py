@@ -1,0 +1,51 @@
+"""PTNet: goal-graph encoder, temporal-profile head, differentiable Pure Pursuit decoder."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from ptnet.data.batch import Batch
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.heads.temporal_profile import TemporalProfileHead
+from ptnet.models.layers import masked_log_softmax
+from ptnet.models.prediction import Prediction
+
+
+class PTNet(nn.Module):
+    """Predicts N acceleration profiles per goal path and executes each along its path with
+    Pure Pursuit, so every trajectory is feasible by construction.
+
+    Modes are ordered goal-major: mode ``g * N + n`` is temporal mode n of goal g. Mode
+    probabilities are a softmax over all valid (goal, temporal mode) pairs of an actor.
+    """
+
+    def __init__(
+        self, encoder: GoalGraphEncoder, head: TemporalProfileHead, decoder: PurePursuitDecoder
+    ):
+        super().__init__()
+        self.encoder = encoder
+        self.head = head
+        self.decoder = decoder
+
+    def forward(self, batch: Batch) -> Prediction:
+        return self.decode(batch, *self.encoder(batch))
+
+    def decode(self, batch: Batch, actor: Tensor, edges: Tensor, goals: Tensor) -> Prediction:
+        """Everything after the encoder (head and Pure Pursuit): ``actor [B, D]``,
+        ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
+        accelerations, logits = self.head(actor, edges, goals)
+        rollout = self.decoder(batch.goal_paths, accelerations, batch.current_speed)
+        b, g, n, t = accelerations.shape
+        mode_mask = batch.goal_mask[:, :, None].expand(b, g, n).reshape(b, g * n)
+        goal_index = torch.arange(g, device=logits.device).repeat_interleave(n).expand(b, -1)
+        return Prediction(
+            trajectories=rollout.positions.reshape(b, g * n, t, 2),
+            log_probs=masked_log_softmax(logits.reshape(b, g * n), mode_mask),
+            mode_mask=mode_mask,
+            headings=rollout.headings.reshape(b, g * n, t),
+            speeds=rollout.speeds.reshape(b, g * n, t),
+            accelerations=rollout.accelerations.reshape(b, g * n, t),
+            goal_index=goal_index,
+        )

@@ -1,0 +1,88 @@
+"""The training pipeline: ``run(cfg)`` reads as a straight line; ``train.py`` is its shell."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from ptnet.threads import set_threads
+
+log = logging.getLogger(__name__)
+
+
+def _instantiate_all(group: DictConfig | None) -> list:
+    return [instantiate(node) for node in (group or {}).values() if node is not None]
+
+
+TASKS = ("train", "predict")
+
+
+def execute(cfg: DictConfig) -> None:
+    """The job ``cfg.task`` names: ``train`` (:func:`run`) or ``predict``
+    (:func:`ptnet.tasks.predict.run_predict`)."""
+    task = cfg.get("task", "train")
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task == "predict":
+        from ptnet.tasks.predict import run_predict
+
+        run_predict(cfg)
+    else:
+        run(cfg)
+
+
+def run(cfg: DictConfig) -> dict[str, float | str]:
+    """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
+    checkpoint; write ``<output_dir>/test_metrics.json`` and return its content: the ``test/``
+    and ``gt/`` metrics (floats) and ``metric_suite``, the name of the benchmark suite whose
+    rules the top-k keys follow."""
+    os.environ.setdefault("WANDB_MODE", "offline")
+    output_dir = Path(cfg.paths.output_dir)
+    finished = output_dir / "test_metrics.json"
+    if cfg.get("skip_finished") and finished.exists():
+        log.info("skipping a finished run: %s exists", finished)
+        return json.loads(finished.read_text())
+    L.seed_everything(cfg.seed, workers=True)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    threads = cfg.get("threads")
+    log.info("intra-op threads: %d (threads=%s)", set_threads(threads), threads)
+
+    datamodule = instantiate(cfg.data)
+    module = instantiate(cfg.model.module)
+    callbacks = _instantiate_all(cfg.get("callbacks"))
+    loggers = _instantiate_all(cfg.get("logger"))
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    for logger in trainer.loggers:
+        logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+
+    test_ckpt = cfg.get("ckpt_path")
+    if module.trainable and cfg.get("fit", True):
+        trainer.fit(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        test_ckpt = best or None
+        log.info("testing %s", f"the best checkpoint {best}" if best else "the final weights")
+    elif module.trainable:
+        if test_ckpt is None:
+            raise ValueError("fit=false tests a trained model: set ckpt_path=<checkpoint file>")
+        log.info("fit=false: testing %s", test_ckpt)
+    else:
+        log.info("model %s has nothing to train: testing it as it is", type(module.net).__name__)
+    trainer.test(module, datamodule=datamodule, ckpt_path=test_ckpt, weights_only=False)
+
+    metrics: dict[str, float | str] = {"metric_suite": module.suite.name}
+    metrics |= {
+        name: float(value)
+        for name, value in sorted(trainer.callback_metrics.items())
+        if name.startswith(("test/", "gt/")) and torch.as_tensor(value).numel() == 1
+    }
+    if trainer.is_global_zero:
+        finished.write_text(json.dumps(metrics, indent=2))
+        log.info("test metrics written to %s", finished)
+    return metrics
