@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from hydra.utils import instantiate
 
-from ptnet.data.datamodule import IndexBatches
+from ptnet.data.datamodule import EpochSeededBatchSampler
 from ptnet.tasks.train import run
 from tests.conftest import CONF_DIR, TINY_DATA
 
@@ -148,17 +148,17 @@ def test_unknown_model_or_data_names_list_the_options(group, name):
 
 
 def test_training_batches_depend_only_on_seed_and_epoch_and_shard_over_ranks():
-    batches = IndexBatches(10, 3, shuffle=True, seed=4)
+    batches = EpochSeededBatchSampler(10, 3, shuffle=True, seed=4)
     batches.set_epoch(2)
     first = list(batches)
-    again = IndexBatches(10, 3, shuffle=True, seed=4)
+    again = EpochSeededBatchSampler(10, 3, shuffle=True, seed=4)
     again.set_epoch(2)
     assert list(again) == first and sorted(sum(first, [])) == list(range(10))
     again.set_epoch(3)
     assert list(again) != first
-    ranks = [IndexBatches(11, 4, shuffle=False, rank=r, world=2) for r in (0, 1)]
+    ranks = [EpochSeededBatchSampler(11, 4, shuffle=False, rank=r, world=2) for r in (0, 1)]
     assert [sum(list(r), []) for r in ranks] == [list(range(0, 11, 2)), list(range(1, 11, 2))]
-    train_ranks = [IndexBatches(11, 4, shuffle=True, rank=r, world=2) for r in (0, 1)]
+    train_ranks = [EpochSeededBatchSampler(11, 4, shuffle=True, rank=r, world=2) for r in (0, 1)]
     assert [len(sum(list(r), [])) for r in train_ranks] == [5, 5]
 
 

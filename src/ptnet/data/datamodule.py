@@ -41,11 +41,12 @@ class SampleDataset(Dataset):
         return Batch.from_tensors(self.tensors, index).trim_goals()
 
 
-def _keep_batch(batch: Batch) -> Batch:
+def _already_collated(batch: Batch) -> Batch:
+    """The DataLoader's ``collate_fn``: :class:`SampleDataset` returns whole batches."""
     return batch
 
 
-class IndexBatches(Sampler[list[int]]):
+class EpochSeededBatchSampler(Sampler[list[int]]):
     """Batches of dataset positions, shuffled per epoch from ``(seed, epoch)`` and sharded
     over distributed ranks.
 
@@ -139,7 +140,8 @@ class TrajectoryDataModule(L.LightningDataModule):
             sources without splits of their own.
         train_fraction: share of the training logs used, in (0, 1]; nested for one seed.
         split_seed / fraction_seed / shuffle_seed: seeds of the log split, of the training
-            subset and of the training batches' order (per epoch, see :class:`IndexBatches`).
+            subset and of the training batches' order (per epoch, see
+            :class:`EpochSeededBatchSampler`).
         num_workers: DataLoader workers (batches are one indexing op; 0 is usually fastest).
         preprocess_workers: processes that build samples from scenarios (0 or 1: in-process).
         records_per_shard: source records per cache shard (the unit an interrupted
@@ -287,7 +289,7 @@ class TrajectoryDataModule(L.LightningDataModule):
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         dataset = SampleDataset(self.sample_set.tensors, self.split_indices[split])
         trainer = self.trainer
-        batches = IndexBatches(
+        batches = EpochSeededBatchSampler(
             len(dataset),
             self.batch_size if split == "train" else self.eval_batch_size,
             shuffle,
@@ -299,7 +301,7 @@ class TrajectoryDataModule(L.LightningDataModule):
             dataset,
             sampler=batches,
             batch_size=None,
-            collate_fn=_keep_batch,
+            collate_fn=_already_collated,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
         )

@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.prediction import Prediction
 
 
@@ -22,7 +23,7 @@ class CoverNetLoss(nn.Module):
 
     def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
         with torch.no_grad():
-            distance = (prediction.trajectories - batch.future[:, None]).norm(dim=-1).mean(-1)
+            distance = mean_displacement(prediction.trajectories, batch.future)
             distance = distance.masked_fill(~prediction.mode_mask, float("inf"))
             set_error, target = distance.min(-1)
         loss = F.nll_loss(prediction.log_probs, target)

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.prediction import Prediction
 
 
@@ -21,7 +22,7 @@ def goal_mode_targets(prediction: Prediction, batch: Batch) -> Tensor:
     g = batch.goal_mask.shape[1]
     if m % g:
         raise ValueError(f"{m} modes do not split into {g} goals: modes must be goal-major")
-    distance = (prediction.trajectories - batch.future[:, None]).norm(dim=-1).mean(-1)
+    distance = mean_displacement(prediction.trajectories, batch.future)
     best = distance.detach().reshape(b, g, m // g).argmin(-1)
     temporal = F.one_hot(best, m // g).to(distance.dtype)
     match = (batch.goal_match & batch.goal_mask).to(distance.dtype)

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.prediction import Prediction
 
 STATIONARY_RADIUS = 0.1
@@ -50,7 +51,7 @@ def mtp_best_mode(
         angle_threshold_deg: the matching threshold, degrees.
     """
     angle = endpoint_angles(pred_endpoints, gt_endpoint)
-    distance = (pred_trajectories - gt[:, None]).norm(dim=-1).mean(-1)
+    distance = mean_displacement(pred_trajectories, gt)
     within = angle <= angle_threshold_deg
     closest_within = distance.masked_fill(~within, float("inf")).argmin(-1)
     return torch.where(within.any(-1), closest_within, angle.argmin(-1))

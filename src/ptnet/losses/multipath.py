@@ -10,13 +10,14 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.nets.multipath import MultiPathPrediction
 
 
 def closest_anchor(anchors: Tensor, future: Tensor) -> Tensor:
     """``[B]`` index of the anchor ``[K, T, 2]`` closest to each ground truth ``[B, T, 2]``
     (mean L2 over the steps, metres; ties to the lowest index)."""
-    return (anchors[None] - future[:, None]).norm(dim=-1).mean(-1).argmin(-1)
+    return mean_displacement(anchors.expand(len(future), -1, -1, -1), future).argmin(-1)
 
 
 class MultiPathLoss(nn.Module):

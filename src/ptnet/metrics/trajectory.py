@@ -58,6 +58,12 @@ def displacement_errors(pred: Tensor, gt: Tensor) -> Tensor:
     return torch.linalg.vector_norm(pred - gt.unsqueeze(1), dim=-1)
 
 
+def mean_displacement(pred: Tensor, gt: Tensor) -> Tensor:
+    """``[B, M]`` mean over the steps of :func:`displacement_errors` (metres): the per-mode
+    average displacement the losses match modes by."""
+    return displacement_errors(pred, gt).mean(-1)
+
+
 def along_cross_track(
     points: Tensor,
     gt: Tensor,

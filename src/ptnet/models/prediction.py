@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ptnet.models.layers import masked_log_softmax
+
 
 @dataclass
 class Prediction:
@@ -31,9 +33,38 @@ class Prediction:
     accelerations: Tensor | None = None
     goal_index: Tensor | None = None
 
-    def most_probable(self) -> Tensor:
-        """``[B]`` index of the most probable mode."""
-        return self.log_probs.argmax(dim=-1)
+    @classmethod
+    def from_goal_modes(
+        cls,
+        trajectories: Tensor,
+        logits: Tensor,
+        goal_mask: Tensor,
+        headings: Tensor,
+        speeds: Tensor | None = None,
+        accelerations: Tensor | None = None,
+    ) -> Prediction:
+        """The prediction of a goal net: N modes per goal, flattened goal-major (mode
+        ``g * N + n``).
+
+        Args:
+            trajectories: ``[B, G, N, T, 2]`` metres.
+            logits: ``[B, G, N]``; normalised over the modes of real goals.
+            goal_mask: ``[B, G]`` real (unpadded) goals.
+            headings: ``[B, G, N, T]`` radians; speeds / accelerations ``[B, G, N, T]`` or None.
+        """
+        b, g, n, t = trajectories.shape[:4]
+        mode_mask = goal_mask[:, :, None].expand(b, g, n).reshape(b, g * n)
+        goal_index = torch.arange(g, device=logits.device).repeat_interleave(n).expand(b, -1)
+        per_step = [None if v is None else v.reshape(b, g * n, t) for v in (speeds, accelerations)]
+        return cls(
+            trajectories=trajectories.reshape(b, g * n, t, 2),
+            log_probs=masked_log_softmax(logits.reshape(b, g * n), mode_mask),
+            mode_mask=mode_mask,
+            headings=headings.reshape(b, g * n, t),
+            speeds=per_step[0],
+            accelerations=per_step[1],
+            goal_index=goal_index,
+        )
 
     def probabilities(self) -> Tensor:
         """``[B, M]`` mode probabilities (0 for masked modes)."""

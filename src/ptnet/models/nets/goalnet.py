@@ -13,7 +13,6 @@ from ptnet.data.batch import Batch
 from ptnet.models.decoders.path_frame import cartesian_to_path, path_to_cartesian
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.path_frame_regression import PathFrameHead
-from ptnet.models.layers import masked_log_softmax
 from ptnet.models.prediction import Prediction
 
 
@@ -53,12 +52,6 @@ class GoalNet(nn.Module):
         cross = start_cross[:, :, None] + cross_res
         paths = batch.goal_paths[:, :, None].expand(b, g, n, *batch.goal_paths.shape[2:])
         points, tangent = path_to_cartesian(paths, along, cross)
-        mode_mask = batch.goal_mask[:, :, None].expand(b, g, n).reshape(b, g * n)
-        goal_index = torch.arange(g, device=logits.device).repeat_interleave(n).expand(b, -1)
-        return Prediction(
-            trajectories=points.reshape(b, g * n, t, 2),
-            log_probs=masked_log_softmax(logits.reshape(b, g * n), mode_mask),
-            mode_mask=mode_mask,
-            headings=(tangent + heading_res).reshape(b, g * n, t),
-            goal_index=goal_index,
+        return Prediction.from_goal_modes(
+            points, logits, batch.goal_mask, headings=tangent + heading_res
         )

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
-from ptnet.models.layers import masked_log_softmax
 from ptnet.models.prediction import Prediction
 
 
@@ -37,15 +35,11 @@ class PTNet(nn.Module):
         ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
         accelerations, logits = self.head(actor, edges, goals)
         rollout = self.decoder(batch.goal_paths, accelerations, batch.current_speed)
-        b, g, n, t = accelerations.shape
-        mode_mask = batch.goal_mask[:, :, None].expand(b, g, n).reshape(b, g * n)
-        goal_index = torch.arange(g, device=logits.device).repeat_interleave(n).expand(b, -1)
-        return Prediction(
-            trajectories=rollout.positions.reshape(b, g * n, t, 2),
-            log_probs=masked_log_softmax(logits.reshape(b, g * n), mode_mask),
-            mode_mask=mode_mask,
-            headings=rollout.headings.reshape(b, g * n, t),
-            speeds=rollout.speeds.reshape(b, g * n, t),
-            accelerations=rollout.accelerations.reshape(b, g * n, t),
-            goal_index=goal_index,
+        return Prediction.from_goal_modes(
+            rollout.positions,
+            logits,
+            batch.goal_mask,
+            headings=rollout.headings,
+            speeds=rollout.speeds,
+            accelerations=rollout.accelerations,
         )
