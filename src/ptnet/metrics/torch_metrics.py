@@ -22,6 +22,7 @@ from ptnet.metrics.feasibility import (
 from ptnet.metrics.trajectory import (
     along_cross_track_errors,
     best_mode,
+    check_start_pose,
     displacement_errors,
     longitudinal_jerk,
     rank_modes,
@@ -41,11 +42,7 @@ def _check_modes_and_start(
             f"mode_mask must be a bool tensor of shape [B, M] = [{batch}, {modes}], got "
             f"{mode_mask.dtype} {tuple(mode_mask.shape)}"
         )
-    if tuple(start_position.shape) != (batch, 2) or tuple(start_heading.shape) != (batch,):
-        raise ValueError(
-            f"start_position / start_heading must have shapes [{batch}, 2] / [{batch}], got "
-            f"{tuple(start_position.shape)} / {tuple(start_heading.shape)}"
-        )
+    check_start_pose(start_position, start_heading, batch)
 
 
 def _add_sum_state(metric: Metric, name: str) -> None:

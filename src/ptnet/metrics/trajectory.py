@@ -44,6 +44,16 @@ def _check_pred_gt(pred: Tensor, gt: Tensor) -> None:
         )
 
 
+def check_start_pose(start_position: Tensor, start_heading: Tensor, batch: int) -> None:
+    """Raise a ValueError unless the actors' current poses are ``[batch, 2]`` metres and
+    ``[batch]`` radians."""
+    if tuple(start_position.shape) != (batch, 2) or tuple(start_heading.shape) != (batch,):
+        raise ValueError(
+            f"start_position / start_heading must have shapes [{batch}, 2] / [{batch}], got "
+            f"{tuple(start_position.shape)} / {tuple(start_heading.shape)}"
+        )
+
+
 def displacement_errors(pred: Tensor, gt: Tensor) -> Tensor:
     """Euclidean distance of every predicted point to the ground truth at the same time.
 
@@ -101,11 +111,7 @@ def along_cross_track(
             f"points must have shape [B, ..., 2] with B = {batch} to match gt "
             f"{tuple(gt.shape)}, got {tuple(points.shape)}"
         )
-    if tuple(start_position.shape) != (batch, 2) or tuple(start_heading.shape) != (batch,):
-        raise ValueError(
-            f"start_position / start_heading must have shapes [{batch}, 2] / [{batch}], got "
-            f"{tuple(start_position.shape)} / {tuple(start_heading.shape)}"
-        )
+    check_start_pose(start_position, start_heading, batch)
     path = torch.cat([start_position.unsqueeze(1), gt], dim=1)  # [B, S+1, 2], S = T segments
     ramp = torch.arange(steps + 1, device=gt.device, dtype=gt.dtype).unsqueeze(-1)  # [S+1, 1] m
     heading = torch.stack([start_heading.cos(), start_heading.sin()], dim=-1)  # [B, 2]
