@@ -51,11 +51,8 @@ from hydra.utils import instantiate
 from ptnet.data.batch import Batch
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.sources.synthetic.generate import (
-    SyntheticTownConfig,
-    generate_scenarios,
-    moving_vehicle_samples,
-)
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.generate import generate_scenarios, moving_vehicle_samples
 from ptnet.threads import set_threads
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"

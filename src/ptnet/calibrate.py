@@ -35,7 +35,8 @@ from ptnet.data.driving_stats import (
     measure_drive,
 )
 from ptnet.data.scenario import VEHICLE, Track
-from ptnet.data.sources.synthetic.generate import SyntheticTownConfig, simulate_town_logs
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.generate import simulate_town_logs
 
 MIN_TRAVEL = 5.0
 """A run counts as moving when some step is this far (metres) from its first one."""

@@ -5,8 +5,8 @@
 benchmarks it.
 """
 
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import (
-    SyntheticTownConfig,
     generate_scenarios,
     moving_vehicle_samples,
     simulate_town_logs,

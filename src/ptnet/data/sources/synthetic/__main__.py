@@ -11,11 +11,8 @@ import argparse
 import time
 from dataclasses import replace
 
-from ptnet.data.sources.synthetic.generate import (
-    SyntheticTownConfig,
-    generate_scenarios,
-    moving_vehicle_samples,
-)
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.generate import generate_scenarios, moving_vehicle_samples
 
 
 def main(argv: list[str] | None = None) -> None:

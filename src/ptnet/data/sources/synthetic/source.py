@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from ptnet.data.scenario import Scenario
-from ptnet.data.sources.synthetic.generate import SyntheticTownConfig, generate_scenarios
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.generate import generate_scenarios
 
 _generated: dict[str, list[Scenario]] = {}
 """The town of this process, by cache key: generated once (it is simulated for all logs at

@@ -22,14 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ptnet.data.scenario import STOP_SIGN, Lane, TrafficControl
-
-if TYPE_CHECKING:
-    from ptnet.data.sources.synthetic.generate import SyntheticTownConfig
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 
 ROAD = "road"
 LEFT = "left"
@@ -107,10 +104,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def _readonly(points: np.ndarray) -> np.ndarray:
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    points.setflags(write=False)
-    return points
+def readonly(values: np.ndarray) -> np.ndarray:
+    """``values`` as a C-contiguous array that cannot be written (copied only if needed)."""
+    values = np.ascontiguousarray(values)
+    values.setflags(write=False)
+    return values
 
 
 def _segment(start: np.ndarray, end: np.ndarray, spacing: float) -> np.ndarray:
@@ -363,7 +361,7 @@ def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator
                     successors[source].append(lane_id)
                 if stop_at[i, j]:
                     controls.extend(
-                        TrafficControl(STOP_SIGN, _readonly(centerlines[lane_id][-1]), lane_id)
+                        TrafficControl(STOP_SIGN, readonly(centerlines[lane_id][-1]), lane_id)
                         for lane_id in lanes_in
                     )
 
@@ -388,7 +386,7 @@ def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator
     lanes = {
         lane_id: Lane(
             id=lane_id,
-            centerline=_readonly(line),
+            centerline=readonly(line),
             successors=tuple(successors[lane_id]),
             predecessors=tuple(predecessors[lane_id]),
             left_neighbours=(left_of[lane_id],) if lane_id in left_of else (),

@@ -37,14 +37,11 @@ the vehicle has no lateral slip there), the yaw and the speed, every ``dt`` seco
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.town import ROAD, STRAIGHT, Town, polyline_normals
-
-if TYPE_CHECKING:
-    from ptnet.data.sources.synthetic.generate import SyntheticTownConfig
 
 PATH_SPACING = 1.0
 """Reference paths are resampled every metre, so arc length in metres is a fractional index."""
@@ -498,7 +495,7 @@ def _resample_paths(
     )
 
 
-class _Sampler:
+class _PathSampler:
     """Linear interpolation of flattened path arrays at per-vehicle arc lengths."""
 
     def __init__(self, paths: _Paths) -> None:
@@ -567,7 +564,7 @@ def _leaders(
     heading: np.ndarray,
     speed: np.ndarray,
     arc: np.ndarray,
-    sampler: _Sampler,
+    sampler: _PathSampler,
     drivers: Drivers,
     logs: int,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -853,7 +850,7 @@ def _lane_keeping_steer(
     speed: np.ndarray,
     arc: np.ndarray,
     drift: np.ndarray,
-    sampler: _Sampler,
+    sampler: _PathSampler,
     wheelbase: np.ndarray,
     config: SyntheticTownConfig,
 ) -> np.ndarray:
@@ -896,7 +893,7 @@ def _run(
     """Simulate all vehicles along ``paths`` as ``plan`` says, each keeping the lateral offset
     ``paths.cut + drift`` (``drift`` ``[M, config.sim_steps]`` metres, + left) from its path;
     returns x, y, yaw, speed ``[M, T]`` at the recording steps."""
-    sampler = _Sampler(paths)
+    sampler = _PathSampler(paths)
     total = len(paths.end)
     rows = np.arange(total)
     dt = config.sim_dt
