@@ -20,7 +20,7 @@ point (the stop line) of each incoming lane. Coordinates are metres, headings ra
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -229,6 +229,65 @@ def _road_lanes(
     return forward, backward
 
 
+@dataclass(frozen=True)
+class _Grid:
+    """The drawn layout of a town (``nx`` x ``ny`` intersections; metres, m/s).
+
+    Attributes:
+        xs / ys: ``[nx]`` / ``[ny]`` intersection centres along x / y.
+        half: ``[nx, ny]`` half side of each intersection box (room for the stop lines and
+            the turn arcs of the widest crossing streets).
+        lanes_h / lanes_v: ``[ny]`` / ``[nx]`` lanes per direction of each horizontal /
+            vertical street.
+        limit_h / limit_v: ``[ny]`` / ``[nx]`` speed limit of each street.
+        right_radius / left_radius: ``[nx, ny]`` desired turn radius at each intersection.
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    half: np.ndarray
+    lanes_h: np.ndarray
+    lanes_v: np.ndarray
+    limit_h: np.ndarray
+    limit_v: np.ndarray
+    right_radius: np.ndarray
+    left_radius: np.ndarray
+
+
+@dataclass
+class _LaneGraph:
+    """A town's lanes while they are built, by lane id in the order added (roads first).
+
+    Attributes:
+        centerlines: ``[P, 2]`` polyline of each lane, metres.
+        limits: speed limit of each lane, m/s.
+        kinds: :data:`ROAD`, :data:`LEFT`, :data:`STRAIGHT` or :data:`RIGHT`.
+        successors: the lanes each lane leads into.
+        neighbours: (left lane, right lane) pairs of adjacent same-direction road lanes.
+        incoming / outgoing: ``(i, j, arm)`` -> the road lanes arriving at / leaving
+            intersection ``(i, j)`` on that arm, inner lane first.
+        connectors_at: ``(i, j)`` -> the connector lanes of that intersection.
+        sources: connector id -> the road lane it leaves from.
+    """
+
+    centerlines: dict[str, np.ndarray] = field(default_factory=dict)
+    limits: dict[str, float] = field(default_factory=dict)
+    kinds: dict[str, str] = field(default_factory=dict)
+    successors: dict[str, list[str]] = field(default_factory=dict)
+    neighbours: list[tuple[str, str]] = field(default_factory=list)
+    incoming: dict[tuple[int, int, str], list[str]] = field(default_factory=dict)
+    outgoing: dict[tuple[int, int, str], list[str]] = field(default_factory=dict)
+    connectors_at: dict[tuple[int, int], list[str]] = field(default_factory=dict)
+    sources: dict[str, str] = field(default_factory=dict)
+
+    def add(self, lane_id: str, line: np.ndarray, limit: float, kind: str) -> None:
+        """Add lane ``lane_id`` (centerline ``[P, 2]`` metres, limit m/s) without successors."""
+        self.centerlines[lane_id] = line
+        self.limits[lane_id] = limit
+        self.kinds[lane_id] = kind
+        self.successors[lane_id] = []
+
+
 def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator) -> Town:
     """Draw one town from ``config`` (grid size, block sizes, lane counts, curves, stops).
 
@@ -237,6 +296,27 @@ def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator
         config: the generator configuration.
         rng: source of all randomness (the town is a function of its state).
     """
+    grid = _draw_grid(config, rng)
+    graph = _LaneGraph()
+    _add_roads(graph, grid, rng, config)
+    stop_at = _draw_stops(rng, config)
+    controls = []
+    for i in range(config.grid_x):
+        for j in range(config.grid_y):
+            controls.extend(_add_intersection(graph, grid, i, j, bool(stop_at[i, j]), config))
+    return Town(
+        index=index,
+        lanes=_lanes(graph),
+        traffic_controls=tuple(controls),
+        kinds=graph.kinds,
+        conflicts=_conflicts(graph),
+    )
+
+
+def _draw_grid(config: SyntheticTownConfig, rng: np.random.Generator) -> _Grid:
+    """Lane counts and speed limits of the streets, turn radii, and intersection spacing wide
+    enough for every box (at least ``block_size`` and :data:`MIN_ROAD_LENGTH` of road between
+    adjacent boxes)."""
     nx, ny, width = config.grid_x, config.grid_y, config.lane_width
     lanes_h = np.where(rng.random(ny) < config.two_lane_probability, 2, 1)
     lanes_v = np.where(rng.random(nx) < config.two_lane_probability, 2, 1)
@@ -260,148 +340,183 @@ def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator
         rng.uniform(*config.block_size, size=ny - 1),
         (half[:, :-1] + half[:, 1:]).max(axis=0) + MIN_ROAD_LENGTH,
     )
-    xs = np.concatenate([[0.0], np.cumsum(gaps_x)])
-    ys = np.concatenate([[0.0], np.cumsum(gaps_y)])
+    return _Grid(
+        xs=np.concatenate([[0.0], np.cumsum(gaps_x)]),
+        ys=np.concatenate([[0.0], np.cumsum(gaps_y)]),
+        half=half,
+        lanes_h=lanes_h,
+        lanes_v=lanes_v,
+        limit_h=limit_h,
+        limit_v=limit_v,
+        right_radius=right_radius,
+        left_radius=left_radius,
+    )
 
-    centerlines: dict[str, np.ndarray] = {}
-    limits: dict[str, float] = {}
-    kinds: dict[str, str] = {}
-    neighbours: list[tuple[str, str]] = []  # (left lane, right lane) pairs
-    # incoming[(i, j, arm)] / outgoing[(i, j, arm)]: lane ids of the road on that arm of the
-    # intersection, inner lane first.
-    incoming: dict[tuple[int, int, str], list[str]] = {}
-    outgoing: dict[tuple[int, int, str], list[str]] = {}
 
-    def add_road(
-        prefix: str,
-        a: tuple[int, int],
-        arm_a: str,
-        b: tuple[int, int],
-        arm_b: str,
-        count: int,
-        limit: float,
-        forward_tag: str,
-        backward_tag: str,
-    ) -> None:
-        centre_a = np.array([xs[a[0]], ys[a[1]]])
-        centre_b = np.array([xs[b[0]], ys[b[1]]])
-        direction = (centre_b - centre_a) / np.linalg.norm(centre_b - centre_a)
-        start = centre_a + half[a] * direction
-        end = centre_b - half[b] * direction
-        forward, backward = _road_lanes(start, end, count, rng, config)
-        for tag, points, source, target in (
-            (forward_tag, forward, (a, arm_a), (b, arm_b)),
-            (backward_tag, backward, (b, arm_b), (a, arm_a)),
-        ):
-            ids = [f"{prefix}{tag}{k}" for k in range(count)]
-            for lane_id, line in zip(ids, points, strict=True):
-                centerlines[lane_id] = line
-                limits[lane_id] = float(limit)
-                kinds[lane_id] = ROAD
-            neighbours.extend(zip(ids[:-1], ids[1:], strict=True))
-            outgoing[(*source[0], source[1])] = ids
-            incoming[(*target[0], target[1])] = ids
-
+def _add_roads(
+    graph: _LaneGraph, grid: _Grid, rng: np.random.Generator, config: SyntheticTownConfig
+) -> None:
+    """Add the two-way road between every pair of adjacent intersections: horizontal streets
+    (lanes ``h{j}.{i}e{k}`` / ``...w{k}``) row by row, then vertical ones (``v{i}.{j}n{k}`` /
+    ``...s{k}``)."""
+    nx, ny = config.grid_x, config.grid_y
     for j in range(ny):
         for i in range(nx - 1):
-            add_road(
-                f"h{j}.{i}", (i, j), "E", (i + 1, j), "W", int(lanes_h[j]), limit_h[j], "e", "w"
-            )
+            ends = ((i, j), "E", (i + 1, j), "W")
+            count, limit = int(grid.lanes_h[j]), float(grid.limit_h[j])
+            _add_road(graph, grid, f"h{j}.{i}", ends, count, limit, ("e", "w"), rng, config)
     for i in range(nx):
         for j in range(ny - 1):
-            add_road(
-                f"v{i}.{j}", (i, j), "N", (i, j + 1), "S", int(lanes_v[i]), limit_v[i], "n", "s"
-            )
+            ends = ((i, j), "N", (i, j + 1), "S")
+            count, limit = int(grid.lanes_v[i]), float(grid.limit_v[i])
+            _add_road(graph, grid, f"v{i}.{j}", ends, count, limit, ("n", "s"), rng, config)
 
-    successors: dict[str, list[str]] = {lane_id: [] for lane_id in centerlines}
-    controls: list[TrafficControl] = []
-    connectors_at: dict[tuple[int, int], list[str]] = {}
-    sources: dict[str, str] = {}
+
+def _add_road(
+    graph: _LaneGraph,
+    grid: _Grid,
+    prefix: str,
+    ends: tuple[tuple[int, int], str, tuple[int, int], str],
+    count: int,
+    limit: float,
+    tags: tuple[str, str],
+    rng: np.random.Generator,
+    config: SyntheticTownConfig,
+) -> None:
+    """Add the ``count`` lanes per direction of the road from intersection ``a`` (its arm
+    ``arm_a``) to ``b`` (arm ``arm_b``), ``ends = (a, arm_a, b, arm_b)``, between the two
+    boxes; lane ids are ``prefix`` + the direction's tag (forward, backward) + the lane index."""
+    a, arm_a, b, arm_b = ends
+    centre_a = np.array([grid.xs[a[0]], grid.ys[a[1]]])
+    centre_b = np.array([grid.xs[b[0]], grid.ys[b[1]]])
+    direction = (centre_b - centre_a) / np.linalg.norm(centre_b - centre_a)
+    start = centre_a + grid.half[a] * direction
+    end = centre_b - grid.half[b] * direction
+    forward, backward = _road_lanes(start, end, count, rng, config)
+    for tag, points, source, target in (
+        (tags[0], forward, (a, arm_a), (b, arm_b)),
+        (tags[1], backward, (b, arm_b), (a, arm_a)),
+    ):
+        ids = [f"{prefix}{tag}{k}" for k in range(count)]
+        for lane_id, line in zip(ids, points, strict=True):
+            graph.add(lane_id, line, limit, ROAD)
+        graph.neighbours.extend(zip(ids[:-1], ids[1:], strict=True))
+        graph.outgoing[(*source[0], source[1])] = ids
+        graph.incoming[(*target[0], target[1])] = ids
+
+
+def _draw_stops(rng: np.random.Generator, config: SyntheticTownConfig) -> np.ndarray:
+    """``[nx, ny]`` True at the all-way-stop intersections (at least one)."""
+    nx, ny = config.grid_x, config.grid_y
     stop_at = rng.random((nx, ny)) < config.stop_sign_probability
     if not stop_at.any():
         stop_at[rng.integers(nx), rng.integers(ny)] = True
-    for i in range(nx):
-        for j in range(ny):
-            arms = [arm for arm in _ARMS if (i, j, arm) in incoming]
-            for arm_in in arms:
-                lanes_in = incoming[(i, j, arm_in)]
-                d_in = -np.array(_ARMS[arm_in])
-                moves = _moves(
-                    arms,
-                    arm_in,
-                    len(lanes_in),
-                    {arm: len(outgoing[(i, j, arm)]) for arm in arms},
-                    left_radius[i, j],
-                    right_radius[i, j],
-                    width,
-                )
-                for kind, arm_out, k_in, k_out, radius in moves:
-                    source = lanes_in[k_in]
-                    target = outgoing[(i, j, arm_out)][k_out]
-                    entry, exit_point = centerlines[source][-1], centerlines[target][0]
-                    if kind == STRAIGHT:
-                        line = _segment(entry, exit_point, config.connector_spacing)
-                    else:
-                        d_out = np.array(_ARMS[arm_out])
-                        to_corner = float(np.dot(exit_point - entry, d_in))
-                        from_corner = float(np.dot(exit_point - (entry + to_corner * d_in), d_out))
-                        radius = min(radius, to_corner, from_corner)
-                        if radius < MIN_TURN_RADIUS:
-                            raise ValueError(f"intersection ({i}, {j}): turn radius {radius:.2f} m")
-                        line = turn_connector(
-                            entry, d_in, exit_point, d_out, radius, config.connector_spacing
-                        )
-                    lane_id = f"x{i}.{j}:{arm_in}{k_in}>{arm_out}{k_out}"
-                    connectors_at.setdefault((i, j), []).append(lane_id)
-                    sources[lane_id] = source
-                    centerlines[lane_id] = line
-                    limits[lane_id] = min(limits[source], limits[target])
-                    kinds[lane_id] = kind
-                    successors[lane_id] = [target]
-                    successors[source].append(lane_id)
-                if stop_at[i, j]:
-                    controls.extend(
-                        TrafficControl(STOP_SIGN, readonly(centerlines[lane_id][-1]), lane_id)
-                        for lane_id in lanes_in
-                    )
+    return stop_at
 
+
+def _add_intersection(
+    graph: _LaneGraph, grid: _Grid, i: int, j: int, stop: bool, config: SyntheticTownConfig
+) -> list[TrafficControl]:
+    """Add the connectors of intersection ``(i, j)`` (see :func:`_moves`) and link them to
+    their road lanes; returns the stop signs at the end of its incoming lanes if ``stop``."""
+    arms = [arm for arm in _ARMS if (i, j, arm) in graph.incoming]
+    controls = []
+    for arm_in in arms:
+        lanes_in = graph.incoming[(i, j, arm_in)]
+        moves = _moves(
+            arms,
+            arm_in,
+            len(lanes_in),
+            {arm: len(graph.outgoing[(i, j, arm)]) for arm in arms},
+            grid.left_radius[i, j],
+            grid.right_radius[i, j],
+            config.lane_width,
+        )
+        for kind, arm_out, k_in, k_out, radius in moves:
+            source = lanes_in[k_in]
+            target = graph.outgoing[(i, j, arm_out)][k_out]
+            entry, exit_point = graph.centerlines[source][-1], graph.centerlines[target][0]
+            line = _connector_line(
+                kind, entry, arm_in, exit_point, arm_out, radius, f"intersection ({i}, {j})", config
+            )
+            lane_id = f"x{i}.{j}:{arm_in}{k_in}>{arm_out}{k_out}"
+            graph.connectors_at.setdefault((i, j), []).append(lane_id)
+            graph.sources[lane_id] = source
+            graph.add(lane_id, line, min(graph.limits[source], graph.limits[target]), kind)
+            graph.successors[lane_id].append(target)
+            graph.successors[source].append(lane_id)
+        if stop:
+            controls.extend(
+                TrafficControl(STOP_SIGN, readonly(graph.centerlines[lane_id][-1]), lane_id)
+                for lane_id in lanes_in
+            )
+    return controls
+
+
+def _connector_line(
+    kind: str,
+    entry: np.ndarray,
+    arm_in: str,
+    exit_point: np.ndarray,
+    arm_out: str,
+    radius: float,
+    name: str,
+    config: SyntheticTownConfig,
+) -> np.ndarray:
+    """Centerline ``[P, 2]`` (metres) of a connector from ``entry`` (end of the lane arriving
+    on ``arm_in``) to ``exit_point`` (start of the lane leaving on ``arm_out``): a segment for
+    :data:`STRAIGHT`, else a :func:`turn_connector` of the desired ``radius`` shrunk to fit
+    its legs; raises ValueError naming intersection ``name`` when that is below
+    :data:`MIN_TURN_RADIUS`."""
+    if kind == STRAIGHT:
+        return _segment(entry, exit_point, config.connector_spacing)
+    d_in = -np.array(_ARMS[arm_in])
+    d_out = np.array(_ARMS[arm_out])
+    to_corner = float(np.dot(exit_point - entry, d_in))
+    from_corner = float(np.dot(exit_point - (entry + to_corner * d_in), d_out))
+    radius = min(radius, to_corner, from_corner)
+    if radius < MIN_TURN_RADIUS:
+        raise ValueError(f"{name}: turn radius {radius:.2f} m")
+    return turn_connector(entry, d_in, exit_point, d_out, radius, config.connector_spacing)
+
+
+def _conflicts(graph: _LaneGraph) -> dict[str, frozenset[str]]:
+    """Connector id -> the connectors of its intersection whose centerlines come within
+    :data:`CONFLICT_DISTANCE` of it, except those leaving from the same lane."""
     conflicts: dict[str, set[str]] = {}
-    for members in connectors_at.values():
+    for members in graph.connectors_at.values():
         for a, first in enumerate(members):
             conflicts.setdefault(first, set())
             for second in members[a + 1 :]:
-                if sources[first] == sources[second]:
+                if graph.sources[first] == graph.sources[second]:
                     continue
-                gaps = centerlines[first][:, None, :] - centerlines[second][None, :, :]
+                gaps = graph.centerlines[first][:, None, :] - graph.centerlines[second][None, :, :]
                 if np.min(np.einsum("ijk,ijk->ij", gaps, gaps)) < CONFLICT_DISTANCE**2:
                     conflicts[first].add(second)
                     conflicts.setdefault(second, set()).add(first)
+    return {lane_id: frozenset(others) for lane_id, others in conflicts.items()}
 
-    predecessors: dict[str, list[str]] = {lane_id: [] for lane_id in centerlines}
-    for lane_id, targets in successors.items():
+
+def _lanes(graph: _LaneGraph) -> dict[str, Lane]:
+    """The finished lanes: read-only centerlines, successors, predecessors and neighbours."""
+    predecessors: dict[str, list[str]] = {lane_id: [] for lane_id in graph.centerlines}
+    for lane_id, targets in graph.successors.items():
         for target in targets:
             predecessors[target].append(lane_id)
-    left_of = {right: left for left, right in neighbours}
-    right_of = {left: right for left, right in neighbours}
-    lanes = {
+    left_of = {right: left for left, right in graph.neighbours}
+    right_of = {left: right for left, right in graph.neighbours}
+    return {
         lane_id: Lane(
             id=lane_id,
             centerline=readonly(line),
-            successors=tuple(successors[lane_id]),
+            successors=tuple(graph.successors[lane_id]),
             predecessors=tuple(predecessors[lane_id]),
             left_neighbours=(left_of[lane_id],) if lane_id in left_of else (),
             right_neighbours=(right_of[lane_id],) if lane_id in right_of else (),
-            speed_limit=limits[lane_id],
+            speed_limit=graph.limits[lane_id],
         )
-        for lane_id, line in centerlines.items()
+        for lane_id, line in graph.centerlines.items()
     }
-    return Town(
-        index=index,
-        lanes=lanes,
-        traffic_controls=tuple(controls),
-        kinds=kinds,
-        conflicts={lane_id: frozenset(others) for lane_id, others in conflicts.items()},
-    )
 
 
 def _moves(
