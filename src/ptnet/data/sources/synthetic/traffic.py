@@ -882,6 +882,30 @@ def _lane_keeping_steer(
     )
 
 
+@dataclass
+class _Vehicles:
+    """The state of the ``M`` simulated vehicles at the start of a sim step.
+
+    Attributes:
+        x, y: ``[M]`` rear-axle midpoint, metres.
+        heading: ``[M]`` yaw, radians (not wrapped).
+        speed: ``[M]`` m/s, >= 0.
+        arc: ``[M]`` arc length of the rear axle's foot on its path, metres.
+        steer: ``[M]`` steering angle, radians.
+        next_stop: ``[M]`` column of the next stop line in :attr:`_Plan.stops`.
+        waited: ``[M]`` seconds stood still at that stop line so far.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    arc: np.ndarray
+    steer: np.ndarray
+    next_stop: np.ndarray
+    waited: np.ndarray
+
+
 def _run(
     paths: _Paths,
     drivers: Drivers,
@@ -894,91 +918,152 @@ def _run(
     ``paths.cut + drift`` (``drift`` ``[M, config.sim_steps]`` metres, + left) from its path;
     returns x, y, yaw, speed ``[M, T]`` at the recording steps."""
     sampler = _PathSampler(paths)
-    total = len(paths.end)
-    rows = np.arange(total)
     dt = config.sim_dt
     ratio = int(round(config.dt / dt))
     warmup_steps = int(round(config.warmup / dt))
     steps = config.sim_steps - 1
-    lo, hi = config.acceleration_limits
-    wheelbase = drivers.wheelbase
     end_target = paths.end - drivers.wheelbase - drivers.front_overhang - STOP_LINE_MARGIN
-
-    start = sampler.locate(np.zeros(total))
-    x = sampler.at(paths.x, start)
-    y = sampler.at(paths.y, start)
-    heading = sampler.at(paths.heading, start)
-    speed = sampler.at(paths.speed, start) * plan.initial_speed
-    stops = plan.stops
-    to_front = wheelbase + drivers.front_overhang
-    arc = np.zeros(total)
-    steer = np.arctan(wheelbase * sampler.at(paths.curvature, start))
-    braking = speed**2 / (2.0 * SKIP_DECELERATION * -lo)
-    next_stop = (stops < braking[:, None]).sum(axis=1)
-    waited = np.zeros(total)
-    max_rate = config.max_steering_rate * dt
-
-    out = np.empty((4, total, config.recorded_steps))
+    vehicles = _start_vehicles(sampler, drivers, plan, config)
+    out = np.empty((4, len(paths.end), config.recorded_steps))
     for step in range(steps + 1):
         if step >= warmup_steps and (step - warmup_steps) % ratio == 0:
             k = (step - warmup_steps) // ratio
-            out[0, :, k], out[1, :, k], out[2, :, k], out[3, :, k] = x, y, heading, speed
+            out[:, :, k] = vehicles.x, vehicles.y, vehicles.heading, vehicles.speed
         if step == steps:
             break
-        arc = sampler.project(x, y, arc)
-        command = _lane_keeping_steer(
-            x, y, heading, speed, arc, drift[:, step], sampler, wheelbase, config
-        )
-        grip = np.arctan(wheelbase * config.max_lateral_acceleration / np.maximum(speed**2, 1e-6))
-        limit = np.minimum(config.max_steering_angle, grip)
-        steer = np.clip(steer + np.clip(command - steer, -max_rate, max_rate), -limit, limit)
-
-        desired = np.maximum(
-            sampler.at(paths.speed, sampler.locate(arc + SPEED_PREVIEW * speed)), 0.5
-        )
-        free = drivers.max_acceleration * (1.0 - (speed / desired) ** 4)
-        gap, leader_speed = _leaders(x, y, heading, speed, arc, sampler, drivers, logs)
-        upcoming = (plan.span_exit <= arc[:, None]).sum(axis=1)
-        entry = plan.span_entry[rows, upcoming]
-        to_box = entry - arc - to_front
-        active = to_box < np.maximum(YIELD_HORIZON, YIELD_TIME * speed)
-        committed = (to_box < -0.5) | (
-            (speed > 0.5) & (to_box < speed**2 / (2.0 * drivers.comfortable_deceleration))
-        )
-        order = np.where(committed, -1.0, np.maximum(to_box, 0.0) / np.maximum(speed, 1.0))
-        waits = _must_yield(
-            plan.span_id[rows, upcoming], active, committed, order, plan.conflict, logs
-        )
-        yield_target = np.where(waits, entry - to_front - STOP_LINE_MARGIN, np.inf)
-        stop_target = stops[rows, next_stop]
-        following = free + _idm_brake(gap, speed, speed - leader_speed, drivers)
-        stopping = np.minimum.reduce(
-            [
-                _stopping(target - arc, speed, drivers)
-                for target in (stop_target, end_target, yield_target)
-            ]
-        )
-        accel = np.clip(np.minimum(following, stopping), lo, hi)
-        at_stop = arc >= stop_target - STOP_REACHED
-        at_end = arc >= end_target - STOP_REACHED
-        accel = np.where(
-            (at_stop | at_end) & (speed < 0.5),
-            np.minimum(accel, -drivers.comfortable_deceleration),
-            accel,
-        )
-        new_speed = np.maximum(speed + accel * dt, 0.0)
-        waiting = at_stop & (new_speed == 0.0)
-        waited = np.where(waiting, waited + dt, 0.0)
-        released = waiting & (waited >= drivers.stop_wait)
-        next_stop = next_stop + released
-        waited[released] = 0.0
-
-        mean_speed = 0.5 * (speed + new_speed)
-        yaw_rate = mean_speed * np.tan(steer) / wheelbase
-        mid = heading + 0.5 * yaw_rate * dt
-        x = x + mean_speed * np.cos(mid) * dt
-        y = y + mean_speed * np.sin(mid) * dt
-        heading = heading + yaw_rate * dt
-        speed = new_speed
+        vehicles.arc = sampler.project(vehicles.x, vehicles.y, vehicles.arc)
+        vehicles.steer = _limited_steer(vehicles, drift[:, step], sampler, drivers, config)
+        accel, at_stop = _acceleration(vehicles, sampler, drivers, plan, end_target, logs, config)
+        new_speed = np.maximum(vehicles.speed + accel * dt, 0.0)
+        _count_stop_wait(vehicles, at_stop, new_speed, drivers, dt)
+        _bicycle_step(vehicles, new_speed, drivers.wheelbase, dt)
     out[2] = np.angle(np.exp(1j * out[2]))
     return out[0], out[1], out[2], out[3]
+
+
+def _start_vehicles(
+    sampler: _PathSampler, drivers: Drivers, plan: _Plan, config: SyntheticTownConfig
+) -> _Vehicles:
+    """Every vehicle at the start of its path, heading along it at its initial speed with the
+    curvature feed-forward steering; stop lines it could not stop for (within
+    :data:`SKIP_DECELERATION` of the strongest braking) are skipped."""
+    paths = sampler.paths
+    total = len(paths.end)
+    start = sampler.locate(np.zeros(total))
+    speed = sampler.at(paths.speed, start) * plan.initial_speed
+    braking = speed**2 / (2.0 * SKIP_DECELERATION * -config.acceleration_limits[0])
+    return _Vehicles(
+        x=sampler.at(paths.x, start),
+        y=sampler.at(paths.y, start),
+        heading=sampler.at(paths.heading, start),
+        speed=speed,
+        arc=np.zeros(total),
+        steer=np.arctan(drivers.wheelbase * sampler.at(paths.curvature, start)),
+        next_stop=(plan.stops < braking[:, None]).sum(axis=1),
+        waited=np.zeros(total),
+    )
+
+
+def _limited_steer(
+    vehicles: _Vehicles,
+    drift: np.ndarray,
+    sampler: _PathSampler,
+    drivers: Drivers,
+    config: SyntheticTownConfig,
+) -> np.ndarray:
+    """Steering angle ``[M]`` (radians) after one sim step: the lane-keeping command (with this
+    step's ``drift`` ``[M]``, metres) within the steering rate, the steering angle limit and
+    the grip limit ``atan(wheelbase a_lat / v^2)``."""
+    v, wheelbase = vehicles, drivers.wheelbase
+    command = _lane_keeping_steer(
+        v.x, v.y, v.heading, v.speed, v.arc, drift, sampler, wheelbase, config
+    )
+    grip = np.arctan(wheelbase * config.max_lateral_acceleration / np.maximum(v.speed**2, 1e-6))
+    limit = np.minimum(config.max_steering_angle, grip)
+    max_rate = config.max_steering_rate * config.sim_dt
+    return np.clip(v.steer + np.clip(command - v.steer, -max_rate, max_rate), -limit, limit)
+
+
+def _yield_target(vehicles: _Vehicles, drivers: Drivers, plan: _Plan, logs: int) -> np.ndarray:
+    """Rear-axle arc length ``[M]`` (metres; inf where free to go) at which each vehicle must
+    stop to give way at its next intersection (see :func:`_must_yield`)."""
+    arc, speed = vehicles.arc, vehicles.speed
+    rows = np.arange(len(arc))
+    to_front = drivers.wheelbase + drivers.front_overhang
+    upcoming = (plan.span_exit <= arc[:, None]).sum(axis=1)
+    entry = plan.span_entry[rows, upcoming]
+    to_box = entry - arc - to_front
+    active = to_box < np.maximum(YIELD_HORIZON, YIELD_TIME * speed)
+    committed = (to_box < -0.5) | (
+        (speed > 0.5) & (to_box < speed**2 / (2.0 * drivers.comfortable_deceleration))
+    )
+    order = np.where(committed, -1.0, np.maximum(to_box, 0.0) / np.maximum(speed, 1.0))
+    waits = _must_yield(plan.span_id[rows, upcoming], active, committed, order, plan.conflict, logs)
+    return np.where(waits, entry - to_front - STOP_LINE_MARGIN, np.inf)
+
+
+def _acceleration(
+    vehicles: _Vehicles,
+    sampler: _PathSampler,
+    drivers: Drivers,
+    plan: _Plan,
+    end_target: np.ndarray,
+    logs: int,
+    config: SyntheticTownConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Acceleration ``[M]`` (m/s^2) of the sim step and ``[M]`` whether each vehicle is at its
+    next stop line: IDM towards the previewed profile speed behind the leader, braking for the
+    stop line, the path's end (``end_target`` ``[M]``, metres) and vehicles with right of way,
+    within ``acceleration_limits``; vehicles (nearly) standing at a stop hold still."""
+    v = vehicles
+    lo, hi = config.acceleration_limits
+    preview = sampler.locate(v.arc + SPEED_PREVIEW * v.speed)
+    desired = np.maximum(sampler.at(sampler.paths.speed, preview), 0.5)
+    free = drivers.max_acceleration * (1.0 - (v.speed / desired) ** 4)
+    gap, leader_speed = _leaders(v.x, v.y, v.heading, v.speed, v.arc, sampler, drivers, logs)
+    yield_target = _yield_target(v, drivers, plan, logs)
+    stop_target = plan.stops[np.arange(len(v.arc)), v.next_stop]
+    following = free + _idm_brake(gap, v.speed, v.speed - leader_speed, drivers)
+    stopping = np.minimum.reduce(
+        [
+            _stopping(target - v.arc, v.speed, drivers)
+            for target in (stop_target, end_target, yield_target)
+        ]
+    )
+    accel = np.clip(np.minimum(following, stopping), lo, hi)
+    at_stop = v.arc >= stop_target - STOP_REACHED
+    at_end = v.arc >= end_target - STOP_REACHED
+    accel = np.where(
+        (at_stop | at_end) & (v.speed < 0.5),
+        np.minimum(accel, -drivers.comfortable_deceleration),
+        accel,
+    )
+    return accel, at_stop
+
+
+def _count_stop_wait(
+    vehicles: _Vehicles, at_stop: np.ndarray, new_speed: np.ndarray, drivers: Drivers, dt: float
+) -> None:
+    """Add the sim step (``dt`` seconds) to the wait of the vehicles standing at their stop
+    line (``at_stop`` and ``new_speed`` ``[M]``); those that waited ``stop_wait`` move on to
+    their next stop line."""
+    waiting = at_stop & (new_speed == 0.0)
+    vehicles.waited = np.where(waiting, vehicles.waited + dt, 0.0)
+    released = waiting & (vehicles.waited >= drivers.stop_wait)
+    vehicles.next_stop = vehicles.next_stop + released
+    vehicles.waited[released] = 0.0
+
+
+def _bicycle_step(
+    vehicles: _Vehicles, new_speed: np.ndarray, wheelbase: np.ndarray, dt: float
+) -> None:
+    """Move the kinematic bicycle (rear-axle reference) over one sim step of ``dt`` seconds at
+    the mean of its speed and ``new_speed`` ``[M]`` (m/s), with the midpoint heading."""
+    v = vehicles
+    mean_speed = 0.5 * (v.speed + new_speed)
+    yaw_rate = mean_speed * np.tan(v.steer) / wheelbase
+    mid = v.heading + 0.5 * yaw_rate * dt
+    v.x = v.x + mean_speed * np.cos(mid) * dt
+    v.y = v.y + mean_speed * np.sin(mid) * dt
+    v.heading = v.heading + yaw_rate * dt
+    v.speed = new_speed
