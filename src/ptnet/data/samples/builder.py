@@ -10,6 +10,7 @@ operation on stacked tensors. The labels follow :mod:`ptnet.data.samples.labels`
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -38,6 +39,36 @@ def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -
     t = np.minimum(times[None, :], stop_time[:, None])
     x = speed[:, None] * t + 0.5 * accel[:, None] * t**2
     return np.stack([x, np.zeros_like(x)], axis=-1)
+
+
+class _Goals(NamedTuple):
+    """The goal paths of A actors, padded to G = ``paths.max_paths``, in each actor's frame.
+
+    Attributes:
+        paths: ``[A, G, P, 2]`` polylines, metres (zeros for padding).
+        mask: ``[A, G]`` True for real paths.
+        map_free / lane_change: ``[A, G]`` the path leaves the lane graph / changes lanes.
+        stop_distance: ``[A, G]`` metres along the path to the next stop control ahead
+            (:data:`NO_STOP_DISTANCE` for none).
+        speed_limit: ``[A, G]`` m/s of the path's first lane (NaN where unknown or map-free).
+    """
+
+    paths: np.ndarray
+    mask: np.ndarray
+    map_free: np.ndarray
+    lane_change: np.ndarray
+    stop_distance: np.ndarray
+    speed_limit: np.ndarray
+
+
+def _stop_distance(stops: np.ndarray, path: np.ndarray, behind: float) -> float:
+    """Metres along ``path [P, 2]`` (which starts ``behind`` metres behind the actor) from the
+    actor to the nearest of the stop controls ``stops [S, 2]`` ahead of it, both in the actor
+    frame; :data:`NO_STOP_DISTANCE` when none is ahead."""
+    along, _, _ = project_onto_polylines(stops, path)
+    ahead = along - behind
+    ahead = ahead[ahead > 1e-6]  # float noise: a control at the actor is behind it
+    return ahead.min() if len(ahead) else NO_STOP_DISTANCE
 
 
 class SampleBuilder:
@@ -145,31 +176,94 @@ class SampleBuilder:
         return keep
 
     def _build_actors(self, scenario: Scenario, actors: list) -> dict[str, np.ndarray]:
-        cfg, c, h, t, dt = (
-            self.config,
-            scenario.current_index,
-            self.history_steps,
-            self.future_steps,
-            self.dt,
-        )
-        k = self.derivative_steps
+        """The sample arrays of ``actors`` (A tracks of ``scenario``, each with a complete
+        window), in their actor frames: history, features, goal paths and labels."""
+        c, h, t, dt = scenario.current_index, self.history_steps, self.future_steps, self.dt
         index = LaneIndex(scenario)
-        stops: dict[str, list[np.ndarray]] = {}
-        for control in scenario.traffic_controls:
-            stops.setdefault(control.lane_id, []).append(np.asarray(control.position, float))
-        num_goals, num_points = cfg.paths.max_paths, cfg.paths.num_points
+        origin, yaw, speed, yaw_rate = self._current_state(actors, c)
+        goals = self._goal_paths(scenario, index, actors, origin, yaw, speed, yaw_rate)
+        position = np.stack([self._window(a.position, c) for a in actors])
+        heading = np.stack([self._window(a.heading, c) for a in actors])
+        velocity = np.stack([self._window(a.velocity, c) for a in actors])
+        local = to_frame(position, origin[:, None], yaw[:, None])
+        history, future = local[:, : h + 1], local[:, h + 1 :]
+        future_heading = wrap_angle(heading - yaw[:, None])[:, h + 1 :]
+        speeds = np.linalg.norm(velocity, axis=-1)
+        k = self.derivative_steps
+        accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
+        rollout = zero_jerk_rollout(speed, accel, dt * np.arange(1, t + 1))
+        near = self._near_paths(goals.paths, local[:, h:], rollout)
+        match, label_kind = self._labels(
+            index, position[:, h + 1 :], future, future_heading, near, goals
+        )
         a_count = len(actors)
-        paths = np.zeros((a_count, num_goals, num_points, 2))
-        mask = np.zeros((a_count, num_goals), bool)
-        map_free = np.zeros((a_count, num_goals), bool)
-        lane_change = np.zeros((a_count, num_goals), bool)
-        stop_distance = np.full((a_count, num_goals), NO_STOP_DISTANCE)
-        speed_limit = np.full((a_count, num_goals), np.nan)
+        self.summary.actors_kept += a_count
+        return {
+            "history": history,
+            "actor_features": np.concatenate(
+                [
+                    np.stack([speed / FEATURE_SCALE, accel, yaw_rate], -1),
+                    history.reshape(a_count, -1) / FEATURE_SCALE,
+                    speeds[:, : h + 1] / FEATURE_SCALE,
+                ],
+                axis=-1,
+            ),
+            "current_speed": speed,
+            "current_accel": accel,
+            "future": future,
+            "future_heading": future_heading,
+            "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
+            "goal_paths": goals.paths,
+            "goal_features": self._goal_features(goals),
+            "goal_mask": goals.mask,
+            "goal_match": match,
+            "goal_is_map_free": goals.map_free,
+            "goal_is_lane_change": goals.lane_change,
+            "label_kind": label_kind,
+            "edge_features": self._edge_features(rollout, near, goals.mask),
+            "origin": origin,
+            "yaw": yaw,
+            "track_id": [actor.id for actor in actors],
+        }
+
+    def _current_state(
+        self, actors: list, c: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position ``[A, 2]`` (metres), heading, speed and yaw rate ``[A]`` (radians, m/s,
+        rad/s over the last ``derivative_steps``) of ``actors`` at step ``c``."""
+        k = self.derivative_steps
         origin = np.stack([a.position[c] for a in actors])
         yaw = np.array([a.heading[c] for a in actors])
         speed = np.array([np.linalg.norm(a.velocity[c]) for a in actors])
         yaw_rate = np.array([wrap_angle(a.heading[c] - a.heading[c - k]) for a in actors]) / (
-            k * dt
+            k * self.dt
+        )
+        return origin, yaw, speed, yaw_rate
+
+    def _goal_paths(
+        self,
+        scenario: Scenario,
+        index: LaneIndex,
+        actors: list,
+        origin: np.ndarray,
+        yaw: np.ndarray,
+        speed: np.ndarray,
+        yaw_rate: np.ndarray,
+    ) -> _Goals:
+        """The goal paths of every actor (current state ``origin [A, 2]``, ``yaw``, ``speed``,
+        ``yaw_rate [A]``) in its frame, padded to ``paths.max_paths``, with their attributes."""
+        cfg, c = self.config.paths, scenario.current_index
+        stops: dict[str, list[np.ndarray]] = {}
+        for control in scenario.traffic_controls:
+            stops.setdefault(control.lane_id, []).append(np.asarray(control.position, float))
+        shape = (len(actors), cfg.max_paths)
+        goals = _Goals(
+            paths=np.zeros((*shape, cfg.num_points, 2)),
+            mask=np.zeros(shape, bool),
+            map_free=np.zeros(shape, bool),
+            lane_change=np.zeros(shape, bool),
+            stop_distance=np.full(shape, NO_STOP_DISTANCE),
+            speed_limit=np.full(shape, np.nan),
         )
         for i, actor in enumerate(actors):
             vel = actor.velocity[c]
@@ -180,128 +274,105 @@ class SampleBuilder:
                 yaw[i],
                 direction,
                 speed[i],
-                t * dt,
-                cfg.paths,
+                self.future_steps * self.dt,
+                cfg,
                 curvature=yaw_rate[i] / max(speed[i], MAP_FREE_MIN_SPEED),
             )
             self.summary.paths.add(counts)
             for j, goal in enumerate(goal_paths):
-                paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
-                mask[i, j] = True
-                map_free[i, j] = goal.is_map_free
-                lane_change[i, j] = goal.is_lane_change
+                goals.paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
+                goals.mask[i, j] = True
+                goals.map_free[i, j] = goal.is_map_free
+                goals.lane_change[i, j] = goal.is_lane_change
                 if goal.lane_ids:
                     limit = scenario.lanes[goal.lane_ids[0]].speed_limit
-                    speed_limit[i, j] = np.nan if limit is None else limit
+                    goals.speed_limit[i, j] = np.nan if limit is None else limit
                     positions = [p for lane in goal.lane_ids for p in stops.get(lane, [])]
                     if positions:
                         local = to_frame(np.stack(positions), origin[i], yaw[i])
-                        along, _, _ = project_onto_polylines(local, paths[i, j])
-                        ahead = along - cfg.paths.behind
-                        ahead = ahead[
-                            ahead > 1e-6
-                        ]  # float noise: a control at the actor is behind it
-                        if len(ahead):
-                            stop_distance[i, j] = ahead.min()
+                        goals.stop_distance[i, j] = _stop_distance(
+                            local, goals.paths[i, j], cfg.behind
+                        )
+        return goals
 
-        def frame(values: np.ndarray) -> np.ndarray:
-            return to_frame(values, origin[:, None], yaw[:, None])
+    def _window(self, values: np.ndarray, c: int) -> np.ndarray:
+        """History, current step ``c`` and future of one track's ``values`` ``[T, ...]``;
+        without a future, the current state held."""
+        h, t = self.history_steps, self.future_steps
+        if self.with_future:
+            return values[c - h : c + t + 1]
+        return np.concatenate([values[c - h : c + 1], np.repeat(values[c : c + 1], t, 0)])
 
-        def window(values: np.ndarray) -> np.ndarray:
-            """History, current step and future; without a future, the current state held."""
-            if self.with_future:
-                return values[c - h : c + t + 1]
-            return np.concatenate([values[c - h : c + 1], np.repeat(values[c : c + 1], t, 0)])
+    def _near_paths(self, paths: np.ndarray, ahead: np.ndarray, rollout: np.ndarray) -> np.ndarray:
+        """``paths [A, G, P, 2]`` cut to the points the projections need: a little past the
+        farthest of the path travelled along ``ahead [A, 1 + T, 2]`` (current step and future)
+        and the rollout ``[A, T, 2]`` (all metres, actor frame)."""
+        cfg = self.config.paths
+        travelled = np.linalg.norm(np.diff(ahead, axis=1), axis=-1).sum(-1)
+        reach = max(travelled.max(), rollout[:, -1, 0].max()) + cfg.behind + 20.0
+        return paths[:, :, : min(cfg.num_points, int(np.ceil(reach / cfg.spacing)) + 2)]
 
-        position = np.stack([window(a.position) for a in actors])
-        heading = np.stack([window(a.heading) for a in actors])
-        velocity = np.stack([window(a.velocity) for a in actors])
-        local = frame(position)
-        history, future = local[:, : h + 1], local[:, h + 1 :]
-        rel_heading = wrap_angle(heading - yaw[:, None])
-        speeds = np.linalg.norm(velocity, axis=-1)
-        accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
-
-        future_heading = rel_heading[:, h + 1 :]
-        times = dt * np.arange(1, t + 1)
-        rollout = zero_jerk_rollout(speed, accel, times)
-        # Both projections only need the paths up to a little past the farthest point.
-        travelled = np.linalg.norm(np.diff(local[:, h:], axis=1), axis=-1).sum(-1)
-        reach = max(travelled.max(), rollout[:, -1, 0].max()) + cfg.paths.behind + 20.0
-        near = paths[:, :, : min(num_points, int(np.ceil(reach / cfg.paths.spacing)) + 2)]
-        along, cross, path_heading = project_onto_polylines(
-            np.broadcast_to(future[:, None], (a_count, num_goals, t, 2)), near
+    def _labels(
+        self,
+        index: LaneIndex,
+        future_world: np.ndarray,
+        future: np.ndarray,
+        future_heading: np.ndarray,
+        near: np.ndarray,
+        goals: _Goals,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Goal match ``[A, G]`` and label kind ``[A]`` (:mod:`ptnet.data.samples.labels`) of
+        the future (``[A, T, 2]`` world and actor frame, metres; heading ``[A, T]`` radians)
+        against the ``near`` goal paths; without a future, no match and "no_future"."""
+        a_count, num_goals = goals.mask.shape
+        if not self.with_future:
+            return np.zeros_like(goals.mask), np.full(a_count, LABEL_KINDS.index("no_future"))
+        cfg = self.config
+        steps = future.shape[1]
+        _, cross, path_heading = project_onto_polylines(
+            np.broadcast_to(future[:, None], (a_count, num_goals, steps, 2)), near
         )
         heading_error = np.abs(wrap_angle(future_heading[:, None] - path_heading))
-        if self.with_future:
-            lane_paths = mask & ~map_free
-            near_lane = ((np.abs(cross) <= cfg.off_map_distance) & lane_paths[..., None]).any(1)
-            match, label_kind = label_goals(
-                cross,
-                heading_error,
-                lane_paths,
-                lane_change,
-                future_off_map(index, position[:, h + 1 :], near_lane, cfg.off_map_distance),
-                cfg,
-                max(1, int(round(END_SECONDS / dt))),
-            )
-            match |= map_free & ~match.any(-1, keepdims=True)
-            self.summary.map_free_labels += int((label_kind >= LABEL_KINDS.index("off_map")).sum())
-            self.summary.label_kinds.update(LABEL_KINDS[kind] for kind in label_kind)
-        else:
-            match = np.zeros_like(mask)
-            label_kind = np.full(a_count, LABEL_KINDS.index("no_future"))
+        lane_paths = goals.mask & ~goals.map_free
+        near_lane = ((np.abs(cross) <= cfg.off_map_distance) & lane_paths[..., None]).any(1)
+        match, label_kind = label_goals(
+            cross,
+            heading_error,
+            lane_paths,
+            goals.lane_change,
+            future_off_map(index, future_world, near_lane, cfg.off_map_distance),
+            cfg,
+            max(1, int(round(END_SECONDS / self.dt))),
+        )
+        match |= goals.map_free & ~match.any(-1, keepdims=True)
+        self.summary.map_free_labels += int((label_kind >= LABEL_KINDS.index("off_map")).sum())
+        self.summary.label_kinds.update(LABEL_KINDS[kind] for kind in label_kind)
+        return match, label_kind
 
+    def _edge_features(self, rollout: np.ndarray, near: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``[A, G, T, 2]`` the zero-jerk ``rollout [A, T, 2]`` projected onto each goal path
+        (along from the path's actor point, across; scaled by FEATURE_SCALE), zero for padding."""
+        a_count, num_goals = mask.shape
         edge_along, edge_cross, _ = project_onto_polylines(
-            np.broadcast_to(rollout[:, None], (a_count, num_goals, t, 2)), near
+            np.broadcast_to(rollout[:, None], (a_count, num_goals, rollout.shape[1], 2)), near
         )
-        edge = np.stack([edge_along - cfg.paths.behind, edge_cross], axis=-1)
-        edge = edge * mask[..., None, None] / FEATURE_SCALE
-        goal_features = (
-            np.stack(
-                [
-                    goal_node_features(
-                        paths[i],
-                        stop_distance[i],
-                        map_free[i],
-                        lane_change[i],
-                        speed_limit[i],
-                        cfg.goal_feature_stride,
-                    )
-                    for i in range(a_count)
-                ]
+        edge = np.stack([edge_along - self.config.paths.behind, edge_cross], axis=-1)
+        return edge * mask[..., None, None] / FEATURE_SCALE
+
+    def _goal_features(self, goals: _Goals) -> np.ndarray:
+        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`), zero for padding."""
+        features = [
+            goal_node_features(
+                goals.paths[i],
+                goals.stop_distance[i],
+                goals.map_free[i],
+                goals.lane_change[i],
+                goals.speed_limit[i],
+                self.config.goal_feature_stride,
             )
-            * mask[..., None]
-        )
-        actor_features = np.concatenate(
-            [
-                np.stack([speed / FEATURE_SCALE, accel, yaw_rate], -1),
-                history.reshape(a_count, -1) / FEATURE_SCALE,
-                speeds[:, : h + 1] / FEATURE_SCALE,
-            ],
-            axis=-1,
-        )
-        self.summary.actors_kept += a_count
-        return {
-            "history": history,
-            "actor_features": actor_features,
-            "current_speed": speed,
-            "current_accel": accel,
-            "future": future,
-            "future_heading": future_heading,
-            "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
-            "goal_paths": paths,
-            "goal_features": goal_features,
-            "goal_mask": mask,
-            "goal_match": match,
-            "goal_is_map_free": map_free,
-            "goal_is_lane_change": lane_change,
-            "label_kind": label_kind,
-            "edge_features": edge,
-            "origin": origin,
-            "yaw": yaw,
-            "track_id": [actor.id for actor in actors],
-        }
+            for i in range(len(goals.mask))
+        ]
+        return np.stack(features) * goals.mask[..., None]
 
 
 def _build_item(builder: SampleBuilder, item: Scenario | tuple[str, str]):
