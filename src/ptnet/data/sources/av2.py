@@ -589,12 +589,21 @@ class Av2SensorSource:
         Raises:
             RecordError: naming the file and the field that cannot be converted.
         """
-        io = import_av2("utils.io")
-        geometry = import_av2("geometry.geometry")
-        map_api = import_av2("map.map_api")
         folder = self.root / record
+        annotations, poses, archive, static_map = self._read_log(folder)
+        sweeps, sweep_of_row, grid = self._sweep_grid(annotations, folder)
+        position, yaw = self._city_boxes(annotations, poses, sweeps, sweep_of_row, folder)
+        tracks = self._tracks(annotations, sweeps, grid[sweep_of_row], grid, position, yaw, folder)
+        lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
+        return folder.name, lanes, tracks, repairs
+
+    def _read_log(self, folder: Path) -> tuple[Any, Any, Path, Any]:
+        """The cuboid table (its :data:`SENSOR_COLUMNS` present, the cuboid poses finite), the
+        ego poses by timestamp, and the map archive's path and its ``ArgoverseStaticMap`` of
+        one log folder."""
+        io = import_av2("utils.io")
+        map_api = import_av2("map.map_api")
         annotations_path = folder / "annotations.feather"
-        poses_path = folder / "city_SE3_egovehicle.feather"
         annotations = _read(annotations_path, io.read_feather)
         missing = [c for c in SENSOR_COLUMNS if c not in annotations.columns]
         if missing:
@@ -603,14 +612,24 @@ class Av2SensorSource:
             bad = np.count_nonzero(~np.isfinite(annotations[column].to_numpy(float)))
             if bad:
                 raise RecordError(f"{annotations_path}: field {column}: {bad} non-finite value(s)")
-        poses = _read(poses_path, lambda path: io.read_city_SE3_ego(path.parent))
+        poses = _read(
+            folder / "city_SE3_egovehicle.feather", lambda path: io.read_city_SE3_ego(path.parent)
+        )
         archives = sorted((folder / "map").glob("log_map_archive_*.json"))
         if len(archives) != 1:
             raise RecordError(
                 f"{folder / 'map'}: expected one log_map_archive_*.json, found {len(archives)}"
             )
         static_map = _read(archives[0], map_api.ArgoverseStaticMap.from_json)
+        return annotations, poses, archives[0], static_map
 
+    def _sweep_grid(
+        self, annotations: Any, folder: Path
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The log's sweeps: sorted timestamps ``[S]`` (ns), the sweep of each cuboid row
+        ``[R]`` and the step of each sweep ``[S]``, ``round((t - t_0) / dt)``; at least one
+        row, at most one cuboid per track and sweep, at most one sweep per step."""
+        annotations_path = folder / "annotations.feather"
         if len(annotations) == 0:
             raise RecordError(f"{annotations_path}: no cuboid rows")
         twice = annotations.duplicated(["track_uuid", "timestamp_ns"])
@@ -628,6 +647,20 @@ class Av2SensorSource:
             raise RecordError(
                 f"{annotations_path}: field timestamp_ns: two sweeps fall into one {self.dt} s step"
             )
+        return sweeps, sweep_of_row, grid
+
+    def _city_boxes(
+        self,
+        annotations: Any,
+        poses: Mapping[int, Any],
+        sweeps: np.ndarray,
+        sweep_of_row: np.ndarray,
+        folder: Path,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """City-frame position ``[R, 2]`` (metres) and yaw ``[R]`` (radians) of every cuboid
+        row: the ego pose of its sweep composed with the cuboid pose."""
+        geometry = import_av2("geometry.geometry")
+        poses_path = folder / "city_SE3_egovehicle.feather"
         unposed = [int(t) for t in sweeps if t not in poses]
         if unposed:
             raise RecordError(
@@ -648,18 +681,31 @@ class Av2SensorSource:
         city_translation = np.einsum("rij,rj->ri", ego_rotation, box_translation) + ego_translation
         city_rotation = ego_rotation @ box_rotation
         yaw = np.arctan2(city_rotation[:, 1, 0], city_rotation[:, 0, 0])
+        return city_translation[:, :2], yaw
 
+    def _tracks(
+        self,
+        annotations: Any,
+        sweeps: np.ndarray,
+        step_of_row: np.ndarray,
+        grid: np.ndarray,
+        row_position: np.ndarray,
+        row_yaw: np.ndarray,
+        folder: Path,
+    ) -> list[Track]:
+        """One whole-log track per track uuid (sorted) on the step grid: the rows' positions
+        ``[R, 2]`` and yaws ``[R]`` at their steps ``[R]``, velocities from
+        :func:`smoothed_velocity` at the sweeps' real times, the category's type."""
         uuids, track_of_row = np.unique(
             annotations["track_uuid"].to_numpy(str), return_inverse=True
         )
-        step_of_row = grid[sweep_of_row]
         num_tracks, num_steps = len(uuids), int(grid[-1]) + 1
         valid = np.zeros((num_tracks, num_steps), bool)
         valid[track_of_row, step_of_row] = True
         position = np.zeros((num_tracks, num_steps, 2))
-        position[track_of_row, step_of_row] = city_translation[:, :2]
+        position[track_of_row, step_of_row] = row_position
         heading = np.zeros((num_tracks, num_steps))
-        heading[track_of_row, step_of_row] = yaw
+        heading[track_of_row, step_of_row] = row_yaw
         times = self.dt * np.arange(num_steps)
         times[grid] = (sweeps - sweeps[0]) * 1e-9
         velocity = smoothed_velocity(position, valid, times, self.smoothing_window)
@@ -667,8 +713,10 @@ class Av2SensorSource:
         category = np.empty(num_tracks, dtype=object)
         category[track_of_row] = categories
         if np.any(category[track_of_row] != categories):
-            raise RecordError(f"{annotations_path}: field category changes within a track")
-        tracks = [
+            raise RecordError(
+                f"{folder / 'annotations.feather'}: field category changes within a track"
+            )
+        return [
             Track(
                 id=str(uuid),
                 type=sensor_type(str(category[i])),
@@ -679,5 +727,3 @@ class Av2SensorSource:
             )
             for i, uuid in enumerate(uuids)
         ]
-        lanes, repairs = lanes_from_map(static_map, self.lane_types, archives[0])
-        return folder.name, lanes, tracks, repairs
