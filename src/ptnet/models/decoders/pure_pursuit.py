@@ -380,6 +380,62 @@ def pure_pursuit_rollout(
         search_window,
         implementation,
     )
+    batch = _check_inputs(paths, accelerations, initial_speed)
+    dtype = torch.promote_types(
+        torch.promote_types(paths.dtype, accelerations.dtype), initial_speed.dtype
+    )
+    low, high = accel_bounds
+    flat_paths, rows, commands, speed = _lanes(
+        paths.to(dtype),
+        accelerations.to(dtype).clamp(low + accel_margin, high - accel_margin),
+        initial_speed.to(dtype),
+        batch,
+    )
+    curvature_limit = max_curvature - curvature_margin
+    fused = _fused_for(implementation, paths.device)
+    if fused is not None:
+        law = _fused_law(
+            fused,
+            substeps,
+            search_window,
+            sim_dt,
+            lookahead,
+            curvature_limit,
+            max_centripetal_accel,
+        )
+        columns = fused.fused_rollout(
+            flat_paths.double(), commands.double(), speed.double(), rows, law
+        )
+    else:
+        columns = _reference_columns(
+            flat_paths,
+            rows,
+            commands,
+            speed,
+            substeps=substeps,
+            sim_dt=sim_dt,
+            lookahead=lookahead,
+            curvature_limit=curvature_limit,
+            max_centripetal_accel=max_centripetal_accel,
+            search_window=search_window,
+        )
+    num_steps = accelerations.shape[-1]
+    xs, ys, headings, speeds, accels, curvatures = (
+        column.to(dtype).reshape(*batch, num_steps) for column in columns
+    )
+    return RolloutResult(
+        positions=torch.stack([xs, ys], dim=-1),
+        headings=headings,
+        speeds=speeds,
+        accelerations=accels,
+        curvatures=curvatures,
+    )
+
+
+def _check_inputs(paths: Tensor, accelerations: Tensor, initial_speed: Tensor) -> torch.Size:
+    """The broadcast leading shape ``[...]`` of the rollout inputs (paths ``[..., P, 2]``,
+    accelerations ``[..., T]``, initial speed ``[...]``); raises ValueError on bad shapes,
+    non-floating inputs or a negative initial speed."""
     if paths.ndim < 2 or paths.shape[-1] != 2 or paths.shape[-2] < 2:
         raise ValueError(f"paths must be [..., P, 2] with P >= 2, got {tuple(paths.shape)}")
     if accelerations.ndim < 1 or accelerations.shape[-1] < 1:
@@ -398,63 +454,47 @@ def pure_pursuit_rollout(
         ) from error
     if bool((initial_speed < 0).any()):
         raise ValueError("initial_speed must be >= 0 m/s")
+    return batch
 
-    dtype = torch.promote_types(
-        torch.promote_types(paths.dtype, accelerations.dtype), initial_speed.dtype
-    )
-    device = paths.device
+
+def _lanes(
+    paths: Tensor, commands: Tensor, initial_speed: Tensor, batch: torch.Size
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The rollout as R = prod(``batch``) independent lanes: the distinct paths ``[M, P, 2]``
+    (not copied where shared), each lane's path row ``[R]``, its commands ``[R, T]`` (m/s^2)
+    and initial speed ``[R]`` (m/s)."""
     num_points = paths.shape[-2]
-    num_steps = accelerations.shape[-1]
-    path_batch = paths.shape[:-2]
-
-    flat_paths = paths.to(dtype).reshape(-1, num_points, 2)
-    path_rows = torch.arange(flat_paths.shape[0], device=device).reshape(path_batch)
+    num_steps = commands.shape[-1]
+    flat_paths = paths.reshape(-1, num_points, 2)
+    path_rows = torch.arange(flat_paths.shape[0], device=paths.device).reshape(paths.shape[:-2])
     rows = path_rows.expand(batch).reshape(-1)
-    low, high = accel_bounds
-    commands = accelerations.to(dtype).clamp(low + accel_margin, high - accel_margin)
     commands = commands.expand(*batch, num_steps).reshape(-1, num_steps)
-    speed = initial_speed.to(dtype).expand(batch).reshape(-1)
-    curvature_limit = max_curvature - curvature_margin
+    speed = initial_speed.expand(batch).reshape(-1)
+    return flat_paths, rows, commands, speed
 
-    fused = _fused_for(implementation, device)
-    if fused is not None:
-        law = fused.Law(
-            substeps=substeps,
-            window=search_window,
-            sim_dt=float(sim_dt),
-            sq_lookahead=float(lookahead * lookahead),
-            curvature_limit=float(curvature_limit),
-            max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
-            min_segment_sq=MIN_SEGMENT_LENGTH**2,
-            tangency=TANGENCY_TOLERANCE,
-            max_heading_step=MAX_HEADING_STEP,
-            speed_eps=_SPEED_EPS,
-        )
-        columns = fused.fused_rollout(
-            flat_paths.double(), commands.double(), speed.double(), rows, law
-        )
-    else:
-        columns = _reference_columns(
-            flat_paths,
-            rows,
-            commands,
-            speed,
-            substeps=substeps,
-            sim_dt=sim_dt,
-            lookahead=lookahead,
-            curvature_limit=curvature_limit,
-            max_centripetal_accel=max_centripetal_accel,
-            search_window=search_window,
-        )
-    xs, ys, headings, speeds, accels, curvatures = (
-        column.to(dtype).reshape(*batch, num_steps) for column in columns
-    )
-    return RolloutResult(
-        positions=torch.stack([xs, ys], dim=-1),
-        headings=headings,
-        speeds=speeds,
-        accelerations=accels,
-        curvatures=curvatures,
+
+def _fused_law(
+    fused: ModuleType,
+    substeps: int,
+    search_window: int,
+    sim_dt: float,
+    lookahead: float,
+    curvature_limit: float,
+    max_centripetal_accel: float | None,
+) -> tuple:
+    """The fused kernels' :class:`~ptnet.models.decoders.pure_pursuit_fused.Law` of this
+    configuration (seconds, metres, 1/m, m/s^2; see :func:`pure_pursuit_rollout`)."""
+    return fused.Law(
+        substeps=substeps,
+        window=search_window,
+        sim_dt=float(sim_dt),
+        sq_lookahead=float(lookahead * lookahead),
+        curvature_limit=float(curvature_limit),
+        max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
+        min_segment_sq=MIN_SEGMENT_LENGTH**2,
+        tangency=TANGENCY_TOLERANCE,
+        max_heading_step=MAX_HEADING_STEP,
+        speed_eps=_SPEED_EPS,
     )
 
 
