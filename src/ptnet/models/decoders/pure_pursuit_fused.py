@@ -205,12 +205,133 @@ def _forward_kernel(
             )
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _speed_adjoint(adj_speed, adj_accel_sum, adj_heading, command, turn, cos_half, dt):
+    """Adjoint of ``accel = command cos(turn / 2)``, ``new_speed = max(speed + accel dt, 0)``
+    (the clamp's gradient passed straight through) and the output's sum of
+    ``(new_speed - speed) / dt``: returns the adjoints of the step's starting speed, of the
+    command and of the turn (the heading's adjoint included, ``heading += turn``)."""
+    adj_raw = adj_speed + adj_accel_sum / dt
+    adj_speed = adj_raw - adj_accel_sum / dt
+    adj_accel = adj_raw * dt
+    adj_command = adj_accel * cos_half
+    adj_turn = adj_heading - 0.5 * adj_accel * command * sin(0.5 * turn)
+    return adj_speed, adj_command, adj_turn
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature):
+    """Adjoint of ``x += cos_h travel``, ``y += sin_h travel``, ``turn = travel curvature``:
+    the adjoints of ``cos_h``, ``sin_h``, ``travel`` and the curvature (its output term
+    included)."""
+    adj_cos = adj_x * travel
+    adj_sin = adj_y * travel
+    adj_travel = adj_x * cos_h + adj_y * sin_h + adj_turn * curvature
+    adj_curvature += adj_turn * travel
+    return adj_cos, adj_sin, adj_travel, adj_curvature
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _saturation_adjoint(adj_curvature, u, tanh_u, law):
+    """Adjoint of ``curvature = limit tanh(u)``, ``u = 2 lateral / (L^2 limit)``: the
+    adjoints of ``lateral`` and ``limit``."""
+    sech2 = 1.0 - tanh_u * tanh_u
+    adj_lateral = adj_curvature * 2.0 * sech2 / law.sq_lookahead
+    adj_limit = adj_curvature * (tanh_u - u * sech2)
+    return adj_lateral, adj_limit
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _limit_adjoint(
+    adj_limit, adj_speed, adj_travel, speed, travel, heading_limit, centripetal_limit, law
+):
+    """Adjoint of ``limit = min(min(heading_limit, curvature_limit), centripetal_limit)``
+    (ties split evenly), ``heading_limit = max_heading_step / max(travel, eps)`` and
+    ``centripetal_limit = max_centripetal / max(speed^2, eps)``: adds into the adjoints of
+    ``speed`` and ``travel`` and returns them."""
+    capped = min(heading_limit, law.curvature_limit)
+    adj_capped = adj_limit
+    if law.max_centripetal > 0.0:
+        adj_centripetal = 0.0
+        if capped > centripetal_limit:
+            adj_capped = 0.0
+            adj_centripetal = adj_limit
+        elif capped == centripetal_limit:
+            adj_capped = 0.5 * adj_limit
+            adj_centripetal = 0.5 * adj_limit
+        sq_speed = speed * speed
+        if sq_speed >= law.speed_eps:
+            adj_speed -= adj_centripetal * law.max_centripetal * 2.0 * speed / (sq_speed * sq_speed)
+    if heading_limit <= law.curvature_limit and travel >= law.speed_eps:
+        adj_travel -= adj_capped * law.max_heading_step / (travel * travel)
+    return adj_speed, adj_travel
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _lateral_adjoint(
+    adj_lateral, adj_cos, adj_sin, adj_x, adj_y, adj_heading, target_x, target_y, x, y, cos_h,
+    sin_h,
+):  # fmt: skip
+    """Adjoint of ``lateral = cos_h (target_y - y) - sin_h (target_x - x)`` and of
+    ``(cos_h, sin_h) = (cos, sin)(heading)``: returns the adjoints of the target point and
+    the updated adjoints of ``x``, ``y`` and the heading."""
+    adj_cos += adj_lateral * (target_y - y)
+    adj_sin -= adj_lateral * (target_x - x)
+    adj_target_x = -adj_lateral * sin_h
+    adj_target_y = adj_lateral * cos_h
+    adj_x += adj_lateral * sin_h
+    adj_y -= adj_lateral * cos_h
+    adj_heading += cos_h * adj_sin - sin_h * adj_cos
+    return adj_target_x, adj_target_y, adj_x, adj_y, adj_heading
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _target_adjoint(
+    m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, law, grad_paths
+):
+    """Adjoint of ``target = start + fraction delta`` on segment ``j`` of path ``m``, with
+    ``fraction`` the circle's exit when ``found`` (else 1): adds into ``grad_paths[m, j]``
+    and ``grad_paths[m, j + 1]`` and returns the updated adjoints of ``x`` and ``y``."""
+    _, _, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = geometry
+    adj_start_x = adj_target_x
+    adj_start_y = adj_target_y
+    adj_delta_x = fraction * adj_target_x
+    adj_delta_y = fraction * adj_target_y
+    if found:
+        # fraction = (sqrt(disc) - half_b) / sq_len, disc = half_b^2 - sq_len offset
+        root = sqrt(disc)
+        offset = rel_x * rel_x + rel_y * rel_y - law.sq_lookahead
+        adj_fraction = adj_target_x * delta_x + adj_target_y * delta_y
+        adj_half_b = -adj_fraction / sq_len
+        adj_sq_len = -adj_fraction * fraction / sq_len
+        adj_disc = adj_fraction / (sq_len * 2.0 * root)
+        adj_half_b += 2.0 * half_b * adj_disc
+        adj_sq_len -= offset * adj_disc
+        adj_offset = -sq_len * adj_disc
+        adj_rel_x = 2.0 * rel_x * adj_offset + delta_x * adj_half_b
+        adj_rel_y = 2.0 * rel_y * adj_offset + delta_y * adj_half_b
+        adj_delta_x += rel_x * adj_half_b + 2.0 * delta_x * adj_sq_len
+        adj_delta_y += rel_y * adj_half_b + 2.0 * delta_y * adj_sq_len
+        adj_start_x += adj_rel_x
+        adj_start_y += adj_rel_y
+        adj_x -= adj_rel_x
+        adj_y -= adj_rel_y
+    grad_paths[m, j, 0] += adj_start_x - adj_delta_x
+    grad_paths[m, j, 1] += adj_start_y - adj_delta_y
+    grad_paths[m, j + 1, 0] += adj_delta_x
+    grad_paths[m, j + 1, 1] += adj_delta_y
+    return adj_x, adj_y
+
+
 @njit(cache=True, error_model="numpy")
 def _lane_backward(
     paths, m, commands, r, law, state, segments, grads, grad_paths, grad_commands, grad_speed
 ):
     """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads[:, r]``:
-    adds into ``grad_paths[m]`` and writes ``grad_commands[r]`` and ``grad_speed[r]``."""
+    adds into ``grad_paths[m]`` and writes ``grad_commands[r]`` and ``grad_speed[r]``. Each
+    sim step, in reverse order, is recomputed from its saved state and then differentiated
+    backwards through the speed update, the motion, the saturation, the curvature limit, the
+    lateral offset and the target point."""
     substeps = law.substeps
     dt = law.sim_dt
     adj_x = 0.0
@@ -241,83 +362,27 @@ def _lane_backward(
             _, _, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
             curvature, turn,
         ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law)  # fmt: skip
-        command = commands[r, k]
-        cos_half = cos(0.5 * turn)
 
-        # new_speed = max(speed + accel dt, 0) with the clamp's gradient passed straight
-        # through, and the output's sum adds (new_speed - speed) / dt
-        adj_raw = adj_speed + adj_accel_sum / dt
-        adj_speed = adj_raw - adj_accel_sum / dt
-        adj_accel = adj_raw * dt
-        # accel = command cos(turn / 2)
-        grad_commands[r, k] += adj_accel * cos_half
-        adj_turn = adj_heading - 0.5 * adj_accel * command * sin(0.5 * turn)
-        # x += cos_h travel, y += sin_h travel, heading += turn, turn = travel curvature
-        adj_cos = adj_x * travel
-        adj_sin = adj_y * travel
-        adj_travel = adj_x * cos_h + adj_y * sin_h + adj_turn * curvature
-        adj_curvature += adj_turn * travel
-        # curvature = limit tanh(u), u = 2 lateral / (L^2 limit)
-        sech2 = 1.0 - tanh_u * tanh_u
-        adj_lateral = adj_curvature * 2.0 * sech2 / law.sq_lookahead
-        adj_limit = adj_curvature * (tanh_u - u * sech2)
-        # limit = minimum(min(heading_limit, curvature_limit), centripetal_limit); ties split
-        capped = min(heading_limit, law.curvature_limit)
-        adj_capped = adj_limit
-        if law.max_centripetal > 0.0:
-            adj_centripetal = 0.0
-            if capped > centripetal_limit:
-                adj_capped = 0.0
-                adj_centripetal = adj_limit
-            elif capped == centripetal_limit:
-                adj_capped = 0.5 * adj_limit
-                adj_centripetal = 0.5 * adj_limit
-            sq_speed = speed * speed
-            if sq_speed >= law.speed_eps:
-                adj_speed -= (
-                    adj_centripetal * law.max_centripetal * 2.0 * speed / (sq_speed * sq_speed)
-                )
-        if heading_limit <= law.curvature_limit and travel >= law.speed_eps:
-            adj_travel -= adj_capped * law.max_heading_step / (travel * travel)
-        # lateral = cos_h (target_y - y) - sin_h (target_x - x)
-        adj_cos += adj_lateral * (target_y - y)
-        adj_sin -= adj_lateral * (target_x - x)
-        adj_target_x = -adj_lateral * sin_h
-        adj_target_y = adj_lateral * cos_h
-        adj_x += adj_lateral * sin_h
-        adj_y -= adj_lateral * cos_h
-        adj_heading += cos_h * adj_sin - sin_h * adj_cos
+        adj_speed, adj_command, adj_turn = _speed_adjoint(
+            adj_speed, adj_accel_sum, adj_heading, commands[r, k], turn, cos(0.5 * turn), dt
+        )
+        grad_commands[r, k] += adj_command
+        adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
+            adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
+        )
+        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, law)
+        adj_speed, adj_travel = _limit_adjoint(
+            adj_limit, adj_speed, adj_travel, speed, travel, heading_limit, centripetal_limit, law
+        )
+        adj_target_x, adj_target_y, adj_x, adj_y, adj_heading = _lateral_adjoint(
+            adj_lateral, adj_cos, adj_sin, adj_x, adj_y, adj_heading, target_x, target_y, x, y,
+            cos_h, sin_h,
+        )  # fmt: skip
         adj_speed += adj_travel * dt
-
-        # target = start + fraction delta: fraction is the circle's exit (found) or 1
-        _, _, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = geometry
-        adj_start_x = adj_target_x
-        adj_start_y = adj_target_y
-        adj_delta_x = fraction * adj_target_x
-        adj_delta_y = fraction * adj_target_y
-        if found:
-            # fraction = (sqrt(disc) - half_b) / sq_len, disc = half_b^2 - sq_len offset
-            root = sqrt(disc)
-            offset = rel_x * rel_x + rel_y * rel_y - law.sq_lookahead
-            adj_fraction = adj_target_x * delta_x + adj_target_y * delta_y
-            adj_half_b = -adj_fraction / sq_len
-            adj_sq_len = -adj_fraction * fraction / sq_len
-            adj_disc = adj_fraction / (sq_len * 2.0 * root)
-            adj_half_b += 2.0 * half_b * adj_disc
-            adj_sq_len -= offset * adj_disc
-            adj_offset = -sq_len * adj_disc
-            adj_rel_x = 2.0 * rel_x * adj_offset + delta_x * adj_half_b
-            adj_rel_y = 2.0 * rel_y * adj_offset + delta_y * adj_half_b
-            adj_delta_x += rel_x * adj_half_b + 2.0 * delta_x * adj_sq_len
-            adj_delta_y += rel_y * adj_half_b + 2.0 * delta_y * adj_sq_len
-            adj_start_x += adj_rel_x
-            adj_start_y += adj_rel_y
-            adj_x -= adj_rel_x
-            adj_y -= adj_rel_y
-        grad_paths[m, j, 0] += adj_start_x - adj_delta_x
-        grad_paths[m, j, 1] += adj_start_y - adj_delta_y
-        grad_paths[m, j + 1, 0] += adj_delta_x
-        grad_paths[m, j + 1, 1] += adj_delta_y
+        adj_x, adj_y = _target_adjoint(
+            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, law,
+            grad_paths,
+        )  # fmt: skip
     grad_speed[r] = adj_speed
 
 
