@@ -24,7 +24,7 @@ source:
   _target_: ptnet.data.sources.synthetic.source.SyntheticSource
   seed: 0
   config:
-    _target_: ptnet.data.sources.synthetic.generate.SyntheticTownConfig
+    _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
     # Sizes; every other knob of SyntheticTownConfig (driver ranges, noise, turn radii, ...)
     # can be set with `+data.source.config.<name>=<value>`.
     num_logs: 48
