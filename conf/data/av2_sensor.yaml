@@ -1,24 +1,12 @@
-# Argoverse 2 sensor logs: <root>/<split>/<log_id>/annotations.feather (cuboids, ego frame),
-# city_SE3_egovehicle.feather and map/log_map_archive_*.json, through the `av2` package
-# (pip install -e ".[av2]"). Cuboid tracks become city-frame tracks on the 10 Hz sweep grid,
-# cut into sliding windows; velocities are smoothed finite differences.
+# Argoverse 2 sensor logs: root is the sensor folder holding train/ val/ test/, with
+# <root>/<split>/<log_id>/annotations.feather (cuboids, ego frame), city_SE3_egovehicle.feather
+# and map/log_map_archive_*.json, through the `av2` package (pip install -e ".[av2]"). Cuboid
+# tracks become city-frame tracks on the 10 Hz sweep grid, cut into sliding windows; velocities
+# are smoothed finite differences.
 defaults:
-  - samples: default
+  - base
   - _self_
 
-_target_: ptnet.data.datamodule.TrajectoryDataModule
-root: ???           # the sensor folder holding train/ val/ test/
-history_steps: 20
-future_steps: 60
-dt: 0.1
-cache_dir: ${paths.cache_dir}
-batch_size: 64
-eval_batch_size: 256
-train_fraction: 1.0
-fraction_seed: ${seed}
-shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
-num_workers: 0
-preprocess_workers: 2
 records_per_shard: 8   # logs per cache shard
 source:
   _target_: ptnet.data.sources.av2.Av2SensorSource
@@ -35,5 +23,3 @@ source:
     val: val
     test: val
   lane_types: [VEHICLE, BUS]
-samples:
-  actor_types: [vehicle]

@@ -1,23 +1,14 @@
 # nuScenes prediction challenge through `nuscenes-devkit` (pip install -e ".[nuscenes]"):
-# <root>/<version>/*.json tables, <root>/maps/expansion/*.json (map expansion) and
-# <root>/maps/prediction/prediction_scenes.json. 2 Hz keyframes: 2 s of history, 6 s of future.
+# root is the nuScenes root, with <root>/<version>/*.json tables, <root>/maps/expansion/*.json
+# (map expansion) and <root>/maps/prediction/prediction_scenes.json. 2 Hz keyframes: 2 s of
+# history, 6 s of future.
 defaults:
-  - samples: default
+  - base
   - _self_
 
-_target_: ptnet.data.datamodule.TrajectoryDataModule
-root: ???            # the nuScenes root
 history_steps: 4     # 2 s at 2 Hz
 future_steps: 12     # 6 s
 dt: 0.5
-cache_dir: ${paths.cache_dir}
-batch_size: 64
-eval_batch_size: 256
-train_fraction: 1.0
-fraction_seed: ${seed}
-shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
-num_workers: 0
-preprocess_workers: 2
 records_per_shard: 16   # scenes per cache shard
 source:
   _target_: ptnet.data.sources.nuscenes.NuScenesSource
@@ -34,5 +25,3 @@ source:
   lane_resolution: 1.0   # m between discretised centerline points
   lane_radius: 80.0      # m around the agents
   stop_line_types: [STOP_SIGN, TRAFFIC_LIGHT]
-samples:
-  actor_types: [vehicle]

@@ -1,24 +1,12 @@
 # The embedded default: a seeded synthetic town, generated on first use and cached.
 defaults:
-  - samples: default
+  - base
   - _self_
 
-_target_: ptnet.data.datamodule.TrajectoryDataModule
-history_steps: 20   # 2 s of history at 10 Hz
-future_steps: 60    # 6 s of future
-dt: 0.1             # seconds between steps
 root: null            # generated data: no dataset folder
-cache_dir: ${paths.cache_dir}
-batch_size: 64
-eval_batch_size: 256
 val_fraction: 0.15
 test_fraction: 0.15
-train_fraction: 1.0
 split_seed: 0
-fraction_seed: ${seed}
-shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
-num_workers: 0
-preprocess_workers: 2   # processes building samples (0: in-process)
 records_per_shard: 4    # logs per cache shard (an interrupted build resumes shard by shard)
 source:
   _target_: ptnet.data.sources.synthetic.source.SyntheticSource

@@ -1,7 +1,10 @@
 # Constant-velocity baseline: no parameters, nothing to train.
+defaults:
+  - _self_
+  - module: default
+
 name: cv
 module:
-  _target_: ptnet.lit_module.TrajectoryModule
   net:
     _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
     future_steps: ${data.future_steps}
@@ -9,6 +12,3 @@ module:
   loss: null
   optimizer: null
   scheduler: null
-  dt: ${data.dt}
-  future_steps: ${data.future_steps}
-  metrics: ${metrics}

@@ -1,4 +1,10 @@
 # PTNet: goal-graph encoder, N acceleration profiles per goal, differentiable Pure Pursuit.
+defaults:
+  - encoder@module.net.encoder: goal_graph   # first: built, and its weights drawn, before the head
+  - _self_
+  - optim@module: adamw_cosine
+  - module: default
+
 name: ptnet
 temporal_modes: 1      # N: 1, 2, 3 give the paper's PTNet-1T/2T/3T
 hidden_dim: 128
@@ -16,18 +22,8 @@ decoder:
   accel_bounds: [-8.0, 8.0]
   implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU
 module:
-  _target_: ptnet.lit_module.TrajectoryModule
   net:
     _target_: ptnet.models.nets.ptnet.PTNet
-    encoder:
-      _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
-      dims:
-        _target_: ptnet.data.features.feature_dims
-        samples: ${data.samples}
-        history_steps: ${data.history_steps}
-        future_steps: ${data.future_steps}
-      hidden_dim: ${model.hidden_dim}
-      num_layers: 2
     head:
       _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
       hidden_dim: ${model.hidden_dim}
@@ -41,15 +37,3 @@ module:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
     regression_weight: 1.0
     speed_weight: 1.0     # m/s error per step: keeps the late profile knots where the ground truth drives
-  optimizer:
-    _target_: torch.optim.AdamW
-    _partial_: true
-    lr: ${model.lr}
-    weight_decay: 1.0e-4
-  scheduler:
-    _target_: torch.optim.lr_scheduler.CosineAnnealingLR
-    _partial_: true
-    T_max: ${trainer.max_epochs}
-  dt: ${data.dt}
-  future_steps: ${data.future_steps}
-  metrics: ${metrics}

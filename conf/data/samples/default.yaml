@@ -1,6 +1,6 @@
 # Actor selection, goal paths and labels, shared by every dataset (metres, radians).
 _target_: ptnet.data.samples.config.SampleConfig
-actor_types: [vehicle]
+actor_types: [vehicle]   # add bus, ... to predict other vehicle types
 min_motion: 2.0        # m over the window; below it the actor is parked
 max_step_speed: 70.0   # m/s between two steps of the window; faster is a teleport jump, dropped
 # Labels (rule in src/ptnet/data/samples.py; thresholds from `python -m ptnet.calibrate`):

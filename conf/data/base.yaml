@@ -1,0 +1,18 @@
+# The DataModule keys every dataset shares; data/<option>.yaml adds its source and what differs.
+defaults:
+  - samples: default
+  - _self_
+
+_target_: ptnet.data.datamodule.TrajectoryDataModule
+root: ???           # the dataset folder (its layout: the header of data/<option>.yaml)
+history_steps: 20   # 2 s of history at 10 Hz
+future_steps: 60    # 6 s of future
+dt: 0.1             # seconds between steps
+cache_dir: ${paths.cache_dir}
+batch_size: 64
+eval_batch_size: 256
+train_fraction: 1.0
+fraction_seed: ${seed}
+shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
+num_workers: 0
+preprocess_workers: 2   # processes building samples (0: in-process)
