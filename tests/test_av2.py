@@ -198,8 +198,8 @@ def test_missing_av2_gives_the_install_hint(monkeypatch, tmp_path):
 # --- options ----------------------------------------------------------------------------------
 
 
-def test_missing_root_names_the_config_key(samples_root, tmp_path):
-    with pytest.raises(FileNotFoundError, match=r"data\.root: .*nowhere"):
+def test_missing_root_names_the_parameter(samples_root, tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"^root: .*nowhere"):
         Av2MotionSource(tmp_path / "nowhere")
 
 
@@ -207,7 +207,7 @@ def test_missing_split_folder_lists_the_existing_folders(samples_root):
     with pytest.raises(FileNotFoundError) as raised:
         Av2MotionSource(samples_root / "motion_forecasting")  # default splits need train/
     message = str(raised.value)
-    assert "'train'" in message and "data.source.splits.train" in message
+    assert "'train'" in message and "splits.train" in message
     assert str(samples_root / "motion_forecasting") in message
     assert "folders there: ['val']" in message
 
@@ -215,15 +215,15 @@ def test_missing_split_folder_lists_the_existing_folders(samples_root):
 @pytest.mark.parametrize(
     ("options", "key"),
     [
-        ({"dt": 0.2}, "data.source.dt"),
-        ({"window_stride": 0.15}, "data.source.window_stride"),
-        ({"smoothing_window": 4}, "data.source.smoothing_window"),
-        ({"history_steps": 0}, "data.source.history_steps"),
-        ({"splits": {"train": "val", "val": "val"}}, "data.source.splits"),
-        ({"lane_types": ["CAR"]}, "data.source.lane_types"),
+        ({"dt": 0.2}, "dt"),
+        ({"window_stride": 0.15}, "window_stride"),
+        ({"smoothing_window": 4}, "smoothing_window"),
+        ({"history_steps": 0}, "history_steps"),
+        ({"splits": {"train": "val", "val": "val"}}, "splits"),
+        ({"lane_types": ["CAR"]}, "lane_types"),
     ],
 )
-def test_bad_sensor_options_name_their_key(samples_root, options, key):
+def test_bad_sensor_options_name_their_parameter(samples_root, options, key):
     arguments = {
         "history_steps": HISTORY,
         "future_steps": FUTURE,
@@ -231,7 +231,7 @@ def test_bad_sensor_options_name_their_key(samples_root, options, key):
         "splits": ALL_VAL,
         **options,
     }
-    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+    with pytest.raises(ValueError, match=f"^{key} "):
         Av2SensorSource(samples_root / "sensor", **arguments)
 
 

@@ -212,15 +212,15 @@ def test_tied_probabilities_rank_the_lower_mode_index_first():
 @pytest.mark.parametrize(
     "make, message",
     [
-        (lambda: Av2Suite(monitor="min_ade_k5"), "metrics.monitor='min_ade_k5' is not a key"),
-        (lambda: NuScenesSuite(top_k=()), "metrics.top_k must be mode counts >= 1"),
-        (lambda: Av2Suite(top_k=(0, 6)), "metrics.top_k must be mode counts >= 1"),
-        (lambda: Av2Suite(top_k=(1.5,), monitor="min_fde_k1"), "metrics.top_k must be"),
-        (lambda: Av2Suite(miss_threshold=0.0), "metrics.miss_threshold must be > 0"),
-        (lambda: NuScenesSuite(off_road_modes=0), "metrics.off_road_modes must be >= 1"),
+        (lambda: Av2Suite(monitor="min_ade_k5"), "monitor='min_ade_k5' is not a key"),
+        (lambda: NuScenesSuite(top_k=()), "top_k must be mode counts >= 1"),
+        (lambda: Av2Suite(top_k=(0, 6)), "top_k must be mode counts >= 1"),
+        (lambda: Av2Suite(top_k=(1.5,), monitor="min_fde_k1"), "top_k must be"),
+        (lambda: Av2Suite(miss_threshold=0.0), "miss_threshold must be > 0"),
+        (lambda: NuScenesSuite(off_road_modes=0), "off_road_modes must be >= 1"),
     ],
 )
-def test_bad_suite_options_name_their_config_key(make, message):
+def test_bad_suite_options_name_their_parameter(make, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
         make()
 

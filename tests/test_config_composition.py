@@ -17,7 +17,8 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from omegaconf import OmegaConf
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
 
 from tests.conftest import CONF_DIR
 
@@ -48,13 +49,18 @@ COMBINATIONS = {
 }
 
 
-def job_config_text(overrides: list[str]) -> str:
-    """The unresolved job config of ``train.yaml`` with ``overrides``, as YAML text."""
+def job_config(overrides: list[str]) -> DictConfig:
+    """The unresolved job config of ``train.yaml`` with ``overrides``."""
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose(config_name="train", overrides=overrides)
     GlobalHydra.instance().clear()
-    return OmegaConf.to_yaml(cfg)
+    return cfg
+
+
+def job_config_text(overrides: list[str]) -> str:
+    """:func:`job_config` as the YAML text ``--cfg job`` prints."""
+    return OmegaConf.to_yaml(job_config(overrides))
 
 
 def build_orders(node: object, key: str, orders: dict[str, list[str]]) -> list[str]:
@@ -119,3 +125,18 @@ def test_train_cfg_job_prints_the_composed_config():
         check=True,
     ).stdout
     assert printed == job_config_text(["model=goalnet"])
+
+
+@pytest.mark.parametrize(
+    "override, message, full_key",
+    [
+        ("data.samples.paths.max_paths=0", "max_paths must be >= 1, got 0", "data.samples.paths"),
+        ("data.samples.min_motion=-1", "min_motion must be >= 0, got -1", "data.samples"),
+    ],
+)
+def test_a_bad_nested_value_names_its_parameter_and_hydra_its_full_key(override, message, full_key):
+    """The library names the parameter; Hydra's ``instantiate`` adds where it sits."""
+    with pytest.raises(Exception) as error:
+        instantiate(job_config([override]).data)
+    lines = str(error.value).splitlines()
+    assert f"ValueError('{message}')" in lines and lines[-1] == f"full_key: {full_key}"

@@ -20,8 +20,8 @@ def test_training_subsets_are_nested_for_one_seed():
 
 
 @pytest.mark.parametrize("fraction", [0.0, 1.5, -0.1])
-def test_fraction_outside_the_unit_interval_names_the_key(fraction):
-    with pytest.raises(ValueError, match=r"data.train_fraction must be in \(0, 1\]"):
+def test_fraction_outside_the_unit_interval_names_the_parameter(fraction):
+    with pytest.raises(ValueError, match=r"^fraction must be in \(0, 1\]"):
         training_subset(LOGS, fraction, seed=0)
 
 
@@ -121,13 +121,13 @@ def test_cache_is_reused_and_its_key_follows_the_config(tmp_path, caplog):
 @pytest.mark.parametrize(
     "key,value,message",
     [
-        ("train_fraction", 0.0, "data.train_fraction"),
-        ("val_fraction", 1.0, "data.val_fraction"),
-        ("dt", 0.0, "data.dt"),
-        ("batch_size", 0, "data.batch_size"),
+        ("train_fraction", 0.0, r"^train_fraction must be in \(0, 1\]"),
+        ("val_fraction", 1.0, r"^val_fraction must be in \[0, 1\)"),
+        ("dt", 0.0, "^dt must be > 0"),
+        ("batch_size", 0, "^batch_size and eval_batch_size must be >= 1"),
     ],
 )
-def test_bad_data_config_names_the_key(tmp_path, key, value, message):
+def test_bad_data_config_names_the_parameter(tmp_path, key, value, message):
     with pytest.raises(ValueError, match=message):
         make_datamodule(tmp_path, ListSource(["left"]), **{key: value})
 

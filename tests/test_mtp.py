@@ -150,7 +150,7 @@ def test_mtp_returns_m_valid_modes_with_headings_and_a_distribution():
 
 
 def test_bad_mode_count_is_rejected_by_name():
-    with pytest.raises(ValueError, match="model.num_modes"):
+    with pytest.raises(ValueError, match="^num_modes must be >= 1, got 0"):
         make_net(num_modes=0)
 
 

@@ -299,23 +299,23 @@ def test_cache_key_changes_with_options_and_files(tmp_path):
 @pytest.mark.parametrize(
     "options, key",
     [
-        ({"root": "missing"}, "data.root"),
-        ({"version": "v1.0-test"}, "data.source.version"),
-        ({"splits": {"train": "test"}}, "data.source.splits"),
-        ({"splits": {"dev": "train"}}, "data.source.splits"),
-        ({"history_steps": 1.5}, "data.source.history_steps"),
-        ({"future_steps": 0}, "data.source.future_steps"),
-        ({"dt": 0.1}, "data.source.dt"),
-        ({"lane_radius": -1.0}, "data.source.lane_radius"),
-        ({"lane_resolution": 0.0}, "data.source.lane_resolution"),
-        ({"stop_line_types": ["STOP"]}, "data.source.stop_line_types"),
+        ({"root": "missing"}, "root:"),
+        ({"version": "v1.0-test"}, "version:"),
+        ({"splits": {"train": "test"}}, "splits:"),
+        ({"splits": {"dev": "train"}}, "splits:"),
+        ({"history_steps": 1.5}, "history_steps must"),
+        ({"future_steps": 0}, "future_steps must"),
+        ({"dt": 0.1}, "dt must"),
+        ({"lane_radius": -1.0}, "lane_radius must"),
+        ({"lane_resolution": 0.0}, "lane_resolution must"),
+        ({"stop_line_types": ["STOP"]}, "stop_line_types:"),
     ],
 )
-def test_bad_options_name_their_config_key(dataset, tmp_path, options, key):
+def test_bad_options_name_their_parameter(dataset, tmp_path, options, key):
     arguments = {"root": dataset["root"], "version": dataset["version"], **options}
     if options.get("root") == "missing":
         arguments["root"] = tmp_path / "missing"
-    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+    with pytest.raises(ValueError, match=f"^{key}"):
         NuScenesSource(**arguments)
 
 

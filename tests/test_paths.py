@@ -68,6 +68,6 @@ def test_the_cap_on_paths_counts_what_it_drops():
 
 
 @pytest.mark.parametrize("field,value", [("spacing", 0.0), ("max_paths", 0), ("length", -1.0)])
-def test_bad_path_config_names_the_key(field, value):
-    with pytest.raises(ValueError, match=f"data.samples.paths.{field}"):
+def test_bad_path_config_names_the_parameter(field, value):
+    with pytest.raises(ValueError, match=f"^{field} must be"):
         PathConfig(**{field: value})

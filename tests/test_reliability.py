@@ -113,23 +113,28 @@ def test_a_non_finite_gradient_stops_training_naming_the_parameter(make_config, 
 # -- bad config ---------------------------------------------------------------------------------
 
 
+DECODER = "model.module.net.decoder"
+"""Where the net reaches ``model.decoder`` (``${model.decoder}``): the full key Hydra reports."""
+
+
 @pytest.mark.parametrize(
-    "override, message",
+    "override, message, full_key",
     [
-        ("model.temporal_modes=0", "model.temporal_modes must be >= 1, got 0"),
-        ("data.train_fraction=1.5", r"data.train_fraction must be in (0, 1], got 1.5"),
-        ("data.train_fraction=0", r"data.train_fraction must be in (0, 1], got 0"),
-        ("model.decoder.lookahead=0", "model.decoder.lookahead must be > 0 m, got 0"),
-        ("model.decoder.lookahead=-5", "model.decoder.lookahead must be > 0 m, got -5"),
+        ("model.temporal_modes=0", "temporal_modes must be >= 1, got 0", "model.module.net.head"),
+        ("data.train_fraction=1.5", "train_fraction must be in (0, 1], got 1.5", "data"),
+        ("data.train_fraction=0", "train_fraction must be in (0, 1], got 0", "data"),
+        ("model.decoder.lookahead=0", "lookahead must be > 0 m, got 0", DECODER),
+        ("model.decoder.lookahead=-5", "lookahead must be > 0 m, got -5", DECODER),
     ],
 )
-def test_bad_config_values_stop_the_run_at_start_naming_key_and_range(override, message):
+def test_bad_config_values_stop_the_run_at_start_naming_key_and_range(override, message, full_key):
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
         cfg = compose(config_name="train", overrides=[override])
     with pytest.raises(Exception) as error:
         instantiate(cfg.data)
         instantiate(cfg.model.module)
     assert message in str(error.value)
+    assert f"full_key: {full_key}" in str(error.value)
 
 
 @pytest.mark.parametrize("group, name", [("model", "ptnett"), ("data", "argoverse")])

@@ -125,5 +125,5 @@ def test_a_teleport_jump_drops_the_actor_and_is_counted(limit, kept):
 
 
 def test_max_step_speed_must_be_positive():
-    with pytest.raises(ValueError, match=r"data\.samples\.max_step_speed must be > 0"):
+    with pytest.raises(ValueError, match=r"^max_step_speed must be > 0"):
         SampleConfig(max_step_speed=0.0)

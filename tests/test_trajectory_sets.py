@@ -70,7 +70,7 @@ def test_kmeans_anchors_are_deterministic_for_a_seed_and_use_every_point_at_k_eq
 
 
 def test_kmeans_anchors_reject_fewer_futures_than_anchors():
-    with pytest.raises(ValueError, match="model.num_anchors"):
+    with pytest.raises(ValueError, match="k = 5 anchors exceed the 4 training futures"):
         kmeans_anchors(random_futures(4), k=5)
 
 
@@ -99,11 +99,11 @@ def test_greedy_coverage_takes_the_most_covering_trajectory_first():
     torch.testing.assert_close(epsilon_coverage_set(futures, 1.0, max_size=1), futures[[2]])
 
 
-def test_bad_coverage_config_names_the_key():
+def test_bad_coverage_config_names_the_parameter():
     futures = random_futures(10)
-    with pytest.raises(ValueError, match="model.epsilon"):
+    with pytest.raises(ValueError, match="^epsilon must be > 0"):
         epsilon_coverage_set(futures, 0.0, 10)
-    with pytest.raises(ValueError, match="model.max_set_size"):
+    with pytest.raises(ValueError, match="^max_size must be >= 1"):
         epsilon_coverage_set(futures, 1.0, 0)
 
 
@@ -247,7 +247,7 @@ def test_covernet_set_survives_loading_into_a_fresh_lightning_module():
 def test_covernet_rejects_a_set_larger_than_its_logits():
     net = make_covernet(max_set_size=16)
     state = net.state_dict() | {"trajectory_set": random_futures(17)}
-    with pytest.raises(ValueError, match="model.max_set_size"):
+    with pytest.raises(ValueError, match="max_set_size=16"):
         net.load_state_dict(state)
 
 

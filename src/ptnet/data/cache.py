@@ -115,7 +115,7 @@ def build_cache(
     from tqdm.auto import tqdm
 
     if records_per_shard < 1:
-        raise ValueError(f"data.records_per_shard must be >= 1, got {records_per_shard}")
+        raise ValueError(f"records_per_shard must be >= 1, got {records_per_shard}")
     records = source.records()
     if not records:
         raise ValueError(f"data source {source.name!r} lists no record (is data.root right?)")

@@ -117,7 +117,7 @@ def training_subset(train_logs: list[str], fraction: float, seed: int) -> list[s
     """The first ``ceil(fraction * n)`` training logs of a seeded permutation: for one seed the
     subsets are nested (the 25 % subset lies inside the 50 % subset)."""
     if not 0 < fraction <= 1:
-        raise ValueError(f"data.train_fraction must be in (0, 1], got {fraction}")
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
     logs = sorted(train_logs)
     order = np.random.default_rng(seed).permutation(len(logs))
     return [logs[i] for i in order[: max(1, math.ceil(fraction * len(logs)))]]
@@ -175,16 +175,16 @@ class TrajectoryDataModule(L.LightningDataModule):
                 f"{future_steps}"
             )
         if not dt > 0:
-            raise ValueError(f"data.dt must be > 0 seconds, got {dt}")
+            raise ValueError(f"dt must be > 0 seconds, got {dt}")
         if not 0 < train_fraction <= 1:
-            raise ValueError(f"data.train_fraction must be in (0, 1], got {train_fraction}")
+            raise ValueError(f"train_fraction must be in (0, 1], got {train_fraction}")
         for name, value in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
             if not 0 <= value < 1:
-                raise ValueError(f"data.{name} must be in [0, 1), got {value}")
+                raise ValueError(f"{name} must be in [0, 1), got {value}")
         if batch_size < 1 or eval_batch_size < 1:
-            raise ValueError("data.batch_size and data.eval_batch_size must be >= 1")
+            raise ValueError("batch_size and eval_batch_size must be >= 1")
         if records_per_shard < 1:
-            raise ValueError(f"data.records_per_shard must be >= 1, got {records_per_shard}")
+            raise ValueError(f"records_per_shard must be >= 1, got {records_per_shard}")
         self.source = source
         self.root = root
         self.sample_config = samples

@@ -81,21 +81,18 @@ class PathConfig:
         positive = ("search_radius", "behind", "length", "spacing", "reach_margin")
         for name in (*positive, "lane_change_duration", "map_free_max_turn"):
             if not getattr(self, name) > 0:
-                raise ValueError(
-                    f"data.samples.paths.{name} must be > 0, got {getattr(self, name)}"
-                )
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.max_paths < 1:
-            raise ValueError(f"data.samples.paths.max_paths must be >= 1, got {self.max_paths}")
+            raise ValueError(f"max_paths must be >= 1, got {self.max_paths}")
         shortest, longest = self.lane_change_length
         if not 0 < shortest <= longest:
             raise ValueError(
-                "data.samples.paths.lane_change_length must be (shortest, longest) with "
+                "lane_change_length must be (shortest, longest) with "
                 f"0 < shortest <= longest, got {self.lane_change_length}"
             )
         if not self.map_free_max_curvature >= 0:
             raise ValueError(
-                "data.samples.paths.map_free_max_curvature must be >= 0, got "
-                f"{self.map_free_max_curvature}"
+                f"map_free_max_curvature must be >= 0, got {self.map_free_max_curvature}"
             )
 
     @property

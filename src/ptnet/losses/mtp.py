@@ -79,16 +79,11 @@ class MTPLoss(nn.Module):
     ):
         super().__init__()
         if regression_weight < 0:
-            raise ValueError(
-                f"model.module.loss.regression_weight must be >= 0, got {regression_weight}"
-            )
+            raise ValueError(f"regression_weight must be >= 0, got {regression_weight}")
         if heading_weight < 0:
-            raise ValueError(f"model.module.loss.heading_weight must be >= 0, got {heading_weight}")
+            raise ValueError(f"heading_weight must be >= 0, got {heading_weight}")
         if not 0 <= angle_threshold <= 180:
-            raise ValueError(
-                f"model.module.loss.angle_threshold must be in [0, 180] degrees, got "
-                f"{angle_threshold}"
-            )
+            raise ValueError(f"angle_threshold must be in [0, 180] degrees, got {angle_threshold}")
         self.regression_weight = regression_weight
         self.heading_weight = heading_weight
         self.angle_threshold = angle_threshold

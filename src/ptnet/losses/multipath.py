@@ -33,9 +33,7 @@ class MultiPathLoss(nn.Module):
     def __init__(self, regression_weight: float = 1.0):
         super().__init__()
         if regression_weight < 0:
-            raise ValueError(
-                f"model.module.loss.regression_weight must be >= 0, got {regression_weight}"
-            )
+            raise ValueError(f"regression_weight must be >= 0, got {regression_weight}")
         self.regression_weight = regression_weight
 
     def forward(self, prediction: MultiPathPrediction, batch: Batch) -> dict[str, Tensor]:

@@ -59,14 +59,14 @@ class BenchmarkSuite(ABC):
 
     def __init__(self, top_k: Sequence[int], miss_threshold: float, monitor: str):
         if not top_k or any(isinstance(k, bool) or int(k) != k or k < 1 for k in top_k):
-            raise ValueError(f"metrics.top_k must be mode counts >= 1, got {list(top_k)}")
+            raise ValueError(f"top_k must be mode counts >= 1, got {list(top_k)}")
         self.top_k = tuple(int(k) for k in top_k)
         if not miss_threshold > 0:
-            raise ValueError(f"metrics.miss_threshold must be > 0 metres, got {miss_threshold}")
+            raise ValueError(f"miss_threshold must be > 0 metres, got {miss_threshold}")
         self.miss_threshold = float(miss_threshold)
         if monitor not in self.keys:
             raise ValueError(
-                f"metrics.monitor={monitor!r} is not a key of the {self.name} suite; "
+                f"monitor={monitor!r} is not a key of the {self.name} suite; "
                 f"choose one of {list(self.keys)}"
             )
         self.monitor = monitor
@@ -149,7 +149,7 @@ class NuScenesSuite(BenchmarkSuite):
     ):
         super().__init__(top_k, miss_threshold, monitor)
         self.off_road = bool(off_road)
-        require_at_least("metrics.off_road_modes", off_road_modes, 1)
+        require_at_least("off_road_modes", off_road_modes, 1)
         self.off_road_modes = int(off_road_modes)
 
     @property

@@ -80,14 +80,14 @@ def kmeans_anchors(futures: Tensor, k: int, iterations: int = 50, seed: int = 0)
     """
     _check_futures(futures)
     if k < 1:
-        raise ValueError(f"model.num_anchors must be >= 1, got {k}")
+        raise ValueError(f"k must be >= 1, got {k}")
     if len(futures) < k:
         raise ValueError(
-            f"model.num_anchors={k} exceeds the {len(futures)} training futures: lower "
+            f"k = {k} anchors exceed the {len(futures)} training futures: lower "
             "model.num_anchors or use more training data"
         )
     if iterations < 1:
-        raise ValueError(f"model.kmeans_iterations must be >= 1, got {iterations}")
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
     points = futures.flatten(1).double()
     point_norms = points.square().sum(1)
     centres = _kmeans_plus_plus(points, point_norms, k, torch.Generator().manual_seed(seed))
@@ -165,11 +165,11 @@ def epsilon_coverage_set(
     """
     _check_futures(futures)
     if not epsilon > 0:
-        raise ValueError(f"model.epsilon must be > 0 metres, got {epsilon}")
+        raise ValueError(f"epsilon must be > 0 metres, got {epsilon}")
     if max_size < 1:
-        raise ValueError(f"model.max_set_size must be >= 1, got {max_size}")
+        raise ValueError(f"max_size must be >= 1, got {max_size}")
     if max_candidates < 1:
-        raise ValueError(f"model.max_candidates must be >= 1, got {max_candidates}")
+        raise ValueError(f"max_candidates must be >= 1, got {max_candidates}")
     generator = torch.Generator().manual_seed(seed)
     remaining = torch.arange(len(futures))  # the futures not covered yet
     chosen: list[Tensor] = []

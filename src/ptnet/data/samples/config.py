@@ -51,16 +51,14 @@ class SampleConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "actor_types", tuple(self.actor_types))
         if self.min_motion < 0:
-            raise ValueError(f"data.samples.min_motion must be >= 0, got {self.min_motion}")
+            raise ValueError(f"min_motion must be >= 0, got {self.min_motion}")
         if not self.max_step_speed > 0:
-            raise ValueError(
-                f"data.samples.max_step_speed must be > 0 m/s, got {self.max_step_speed}"
-            )
+            raise ValueError(f"max_step_speed must be > 0 m/s, got {self.max_step_speed}")
         for name in ("match_distance", "match_heading", "lane_change_end_distance"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"data.samples.{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("match_margin", "off_map_distance"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"data.samples.{name} must be >= 0, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.goal_feature_stride < 1:
-            raise ValueError("data.samples.goal_feature_stride must be >= 1")
+            raise ValueError(f"goal_feature_stride must be >= 1, got {self.goal_feature_stride}")

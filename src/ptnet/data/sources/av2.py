@@ -113,7 +113,7 @@ def _read(path: Path, reader: Callable[[Path], T]) -> T:
 def _check_root(root: str | Path) -> Path:
     resolved = Path(root).expanduser().resolve()
     if not resolved.is_dir():
-        raise FileNotFoundError(f"data.root: {resolved} is not an existing folder")
+        raise FileNotFoundError(f"root: {resolved} is not an existing folder")
     return resolved
 
 
@@ -122,14 +122,14 @@ def _check_splits(root: Path, splits: Mapping[str, str]) -> dict[str, str]:
     checked = {str(k): str(v) for k, v in dict(splits).items()}
     if set(checked) != set(SPLIT_NAMES):
         raise ValueError(
-            f"data.source.splits must name a folder for each of {list(SPLIT_NAMES)} (two may "
+            f"splits must name a folder for each of {list(SPLIT_NAMES)} (two may "
             f"name the same folder), got keys {sorted(checked)}"
         )
     for split, folder in checked.items():
         if not (root / folder).is_dir():
             existing = sorted(p.name for p in root.iterdir() if p.is_dir())
             raise FileNotFoundError(
-                f"data.source.splits.{split}: folder {folder!r} does not exist under data.root "
+                f"splits.{split}: folder {folder!r} does not exist under root "
                 f"{root}; folders there: {existing}"
             )
     return checked
@@ -140,9 +140,7 @@ def _check_lane_types(lane_types: Sequence[str]) -> tuple[str, ...]:
     checked = tuple(str(t) for t in lane_types)
     unknown = [t for t in checked if t not in known]
     if not checked or unknown:
-        raise ValueError(
-            f"data.source.lane_types must be a non-empty subset of {known}, got {list(checked)}"
-        )
+        raise ValueError(f"lane_types must be a non-empty subset of {known}, got {list(checked)}")
     return checked
 
 
@@ -485,19 +483,18 @@ class Av2SensorSource:
         for module in SENSOR_MODULES:
             import_av2(module)
         if abs(dt - AV2_DT) > 1e-9:
-            raise ValueError(f"data.source.dt must be {AV2_DT} s for AV2 sensor logs, got {dt}")
+            raise ValueError(f"dt must be {AV2_DT} s for AV2 sensor logs, got {dt}")
         for key, value in (("history_steps", history_steps), ("future_steps", future_steps)):
             if int(value) != value or value < 1:
-                raise ValueError(f"data.source.{key} must be an integer >= 1, got {value}")
+                raise ValueError(f"{key} must be an integer >= 1, got {value}")
         stride_steps = window_stride / dt
         if not (window_stride > 0 and abs(stride_steps - round(stride_steps)) < 1e-6):
             raise ValueError(
-                f"data.source.window_stride must be a positive multiple of dt = {dt} s, "
-                f"got {window_stride}"
+                f"window_stride must be a positive multiple of dt = {dt} s, got {window_stride}"
             )
         if smoothing_window < 3 or smoothing_window % 2 != 1:
             raise ValueError(
-                f"data.source.smoothing_window must be an odd integer >= 3, got {smoothing_window}"
+                f"smoothing_window must be an odd integer >= 3, got {smoothing_window}"
             )
         self.root = _check_root(root)
         self.history_steps = int(history_steps)

@@ -281,9 +281,7 @@ def _challenge_index(
                 unknown += 1
                 continue
             if owner.setdefault(scene, ours) != ours:
-                raise ValueError(
-                    f"data.source.splits: scene {scene} is in both {owner[scene]!r} and {ours!r}"
-                )
+                raise ValueError(f"splits: scene {scene} is in both {owner[scene]!r} and {ours!r}")
             found.add(scene)
             samples.setdefault(scene, {}).setdefault(sample, set()).add(instance)
         if unknown:
@@ -528,9 +526,9 @@ class NuScenesDrivableArea:
 
 
 def _check_steps(value: int, key: str) -> int:
-    """The option ``data.source.<key>`` as a whole number of keyframe steps >= 1."""
+    """``value`` of the parameter ``key`` as a whole number of keyframe steps >= 1."""
     if int(value) != value or value < 1:
-        raise ValueError(f"data.source.{key} must be an integer >= 1, got {value}")
+        raise ValueError(f"{key} must be an integer >= 1, got {value}")
     return int(value)
 
 
@@ -562,7 +560,7 @@ class NuScenesSource:
         category_types: category-name prefix -> track type.
 
     Raises:
-        ValueError: an option is invalid or a file is missing; the message names the config key.
+        ValueError: an option is invalid or a file is missing; the message names the parameter.
         ImportError: nuscenes-devkit is not installed.
     """
 
@@ -584,33 +582,33 @@ class NuScenesSource:
         import_devkit()
         self.root = Path(root).expanduser().resolve()
         if not self.root.is_dir():
-            raise ValueError(f"data.root: nuScenes root {self.root} is not a folder")
+            raise ValueError(f"root: nuScenes root {self.root} is not a folder")
         self.version = str(version)
         tables = self.root / self.version
         if not tables.is_dir():
-            raise ValueError(f"data.source.version: no table folder {tables}")
+            raise ValueError(f"version: no table folder {tables}")
         missing = [f"{t}.json" for t in TABLES if not (tables / f"{t}.json").is_file()]
         if missing:
-            raise ValueError(f"data.source.version: {tables} lacks the tables {missing}")
+            raise ValueError(f"version: {tables} lacks the tables {missing}")
         if not (self.root / PREDICTION_SCENES).is_file():
             raise ValueError(
-                f"data.root: {self.root / PREDICTION_SCENES} (the prediction challenge split) is "
+                f"root: {self.root / PREDICTION_SCENES} (the prediction challenge split) is "
                 "missing; it comes with the map expansion download"
             )
         self.challenge_splits = dict(splits)
         if not self.challenge_splits:
-            raise ValueError("data.source.splits must name at least one split")
+            raise ValueError("splits must name at least one split")
         for ours, challenge in self.challenge_splits.items():
             if ours not in ("train", "val", "test") or challenge not in CHALLENGE_SPLITS:
                 raise ValueError(
-                    f"data.source.splits: {ours}: {challenge} is not <train|val|test>: "
+                    f"splits: {ours}: {challenge} is not <train|val|test>: "
                     f"<one of {', '.join(CHALLENGE_SPLITS)}>"
                 )
         if len(set(self.challenge_splits.values())) < len(self.challenge_splits):
-            raise ValueError(f"data.source.splits: a challenge split is used twice: {splits}")
+            raise ValueError(f"splits: a challenge split is used twice: {splits}")
         if abs(dt - KEYFRAME_DT) > 1e-9:
             raise ValueError(
-                f"data.source.dt must be {KEYFRAME_DT} s (the nuScenes keyframe spacing), got {dt}"
+                f"dt must be {KEYFRAME_DT} s (the nuScenes keyframe spacing), got {dt}"
             )
         self.history_steps = _check_steps(history_steps, "history_steps")
         self.future_steps = _check_steps(future_steps, "future_steps")
@@ -621,19 +619,16 @@ class NuScenesSource:
         for key in ("lane_resolution", "lane_radius"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"data.source.{key} must be a positive number of metres")
+                raise ValueError(f"{key} must be a positive number of metres")
         self.stop_line_types = tuple(stop_line_types)
         unknown = [t for t in self.stop_line_types if t not in STOP_LINE_TYPES]
         if unknown:
             raise ValueError(
-                f"data.source.stop_line_types: unknown {unknown}, expected some of "
-                f"{list(STOP_LINE_TYPES)}"
+                f"stop_line_types: unknown {unknown}, expected some of {list(STOP_LINE_TYPES)}"
             )
         self.category_types = {str(k): str(v) for k, v in category_types.items()}
         if not self.category_types or any(not v for v in self.category_types.values()):
-            raise ValueError(
-                "data.source.category_types must map category prefixes to non-empty types"
-            )
+            raise ValueError("category_types must map category prefixes to non-empty types")
 
     @property
     def num_steps(self) -> int:

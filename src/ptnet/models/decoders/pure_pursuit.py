@@ -187,11 +187,10 @@ def _check_config(
 ) -> None:
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(
-            f"model.decoder.implementation must be one of {', '.join(IMPLEMENTATIONS)}, "
-            f"got {implementation!r}"
+            f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
         )
     if not lookahead > 0:
-        raise ValueError(f"model.decoder.lookahead must be > 0 m, got {lookahead}")
+        raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
     if not 0 <= curvature_margin < max_curvature:
         raise ValueError(
             f"need 0 <= curvature_margin < max_curvature, got {curvature_margin=} and "

@@ -36,7 +36,7 @@ class PathFrameHead(nn.Module):
         separate_mode_network: bool = True,
     ):
         super().__init__()
-        require_at_least("model.temporal_modes", temporal_modes, 1)
+        require_at_least("temporal_modes", temporal_modes, 1)
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
         self.position_scale = position_scale

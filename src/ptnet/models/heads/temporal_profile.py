@@ -42,11 +42,11 @@ class TemporalProfileHead(nn.Module):
         separate_mode_network: bool = True,
     ):
         super().__init__()
-        require_at_least("model.temporal_modes", temporal_modes, 1)
-        require_at_least("model.profile_knots", knots, 2)
+        require_at_least("temporal_modes", temporal_modes, 1)
+        require_at_least("knots", knots, 2)
         knots = min(knots, future_steps)
         if not max_accel > 0:
-            raise ValueError(f"model.max_accel must be > 0 m/s^2, got {max_accel}")
+            raise ValueError(f"max_accel must be > 0 m/s^2, got {max_accel}")
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
         self.max_accel = max_accel

@@ -52,11 +52,11 @@ class CoverNet(nn.Module):
     ):
         super().__init__()
         if not epsilon > 0:
-            raise ValueError(f"model.epsilon must be > 0 metres, got {epsilon}")
-        require_at_least("model.max_set_size", max_set_size, 1)
-        require_at_least("model.max_candidates", max_candidates, 1)
-        require_at_least("data.future_steps", future_steps, 1)
-        require_at_least("model.hidden_dim", hidden_dim, 1)
+            raise ValueError(f"epsilon must be > 0 metres, got {epsilon}")
+        require_at_least("max_set_size", max_set_size, 1)
+        require_at_least("max_candidates", max_candidates, 1)
+        require_at_least("future_steps", future_steps, 1)
+        require_at_least("hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.epsilon = epsilon
@@ -71,7 +71,7 @@ class CoverNet(nn.Module):
         if trajectory_set.shape[1:] != (steps, 2) or not 1 <= size <= self.max_set_size:
             raise ValueError(
                 f"a trajectory set of shape {tuple(trajectory_set.shape)} does not fit a CoverNet "
-                f"with model.max_set_size={self.max_set_size} and data.future_steps={steps}"
+                f"with max_set_size={self.max_set_size} and future_steps={steps}"
             )
 
     def fit_to_data(self, datamodule: TrainingData) -> None:

@@ -33,9 +33,9 @@ class MTP(nn.Module):
         self, context: PooledContext, hidden_dim: int, future_steps: int, num_modes: int = 3
     ):
         super().__init__()
-        require_at_least("model.num_modes", num_modes, 1)
-        require_at_least("data.future_steps", future_steps, 1)
-        require_at_least("model.hidden_dim", hidden_dim, 1)
+        require_at_least("num_modes", num_modes, 1)
+        require_at_least("future_steps", future_steps, 1)
+        require_at_least("hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.num_modes = num_modes

@@ -61,10 +61,10 @@ class MultiPath(nn.Module):
         anchor_seed: int = 0,
     ):
         super().__init__()
-        require_at_least("model.num_anchors", num_anchors, 1)
-        require_at_least("model.kmeans_iterations", kmeans_iterations, 1)
-        require_at_least("data.future_steps", future_steps, 1)
-        require_at_least("model.hidden_dim", hidden_dim, 1)
+        require_at_least("num_anchors", num_anchors, 1)
+        require_at_least("kmeans_iterations", kmeans_iterations, 1)
+        require_at_least("future_steps", future_steps, 1)
+        require_at_least("hidden_dim", hidden_dim, 1)
         self.context = context
         self.future_steps = future_steps
         self.num_anchors = num_anchors
