@@ -3,6 +3,10 @@
 Snapshots: ``tests/snapshots/job_config/<name>.yaml``, one per model x data option, experiment
 and sweep. After an intended config change, regenerate them and review the diff:
 ``PTNET_UPDATE_SNAPSHOTS=1 pytest tests/test_config_composition.py``.
+
+A config matches its snapshot when the parsed values are equal and ``instantiate`` builds the
+nested nodes in the same order (:func:`build_orders`); the order of the other keys may differ
+(composing through ``defaults`` puts e.g. ``model.module`` before ``model.name``).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ NEEDS_ROOT = {"av2", "av2_sensor", "nuscenes"}
 
 
 def _options(group: str) -> list[str]:
+    """The options of ``group`` (``data/base.yaml`` is the part every data option shares)."""
     return sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml") if p.stem != "base")
 
 
