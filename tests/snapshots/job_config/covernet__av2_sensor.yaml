@@ -78,18 +78,9 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: covernet
-  epsilon: 2.0
-  max_set_size: 1024
-  max_candidates: 4096
-  hidden_dim: 128
-  lr: 0.001
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.covernet.CoverNet
       context:
-        _target_: ptnet.models.encoders.pooled_context.PooledContext
         encoder:
           _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
           dims:
@@ -99,6 +90,8 @@ model:
             future_steps: ${data.future_steps}
           hidden_dim: ${model.hidden_dim}
           num_layers: 2
+        _target_: ptnet.models.encoders.pooled_context.PooledContext
+      _target_: ptnet.models.nets.covernet.CoverNet
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
       epsilon: ${model.epsilon}
@@ -116,9 +109,16 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: covernet
+  epsilon: 2.0
+  max_set_size: 1024
+  max_candidates: 4096
+  hidden_dim: 128
+  lr: 0.001
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

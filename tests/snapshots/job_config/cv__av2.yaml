@@ -75,7 +75,6 @@ metrics:
 model:
   name: cv
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
       _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
       future_steps: ${data.future_steps}
@@ -83,6 +82,7 @@ model:
     loss: null
     optimizer: null
     scheduler: null
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}

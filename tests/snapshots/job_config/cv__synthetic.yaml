@@ -42,27 +42,27 @@ data:
       map_free_max_curvature: 0.1
       map_free_max_turn: 1.5708
   _target_: ptnet.data.datamodule.TrajectoryDataModule
+  root: null
   history_steps: 20
   future_steps: 60
   dt: 0.1
-  root: null
   cache_dir: ${paths.cache_dir}
   batch_size: 64
   eval_batch_size: 256
-  val_fraction: 0.15
-  test_fraction: 0.15
   train_fraction: 1.0
-  split_seed: 0
   fraction_seed: ${seed}
   shuffle_seed: ${seed}
   num_workers: 0
   preprocess_workers: 2
+  val_fraction: 0.15
+  test_fraction: 0.15
+  split_seed: 0
   records_per_shard: 4
   source:
     _target_: ptnet.data.sources.synthetic.source.SyntheticSource
     seed: 0
     config:
-      _target_: ptnet.data.sources.synthetic.generate.SyntheticTownConfig
+      _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
       num_logs: 48
       log_duration: 30.0
       warmup: 5.0
@@ -87,7 +87,6 @@ metrics:
 model:
   name: cv
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
       _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
       future_steps: ${data.future_steps}
@@ -95,6 +94,7 @@ model:
     loss: null
     optimizer: null
     scheduler: null
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}

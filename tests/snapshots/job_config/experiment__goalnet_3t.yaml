@@ -42,27 +42,27 @@ data:
       map_free_max_curvature: 0.1
       map_free_max_turn: 1.5708
   _target_: ptnet.data.datamodule.TrajectoryDataModule
+  root: null
   history_steps: 20
   future_steps: 60
   dt: 0.1
-  root: null
   cache_dir: ${paths.cache_dir}
   batch_size: 64
   eval_batch_size: 256
-  val_fraction: 0.15
-  test_fraction: 0.15
   train_fraction: 1.0
-  split_seed: 0
   fraction_seed: ${seed}
   shuffle_seed: ${seed}
   num_workers: 0
   preprocess_workers: 2
+  val_fraction: 0.15
+  test_fraction: 0.15
+  split_seed: 0
   records_per_shard: 4
   source:
     _target_: ptnet.data.sources.synthetic.source.SyntheticSource
     seed: 0
     config:
-      _target_: ptnet.data.sources.synthetic.generate.SyntheticTownConfig
+      _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
       num_logs: 48
       log_duration: 30.0
       warmup: 5.0
@@ -85,15 +85,8 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: goalnet
-  temporal_modes: 3
-  hidden_dim: 128
-  lr: 0.001
-  separate_mode_network: true
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.goalnet.GoalNet
       encoder:
         _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
         dims:
@@ -103,6 +96,7 @@ model:
           future_steps: ${data.future_steps}
         hidden_dim: ${model.hidden_dim}
         num_layers: 2
+      _target_: ptnet.models.nets.goalnet.GoalNet
       head:
         _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
         hidden_dim: ${model.hidden_dim}
@@ -123,9 +117,15 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: goalnet
+  temporal_modes: 3
+  hidden_dim: 128
+  lr: 0.001
+  separate_mode_network: true
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

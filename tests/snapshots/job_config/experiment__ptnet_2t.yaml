@@ -42,27 +42,27 @@ data:
       map_free_max_curvature: 0.1
       map_free_max_turn: 1.5708
   _target_: ptnet.data.datamodule.TrajectoryDataModule
+  root: null
   history_steps: 20
   future_steps: 60
   dt: 0.1
-  root: null
   cache_dir: ${paths.cache_dir}
   batch_size: 64
   eval_batch_size: 256
-  val_fraction: 0.15
-  test_fraction: 0.15
   train_fraction: 1.0
-  split_seed: 0
   fraction_seed: ${seed}
   shuffle_seed: ${seed}
   num_workers: 0
   preprocess_workers: 2
+  val_fraction: 0.15
+  test_fraction: 0.15
+  split_seed: 0
   records_per_shard: 4
   source:
     _target_: ptnet.data.sources.synthetic.source.SyntheticSource
     seed: 0
     config:
-      _target_: ptnet.data.sources.synthetic.generate.SyntheticTownConfig
+      _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
       num_logs: 48
       log_duration: 30.0
       warmup: 5.0
@@ -85,28 +85,8 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: ptnet
-  temporal_modes: 2
-  hidden_dim: 128
-  max_accel: 8.0
-  profile_knots: 13
-  lr: 0.001
-  separate_mode_network: true
-  decoder:
-    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
-    output_dt: ${data.dt}
-    sim_dt: 0.1
-    lookahead: 10.0
-    max_curvature: 0.3
-    max_centripetal_accel: null
-    accel_bounds:
-    - -8.0
-    - 8.0
-    implementation: auto
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.ptnet.PTNet
       encoder:
         _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
         dims:
@@ -116,6 +96,7 @@ model:
           future_steps: ${data.future_steps}
         hidden_dim: ${model.hidden_dim}
         num_layers: 2
+      _target_: ptnet.models.nets.ptnet.PTNet
       head:
         _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
         hidden_dim: ${model.hidden_dim}
@@ -138,9 +119,28 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: ptnet
+  temporal_modes: 2
+  hidden_dim: 128
+  max_accel: 8.0
+  profile_knots: 13
+  lr: 0.001
+  separate_mode_network: true
+  decoder:
+    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
+    output_dt: ${data.dt}
+    sim_dt: 0.1
+    lookahead: 10.0
+    max_curvature: 0.3
+    max_centripetal_accel: null
+    accel_bounds:
+    - -8.0
+    - 8.0
+    implementation: auto
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

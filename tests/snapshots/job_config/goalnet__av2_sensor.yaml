@@ -78,15 +78,8 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: goalnet
-  temporal_modes: 1
-  hidden_dim: 128
-  lr: 0.001
-  separate_mode_network: true
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.goalnet.GoalNet
       encoder:
         _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
         dims:
@@ -96,6 +89,7 @@ model:
           future_steps: ${data.future_steps}
         hidden_dim: ${model.hidden_dim}
         num_layers: 2
+      _target_: ptnet.models.nets.goalnet.GoalNet
       head:
         _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
         hidden_dim: ${model.hidden_dim}
@@ -116,9 +110,15 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: goalnet
+  temporal_modes: 1
+  hidden_dim: 128
+  lr: 0.001
+  separate_mode_network: true
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

@@ -73,17 +73,9 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: multipath
-  num_anchors: 64
-  kmeans_iterations: 50
-  hidden_dim: 128
-  lr: 0.001
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.multipath.MultiPath
       context:
-        _target_: ptnet.models.encoders.pooled_context.PooledContext
         encoder:
           _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
           dims:
@@ -93,6 +85,8 @@ model:
             future_steps: ${data.future_steps}
           hidden_dim: ${model.hidden_dim}
           num_layers: 2
+        _target_: ptnet.models.encoders.pooled_context.PooledContext
+      _target_: ptnet.models.nets.multipath.MultiPath
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
       num_anchors: ${model.num_anchors}
@@ -110,9 +104,15 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: multipath
+  num_anchors: 64
+  kmeans_iterations: 50
+  hidden_dim: 128
+  lr: 0.001
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

@@ -73,28 +73,8 @@ metrics:
   miss_threshold: 2.0
   monitor: brier_min_fde_k6
 model:
-  name: ptnet_plus
-  temporal_modes: 1
-  hidden_dim: 128
-  max_accel: 8.0
-  profile_knots: 13
-  lr: 0.001
-  separate_mode_network: true
-  decoder:
-    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
-    output_dt: ${data.dt}
-    sim_dt: 0.1
-    lookahead: 10.0
-    max_curvature: 0.3
-    max_centripetal_accel: 9.0
-    accel_bounds:
-    - -8.0
-    - 8.0
-    implementation: auto
   module:
-    _target_: ptnet.lit_module.TrajectoryModule
     net:
-      _target_: ptnet.models.nets.ptnet.PTNet
       encoder:
         _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
         dims:
@@ -104,6 +84,7 @@ model:
           future_steps: ${data.future_steps}
         hidden_dim: ${model.hidden_dim}
         num_layers: 2
+      _target_: ptnet.models.nets.ptnet.PTNet
       head:
         _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
         hidden_dim: ${model.hidden_dim}
@@ -126,9 +107,28 @@ model:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
       T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
     dt: ${data.dt}
     future_steps: ${data.future_steps}
     metrics: ${metrics}
+  name: ptnet_plus
+  temporal_modes: 1
+  hidden_dim: 128
+  max_accel: 8.0
+  profile_knots: 13
+  lr: 0.001
+  separate_mode_network: true
+  decoder:
+    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
+    output_dt: ${data.dt}
+    sim_dt: 0.1
+    lookahead: 10.0
+    max_curvature: 0.3
+    max_centripetal_accel: 9.0
+    accel_bounds:
+    - -8.0
+    - 8.0
+    implementation: auto
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}
