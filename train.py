@@ -1,15 +1,14 @@
-"""Train and test a trajectory-prediction model, or predict with one:
-``python train.py [task=predict] [overrides]``."""
+"""Train and test a trajectory-prediction model: ``python train.py [overrides]``."""
 
 import hydra
 from omegaconf import DictConfig
 
-from ptnet.tasks.train import execute
+from ptnet.tasks.train import train
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
-    execute(cfg)
+    train(cfg)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-# Main entry point: `python train.py [group=option] [key=value]`.
+# Training: `python train.py [group=option] [key=value]` (predictions: predict.py, predict.yaml).
 defaults:
   - _self_
   - data: synthetic
@@ -14,20 +14,15 @@ defaults:
   - sweep: null
   - debug: null
 
-# train: fit and test (the default); predict: write predictions of ckpt_path for data (see
-# src/ptnet/tasks/predict.py), e.g. `python train.py task=predict ckpt_path=<file> data=...`.
-task: train
-task_name: ${task}
-predict:
-  split: null        # train, val or test; null predicts every sample
-  max_figures: 20    # scene figures written, one per scene (null: every scene)
+task_name: train   # the run dir: outputs/<task_name>/<date_time> (sweeps set their name)
 seed: 0
 # torch's (and the fused rollout's numba) intra-op threads; null: torch's default (all cores).
 # On 2 cores 1 trains within about 20 % of 2 and does not slow down next to a busy core, where
 # 2 threads slow down 3-5x (README, Performance); give each of n parallel sweep jobs cores / n.
 threads: 1
 # Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
-# killed run with `hydra.run.dir=<its dir> ckpt_path=last`); null starts fresh.
+# killed run with `hydra.run.dir=<its dir> ckpt_path=last`: it continues the run dir's wandb
+# run too); null starts fresh.
 ckpt_path: null
 # false: no training, test the checkpoint at ckpt_path (e.g. on other data or with trainer=ddp).
 fit: true

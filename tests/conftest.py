@@ -23,11 +23,12 @@ TINY_DATA = [
 """Overrides for a town small enough to build in seconds."""
 
 
-def compose_config(tmp_path: Path, overrides: list[str]) -> DictConfig:
-    """The training config with ``overrides``, outputs and cache under ``tmp_path``, on CPU."""
+def compose_config(tmp_path: Path, overrides: list[str], config: str = "train") -> DictConfig:
+    """The ``config`` (``conf/<config>.yaml``) with ``overrides``, outputs and cache under
+    ``tmp_path``, on CPU."""
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name="train", overrides=overrides, return_hydra_config=True)
+        cfg = compose(config_name=config, overrides=overrides, return_hydra_config=True)
     HydraConfig.instance().set_config(cfg)
     with open_dict(cfg):
         cfg.paths.root_dir = str(tmp_path)
@@ -40,8 +41,8 @@ def compose_config(tmp_path: Path, overrides: list[str]) -> DictConfig:
 
 @pytest.fixture
 def make_config(tmp_path):
-    def make(*overrides: str, tiny: bool = True) -> DictConfig:
-        return compose_config(tmp_path, [*(TINY_DATA if tiny else []), *overrides])
+    def make(*overrides: str, tiny: bool = True, config: str = "train") -> DictConfig:
+        return compose_config(tmp_path, [*(TINY_DATA if tiny else []), *overrides], config)
 
     yield make
     GlobalHydra.instance().clear()

@@ -1,58 +1,77 @@
-"""task=predict: predictions of a checkpoint for every actor, as a parquet file and figures;
-the same for scenarios in memory; a checkpoint of another model stops with a clear error."""
+"""predict.py: predictions of a checkpoint for every actor through the Trainer, as a parquet
+file and figures, with the model and sample settings the checkpoint stores; the same for
+scenarios in memory; checkpoints describe themselves, and a wrong request stops clearly."""
 
+import logging
 from pathlib import Path
 
+import lightning as L
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
+from hydra.utils import instantiate
 from omegaconf import open_dict
 
-from ptnet.data.samples.config import SampleConfig
-from ptnet.tasks.predict import COLUMNS, load_module, predict_scenarios
-from ptnet.tasks.train import execute, run
+from ptnet.checkpoint import CONFIG_KEY, load_checkpoint
+from ptnet.data.batch import Batch
+from ptnet.data.geometry import from_frame
+from ptnet.tasks.predict import (
+    COLUMNS,
+    PredictionWriter,
+    predict,
+    predict_scenarios,
+    prediction_loader,
+)
+from ptnet.tasks.train import train
 from tests.lane_graphs import t_junction_scenario
 
+TRAINED_WITH = ("model.temporal_modes=2", "data.samples.goal_feature_stride=10")
+"""Settings other than the defaults: prediction must take them from the checkpoint."""
 
-@pytest.fixture
-def trained(make_config, tmp_path):
-    """``(make_config, checkpoint)`` of a PTNet trained for one batch."""
-    cfg = make_config("debug=fdr", "logger=csv")
+
+def fit_briefly(make_config, tmp_path: Path, *overrides: str) -> Path:
+    """The last checkpoint of a fit of two batches with ``overrides``."""
+    cfg = make_config("debug=fdr", "logger=csv", *overrides)
     cfg.callbacks.model_checkpoint.dirpath = str(tmp_path / "ckpt")
     cfg.trainer.fast_dev_run = False
     with open_dict(cfg):
         cfg.trainer.limit_train_batches = 2
         cfg.trainer.limit_val_batches = 1
         cfg.trainer.limit_test_batches = 1
-    run(cfg)
-    return make_config, tmp_path / "ckpt" / "last.ckpt"
+    train(cfg)
+    return tmp_path / "ckpt" / "last.ckpt"
+
+
+@pytest.fixture
+def trained(make_config, tmp_path):
+    """``(make_config, checkpoint)`` of a PTNet-2T (goal features every 10th path point)
+    trained for two batches."""
+    return make_config, fit_briefly(make_config, tmp_path, *TRAINED_WITH)
 
 
 def predict_config(make_config, checkpoint, *overrides):
-    cfg = make_config(
-        "task=predict", f"ckpt_path={checkpoint}", "predict.max_figures=2", *overrides
+    return make_config(
+        f"ckpt_path={checkpoint}", "predict.max_figures=2", *overrides, config="predict"
     )
-    return cfg
 
 
 def test_predict_writes_every_actor_and_mode_in_the_world_frame(trained):
     make_config, checkpoint = trained
     cfg = predict_config(make_config, checkpoint)
-    execute(cfg)
+    path = predict(cfg)
     out = Path(cfg.paths.output_dir)
-    table = pq.read_table(out / "predictions.parquet")
+    assert path == out / "predictions.parquet"
+    table = pq.read_table(path)
     assert tuple(table.column_names) == COLUMNS
     rows = table.to_pydict()
-    module = load_module(cfg, checkpoint)
-    from hydra.utils import instantiate
-
-    datamodule = instantiate(cfg.data)
+    datamodule = instantiate(cfg.data)  # the checkpoint's samples were set into cfg.data
     datamodule.setup()
     samples = datamodule.sample_set
+    assert rows["sample"] == sorted(rows["sample"])
     assert sorted(set(rows["sample"])) == list(range(len(samples)))
-    expected_rows = int(samples.tensors["goal_mask"].sum()) * module.net.head.temporal_modes
-    assert table.num_rows == expected_rows
+    # two temporal modes per goal: the checkpoint's model, with no model= given
+    assert table.num_rows == int(samples.tensors["goal_mask"].sum()) * 2
     # probabilities of one actor sum to 1; the first point is a step ahead of the actor
     first = [r for r, s in enumerate(rows["sample"]) if s == 0]
     assert sum(rows["probability"][r] for r in first) == pytest.approx(1.0, abs=1e-5)
@@ -64,34 +83,108 @@ def test_predict_writes_every_actor_and_mode_in_the_world_frame(trained):
     assert len(list((out / "scenes").glob("*.png"))) == 2
 
 
-def test_predict_scenarios_in_memory_needs_only_the_history(trained):
+def test_the_writer_collects_trainer_batches_into_rows_of_the_right_samples(trained):
     make_config, checkpoint = trained
-    module = load_module(predict_config(make_config, checkpoint), checkpoint)
+    module, config = load_checkpoint(checkpoint)
+    cfg = predict_config(make_config, checkpoint)
+    with open_dict(cfg.data):
+        cfg.data.samples = config["data"]["samples"]
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    samples = datamodule.sample_set.subset(datamodule.split_indices["test"])
+    tables = []
+    for batch_size in (7, len(samples)):
+        writer = PredictionWriter(samples)
+        trainer = L.Trainer(accelerator="cpu", logger=False, callbacks=[writer])
+        trainer.predict(module, dataloaders=prediction_loader(samples, batch_size))
+        tables.append(writer.table.to_pydict())
+    assert tables[0] == tables[1]  # batch boundaries change nothing
+    rows = tables[0]
+    with torch.no_grad():
+        prediction = module.net(Batch.from_tensors(samples.tensors, slice(None)).trim_goals())
+    sample, mode = rows["sample"][-1], rows["mode"][-1]
+    world = from_frame(
+        prediction.trajectories[sample, mode].double().numpy(),
+        samples.tensors["origin"][sample].double().numpy(),
+        float(samples.tensors["yaw"][sample]),
+    )
+    np.testing.assert_allclose(rows["x"][-1], world[:, 0], atol=1e-4)
+    assert rows["track_id"][-1] == samples.track_ids[sample]
+    assert rows["scene_id"][-1] == samples.scene_ids[int(samples.tensors["scene"][sample])]
+
+
+def test_checkpoints_store_the_resolved_model_and_sample_config(trained):
+    make_config, checkpoint = trained
+    stored = torch.load(checkpoint, weights_only=False)[CONFIG_KEY]
+    assert "${" not in repr(stored)
+    model = stored["model"]
+    assert model["name"] == "ptnet" and model["temporal_modes"] == 2
+    assert model["module"]["metrics"]["_target_"] == "ptnet.metrics.benchmarks.Av2Suite"
+    assert model["module"]["net"]["head"]["future_steps"] == 60
+    assert model["module"]["scheduler"]["T_max"] == 1
+    assert stored["data"]["samples"]["goal_feature_stride"] == 10
+    assert {k: v for k, v in stored["data"].items() if k != "samples"} == {
+        "history_steps": 20,
+        "future_steps": 60,
+        "dt": 0.1,
+    }
+
+
+def test_other_data_is_predicted_with_the_checkpoints_sample_settings(trained, caplog):
+    make_config, checkpoint = trained
+    cfg = predict_config(make_config, checkpoint, "data=synthetic_quick", "data.source.seed=1")
+    with caplog.at_level(logging.WARNING):
+        table = pq.read_table(predict(cfg))
+    assert "data.samples.goal_feature_stride" in caplog.text
+    assert table.num_rows > 0 and cfg.data.samples.goal_feature_stride == 10
+
+
+def test_model_given_to_predict_stops_with_a_clear_error(trained):
+    make_config, checkpoint = trained
+    with pytest.raises(ValueError, match="builds the model stored in the checkpoint.*drop model="):
+        predict(predict_config(make_config, checkpoint, "model=goalnet"))
+
+
+def test_a_time_grid_other_than_the_checkpoints_stops_with_a_clear_error(trained):
+    make_config, checkpoint = trained
+    with pytest.raises(ValueError, match=r"data.future_steps=30 \(checkpoint: 60\)"):
+        predict(predict_config(make_config, checkpoint, "data.future_steps=30"))
+
+
+def test_a_checkpoint_without_its_config_or_file_gives_a_clear_error(trained, tmp_path):
+    _, checkpoint = trained
+    old = torch.load(checkpoint, weights_only=False)
+    del old[CONFIG_KEY]
+    torch.save(old, tmp_path / "old.ckpt")
+    with pytest.raises(ValueError, match="stores no 'config' entry .* data.samples, data.history"):
+        load_checkpoint(tmp_path / "old.ckpt")
+    with pytest.raises(FileNotFoundError, match="ckpt_path: no checkpoint file"):
+        load_checkpoint(tmp_path / "none.ckpt")
+
+
+def test_data_derived_buffers_load_from_the_checkpoint(make_config, tmp_path):
+    checkpoint = fit_briefly(make_config, tmp_path, "model=covernet", "model.max_set_size=64")
+    module, _ = load_checkpoint(checkpoint)
+    stored = torch.load(checkpoint, weights_only=False)["state_dict"]["net.trajectory_set"]
+    assert len(stored) > 0
+    torch.testing.assert_close(module.net.trajectory_set, stored)
+
+
+def test_predict_scenarios_in_memory_needs_only_the_history(trained):
+    _, checkpoint = trained
+    module, config = load_checkpoint(checkpoint)
     ended = t_junction_scenario("left", future=0)  # recorded up to the current step only
-    table = predict_scenarios(module, [ended], SampleConfig(), 20, 60, 0.1)
+    table = predict_scenarios(module, [ended], config["data"], accelerator="cpu")
     rows = table.to_pydict()
-    # the stem actor has three goals (left, right, map-free): one row per goal and mode
-    assert rows["scene_id"] == ["t-junction"] * 3 and rows["track_id"] == ["car"] * 3
-    assert rows["goal_index"] == [0, 1, 2] and all(len(x) == 60 for x in rows["x"])
+    # the stem actor has three goals (left, right, map-free): two modes per goal
+    assert rows["scene_id"] == ["t-junction"] * 6 and rows["track_id"] == ["car"] * 6
+    assert sorted(rows["goal_index"]) == [0, 0, 1, 1, 2, 2] and all(len(x) == 60 for x in rows["x"])
     assert sum(rows["probability"]) == pytest.approx(1.0, abs=1e-5)
     current = ended.tracks[0].position[ended.current_index]
     assert rows["origin_x"][0] == pytest.approx(current[0], abs=1e-4)
     # the future, where recorded, changes nothing: inputs never see it
-    recorded = predict_scenarios(module, [t_junction_scenario("left")], SampleConfig(), 20, 60, 0.1)
+    recorded = predict_scenarios(
+        module, [t_junction_scenario("left")], config["data"], accelerator="cpu"
+    )
     np.testing.assert_allclose(recorded.to_pydict()["x"], rows["x"], atol=1e-5)
     np.testing.assert_allclose(recorded.to_pydict()["probability"], rows["probability"], atol=1e-6)
-
-
-def test_a_checkpoint_of_another_model_or_size_gives_a_clear_error(trained):
-    make_config, checkpoint = trained
-    with pytest.raises(ValueError, match="holds a PTNet, but model=goalnet builds a GoalNet"):
-        load_module(predict_config(make_config, checkpoint, "model=goalnet"), checkpoint)
-    with pytest.raises(ValueError, match=r"other model settings .* checkpoint \(128,"):
-        load_module(predict_config(make_config, checkpoint, "model.hidden_dim=64"), checkpoint)
-    with pytest.raises(FileNotFoundError, match="ckpt_path: no checkpoint file"):
-        load_module(predict_config(make_config, checkpoint), checkpoint.parent / "none.ckpt")
-
-
-def test_checkpoints_record_the_net_class(trained):
-    _, checkpoint = trained
-    assert torch.load(checkpoint, weights_only=False)["net_class"] == "PTNet"

@@ -13,7 +13,7 @@ from hydra.utils import instantiate
 from ptnet.lit_module import off_road_modes
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.prediction import Prediction
-from ptnet.tasks.train import run
+from ptnet.tasks.train import train
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
 
@@ -86,7 +86,7 @@ def test_ptnet_and_goalnet_run_on_real_batches_and_ptnet_stays_feasible(
 @pytest.mark.parametrize("name", sorted(AV2_DATA))
 def test_training_on_real_av2_data_runs_end_to_end(make_config, samples_root, name):
     cfg = make_config(*real_data_overrides(name, samples_root), "debug=fdr", tiny=False)
-    metrics = run(cfg)
+    metrics = train(cfg)
     written = json.loads((Path(cfg.paths.output_dir) / "test_metrics.json").read_text())
     assert written == metrics and metrics["test/min_ade"] == metrics["test/min_ade"]
     assert metrics["test/viol_curvature"] == 0.0
@@ -106,7 +106,7 @@ def test_training_on_nuscenes_runs_end_to_end(make_config, nuscenes_root):
         "debug=fdr",
         tiny=False,
     )
-    metrics = run(cfg)
+    metrics = train(cfg)
     assert metrics["test/min_ade"] == metrics["test/min_ade"]
     assert metrics["test/viol_curvature"] == 0.0
     assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
@@ -121,8 +121,8 @@ def test_training_on_nuscenes_runs_end_to_end(make_config, nuscenes_root):
 def test_the_off_road_rate_needs_a_map_with_a_drivable_area(make_config):
     cfg = make_config("metrics=nuscenes", "debug=fdr")
     with pytest.raises(ValueError, match="set metrics.off_road=false"):
-        run(cfg)
-    metrics = run(make_config("metrics=nuscenes", "metrics.off_road=false", "debug=fdr"))
+        train(cfg)
+    metrics = train(make_config("metrics=nuscenes", "metrics.off_road=false", "debug=fdr"))
     assert metrics["metric_suite"] == "nuscenes" and "test/off_road_rate" not in metrics
 
 

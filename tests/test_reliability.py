@@ -17,7 +17,7 @@ from hydra.errors import HydraException
 from hydra.utils import instantiate
 
 from ptnet.data.datamodule import IndexBatches
-from ptnet.tasks.train import run
+from ptnet.tasks.train import train
 from tests.conftest import CONF_DIR, TINY_DATA
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,7 +169,7 @@ def test_the_same_seed_and_config_give_identical_test_metrics(make_config, tmp_p
         cfg = make_config("trainer.max_epochs=2", "logger=csv")
         cfg.paths.output_dir = str(tmp_path / name)
         cfg.callbacks.model_checkpoint.dirpath = str(tmp_path / name / "checkpoints")
-        runs.append(run(cfg))
+        runs.append(train(cfg))
     assert runs[0] == runs[1]
 
 

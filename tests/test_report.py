@@ -6,7 +6,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from ptnet.report import collect_runs, matching_fraction, write_report
-from ptnet.tasks.train import run
+from ptnet.tasks.sweep import main as sweep_main
+from ptnet.tasks.sweep import wandb_destination
+from ptnet.tasks.train import train
 
 
 def fake_run(
@@ -56,7 +58,7 @@ def test_aggregation_gives_means_and_sample_stds_and_tables_parse(tmp_path):
     fake_run(tmp_path, "c", "goalnet", 1, 1.0, 0, metrics(3.0, curvature=0.5))
     fake_run(tmp_path, "d", "goalnet", 1, 1.0, 1, metrics(3.0, curvature=0.7))
     fake_run(tmp_path, "e", "mtp", None, 1.0, 0, metrics(5.0))
-    report = write_report(tmp_path).read_text()
+    report = write_report(tmp_path).path.read_text()
     table1 = table_rows(report, "## Table 1")
     std = np.std([2, 4], ddof=1)
     assert table1["ptnet-1T"][:4] == ["2", "1.000 ± 0.000", "0.500 ± 0.000", f"3.000 ± {std:.3f}"]
@@ -75,7 +77,7 @@ def test_sample_efficiency_states_the_matching_fraction(tmp_path):
     for fraction, ours, theirs in ((0.25, 4.0, 6.0), (0.5, 2.0, 3.0), (1.0, 1.0, 2.0)):
         fake_run(tmp_path, f"p{fraction}", "ptnet", 1, fraction, 0, metrics(2 * ours))
         fake_run(tmp_path, f"g{fraction}", "goalnet", 1, fraction, 0, metrics(2 * theirs))
-    report = write_report(tmp_path).read_text()
+    report = write_report(tmp_path).path.read_text()
     # goalnet's full-data best ADE is 2.0, which ptnet reaches at 50 %
     assert "at 50 % of the training logs" in report
     assert (tmp_path / "report" / "sample_efficiency.png").exists()
@@ -101,7 +103,7 @@ def test_a_finished_run_is_skipped(make_config):
     out.mkdir(parents=True)
     (out / "test_metrics.json").write_text(json.dumps({"test/ade": 1.25}))
     # a bad batch size would stop any real run: the skip happens before anything is built
-    assert run(cfg) == {"test/ade": 1.25}
+    assert train(cfg) == {"test/ade": 1.25}
 
 
 def test_every_sweep_config_composes_with_its_parameters(make_config):
@@ -136,14 +138,14 @@ def test_the_slurm_launcher_composes_with_a_sweep():
 def test_the_report_and_runs_csv_name_the_metric_suite_and_warn_when_runs_mix_them(tmp_path):
     fake_run(tmp_path, "a", "ptnet", 1, 1.0, 0, {"metric_suite": "av2"} | metrics(2.0))
     fake_run(tmp_path, "b", "goalnet", 1, 1.0, 0, {"metric_suite": "av2"} | metrics(3.0))
-    report = write_report(tmp_path).read_text()
+    report = write_report(tmp_path).path.read_text()
     assert "follow the **av2** suite's rules" in report and "mix" not in report
     header = (tmp_path / "report" / "runs.csv").read_text().splitlines()[0].split(",")
     assert header[6] == "metric_suite" and "metric_suite" not in header[7:]
 
     fake_run(tmp_path, "c", "mtp", None, 1.0, 0, {"metric_suite": "nuscenes"} | metrics(4.0))
     fake_run(tmp_path, "d", "cv", None, 1.0, 0, metrics(5.0))  # written before suites existed
-    report = write_report(tmp_path).read_text()
+    report = write_report(tmp_path).path.read_text()
     assert (
         "**The runs mix metric suites: av2 (2 runs), nuscenes (1 runs), unrecorded (1 runs).**"
         in report
@@ -166,7 +168,7 @@ def test_the_report_has_diagnostics_and_a_horizon_table_with_the_cte_crossover(t
     fake_run(tmp_path, "a", "ptnet", 1, 1.0, 0, run_metrics(0.1, {1: 0.3, 2: 0.2, 3: 0.1}, 0.8))
     fake_run(tmp_path, "b", "goalnet", 1, 1.0, 0, run_metrics(0.2, {1: 0.1, 2: 0.3, 3: 0.2}, 0.6))
     fake_run(tmp_path, "c", "mtp", None, 1.0, 0, metrics(3.0))
-    report = write_report(tmp_path).read_text()
+    report = write_report(tmp_path).path.read_text()
     diagnostics = table_rows(report, "## Diagnostics")
     header = diagnostics["header"]
     assert diagnostics["ptnet-1T"][header.index("Goal accuracy") - 1] == "0.800"
@@ -177,3 +179,29 @@ def test_the_report_has_diagnostics_and_a_horizon_table_with_the_cte_crossover(t
     assert horizon["CTE goalnet-1T"] == ["0.100", "0.300", "0.200"]
     assert "at most goalnet-1T's at every horizon second" in report
     assert "CTE is below goalnet-1T's from 2 s on" in report
+
+
+def test_sweep_logs_the_reports_tables_and_figures_to_the_sweeps_wandb_group(tmp_path, monkeypatch):
+    monkeypatch.setenv("PTNET_ROOT", str(tmp_path))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    sweep_dir = tmp_path / "multirun" / "baselines_quick"
+    fake_run(sweep_dir, "a", "ptnet", 1, 1.0, 0, metrics(2.0))
+    fake_run(sweep_dir, "b", "goalnet", 1, 1.0, 0, metrics(3.0))
+    for name in ("a", "b"):  # the runs' logger config, as conf/sweep gives it
+        config_path = sweep_dir / name / ".hydra" / "config.yaml"
+        config = OmegaConf.load(config_path)
+        config.sweep_name = "baselines_quick"
+        config.logger = {"wandb": {"project": "ptnet", "group": "${sweep_name}"}}
+        OmegaConf.save(config, config_path)
+    assert sweep_main(["baselines_quick", "--report-only"]) == 0
+    report_dir = sweep_dir / "report"
+    assert (report_dir / "report.md").exists()
+    run_id = (report_dir / "wandb_id.txt").read_text().strip()
+    (run,) = (report_dir / "wandb").glob(f"offline-run-*-{run_id}")
+    media = run / "files" / "media"
+    tables = sorted(p.name.split("_")[0] for p in (media / "table" / "tables").glob("*.json"))
+    assert tables == ["diagnostics", "horizon", "table1", "table2"]
+    assert [p.name.split("_")[0] for p in (media / "images" / "figures").glob("*.png")] == [
+        "horizon"
+    ]
+    assert wandb_destination(sweep_dir) == ("ptnet", "baselines_quick")

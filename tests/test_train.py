@@ -5,7 +5,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.tasks.train import run
+from ptnet.tasks.train import train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 REQUIRED_KEYS = [
@@ -45,7 +45,7 @@ MODELS = sorted(p.stem for p in (CONF / "model").glob("*.yaml"))
 @pytest.mark.parametrize("model", MODELS)
 def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
     cfg = make_config(f"model={model}", "debug=fdr")
-    metrics = run(cfg)
+    metrics = train(cfg)
     written = json.loads((Path(cfg.paths.output_dir) / "test_metrics.json").read_text())
     assert written == metrics
     missing = [k for k in REQUIRED_KEYS if k not in metrics]
@@ -67,10 +67,10 @@ def test_every_experiment_config_composes_and_instantiates(make_config, experime
 @pytest.mark.slow
 def test_second_run_reuses_the_cache(make_config, caplog):
     cfg = make_config("model=cv", "debug=fdr")
-    run(cfg)
+    train(cfg)
     caplog.clear()
     with caplog.at_level("INFO"):
-        run(cfg)
+        train(cfg)
     assert "sample cache:" in caplog.text and "building" not in caplog.text
 
 
@@ -86,7 +86,7 @@ def test_checkpoints_are_selected_on_the_suites_monitor_key(make_config, suite, 
         "trainer.max_epochs=2",
         *(["metrics.off_road=false"] if suite == "nuscenes" else []),
     )
-    metrics = run(cfg)
+    metrics = train(cfg)
     assert metrics["metric_suite"] == suite
     best = torch.load(Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt", weights_only=False)[
         "callbacks"
@@ -95,3 +95,19 @@ def test_checkpoints_are_selected_on_the_suites_monitor_key(make_config, suite, 
     assert state["monitor"] == f"val/{monitor}"
     assert torch.isfinite(state["best_model_score"])
     assert Path(state["best_model_path"]).exists()
+
+
+def test_a_run_resumed_in_its_run_dir_continues_the_same_wandb_run(make_config, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    limits = [
+        f"+trainer.limit_{stage}_batches={n}"
+        for stage, n in (("train", 2), ("val", 1), ("test", 1))
+    ]
+    cfg = make_config("trainer.max_epochs=1", *limits)
+    train(cfg)
+    out = Path(cfg.paths.output_dir)
+    run_id = (out / "wandb_id.txt").read_text().strip()
+    train(make_config("trainer.max_epochs=2", *limits, "ckpt_path=last"))
+    runs = sorted(p.name for p in (out / "wandb").glob("offline-run-*"))
+    assert len(runs) == 2 and all(name.endswith(f"-{run_id}") for name in runs)
+    assert torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)["epoch"] == 2

@@ -8,6 +8,8 @@ wandb:
   group: null
   tags: []
   log_model: false
+  id: null         # null: the run dir's (kept in <run dir>/wandb_id.txt), so a rerun continues it
+  resume: allow
 csv:
   _target_: lightning.pytorch.loggers.CSVLogger
   save_dir: ${paths.output_dir}

@@ -112,10 +112,6 @@ class TrajectoryModule(L.LightningModule):
                 )
             self.drivable_area = source.drivable_area()
 
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        """Record the net's class, so that loading into another model fails clearly."""
-        checkpoint["net_class"] = type(self.net).__name__
-
     @property
     def trainable(self) -> bool:
         """Whether the net has anything to train."""
@@ -246,6 +242,27 @@ class TrajectoryModule(L.LightningModule):
         if self.drivable_area is not None:
             self._update_off_road(prediction, batch)
         return {"prediction": prediction}
+
+    def predict_step(self, batch: Batch, batch_idx: int) -> dict[str, torch.Tensor | None]:
+        """What a prediction table needs of ``batch``, on the CPU: ``trajectories``
+        ``[B, M, T, 2]`` (metres), ``headings`` ``[B, M, T]`` (radians) and ``speeds``
+        ``[B, M, T]`` (m/s; None where the net predicts none), all in the actor frames;
+        ``probabilities``, ``mode_mask`` and ``goal_index`` ``[B, M]`` (None for nets without
+        goals); the actors' world pose ``origin`` ``[B, 2]``, ``yaw`` ``[B]`` and ``scene``
+        ``[B]``."""
+        prediction = self.net(batch)
+        outputs = {
+            "trajectories": prediction.trajectories,
+            "headings": prediction.headings,
+            "speeds": prediction.speeds,
+            "probabilities": prediction.probabilities(),
+            "mode_mask": prediction.mode_mask,
+            "goal_index": prediction.goal_index,
+            "origin": batch.origin,
+            "yaw": batch.yaw,
+            "scene": batch.scene,
+        }
+        return {name: None if value is None else value.cpu() for name, value in outputs.items()}
 
     def _update_off_road(self, prediction: Prediction, batch: Batch) -> None:
         scene_ids = self.trainer.datamodule.sample_set.scene_ids

@@ -1,7 +1,8 @@
 """Aggregate a sweep's runs into tables, figures and a markdown report.
 
 Reads each run's own ``test_metrics.json`` and its Hydra config (``.hydra/config.yaml``), so the
-report needs nothing but the sweep folder (wandb stays offline).
+report needs nothing but the sweep folder; :func:`ptnet.tasks.wandb_run.log_report` logs the
+tables and figures to wandb as well.
 """
 
 from __future__ import annotations
@@ -142,13 +143,30 @@ def group_runs(records: list[RunRecord], key) -> dict:
     return groups
 
 
-def markdown_table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines)
+@dataclass(frozen=True)
+class Table:
+    """A report table: column names and rows of formatted cells."""
+
+    header: list[str]
+    rows: list[list[str]]
+
+    def markdown(self) -> str:
+        lines = ["| " + " | ".join(self.header) + " |", "|" + "---|" * len(self.header)]
+        lines += ["| " + " | ".join(row) + " |" for row in self.rows]
+        return "\n".join(lines)
 
 
-def table1(records: list[RunRecord]) -> str:
+@dataclass(frozen=True)
+class Report:
+    """What :func:`write_report` wrote: ``report.md`` at ``path``, its tables by name and its
+    figures (name -> file)."""
+
+    path: Path
+    tables: dict[str, Table]
+    figures: dict[str, Path]
+
+
+def table1(records: list[RunRecord]) -> Table:
     """Most-probable-mode ATE, CTE, DE per variant (full training data), mean ± std over
     seeds, beside the paper's nuScenes numbers."""
     full = [r for r in records if r.train_fraction == 1.0] or records
@@ -165,10 +183,10 @@ def table1(records: list[RunRecord]) -> str:
         + [f"avg {name} [m]" for name, _ in TABLE1_METRICS]
         + [f"paper {name} (nuScenes)" for name, _ in TABLE1_METRICS]
     )
-    return markdown_table(header, rows)
+    return Table(header, rows)
 
 
-def table2(records: list[RunRecord]) -> str:
+def table2(records: list[RunRecord]) -> Table:
     """Violation rates (percent of predicted trajectories) per variant, plus the ground truth,
     beside the paper's nuScenes numbers."""
     full = [r for r in records if r.train_fraction == 1.0] or records
@@ -178,7 +196,7 @@ def table2(records: list[RunRecord]) -> str:
         rows.append(_violation_row(variant, runs, "test/"))
     rows.append(_violation_row("ground truth", full, "gt/"))
     header = ["Model"] + [f"{name} [%]" for name, _ in VIOLATION_METRICS] + ["paper (nuScenes) [%]"]
-    return markdown_table(header, rows)
+    return Table(header, rows)
 
 
 def _violation_row(variant: str, runs: list[RunRecord], prefix: str) -> list[str]:
@@ -192,7 +210,7 @@ def _violation_row(variant: str, runs: list[RunRecord], prefix: str) -> list[str
     return [variant, *cells, " / ".join(f"{v:g}" for v in paper) if paper else "—"]
 
 
-def diagnostics_table(records: list[RunRecord]) -> str:
+def diagnostics_table(records: list[RunRecord]) -> Table:
     """Goal accuracy, oracle-goal errors and jerk per variant (full training data); ``n/a``
     where a run did not write a metric."""
     full = [r for r in records if r.train_fraction == 1.0] or records
@@ -201,7 +219,7 @@ def diagnostics_table(records: list[RunRecord]) -> str:
         + [str(summarise(r.metrics.get(key) for r in runs)) for _, key in DIAGNOSTIC_METRICS]
         for variant, runs in group_runs(full, lambda r: r.variant).items()
     ]
-    return markdown_table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)
+    return Table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)
 
 
 def horizon_seconds(records: list[RunRecord]) -> list[int]:
@@ -218,16 +236,16 @@ def horizon_seconds(records: list[RunRecord]) -> list[int]:
 
 def horizon_table(
     records: list[RunRecord], ours: str = "ptnet-1T", reference: str = "goalnet-1T"
-) -> tuple[str, str]:
+) -> tuple[Table | None, str]:
     """Best-matching ATE and CTE per horizon second of ``ours`` and ``reference`` (full data,
     mean ± std over seeds), and a sentence naming the seconds where ``ours``' mean ATE exceeds
     the reference's and the first second from which its mean CTE stays below it (the CTE
-    crossover). Empty strings when either variant is missing."""
+    crossover). ``(None, "")`` when either variant is missing."""
     full = [r for r in records if r.train_fraction == 1.0]
     groups = group_runs([r for r in full if r.variant in (ours, reference)], lambda r: r.variant)
     seconds = horizon_seconds(full)
     if ours not in groups or reference not in groups or not seconds:
-        return "", ""
+        return None, ""
     stats = {
         (variant, error, s): summarise(r.metrics.get(f"test/best_{error}_{s}s") for r in runs)
         for variant, runs in groups.items()
@@ -239,7 +257,7 @@ def horizon_table(
         for error in ("ate", "cte")
         for variant in (ours, reference)
     ]
-    table = markdown_table(["best-matching [m]"] + [f"{s} s" for s in seconds], rows)
+    table = Table(["best-matching [m]"] + [f"{s} s" for s in seconds], rows)
     worse_ate = [s for s in seconds if stats[ours, "ate", s].mean > stats[reference, "ate", s].mean]
     ate = (
         f"{ours}'s mean ATE is at most {reference}'s at every horizon second"
@@ -396,7 +414,7 @@ def suite_sentence(records: list[RunRecord]) -> str:
     )
 
 
-def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
+def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
     """Aggregate the runs of ``sweep_dir`` into ``<out_dir>/report.md`` (default: the sweep
     dir's ``report/``), with ``runs.csv`` and the figures beside it."""
     records = collect_runs(sweep_dir)
@@ -405,6 +423,12 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
     out_dir = Path(out_dir or Path(sweep_dir) / "report")
     out_dir.mkdir(parents=True, exist_ok=True)
     write_csv(records, out_dir / "runs.csv")
+    tables = {
+        "table1": table1(records),
+        "table2": table2(records),
+        "diagnostics": diagnostics_table(records),
+    }
+    figures = {}
     sections = [
         f"# Sweep report: {Path(sweep_dir).name}",
         f"{len(records)} finished runs, read from their own `test_metrics.json` "
@@ -413,28 +437,31 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
         f"only.",
         suite_sentence(records),
         "## Table 1: most-probable-mode trajectory errors (full training data)",
-        table1(records),
+        tables["table1"].markdown(),
         "## Table 2: feasibility violation rates (full training data)",
         "Percent of predicted trajectories (every mode counted) with at least one violating "
         "point; the paper's column lists curvature / lateral speed / centripetal / min "
         "traversal / max traversal.",
-        table2(records),
+        tables["table2"].markdown(),
         "## Diagnostics: goal classification, oracle-goal errors, jerk (full training data)",
         "Goal accuracy: share of actors whose most probable mode belongs to a labelled goal. "
         "Oracle-goal: the most probable mode among the labelled goals' modes (a perfect goal "
         "classifier). Jerk: mean absolute longitudinal jerk of the most probable mode and the "
         "share of trajectories above the comfort limit (README, Metrics).",
-        diagnostics_table(records),
+        tables["diagnostics"].markdown(),
     ]
     horizon = horizon_figure(records, out_dir / "horizon.png")
     if horizon:
+        figures["horizon"] = horizon
         sections += ["## Error versus horizon (best-matching mode)", f"![horizon]({horizon.name})"]
         table, sentence = horizon_table(records)
         if table:
-            sections += [table, sentence]
+            tables["horizon"] = table
+            sections += [table.markdown(), sentence]
     efficiency, sentence = sample_efficiency(records, out_dir / "sample_efficiency.png")
     if efficiency and len({r.train_fraction for r in records}) > 1:
+        figures["sample_efficiency"] = efficiency
         sections += ["## Sample efficiency", f"![sample efficiency]({efficiency.name})", sentence]
     path = out_dir / "report.md"
     path.write_text("\n\n".join(sections) + "\n")
-    return path
+    return Report(path, tables, figures)

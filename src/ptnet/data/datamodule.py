@@ -45,6 +45,21 @@ def _keep_batch(batch: Batch) -> Batch:
     return batch
 
 
+def sample_loader(
+    dataset: SampleDataset, batches: Sampler[list[int]], num_workers: int = 0
+) -> DataLoader:
+    """Loads one :class:`Batch` of ``dataset`` per list of positions ``batches`` yields, in
+    its order."""
+    return DataLoader(
+        dataset,
+        sampler=batches,
+        batch_size=None,
+        collate_fn=_keep_batch,
+        num_workers=num_workers,
+        persistent_workers=num_workers > 0,
+    )
+
+
 class IndexBatches(Sampler[list[int]]):
     """Batches of dataset positions, shuffled per epoch from ``(seed, epoch)`` and sharded
     over distributed ranks.
@@ -295,14 +310,7 @@ class TrajectoryDataModule(L.LightningDataModule):
             rank=trainer.global_rank if trainer is not None else 0,
             world=trainer.world_size if trainer is not None else 1,
         )
-        return DataLoader(
-            dataset,
-            sampler=batches,
-            batch_size=None,
-            collate_fn=_keep_batch,
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-        )
+        return sample_loader(dataset, batches, self.num_workers)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

@@ -1,8 +1,10 @@
 """Predictions from a trained checkpoint: a columnar file and a figure per scene.
 
-``python train.py task=predict ckpt_path=<checkpoint> [data=...] [model=...]`` predicts every
-actor sample of the dataset (all splits, or ``predict.split``) and writes, under the run dir,
-``predictions.parquet`` with one row per (actor, mode) in the world frame, and
+``python predict.py ckpt_path=<checkpoint> [data=...]`` rebuilds the model from the
+checkpoint's stored config (:mod:`ptnet.checkpoint`), builds the samples of the dataset with
+the checkpoint's sample settings, predicts every actor sample (all splits, or
+``predict.split``) through ``Trainer.predict`` (on a GPU when there is one) and writes, under
+the run dir, ``predictions.parquet`` with one row per (actor, mode) in the world frame, and
 ``scenes/<scene id>.png`` for the first ``predict.max_figures`` scenes.
 :func:`predict_scenarios` does the same for scenarios in memory and returns the table.
 
@@ -16,18 +18,21 @@ pose). Invalid (padded) modes are left out.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from lightning.pytorch.callbacks import BasePredictionWriter
+from omegaconf import DictConfig, OmegaConf, open_dict
+from torch.utils.data import DataLoader
 
-from ptnet.data.batch import Batch
+from ptnet.checkpoint import load_checkpoint
+from ptnet.data.datamodule import IndexBatches, SampleDataset, sample_loader
 from ptnet.data.geometry import from_frame, to_frame
 from ptnet.data.samples.builder import build_samples
-from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.scenario import Scenario
 from ptnet.lit_module import TrajectoryModule
@@ -35,90 +40,6 @@ from ptnet.threads import set_threads
 from ptnet.viz.plots import ActorPrediction, plot_scenes
 
 log = logging.getLogger(__name__)
-
-
-def load_module(cfg: DictConfig, ckpt_path: str | Path) -> TrajectoryModule:
-    """The model of ``cfg.model`` with the weights of ``ckpt_path``.
-
-    Raises:
-        FileNotFoundError: no checkpoint there.
-        ValueError: the checkpoint was built with other model settings (another net, other
-            sizes); the message lists what differs.
-    """
-    path = Path(ckpt_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"ckpt_path: no checkpoint file at {path}")
-    module = instantiate(cfg.model.module)
-    checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    stored_net = checkpoint.get("net_class")
-    own_net = type(module.net).__name__
-    if stored_net is not None and stored_net != own_net:
-        raise ValueError(
-            f"checkpoint {path} holds a {stored_net}, but model={cfg.model.name} builds a "
-            f"{own_net}: pass the model= the checkpoint was trained with"
-        )
-    state, own = checkpoint["state_dict"], module.state_dict()
-    for key, value in state.items():  # data-derived buffers (anchors, sets) start empty
-        if key in own and own[key].numel() == 0 and value.numel() > 0:
-            owner, _, name = key.rpartition(".")
-            module.get_submodule(owner).register_buffer(name, value.clone())
-    own = module.state_dict()
-    problems = [f"missing {key}" for key in sorted(own.keys() - state.keys())]
-    problems += [f"unexpected {key}" for key in sorted(state.keys() - own.keys())]
-    problems += [
-        f"{key}: checkpoint {tuple(state[key].shape)} vs model {tuple(own[key].shape)}"
-        for key in sorted(own.keys() & state.keys())
-        if state[key].shape != own[key].shape
-    ]
-    if problems:
-        raise ValueError(
-            f"checkpoint {path} was built with other model settings than model="
-            f"{cfg.model.name} here ({len(problems)} difference(s): {'; '.join(problems[:6])}"
-            f"{' ...' if len(problems) > 6 else ''}); pass the settings it was trained with"
-        )
-    module.load_state_dict(state)
-    return module.eval()
-
-
-def prediction_table(module: TrajectoryModule, samples: SampleSet, batch_size: int = 256):
-    """Predict every sample of ``samples``; returns a ``pyarrow.Table`` (module docstring)."""
-    import pyarrow as pa
-
-    columns: dict[str, list] = {name: [] for name in COLUMNS}
-    for start in range(0, len(samples), batch_size):
-        index = torch.arange(start, min(start + batch_size, len(samples)))
-        batch = Batch.from_tensors(samples.tensors, index).trim_goals()
-        with torch.no_grad():
-            prediction = module.net(batch)
-        origin, yaw = batch.origin.double().numpy(), batch.yaw.double().numpy()
-        world = from_frame(
-            prediction.trajectories.double().numpy(), origin[:, None, None], yaw[:, None, None]
-        )
-        headings = None if prediction.headings is None else prediction.headings.double().numpy()
-        speeds = None if prediction.speeds is None else prediction.speeds.numpy()
-        probabilities = prediction.probabilities().numpy()
-        goals = None if prediction.goal_index is None else prediction.goal_index.numpy()
-        scenes = batch.scene.numpy()
-        for a, m in zip(*np.nonzero(prediction.mode_mask.numpy()), strict=True):
-            scene = int(scenes[a])
-            columns["scene_id"].append(samples.scene_ids[scene])
-            columns["log_id"].append(samples.log_ids[scene])
-            columns["track_id"].append(samples.track_ids[start + a])
-            columns["sample"].append(start + int(a))
-            columns["mode"].append(int(m))
-            columns["probability"].append(float(probabilities[a, m]))
-            columns["goal_index"].append(-1 if goals is None else int(goals[a, m]))
-            columns["x"].append(world[a, m, :, 0].tolist())
-            columns["y"].append(world[a, m, :, 1].tolist())
-            columns["heading"].append(
-                [] if headings is None else (headings[a, m] + yaw[a]).tolist()
-            )
-            columns["speed"].append(None if speeds is None else speeds[a, m].tolist())
-            columns["origin_x"].append(float(origin[a, 0]))
-            columns["origin_y"].append(float(origin[a, 1]))
-            columns["yaw"].append(float(yaw[a]))
-    return pa.table(columns)
-
 
 COLUMNS = (
     "scene_id",
@@ -136,28 +57,149 @@ COLUMNS = (
     "origin_y",
     "yaw",
 )
+GRID_KEYS = ("history_steps", "future_steps", "dt")
+
+
+def prediction_loader(samples: SampleSet, batch_size: int) -> DataLoader:
+    """Batches of ``batch_size`` samples of ``samples``, in their order."""
+    dataset = SampleDataset(samples.tensors, torch.arange(len(samples)))
+    return sample_loader(dataset, IndexBatches(len(samples), batch_size, shuffle=False))
+
+
+class PredictionWriter(BasePredictionWriter):
+    """Collects the outputs of :meth:`TrajectoryModule.predict_step` into the prediction
+    table (module docstring), ``table`` once prediction ends; with an ``output_dir`` it also
+    writes ``<output_dir>/predictions.parquet`` and the figures of the first ``max_figures``
+    scenes (None: every scene) into ``<output_dir>/scenes/``.
+
+    Args:
+        samples: what the predict loader yields, in its order: its ``i``-th sample is row
+            ``i`` of ``samples`` (see :func:`prediction_loader`).
+    """
+
+    def __init__(
+        self, samples: SampleSet, output_dir: Path | None = None, max_figures: int | None = 0
+    ):
+        super().__init__(write_interval="batch")
+        self.samples = samples
+        self.output_dir = output_dir
+        self.max_figures = max_figures
+        self.columns: dict[str, list] = {}
+        self.predicted = 0
+        self.table = None
+
+    def on_predict_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.world_size > 1:
+            raise ValueError(
+                f"prediction runs in one process ({trainer.world_size} here): the sample "
+                f"column follows the loader's order; set trainer.devices=1"
+            )
+        self.columns = {name: [] for name in COLUMNS}
+        self.predicted = 0
+
+    def write_on_batch_end(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        prediction: dict[str, torch.Tensor | None],
+        batch_indices,
+        batch,
+        batch_idx: int,
+        dataloader_idx: int,
+    ) -> None:
+        origin, yaw = prediction["origin"].double().numpy(), prediction["yaw"].double().numpy()
+        world = from_frame(
+            prediction["trajectories"].double().numpy(), origin[:, None, None], yaw[:, None, None]
+        )
+        headings, speeds, goals = (
+            None if prediction[key] is None else prediction[key].numpy()
+            for key in ("headings", "speeds", "goal_index")
+        )
+        probabilities = prediction["probabilities"].numpy()
+        scenes = prediction["scene"].numpy()
+        columns, start = self.columns, self.predicted
+        for a, m in zip(*np.nonzero(prediction["mode_mask"].numpy()), strict=True):
+            scene = int(scenes[a])
+            columns["scene_id"].append(self.samples.scene_ids[scene])
+            columns["log_id"].append(self.samples.log_ids[scene])
+            columns["track_id"].append(self.samples.track_ids[start + a])
+            columns["sample"].append(start + int(a))
+            columns["mode"].append(int(m))
+            columns["probability"].append(float(probabilities[a, m]))
+            columns["goal_index"].append(-1 if goals is None else int(goals[a, m]))
+            columns["x"].append(world[a, m, :, 0].tolist())
+            columns["y"].append(world[a, m, :, 1].tolist())
+            columns["heading"].append(
+                [] if headings is None else (headings[a, m].astype(float) + yaw[a]).tolist()
+            )
+            columns["speed"].append(None if speeds is None else speeds[a, m].tolist())
+            columns["origin_x"].append(float(origin[a, 0]))
+            columns["origin_y"].append(float(origin[a, 1]))
+            columns["yaw"].append(float(yaw[a]))
+        self.predicted += len(yaw)
+
+    def on_predict_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self.table = pa.table(self.columns)
+        if self.output_dir is None:
+            return
+        self.output_dir.mkdir(parents=True, exist_ok=True)
+        path = self.output_dir / "predictions.parquet"
+        pq.write_table(self.table, path)
+        scenes = self.output_dir / "scenes"
+        figures = scene_figures(self.table, self.samples, scenes, self.max_figures)
+        log.info(
+            "predicted %d actors (%d rows) into %s; %d scene figures in %s",
+            self.predicted,
+            self.table.num_rows,
+            path,
+            len(figures),
+            scenes,
+        )
 
 
 def predict_scenarios(
     module: TrajectoryModule,
     scenarios: Iterable[Scenario],
-    samples: SampleConfig,
-    history_steps: int,
-    future_steps: int,
-    dt: float,
+    data: Mapping,
+    batch_size: int = 256,
+    accelerator: str = "auto",
 ):
     """Predictions (a ``pyarrow.Table``, module docstring) for scenarios in memory, built with
-    the sample settings the model was trained with (``cfg.data.samples`` and the time grid).
+    the sample settings the model was trained with: ``data`` is the ``"data"`` entry of the
+    checkpoint's config (``samples``, ``history_steps``, ``future_steps``, ``dt``; see
+    :func:`ptnet.checkpoint.load_checkpoint`).
 
     Only the history is used: the scenarios may end at their current step, and every actor of
     a predicted type with a complete history is predicted (parked ones too)."""
-    sample_set = build_samples(
-        list(scenarios), samples, history_steps, future_steps, dt, with_future=False
+    samples = build_samples(
+        list(scenarios),
+        instantiate(data["samples"]),
+        data["history_steps"],
+        data["future_steps"],
+        data["dt"],
+        with_future=False,
     )
-    return prediction_table(module, sample_set)
+    writer = PredictionWriter(samples)
+    trainer = L.Trainer(
+        accelerator=accelerator,
+        devices=1,
+        logger=False,
+        callbacks=[writer],
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
+    loader = prediction_loader(samples, batch_size)
+    trainer.predict(module, dataloaders=loader, return_predictions=False)
+    return writer.table
 
 
-def scene_figures(table, samples: SampleSet, directory: Path, max_figures: int) -> list[Path]:
+def scene_figures(
+    table, samples: SampleSet, directory: Path, max_figures: int | None
+) -> list[Path]:
     """One figure per scene (up to ``max_figures``): lanes, histories, ground truth, modes."""
     directory.mkdir(parents=True, exist_ok=True)
     rows = table.to_pydict()
@@ -192,35 +234,70 @@ def scene_figures(table, samples: SampleSet, directory: Path, max_figures: int) 
     return paths
 
 
-def run_predict(cfg: DictConfig) -> Path:
-    """The ``task=predict`` job: predictions of every sample (or ``cfg.predict.split``) of
-    ``cfg.data`` by the checkpoint ``cfg.ckpt_path``; returns the parquet file."""
-    import pyarrow.parquet as pq
+def _differences(ours, theirs, key: str) -> list[str]:
+    """The leaf keys (dotted, below ``key``) where two plain configs differ."""
+    if isinstance(ours, dict) and isinstance(theirs, dict):
+        return [
+            difference
+            for name in sorted(ours.keys() | theirs.keys())
+            for difference in _differences(ours.get(name), theirs.get(name), f"{key}.{name}")
+        ]
+    return [] if ours == theirs else [key]
 
-    if cfg.get("ckpt_path") in (None, "last"):
-        raise ValueError("task=predict needs ckpt_path=<checkpoint file>")
+
+def use_checkpoint_samples(data: DictConfig, stored: Mapping) -> None:
+    """Set ``data.samples`` to the checkpoint's (``stored``: the ``"data"`` entry of its
+    config), logging the settings that differ from the data config's.
+
+    Raises:
+        ValueError: the data's time grid (``history_steps``, ``future_steps``, ``dt``) is not
+            the checkpoint's: the features and the horizon depend on it.
+    """
+    grid = [f"data.{key}={data[key]} (checkpoint: {stored[key]})" for key in GRID_KEYS]
+    if any(data[key] != stored[key] for key in GRID_KEYS):
+        raise ValueError(
+            f"the data's time grid is not the checkpoint's: {', '.join(grid)}; predict on "
+            f"data with the grid the model was trained on"
+        )
+    own = OmegaConf.to_container(data.samples, resolve=True)
+    changed = _differences(own, stored["samples"], "data.samples")
+    if changed:
+        log.warning("the checkpoint's sample settings replace the data config's: %s", changed)
+    with open_dict(data):
+        data.samples = stored["samples"]
+
+
+def _split(datamodule, split: str | None) -> SampleSet:
+    samples = datamodule.sample_set
+    if split is None:
+        return samples
+    if split not in datamodule.split_indices:
+        raise ValueError(f"predict.split must be train, val, test or null, got {split!r}")
+    return samples.subset(datamodule.split_indices[split])
+
+
+def predict(cfg: DictConfig) -> Path:
+    """Predictions of every sample (or ``cfg.predict.split``) of ``cfg.data`` by the checkpoint
+    ``cfg.ckpt_path``, with the checkpoint's model and sample settings; returns the parquet
+    file.
+
+    Raises:
+        ValueError: ``model=`` was given (the checkpoint names its model), or the data's time
+            grid is not the checkpoint's.
+    """
+    if cfg.get("model") is not None:
+        raise ValueError(
+            "predict.py builds the model stored in the checkpoint (ckpt_path): drop model="
+        )
     log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
-    module = load_module(cfg, cfg.ckpt_path)
+    module, config = load_checkpoint(cfg.ckpt_path)
+    use_checkpoint_samples(cfg.data, config["data"])
     datamodule = instantiate(cfg.data)
     datamodule.setup()
-    samples = datamodule.sample_set
-    split = cfg.predict.get("split")
-    if split is not None:
-        if split not in datamodule.split_indices:
-            raise ValueError(f"predict.split must be train, val, test or null, got {split!r}")
-        samples = samples.subset(datamodule.split_indices[split])
-    table = prediction_table(module, samples, batch_size=cfg.data.eval_batch_size)
+    samples = _split(datamodule, cfg.predict.split)
     output_dir = Path(cfg.paths.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    path = output_dir / "predictions.parquet"
-    pq.write_table(table, path)
-    figures = scene_figures(table, samples, output_dir / "scenes", cfg.predict.max_figures)
-    log.info(
-        "predicted %d actors (%d rows) into %s; %d scene figures in %s",
-        len(samples),
-        table.num_rows,
-        path,
-        len(figures),
-        output_dir / "scenes",
-    )
-    return path
+    writer = PredictionWriter(samples, output_dir, cfg.predict.max_figures)
+    trainer = instantiate(cfg.trainer, callbacks=[writer], logger=False)
+    loader = prediction_loader(samples, cfg.data.eval_batch_size)
+    trainer.predict(module, dataloaders=loader, return_predictions=False)
+    return output_dir / "predictions.parquet"

@@ -1,4 +1,5 @@
-"""Run a Hydra multirun sweep of ``train.py`` and aggregate its runs into a report."""
+"""Run a Hydra multirun sweep of ``train.py`` and aggregate its runs into a report, written to
+disk and logged to the sweep's wandb group."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from ptnet.report import write_report
+from ptnet.tasks.wandb_run import log_report
 
 log = logging.getLogger(__name__)
 
@@ -17,10 +21,23 @@ PROJECT_ROOT = Path(__file__).resolve().parents[3]
 SWEEPS = sorted(p.stem for p in (PROJECT_ROOT / "conf" / "sweep").glob("*.yaml"))
 
 
+def wandb_destination(sweep_dir: Path) -> tuple[str, str] | None:
+    """The wandb project and group of the sweep's runs (``logger.wandb`` of the first finished
+    run's Hydra config; the group defaults to the sweep folder's name), or None when its runs
+    log no wandb."""
+    first = min(sweep_dir.rglob("test_metrics.json"))
+    config = OmegaConf.load(first.parent / ".hydra" / "config.yaml")
+    wandb = (config.get("logger") or {}).get("wandb")
+    if wandb is None:
+        return None
+    return str(wandb.project), str(wandb.get("group") or sweep_dir.name)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description="Run a sweep (conf/sweep/<name>.yaml) as a Hydra multirun of train.py, "
-        "skipping runs that already finished, then write <sweep dir>/report/report.md.",
+        "skipping runs that already finished, then write <sweep dir>/report/report.md and log "
+        "its tables and figures to the sweep's wandb group (offline, <sweep dir>/report/wandb).",
     )
     parser.add_argument("sweep", nargs="?", default="sample_efficiency_quick", choices=SWEEPS)
     parser.add_argument(
@@ -52,5 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     except FileNotFoundError as error:
         log.error("no report: %s", error)
         return status or 1
-    log.info("report written to %s", report)
+    log.info("report written to %s", report.path)
+    destination = wandb_destination(sweep_dir)
+    if destination is None:
+        log.info("the sweep's runs log no wandb: the report is not logged to wandb")
+    else:
+        log_report(report, *destination, report.path.parent)
     return status

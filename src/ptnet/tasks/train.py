@@ -1,4 +1,4 @@
-"""The training pipeline: ``run(cfg)`` reads as a straight line; ``train.py`` is its shell."""
+"""The training pipeline: ``train(cfg)`` reads as a straight line; ``train.py`` is its shell."""
 
 from __future__ import annotations
 
@@ -10,8 +10,11 @@ from pathlib import Path
 import lightning as L
 import torch
 from hydra.utils import instantiate
+from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.checkpoint import StoreConfig, checkpoint_config
+from ptnet.tasks.wandb_run import WANDB_LOGGER, run_id
 from ptnet.threads import set_threads
 
 log = logging.getLogger(__name__)
@@ -21,28 +24,27 @@ def _instantiate_all(group: DictConfig | None) -> list:
     return [instantiate(node) for node in (group or {}).values() if node is not None]
 
 
-TASKS = ("train", "predict")
+def _loggers(cfg: DictConfig) -> list:
+    """The loggers of ``cfg.logger``; a wandb logger without an ``id`` gets the run dir's
+    (:func:`ptnet.tasks.wandb_run.run_id`), so that a rerun in the same run dir
+    (``ckpt_path=last``) continues the same wandb run."""
+    loggers = []
+    for node in (cfg.get("logger") or {}).values():
+        if node is None:
+            continue
+        if node.get("_target_") == WANDB_LOGGER and node.get("id") is None:
+            loggers.append(instantiate(node, id=run_id(Path(cfg.paths.output_dir))))
+        else:
+            loggers.append(instantiate(node))
+    return loggers
 
 
-def execute(cfg: DictConfig) -> None:
-    """The job ``cfg.task`` names: ``train`` (:func:`run`) or ``predict``
-    (:func:`ptnet.tasks.predict.run_predict`)."""
-    task = cfg.get("task", "train")
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
-    if task == "predict":
-        from ptnet.tasks.predict import run_predict
-
-        run_predict(cfg)
-    else:
-        run(cfg)
-
-
-def run(cfg: DictConfig) -> dict[str, float | str]:
-    """Seed, build data, model, callbacks, loggers and trainer; fit; test on the best
-    checkpoint; write ``<output_dir>/test_metrics.json`` and return its content: the ``test/``
-    and ``gt/`` metrics (floats) and ``metric_suite``, the name of the benchmark suite whose
-    rules the top-k keys follow."""
+def train(cfg: DictConfig) -> dict[str, float | str]:
+    """Seed, build data, model, callbacks, loggers and trainer; fit (every checkpoint stores
+    the run config, :mod:`ptnet.checkpoint`); test on the best checkpoint; write
+    ``<output_dir>/test_metrics.json`` and return its content: the ``test/`` and ``gt/``
+    metrics (floats) and ``metric_suite``, the name of the benchmark suite whose rules the
+    top-k keys follow."""
     os.environ.setdefault("WANDB_MODE", "offline")
     output_dir = Path(cfg.paths.output_dir)
     finished = output_dir / "test_metrics.json"
@@ -56,8 +58,8 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
 
     datamodule = instantiate(cfg.data)
     module = instantiate(cfg.model.module)
-    callbacks = _instantiate_all(cfg.get("callbacks"))
-    loggers = _instantiate_all(cfg.get("logger"))
+    callbacks = [*_instantiate_all(cfg.get("callbacks")), StoreConfig(checkpoint_config(cfg))]
+    loggers = _loggers(cfg)
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     for logger in trainer.loggers:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
@@ -85,4 +87,7 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
     if trainer.is_global_zero:
         finished.write_text(json.dumps(metrics, indent=2))
         log.info("test metrics written to %s", finished)
+    for logger in trainer.loggers:
+        if isinstance(logger, WandbLogger):
+            logger.experiment.finish()  # the process's next run (a sweep's) opens its own
     return metrics

@@ -1,0 +1,18 @@
+# Predictions of a trained checkpoint: `python predict.py ckpt_path=<file> [data=...]`
+# (src/ptnet/tasks/predict.py). The model and the sample settings (data.samples and the time
+# grid) come from the checkpoint; `data=` picks the scenes to predict.
+defaults:
+  - _self_
+  - data: synthetic
+  - trainer: default
+  - paths: default
+  - hydra: default
+  - model: null   # the checkpoint's; giving model= stops with an error
+
+task_name: predict   # the run dir: outputs/predict/<date_time>
+ckpt_path: ???
+predict:
+  split: null        # train, val or test; null predicts every sample
+  max_figures: 20    # scene figures written, one per scene (null: every scene)
+seed: 0              # the data config's seeds interpolate it
+threads: 1           # torch's (and the fused rollout's numba) intra-op threads (see train.yaml)
