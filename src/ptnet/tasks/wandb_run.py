@@ -6,8 +6,10 @@ from __future__ import annotations
 import logging
 import secrets
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ptnet.report import Report
+if TYPE_CHECKING:
+    from ptnet.report import Report
 
 log = logging.getLogger(__name__)
 
