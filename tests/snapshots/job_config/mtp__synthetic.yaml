@@ -1,8 +1,4 @@
-task: train
-task_name: ${task}
-predict:
-  split: null
-  max_figures: 20
+task_name: train
 seed: 0
 threads: 1
 ckpt_path: null
@@ -144,6 +140,8 @@ logger:
     group: null
     tags: []
     log_model: false
+    id: null
+    resume: allow
   csv:
     _target_: lightning.pytorch.loggers.CSVLogger
     save_dir: ${paths.output_dir}

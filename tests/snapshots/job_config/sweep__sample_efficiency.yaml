@@ -1,8 +1,4 @@
-task: train
 task_name: ${sweep_name}
-predict:
-  split: null
-  max_figures: 20
 seed: 0
 threads: 1
 ckpt_path: null
@@ -161,6 +157,8 @@ logger:
     group: ${sweep_name}
     tags: []
     log_model: false
+    id: null
+    resume: allow
   csv:
     _target_: lightning.pytorch.loggers.CSVLogger
     save_dir: ${paths.output_dir}
