@@ -1,6 +1,6 @@
 # Lightning DDP: one process per device. On CPUs the gloo backend (2 processes here; set
 # trainer.devices); on GPUs `trainer.accelerator=gpu trainer.strategy.process_group_backend=nccl`.
-# The DataModule shards its batches over the ranks itself (IndexBatches), so Lightning's
+# The DataModule shards its batches over the ranks itself (EpochSeededBatchSampler), so Lightning's
 # distributed sampler stays off; the metrics' sum states are reduced over the ranks.
 defaults:
   - default

@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from torch.utils.data import DataLoader
 
 from ptnet.checkpoint import load_checkpoint
-from ptnet.data.datamodule import IndexBatches, SampleDataset, sample_loader
+from ptnet.data.datamodule import EpochSeededBatchSampler, SampleDataset, sample_loader
 from ptnet.data.geometry import from_frame, to_frame
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.store import SampleSet
@@ -63,7 +63,7 @@ GRID_KEYS = ("history_steps", "future_steps", "dt")
 def prediction_loader(samples: SampleSet, batch_size: int) -> DataLoader:
     """Batches of ``batch_size`` samples of ``samples``, in their order."""
     dataset = SampleDataset(samples.tensors, torch.arange(len(samples)))
-    return sample_loader(dataset, IndexBatches(len(samples), batch_size, shuffle=False))
+    return sample_loader(dataset, EpochSeededBatchSampler(len(samples), batch_size, shuffle=False))
 
 
 class PredictionWriter(BasePredictionWriter):
