@@ -18,6 +18,7 @@ pose). Invalid (padded) modes are left out.
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -64,6 +65,15 @@ def prediction_loader(samples: SampleSet, batch_size: int) -> DataLoader:
     """Batches of ``batch_size`` samples of ``samples``, in their order."""
     dataset = SampleDataset(samples.tensors, torch.arange(len(samples)))
     return sample_loader(dataset, EpochSeededBatchSampler(len(samples), batch_size, shuffle=False))
+
+
+def run_prediction(trainer: L.Trainer, module: TrajectoryModule, loader: DataLoader) -> None:
+    """``trainer.predict`` into the trainer's :class:`PredictionWriter`, without Lightning's
+    warning that it cannot infer batch indices: the writer numbers the samples itself, in the
+    loader's fixed order."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Couldn't infer the batch indices")
+        trainer.predict(module, dataloaders=loader, return_predictions=False)
 
 
 class PredictionWriter(BasePredictionWriter):
@@ -193,7 +203,7 @@ def predict_scenarios(
         enable_model_summary=False,
     )
     loader = prediction_loader(samples, batch_size)
-    trainer.predict(module, dataloaders=loader, return_predictions=False)
+    run_prediction(trainer, module, loader)
     return writer.table
 
 
@@ -299,5 +309,5 @@ def predict(cfg: DictConfig) -> Path:
     writer = PredictionWriter(samples, output_dir, cfg.predict.max_figures)
     trainer = instantiate(cfg.trainer, callbacks=[writer], logger=False)
     loader = prediction_loader(samples, cfg.data.eval_batch_size)
-    trainer.predict(module, dataloaders=loader, return_predictions=False)
+    run_prediction(trainer, module, loader)
     return output_dir / "predictions.parquet"
