@@ -12,6 +12,12 @@ off_map_distance: 4.0  # m, a future point this far from every lane centreline h
 goal_feature_stride: 5
 scene_lane_radius: 60.0
 drop_infeasible_ground_truth: false  # true: drop windows whose ground truth breaks the limits
+# Interaction: per goal path, the nearest other actor ahead at the current step (gap, its speed
+# and acceleration along the path, has-leader; src/ptnet/data/samples/interaction.py). false:
+# the paper's inputs (actor, past, map), the default so its tables reproduce.
+interaction: false
+leader_reach: 60.0     # m along a path within which an actor ahead counts
+leader_lateral: 1.5    # m, largest distance of that actor from the path
 paths:
   _target_: ptnet.data.paths.PathConfig
   search_radius: 2.0   # m, the paper's r

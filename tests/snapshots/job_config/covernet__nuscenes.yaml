@@ -19,6 +19,9 @@ data:
     goal_feature_stride: 5
     scene_lane_radius: 60.0
     drop_infeasible_ground_truth: false
+    interaction: false
+    leader_reach: 60.0
+    leader_lateral: 1.5
     paths:
       _target_: ptnet.data.paths.PathConfig
       search_radius: 2.0

@@ -19,6 +19,7 @@ from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_featu
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import LaneIndex, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.interaction import leaders_on_paths
 from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.samples.summary import PreprocessSummary
@@ -214,7 +215,9 @@ class SampleBuilder:
             "future_heading": future_heading,
             "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
             "goal_paths": goals.paths,
-            "goal_features": self._goal_features(goals),
+            "goal_features": self._goal_features(
+                goals, self._leaders(scenario, actors, origin, yaw, goals)
+            ),
             "goal_mask": goals.mask,
             "goal_match": match,
             "goal_is_map_free": goals.map_free,
@@ -359,8 +362,46 @@ class SampleBuilder:
         edge = np.stack([edge_along - self.config.paths.behind, edge_cross], axis=-1)
         return edge * mask[..., None, None] / FEATURE_SCALE
 
-    def _goal_features(self, goals: _Goals) -> np.ndarray:
-        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`), zero for padding."""
+    def _leaders(
+        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
+    ) -> np.ndarray | None:
+        """``[A, G, 4]`` the nearest other actor ahead on every goal path
+        (:func:`leaders_on_paths`, from the tracks observed at the current step), or None
+        without ``config.interaction``; counted in the summary."""
+        cfg = self.config
+        if not cfg.interaction:
+            return None
+        c, k = scenario.current_index, self.derivative_steps
+        leaders = []
+        for i, actor in enumerate(actors):
+            others = [t for t in scenario.tracks if t is not actor and t.valid[c]]
+            position = np.array([t.position[c] for t in others]).reshape(-1, 2)
+            velocity = np.array([t.velocity[c] for t in others]).reshape(-1, 2)
+            past = np.array(
+                [t.velocity[c - k] if t.valid[c - k] else (np.nan, np.nan) for t in others]
+            ).reshape(-1, 2)
+            rotate = np.array([[np.cos(yaw[i]), -np.sin(yaw[i])], [np.sin(yaw[i]), np.cos(yaw[i])]])
+            leaders.append(
+                leaders_on_paths(
+                    goals.paths[i],
+                    goals.mask[i],
+                    to_frame(position, origin[i], yaw[i]),
+                    velocity @ rotate,
+                    past @ rotate,
+                    cfg.paths.behind,
+                    cfg.leader_reach,
+                    cfg.leader_lateral,
+                    k * self.dt,
+                )
+            )
+        leaders = np.stack(leaders)
+        self.summary.interaction_paths += int(goals.mask.sum())
+        self.summary.paths_with_leader += int((leaders[..., 3] > 0).sum())
+        return leaders
+
+    def _goal_features(self, goals: _Goals, leaders: np.ndarray | None) -> np.ndarray:
+        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`; with ``leaders
+        [A, G, 4]`` the interaction columns), zero for padding."""
         features = [
             goal_node_features(
                 goals.paths[i],
@@ -369,6 +410,7 @@ class SampleBuilder:
                 goals.lane_change[i],
                 goals.speed_limit[i],
                 self.config.goal_feature_stride,
+                None if leaders is None else leaders[i],
             )
             for i in range(len(goals.mask))
         ]

@@ -32,6 +32,11 @@ class SampleConfig:
         drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
             violates a feasibility limit (:data:`ptnet.metrics.feasibility.DEFAULT_LIMITS`), as
             the paper did for noisy real tracks; the rates are counted in the summary either way.
+        interaction: add, per goal path, the nearest other actor ahead on it at the current
+            step (:func:`ptnet.data.samples.interaction.leaders_on_paths`) to the goal
+            features; False gives the paper's inputs (the actor, its past and the map).
+        leader_reach: metres along a path within which an actor ahead counts.
+        leader_lateral: largest distance (metres) of an actor from the path to be on it.
         paths: goal-path generation.
     """
 
@@ -46,6 +51,9 @@ class SampleConfig:
     goal_feature_stride: int = 5
     scene_lane_radius: float = 60.0
     drop_infeasible_ground_truth: bool = False
+    interaction: bool = False
+    leader_reach: float = 60.0
+    leader_lateral: float = 1.5
     paths: PathConfig = field(default_factory=PathConfig)
 
     def __post_init__(self) -> None:
@@ -54,7 +62,13 @@ class SampleConfig:
             raise ValueError(f"min_motion must be >= 0, got {self.min_motion}")
         if not self.max_step_speed > 0:
             raise ValueError(f"max_step_speed must be > 0 m/s, got {self.max_step_speed}")
-        for name in ("match_distance", "match_heading", "lane_change_end_distance"):
+        for name in (
+            "match_distance",
+            "match_heading",
+            "lane_change_end_distance",
+            "leader_reach",
+            "leader_lateral",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("match_margin", "off_map_distance"):

@@ -44,6 +44,8 @@ class PreprocessSummary:
     ground_truth_checked: int = 0
     ground_truth_violations: Counter = field(default_factory=Counter)
     map_repairs: dict[str, tuple[str, int]] = field(default_factory=dict)
+    interaction_paths: int = 0
+    paths_with_leader: int = 0
 
     def merge(self, other: PreprocessSummary) -> None:
         """Add the counts of ``other`` (from another worker) into this summary."""
@@ -59,6 +61,8 @@ class PreprocessSummary:
         self.ground_truth_checked += other.ground_truth_checked
         self.ground_truth_violations.update(other.ground_truth_violations)
         self.map_repairs.update(other.map_repairs)
+        self.interaction_paths += other.interaction_paths
+        self.paths_with_leader += other.paths_with_leader
 
     def add_repairs(self, repairs: Iterable[Repair]) -> None:
         """Note the map repairs of a scenario (a detail seen before is not counted again)."""
@@ -94,6 +98,12 @@ class PreprocessSummary:
             f"map elements dropped by the converter: {sum(repaired.values())}"
             + "".join(f", {k}: {v}" for k, v in sorted(repaired.items())),
         ]
+        if self.interaction_paths:
+            out.append(
+                f"goal paths with an actor ahead (interaction features): {self.paths_with_leader}"
+                f" of {self.interaction_paths} "
+                f"({self.paths_with_leader / self.interaction_paths:.1%})"
+            )
         out += [f"skipped {name}" for name in self.skipped_names[:20]]
         if len(self.skipped_names) > 20:
             out.append(f"... and {len(self.skipped_names) - 20} more skipped scenarios")
