@@ -12,13 +12,21 @@ from ptnet.tasks.train import train
 
 
 def fake_run(
-    root: Path, name: str, model: str, modes, fraction: float, seed: int, metrics: dict[str, float]
+    root: Path,
+    name: str,
+    model: str,
+    modes,
+    fraction: float,
+    seed: int,
+    metrics: dict[str, float],
+    interaction: bool = False,
 ) -> None:
     run_dir = root / name
     (run_dir / ".hydra").mkdir(parents=True)
     model_cfg = {"name": model} | ({"temporal_modes": modes} if modes else {})
+    data = {"train_fraction": fraction, "samples": {"interaction": interaction}}
     OmegaConf.save(
-        OmegaConf.create({"model": model_cfg, "data": {"train_fraction": fraction}, "seed": seed}),
+        OmegaConf.create({"model": model_cfg, "data": data, "seed": seed}),
         run_dir / ".hydra" / "config.yaml",
     )
     (run_dir / "test_metrics.json").write_text(json.dumps(metrics))
@@ -205,3 +213,18 @@ def test_sweep_logs_the_reports_tables_and_figures_to_the_sweeps_wandb_group(tmp
         "horizon"
     ]
     assert wandb_destination(sweep_dir) == ("ptnet", "baselines_quick")
+
+
+def test_the_interaction_table_pairs_the_runs_by_seed_and_states_the_gain(tmp_path):
+    for seed, (without, with_features) in enumerate([(2.0, 1.5), (3.0, 2.0)]):
+        fake_run(tmp_path, f"p{seed}", "ptnet", 1, 1.0, seed, metrics(without))
+        fake_run(tmp_path, f"q{seed}", "ptnet", 1, 1.0, seed, metrics(with_features), True)
+    report = write_report(tmp_path)
+    rows = table_rows(report.path.read_text(), "## Interaction features")
+    assert rows["ptnet-1T"][0] == "2" and rows["ptnet-1T+interaction"][0] == "2"
+    assert rows["ptnet-1T+interaction"][3] == f"1.750 ± {np.std([1.5, 2.0], ddof=1):.3f}"
+    gain = f"ADE {0.75:.3f} ± {np.std([0.5, 1.0], ddof=1):.3f} m"
+    assert gain in report.path.read_text() and "interaction" in report.tables
+    plain = tmp_path / "plain"
+    fake_run(plain, "a", "ptnet", 1, 1.0, 0, metrics(2.0))
+    assert "Interaction features" not in write_report(plain).path.read_text()

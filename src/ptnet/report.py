@@ -24,6 +24,17 @@ from omegaconf import OmegaConf  # noqa: E402
 GOAL_MODELS = ("ptnet", "ptnet_plus", "goalnet")
 """Models with temporal modes: their variants are named ``<model>-<N>T``."""
 
+INTERACTION_SUFFIX = "+interaction"
+INTERACTION_METRICS = (
+    ("Best ATE 3 s [m]", "test/best_ate_3s", 1.0),
+    ("Best ATE 6 s [m]", "test/best_ate_6s", 1.0),
+    ("ADE [m]", "test/ade", 1.0),
+    ("Curvature [%]", "test/viol_curvature", 100.0),
+    ("Min traversal [%]", "test/viol_traversal_accel_min", 100.0),
+    ("Max traversal [%]", "test/viol_traversal_accel_max", 100.0),
+)
+"""What the interaction table reports per variant: (column, metric key, factor)."""
+
 TABLE1_METRICS = (("ATE", "test/ate"), ("CTE", "test/cte"), ("DE", "test/ade"))
 DIAGNOSTIC_METRICS = (
     ("Goal accuracy", "test/goal_accuracy"),
@@ -75,15 +86,19 @@ class RunRecord:
     temporal_modes: int | None
     train_fraction: float
     seed: int
+    interaction: bool
+    """Whether the run's samples carried the interaction features (``data.samples.interaction``)."""
     metrics: dict[str, float]
     metric_suite: str
     """The benchmark suite the run's top-k keys follow (``unrecorded`` for runs before it was
     written)."""
 
 
-def variant_name(model: str, temporal_modes: int | None) -> str:
-    """``ptnet-2T`` for goal models, the model name otherwise."""
-    return f"{model}-{temporal_modes}T" if model in GOAL_MODELS and temporal_modes else model
+def variant_name(model: str, temporal_modes: int | None, interaction: bool = False) -> str:
+    """``ptnet-2T`` for goal models, the model name otherwise; ``+interaction`` appended for
+    runs with the interaction features."""
+    name = f"{model}-{temporal_modes}T" if model in GOAL_MODELS and temporal_modes else model
+    return f"{name}{INTERACTION_SUFFIX}" if interaction else name
 
 
 def collect_runs(sweep_dir: Path) -> list[RunRecord]:
@@ -96,16 +111,18 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
         cfg = OmegaConf.load(config_path)
         model = str(cfg.model.name)
         modes = cfg.model.get("temporal_modes")
+        interaction = bool(cfg.data.get("samples", {}).get("interaction", False))
         written = json.loads(metrics_path.read_text())
         suite = str(written.pop("metric_suite", "unrecorded"))
         records.append(
             RunRecord(
                 path=metrics_path.parent,
-                variant=variant_name(model, None if modes is None else int(modes)),
+                variant=variant_name(model, None if modes is None else int(modes), interaction),
                 model=model,
                 temporal_modes=None if modes is None else int(modes),
                 train_fraction=float(cfg.data.train_fraction),
                 seed=int(cfg.seed),
+                interaction=interaction,
                 metrics={k: float(v) for k, v in written.items()},
                 metric_suite=suite,
             )
@@ -365,6 +382,43 @@ def sample_efficiency(
     return path, sentence
 
 
+def _metric(record: RunRecord, key: str) -> float:
+    return record.metrics.get(key, math.nan)
+
+
+def interaction_table(records: list[RunRecord]) -> tuple[Table | None, str]:
+    """Each variant without and with the interaction features (full training data): the
+    :data:`INTERACTION_METRICS`, then the gain (without minus with, paired by seed: positive
+    means the features help) of the errors. ``(None, "")`` when no run has the features."""
+    full = [r for r in records if r.train_fraction == 1.0]
+    if not any(r.interaction for r in full):
+        return None, ""
+    groups = group_runs(full, lambda r: r.variant)
+    rows, sentences = [], []
+    for variant, runs in groups.items():
+        rows.append(
+            [variant, str(len(runs))]
+            + [str(summarise(f * _metric(r, k) for r in runs)) for _, k, f in INTERACTION_METRICS]
+        )
+    for variant in [v for v in groups if not v.endswith(INTERACTION_SUFFIX)]:
+        with_features = groups.get(variant + INTERACTION_SUFFIX)
+        if not with_features:
+            continue
+        by_seed = {r.seed: r for r in with_features}
+        pairs = [(r, by_seed[r.seed]) for r in groups[variant] if r.seed in by_seed]
+        gains = [
+            f"{name.split(' [')[0]} {summarise(_metric(a, k) - _metric(b, k) for a, b in pairs)} m"
+            for name, k, factor in INTERACTION_METRICS
+            if factor == 1.0
+        ]
+        sentences.append(
+            f"{variant}, gain of the features over {len(pairs)} seeds: " + ", ".join(gains) + "."
+        )
+    return Table(["Model", "Runs"] + [name for name, _, _ in INTERACTION_METRICS], rows), " ".join(
+        sentences
+    )
+
+
 def write_csv(records: list[RunRecord], path: Path) -> Path:
     keys = sorted({k for r in records for k in r.metrics})
     with path.open("w", newline="") as handle:
@@ -377,6 +431,7 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
                 "temporal_modes",
                 "train_fraction",
                 "seed",
+                "interaction",
                 "metric_suite",
                 *keys,
             ]
@@ -390,6 +445,7 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
                     r.temporal_modes,
                     r.train_fraction,
                     r.seed,
+                    r.interaction,
                     r.metric_suite,
                     *(r.metrics.get(k, "") for k in keys),
                 ]
@@ -458,6 +514,16 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
         if table:
             tables["horizon"] = table
             sections += [table.markdown(), sentence]
+    table, sentence = interaction_table(records)
+    if table:
+        tables["interaction"] = table
+        sections += [
+            "## Interaction features (nearest actor ahead on each goal path)",
+            "Without and with `data.samples.interaction`; best-matching ATE, most-probable ADE "
+            "and violation rates, mean ± std over seeds.",
+            table.markdown(),
+            sentence,
+        ]
     efficiency, sentence = sample_efficiency(records, out_dir / "sample_efficiency.png")
     if efficiency and len({r.train_fraction for r in records}) > 1:
         figures["sample_efficiency"] = efficiency
