@@ -431,8 +431,8 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
                 "temporal_modes",
                 "train_fraction",
                 "seed",
-                "interaction",
                 "metric_suite",
+                "interaction",
                 *keys,
             ]
         )
@@ -445,8 +445,8 @@ def write_csv(records: list[RunRecord], path: Path) -> Path:
                     r.temporal_modes,
                     r.train_fraction,
                     r.seed,
-                    r.interaction,
                     r.metric_suite,
+                    r.interaction,
                     *(r.metrics.get(k, "") for k in keys),
                 ]
             )
