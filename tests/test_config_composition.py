@@ -35,8 +35,8 @@ NEEDS_ROOT = {"av2", "av2_sensor", "nuscenes"}
 
 
 def _options(group: str) -> list[str]:
-    """The options of ``group`` (``data/base.yaml`` is the part every data option shares)."""
-    return sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml") if p.stem != "base")
+    """The options of ``group``."""
+    return sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
 
 
 def _data_overrides(data: str) -> list[str]:

@@ -5,7 +5,7 @@
 # the whole horizon; only focal and scored tracks are predicted. Splits are the dataset's own
 # folders.
 defaults:
-  - base
+  - base@_here_: datamodule
   - _self_
 
 records_per_shard: 256   # scenarios per cache shard

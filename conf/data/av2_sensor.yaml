@@ -4,7 +4,7 @@
 # tracks become city-frame tracks on the 10 Hz sweep grid, cut into sliding windows; velocities
 # are smoothed finite differences.
 defaults:
-  - base
+  - base@_here_: datamodule
   - _self_
 
 records_per_shard: 8   # logs per cache shard

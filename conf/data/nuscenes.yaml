@@ -3,7 +3,7 @@
 # (map expansion) and <root>/maps/prediction/prediction_scenes.json. 2 Hz keyframes: 2 s of
 # history, 6 s of future.
 defaults:
-  - base
+  - base@_here_: datamodule
   - _self_
 
 history_steps: 4     # 2 s at 2 Hz

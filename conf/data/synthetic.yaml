@@ -1,6 +1,6 @@
 # The embedded default: a seeded synthetic town, generated on first use and cached.
 defaults:
-  - base
+  - base@_here_: datamodule
   - _self_
 
 root: null            # generated data: no dataset folder

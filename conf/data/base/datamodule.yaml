@@ -1,6 +1,8 @@
-# The DataModule keys every dataset shares; data/<option>.yaml adds its source and what differs.
+# The DataModule keys every dataset shares (mounted by each data/<option>.yaml with
+# `base@_here_: datamodule`, so it is no data option itself); the option adds its source and
+# what differs.
 defaults:
-  - samples: default
+  - /data/samples@samples: default
   - _self_
 
 _target_: ptnet.data.datamodule.TrajectoryDataModule
