@@ -372,22 +372,23 @@ class SampleBuilder:
         if not cfg.interaction:
             return None
         c, k = scenario.current_index, self.derivative_steps
+        observed = [t for t in scenario.tracks if t.valid[c]]
+        position = np.array([t.position[c] for t in observed]).reshape(-1, 2)
+        velocity = np.array([t.velocity[c] for t in observed]).reshape(-1, 2)
+        past = np.array(
+            [t.velocity[c - k] if t.valid[c - k] else (np.nan, np.nan) for t in observed]
+        ).reshape(-1, 2)
+        zero = np.zeros(2)
         leaders = []
         for i, actor in enumerate(actors):
-            others = [t for t in scenario.tracks if t is not actor and t.valid[c]]
-            position = np.array([t.position[c] for t in others]).reshape(-1, 2)
-            velocity = np.array([t.velocity[c] for t in others]).reshape(-1, 2)
-            past = np.array(
-                [t.velocity[c - k] if t.valid[c - k] else (np.nan, np.nan) for t in others]
-            ).reshape(-1, 2)
-            rotate = np.array([[np.cos(yaw[i]), -np.sin(yaw[i])], [np.sin(yaw[i]), np.cos(yaw[i])]])
+            others = np.array([t is not actor for t in observed], bool)
             leaders.append(
                 leaders_on_paths(
                     goals.paths[i],
                     goals.mask[i],
-                    to_frame(position, origin[i], yaw[i]),
-                    velocity @ rotate,
-                    past @ rotate,
+                    to_frame(position[others], origin[i], yaw[i]),
+                    to_frame(velocity[others], zero, yaw[i]),
+                    to_frame(past[others], zero, yaw[i]),
                     cfg.paths.behind,
                     cfg.leader_reach,
                     cfg.leader_lateral,
