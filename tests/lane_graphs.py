@@ -23,21 +23,36 @@ def arc(centre, radius: float, start_angle: float, end_angle: float, spacing: fl
 TURN_RADIUS = 10.0
 
 
-def t_junction_lanes() -> dict[str, Lane]:
+def t_junction_lanes(marks_intersection: bool = False) -> dict[str, Lane]:
     """A stem road heading north (x = 0, y from -100 to -10) ending at a T-junction with an
     east-west road at y = 0: a left connector into the westbound lane and a right connector
-    into the eastbound lane (radius 10 m)."""
+    into the eastbound lane (radius 10 m). With ``marks_intersection`` the connectors are the
+    intersection lanes (``in_intersection``); without, the map does not say."""
     r = TURN_RADIUS
+    road, junction = (False, True) if marks_intersection else (None, None)
     lanes = [
-        Lane("stem", straight((0, -100), (0, -r)), successors=("left", "right")),
         Lane(
-            "left", arc((-r, -r), r, 0.0, np.pi / 2), successors=("west",), predecessors=("stem",)
+            "stem",
+            straight((0, -100), (0, -r)),
+            successors=("left", "right"),
+            in_intersection=road,
         ),
         Lane(
-            "right", arc((r, -r), r, np.pi, np.pi / 2), successors=("east",), predecessors=("stem",)
+            "left",
+            arc((-r, -r), r, 0.0, np.pi / 2),
+            successors=("west",),
+            predecessors=("stem",),
+            in_intersection=junction,
         ),
-        Lane("west", straight((-r, 0), (-200, 0)), predecessors=("left",)),
-        Lane("east", straight((r, 0), (200, 0)), predecessors=("right",)),
+        Lane(
+            "right",
+            arc((r, -r), r, np.pi, np.pi / 2),
+            successors=("east",),
+            predecessors=("stem",),
+            in_intersection=junction,
+        ),
+        Lane("west", straight((-r, 0), (-200, 0)), predecessors=("left",), in_intersection=road),
+        Lane("east", straight((r, 0), (200, 0)), predecessors=("right",), in_intersection=road),
     ]
     return {lane.id: lane for lane in lanes}
 

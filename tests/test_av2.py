@@ -117,9 +117,12 @@ def _violation_rates(arrays: list[dict[str, np.ndarray]]) -> dict[str, float]:
 # --- hand-made inputs -------------------------------------------------------------------------
 
 
-def _segment(lane_type, successors=(), predecessors=(), left=None, right=None):
+def _segment(
+    lane_type, successors=(), predecessors=(), left=None, right=None, is_intersection=False
+):
     return SimpleNamespace(
         lane_type=SimpleNamespace(value=lane_type),
+        is_intersection=is_intersection,
         successors=list(successors),
         predecessors=list(predecessors),
         left_neighbor_id=left,
@@ -139,7 +142,7 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     }
     segments = {
         1: _segment("VEHICLE", successors=[2, 99], predecessors=[5], left=3, right=4),
-        2: _segment("VEHICLE", predecessors=[1]),
+        2: _segment("VEHICLE", predecessors=[1], is_intersection=True),
         3: _segment("VEHICLE", left=1),
         4: _segment("BUS", left=1, right=6),
         5: _segment("VEHICLE", successors=[1]),
@@ -158,6 +161,7 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     assert lanes["3"].right_neighbours == () and lanes["3"].left_neighbours == ()
     np.testing.assert_allclose(lanes["2"].centerline, [[10.0, 0.0], [20.0, 0.0]])
     assert all(lane.speed_limit is None for lane in lanes.values())
+    assert lanes["2"].in_intersection is True and lanes["1"].in_intersection is False
     # dropped and removed elements are reported, links to a bike lane (6) are not
     assert [(r.kind, r.count) for r in repairs] == [
         ("degenerate_lane", 1),

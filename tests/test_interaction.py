@@ -1,4 +1,5 @@
-"""Interaction features: the nearest actor ahead on each goal path, from the present only."""
+"""Interaction features: the nearest actor ahead on each goal path and the actors about to
+enter its junction conflict area, from the present only."""
 
 from __future__ import annotations
 
@@ -8,7 +9,12 @@ import numpy as np
 import torch
 
 from ptnet.data.batch import Batch
-from ptnet.data.features import FEATURE_SCALE, LEADER_FEATURES, feature_dims
+from ptnet.data.features import (
+    CONFLICT_FEATURES,
+    FEATURE_SCALE,
+    INTERACTION_FEATURES,
+    feature_dims,
+)
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario, Track
@@ -22,11 +28,13 @@ CONFIG = SampleConfig(interaction=True)
 HISTORY, FUTURE, DT = 20, 60, 0.1
 
 
-def _stopped_car_scene(parked_on: str = "right", future_shift: float = 0.0) -> Scenario:
+def _stopped_car_scene(
+    parked_on: str = "right", future_shift: float = 0.0, marks_intersection: bool = False
+) -> Scenario:
     """An actor driving north up the stem at 8 m/s, 5 m before the T-junction, and a car
     stopped 10 m into the ``parked_on`` connector (15 m ahead along that branch). The parked
     car's positions after the current step are moved by ``future_shift`` metres."""
-    lanes = t_junction_lanes()
+    lanes = t_junction_lanes(marks_intersection)
     steps = HISTORY + FUTURE + 1
     t = DT * np.arange(-HISTORY, FUTURE + 1)
     actor = np.stack([np.zeros_like(t), -TURN_RADIUS - 5.0 + 8.0 * t], axis=-1)
@@ -43,9 +51,34 @@ def _stopped_car_scene(parked_on: str = "right", future_shift: float = 0.0) -> S
     return Scenario("stopped-car", "log0", DT, HISTORY, lanes, [track("car", actor, DT), parked])
 
 
+def _crossing_car_scene(
+    eastward: bool = True, future_shift: float = 0.0, marks_intersection: bool = True
+) -> Scenario:
+    """The actor of :func:`_stopped_car_scene` (no parked car) and a car on the east-west
+    road's centerline (y = 0), at x = -34 m now, driving east at 10 m/s towards the junction
+    (or west, away from it), context only; its positions after the current step moved by
+    ``future_shift``."""
+    scene = _stopped_car_scene(marks_intersection=marks_intersection)
+    t = DT * np.arange(-HISTORY, FUTURE + 1)
+    x = -34.0 + (10.0 if eastward else -10.0) * t
+    crossing = track("crossing", np.stack([x, np.zeros_like(t)], axis=-1), DT)
+    moved = crossing.position.copy()
+    moved[HISTORY + 1 :, 0] += future_shift  # velocities stay those of the unmoved track
+    crossing = dataclasses.replace(crossing, position=moved, predict=False)
+    return dataclasses.replace(scene, tracks=[scene.tracks[0], crossing])
+
+
+def _conflict_columns(samples, actor: int = 0) -> np.ndarray:
+    """``[G, 4]`` the conflict columns (distance to the area m, has-area, time until another
+    actor is in it s, has-conflicting-actor) of one actor."""
+    goal = samples.tensors["goal_features"][actor, :, -CONFLICT_FEATURES:].numpy()
+    return goal * np.array([FEATURE_SCALE, 1.0, 1.0, 1.0])
+
+
 def _leader_columns(samples, actor: int = 0) -> np.ndarray:
     """``[G, 4]`` the interaction columns (gap m, speed m/s, accel m/s^2, has) of one actor."""
-    goal = samples.tensors["goal_features"][actor, :, -LEADER_FEATURES:].numpy()
+    goal = samples.tensors["goal_features"][actor, :, -INTERACTION_FEATURES:-CONFLICT_FEATURES]
+    goal = goal.numpy()
     return goal * np.array([FEATURE_SCALE, FEATURE_SCALE, 1.0, 1.0])
 
 
@@ -73,21 +106,60 @@ def test_a_stopped_car_on_one_branch_is_the_leader_of_that_branch_only():
     assert _leader_columns(mirrored)[_branch(mirrored, 0, "right"), 3] == 0.0
 
 
+def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reaches_in_time():
+    """Driving east along y = 0 from x = -34 m at 10 m/s, the crossing car comes within 2 m of
+    the left connector after 2.5 s and of the right one only after 3.7 s, beyond the 3 s
+    horizon; driving west, it enters neither."""
+    samples = build_samples([_crossing_car_scene()], CONFIG, HISTORY, FUTURE, DT)
+    conflicts = _conflict_columns(samples)
+    right, left = _branch(samples, 0, "right"), _branch(samples, 0, "left")
+    np.testing.assert_allclose(conflicts[[left, right], 0], 5.0, atol=0.5)  # the stem's 5 m
+    assert conflicts[left, 1] == 1.0 and conflicts[right, 1] == 1.0
+    assert conflicts[left, 3] == 1.0 and conflicts[left, 2] == 2.5
+    assert conflicts[right, 3] == 0.0 and conflicts[right, 2] == CONFIG.conflict_horizon
+    away = build_samples([_crossing_car_scene(eastward=False)], CONFIG, HISTORY, FUTURE, DT)
+    assert not _conflict_columns(away)[:, 3].any()
+
+
+def test_an_actor_standing_on_the_path_is_its_leader_not_a_conflict():
+    scene = _stopped_car_scene("right", marks_intersection=True)
+    samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
+    right = _branch(samples, 0, "right")
+    assert _leader_columns(samples)[right, 3] == 1.0
+    assert _conflict_columns(samples)[right, 1] == 1.0
+    assert not _conflict_columns(samples)[:, 3].any()
+
+
+def test_a_map_that_marks_no_intersections_gives_no_conflict_area_and_says_so():
+    builder = SampleBuilder(CONFIG, HISTORY, FUTURE, DT)
+    arrays, _ = builder.build(_crossing_car_scene(marks_intersection=False))
+    conflicts = arrays["goal_features"][0, :, -CONFLICT_FEATURES:]
+    assert not conflicts[:, 1].any() and not conflicts[:, 3].any()
+    assert builder.summary.paths_with_conflict_area == 0
+    assert builder.summary.scenarios_without_intersections == 1
+    assert any("marks no intersection lanes" in line for line in builder.summary.lines())
+
+
 def test_the_switch_adds_exactly_the_interaction_columns():
     plain = build_samples([_stopped_car_scene()], SampleConfig(), HISTORY, FUTURE, DT)
     with_leaders = build_samples([_stopped_car_scene()], CONFIG, HISTORY, FUTURE, DT)
     extra = with_leaders.tensors["goal_features"]
     assert extra.shape[-1] == feature_dims(CONFIG, HISTORY, FUTURE).goal
-    assert extra.shape[-1] == plain.tensors["goal_features"].shape[-1] + LEADER_FEATURES
-    torch.testing.assert_close(extra[..., :-LEADER_FEATURES], plain.tensors["goal_features"])
+    assert extra.shape[-1] == plain.tensors["goal_features"].shape[-1] + INTERACTION_FEATURES
+    torch.testing.assert_close(extra[..., :-INTERACTION_FEATURES], plain.tensors["goal_features"])
 
 
 def test_the_summary_counts_the_goal_paths_with_an_actor_ahead():
     builder = SampleBuilder(CONFIG, HISTORY, FUTURE, DT)
     builder.build(_stopped_car_scene())
-    assert builder.summary.paths_with_leader == 1
-    assert builder.summary.interaction_paths >= 2
-    assert any("goal paths with an actor ahead" in line for line in builder.summary.lines())
+    builder.build(_crossing_car_scene())
+    assert builder.summary.paths_with_leader == 2  # the crossing car drives on the left path
+    assert builder.summary.interaction_paths >= 4
+    assert builder.summary.paths_with_conflict_area == 2  # both connectors of the second scene
+    assert builder.summary.paths_with_conflict == 1
+    lines = builder.summary.lines()
+    assert any("goal paths with an actor ahead" in line for line in lines)
+    assert any("junction conflict area: 2 of" in line for line in lines)
 
 
 def _tiny_ptnet(config: SampleConfig) -> PTNet:
@@ -100,19 +172,28 @@ def _tiny_ptnet(config: SampleConfig) -> PTNet:
 
 
 def test_no_future_information_leaks_into_the_features_or_the_predictions():
-    """Moving every other actor's future leaves the features, and so the predictions, as they
-    were; the leader's present does change them (the test can fail)."""
-    scenes = [_stopped_car_scene(future_shift=shift) for shift in (0.0, 7.0)]
-    built = [build_samples([scene], CONFIG, HISTORY, FUTURE, DT) for scene in scenes]
+    """Moving every other actor's future (the stopped leader's and the crossing car's) leaves
+    the features, and so the predictions, as they were; the leader's present does change them
+    (the test can fail)."""
+
+    def scene(shift: float) -> Scenario:
+        stopped = _stopped_car_scene(future_shift=shift, marks_intersection=True)
+        crossing = _crossing_car_scene(future_shift=shift).tracks[1]
+        return dataclasses.replace(stopped, tracks=[*stopped.tracks, crossing])
+
+    built = [build_samples([scene(shift)], CONFIG, HISTORY, FUTURE, DT) for shift in (0.0, 7.0)]
+    assert _conflict_columns(built[0])[:, 3].any() and _leader_columns(built[0])[:, 3].any()
     for key in ("goal_features", "actor_features", "edge_features", "goal_paths"):
         torch.testing.assert_close(built[0].tensors[key], built[1].tensors[key], rtol=0, atol=0)
     net = _tiny_ptnet(CONFIG)
     with torch.no_grad():
         first, second = (net(Batch.from_tensors(b.tensors, slice(None))) for b in built)
     torch.testing.assert_close(first.trajectories, second.trajectories, rtol=0, atol=0)
-    moved_now = _stopped_car_scene()
+    moved_now = scene(0.0)
     parked = moved_now.tracks[1]
     shifted = dataclasses.replace(parked, position=parked.position + np.array([0.0, 3.0]))
-    present = dataclasses.replace(moved_now, tracks=[moved_now.tracks[0], shifted])
+    present = dataclasses.replace(
+        moved_now, tracks=[moved_now.tracks[0], shifted, *moved_now.tracks[2:]]
+    )
     changed = build_samples([present], CONFIG, HISTORY, FUTURE, DT)
     assert not torch.equal(changed.tensors["goal_features"], built[0].tensors["goal_features"])

@@ -176,6 +176,11 @@ def test_lanes_include_the_connectors_with_their_successors(source, dataset):
     assert names(lanes["right_connector"].successors) == {"south_exit"}
     assert names(lanes["right_connector"].predecessors) == {"approach"}
     assert names(lanes["south_exit"].predecessors) == {"right_connector"}
+    assert {name for name, lane in lanes.items() if lane.in_intersection} == {
+        "straight_connector",
+        "right_connector",
+        "west_connector",
+    }
     turn = lanes["right_connector"].centerline
     np.testing.assert_allclose(turn[[0, -1]], [[160.0, 100.0], [170.0, 90.0]], atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(turn - [160.0, 90.0], axis=1), 10.0, atol=1e-9)

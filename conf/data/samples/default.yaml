@@ -13,11 +13,15 @@ goal_feature_stride: 5
 scene_lane_radius: 60.0
 drop_infeasible_ground_truth: false  # true: drop windows whose ground truth breaks the limits
 # Interaction: per goal path, the nearest other actor ahead at the current step (gap, its speed
-# and acceleration along the path, has-leader; src/ptnet/data/samples/interaction.py). false:
-# the paper's inputs (actor, past, map), the default so its tables reproduce.
+# and acceleration along the path, has-leader) and its junction conflict area where the map marks
+# intersection lanes (distance to it, has-area, time until another actor enters it, has-conflict;
+# src/ptnet/data/samples/interaction.py). false: the paper's inputs (actor, past, map), the
+# default so its tables reproduce.
 interaction: false
-leader_reach: 60.0     # m along a path within which an actor ahead counts
+leader_reach: 60.0     # m along a path within which an actor ahead (or a conflict area) counts
 leader_lateral: 1.5    # m, largest distance of that actor from the path
+conflict_horizon: 3.0  # s of constant-velocity motion within which an actor entering the area counts
+conflict_radius: 2.0   # m from the path's centerline within the area that count as in it
 paths:
   _target_: ptnet.data.paths.PathConfig
   search_radius: 2.0   # m, the paper's r

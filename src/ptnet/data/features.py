@@ -19,9 +19,17 @@ units of 10 m, speeds in 10 m/s and curvature in 0.1 1/m, so that they are of or
 physical tensors (``history``, ``future``, ``goal_paths``, speeds) stay in metres and m/s."""
 
 LEADER_FEATURES = 4
-"""Goal features added by ``data.samples.interaction``: gap, speed, acceleration, has-leader."""
-LEADER_SCALE = np.array([1 / FEATURE_SCALE, 1 / FEATURE_SCALE, 1.0, 1.0])
-"""Scales of those four: metres and m/s in units of 10, m/s^2 and the flag as they are."""
+"""Goal features of the nearest actor ahead (``data.samples.interaction``): gap, speed,
+acceleration, has-leader."""
+CONFLICT_FEATURES = 4
+"""Goal features of the junction conflict area (``data.samples.interaction``): distance to it,
+has-area, time until another actor enters it, has-conflicting-actor."""
+INTERACTION_FEATURES = LEADER_FEATURES + CONFLICT_FEATURES
+"""Goal columns added by ``data.samples.interaction``, the leader's first."""
+INTERACTION_SCALE = np.array(
+    [1 / FEATURE_SCALE, 1 / FEATURE_SCALE, 1.0, 1.0, 1 / FEATURE_SCALE, 1.0, 1.0, 1.0]
+)
+"""Scales of those eight: metres and m/s in units of 10; m/s^2, seconds and flags as they are."""
 
 
 def goal_node_features(
@@ -31,17 +39,20 @@ def goal_node_features(
     is_lane_change: np.ndarray,
     speed_limit: np.ndarray,
     stride: int,
-    leaders: np.ndarray | None = None,
+    interaction: np.ndarray | None = None,
 ) -> np.ndarray:
     """``[G, F_g]`` goal-node features (scaled by :data:`FEATURE_SCALE`): sampled geometry,
     curvature, distance to the next stop control, has-stop, map-free, lane-change, speed limit,
-    has-limit; with ``leaders [G, 4]`` (:func:`ptnet.data.samples.interaction.leaders_on_paths`)
-    then the gap to the nearest actor ahead, its speed and acceleration along the path and
-    has-leader (:data:`LEADER_FEATURES` columns)."""
+    has-limit; with ``interaction [G, 8]`` then the gap to the nearest actor ahead, its speed and
+    acceleration along the path and has-leader
+    (:func:`ptnet.data.samples.interaction.leaders_on_paths`), the distance to the junction
+    conflict area, has-area, the time until another actor enters it and has-conflicting-actor
+    (:func:`ptnet.data.samples.interaction.conflicts_on_paths`; :data:`INTERACTION_FEATURES`
+    columns in all)."""
     sampled = paths[:, ::stride]
     curvature = polyline_curvature(paths)[:, ::stride]
     has_stop = stop_distance >= 0
-    interaction = [] if leaders is None else [leaders * LEADER_SCALE]
+    added = [] if interaction is None else [interaction * INTERACTION_SCALE]
     return np.concatenate(
         [
             sampled.reshape(len(paths), -1) / FEATURE_SCALE,
@@ -57,7 +68,7 @@ def goal_node_features(
                 ],
                 axis=-1,
             ),
-            *interaction,
+            *added,
         ],
         axis=-1,
     )
@@ -66,7 +77,7 @@ def goal_node_features(
 def goal_feature_dim(config: SampleConfig) -> int:
     """Number of goal-node features produced for ``config``."""
     points = len(range(0, config.paths.num_points, config.goal_feature_stride))
-    return 3 * points + 6 + (LEADER_FEATURES if config.interaction else 0)
+    return 3 * points + 6 + (INTERACTION_FEATURES if config.interaction else 0)
 
 
 def actor_feature_dim(history_steps: int) -> int:

@@ -47,6 +47,8 @@ class Lane:
         left_neighbours / right_neighbours: ids of adjacent lanes in the same direction
             (lane changes are possible into them).
         speed_limit: metres per second, or None where the map does not say.
+        in_intersection: True for a lane inside an intersection (a junction connector; the
+            junction's conflict area), False for one outside, None where the map does not say.
     """
 
     id: str
@@ -56,6 +58,7 @@ class Lane:
     left_neighbours: tuple[str, ...] = ()
     right_neighbours: tuple[str, ...] = ()
     speed_limit: float | None = None
+    in_intersection: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -191,6 +194,12 @@ def validate_scenario(scenario: Scenario) -> None:
             np.isfinite(lane.speed_limit) and lane.speed_limit > 0
         ):
             _fail(sid, f"{where}.speed_limit", f"must be positive m/s, got {lane.speed_limit}")
+        if lane.in_intersection not in (None, True, False):
+            _fail(
+                sid,
+                f"{where}.in_intersection",
+                f"must be True, False or None, got {lane.in_intersection!r}",
+            )
     for i, control in enumerate(scenario.traffic_controls):
         where = f"traffic_controls[{i}]"
         position = np.asarray(control.position)

@@ -22,6 +22,8 @@ data:
     interaction: false
     leader_reach: 60.0
     leader_lateral: 1.5
+    conflict_horizon: 3.0
+    conflict_radius: 2.0
     paths:
       _target_: ptnet.data.paths.PathConfig
       search_radius: 2.0

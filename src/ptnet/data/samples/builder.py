@@ -19,7 +19,7 @@ from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_featu
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import LaneIndex, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.interaction import leaders_on_paths
+from ptnet.data.samples.interaction import conflicts_on_paths, leaders_on_paths
 from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.samples.summary import PreprocessSummary
@@ -52,6 +52,9 @@ class _Goals(NamedTuple):
         stop_distance: ``[A, G]`` metres along the path to the next stop control ahead
             (:data:`NO_STOP_DISTANCE` for none).
         speed_limit: ``[A, G]`` m/s of the path's first lane (NaN where unknown or map-free).
+        conflict_area: ``[A, G, 2]`` start and end (metres along the path from its first
+            point) of its first stretch over intersection lanes that ends ahead of the actor and
+            starts within ``leader_reach``; NaN where there is none or interaction is off.
     """
 
     paths: np.ndarray
@@ -60,6 +63,7 @@ class _Goals(NamedTuple):
     lane_change: np.ndarray
     stop_distance: np.ndarray
     speed_limit: np.ndarray
+    conflict_area: np.ndarray
 
 
 def _stop_distance(stops: np.ndarray, path: np.ndarray, behind: float) -> float:
@@ -216,7 +220,7 @@ class SampleBuilder:
             "future_speed": speeds[:, h + 1 :] if self.with_future else np.zeros((a_count, t)),
             "goal_paths": goals.paths,
             "goal_features": self._goal_features(
-                goals, self._leaders(scenario, actors, origin, yaw, goals)
+                goals, self._interaction(scenario, actors, origin, yaw, goals)
             ),
             "goal_mask": goals.mask,
             "goal_match": match,
@@ -267,6 +271,7 @@ class SampleBuilder:
             lane_change=np.zeros(shape, bool),
             stop_distance=np.full(shape, NO_STOP_DISTANCE),
             speed_limit=np.full(shape, np.nan),
+            conflict_area=np.full((*shape, 2), np.nan),
         )
         for i, actor in enumerate(actors):
             vel = actor.velocity[c]
@@ -296,7 +301,38 @@ class SampleBuilder:
                         goals.stop_distance[i, j] = _stop_distance(
                             local, goals.paths[i, j], cfg.behind
                         )
+                    if self.config.interaction:
+                        goals.conflict_area[i, j] = self._conflict_area(
+                            scenario, goal.lane_ids, goals.paths[i, j], origin[i], yaw[i]
+                        )
         return goals
+
+    def _conflict_area(
+        self,
+        scenario: Scenario,
+        lane_ids: tuple[str, ...],
+        path: np.ndarray,
+        origin: np.ndarray,
+        yaw: float,
+    ) -> np.ndarray:
+        """``[2]`` start and end (metres along ``path [P, 2]``, actor frame, from its first
+        point) of the first run of consecutive intersection lanes of ``lane_ids`` that ends
+        ahead of the actor and starts within ``leader_reach`` of it; NaN for none."""
+        behind, reach = self.config.paths.behind, self.config.leader_reach
+        run: list[float] = []
+        for lane_id in lane_ids:
+            lane = scenario.lanes[lane_id]
+            if not lane.in_intersection:
+                if run and run[1] > behind:
+                    break
+                run = []
+                continue
+            ends = to_frame(lane.centerline[[0, -1]], origin, yaw)
+            along, _, _ = project_onto_polylines(ends, path)
+            run = [run[0] if run else along[0], along[1]]
+        if run and run[1] > behind and run[0] - behind <= reach:
+            return np.array(run)
+        return np.full(2, np.nan)
 
     def _window(self, values: np.ndarray, c: int) -> np.ndarray:
         """History, current step ``c`` and future of one track's ``values`` ``[T, ...]``;
@@ -362,12 +398,13 @@ class SampleBuilder:
         edge = np.stack([edge_along - self.config.paths.behind, edge_cross], axis=-1)
         return edge * mask[..., None, None] / FEATURE_SCALE
 
-    def _leaders(
+    def _interaction(
         self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
     ) -> np.ndarray | None:
-        """``[A, G, 4]`` the nearest other actor ahead on every goal path
-        (:func:`leaders_on_paths`, from the tracks observed at the current step), or None
-        without ``config.interaction``; counted in the summary."""
+        """``[A, G, 8]`` the nearest other actor ahead on every goal path
+        (:func:`leaders_on_paths`) and the actors about to enter its junction conflict area
+        (:func:`conflicts_on_paths`), from the tracks observed at the current step; None
+        without ``config.interaction``. Counted in the summary."""
         cfg = self.config
         if not cfg.interaction:
             return None
@@ -379,30 +416,47 @@ class SampleBuilder:
             [t.velocity[c - k] if t.valid[c - k] else (np.nan, np.nan) for t in observed]
         ).reshape(-1, 2)
         zero = np.zeros(2)
-        leaders = []
+        features = []
         for i, actor in enumerate(actors):
             others = np.array([t is not actor for t in observed], bool)
-            leaders.append(
-                leaders_on_paths(
-                    goals.paths[i],
-                    goals.mask[i],
-                    to_frame(position[others], origin[i], yaw[i]),
-                    to_frame(velocity[others], zero, yaw[i]),
-                    to_frame(past[others], zero, yaw[i]),
-                    cfg.paths.behind,
-                    cfg.leader_reach,
-                    cfg.leader_lateral,
-                    k * self.dt,
-                )
+            local_position = to_frame(position[others], origin[i], yaw[i])
+            local_velocity = to_frame(velocity[others], zero, yaw[i])
+            leaders = leaders_on_paths(
+                goals.paths[i],
+                goals.mask[i],
+                local_position,
+                local_velocity,
+                to_frame(past[others], zero, yaw[i]),
+                cfg.paths.behind,
+                cfg.leader_reach,
+                cfg.leader_lateral,
+                k * self.dt,
             )
-        leaders = np.stack(leaders)
-        self.summary.interaction_paths += int(goals.mask.sum())
-        self.summary.paths_with_leader += int((leaders[..., 3] > 0).sum())
-        return leaders
+            conflicts = conflicts_on_paths(
+                goals.paths[i],
+                goals.conflict_area[i],
+                local_position,
+                local_velocity,
+                cfg.paths.behind,
+                cfg.leader_reach,
+                cfg.leader_lateral,
+                cfg.conflict_horizon,
+                cfg.conflict_radius,
+            )
+            features.append(np.concatenate([leaders, conflicts], axis=-1))
+        features = np.stack(features)
+        summary = self.summary
+        summary.interaction_paths += int(goals.mask.sum())
+        summary.paths_with_leader += int((features[..., 3] > 0).sum())
+        summary.paths_with_conflict_area += int((features[..., 5] > 0).sum())
+        summary.paths_with_conflict += int((features[..., 7] > 0).sum())
+        if not any(lane.in_intersection is not None for lane in scenario.lanes.values()):
+            summary.scenarios_without_intersections += 1
+        return features
 
-    def _goal_features(self, goals: _Goals, leaders: np.ndarray | None) -> np.ndarray:
-        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`; with ``leaders
-        [A, G, 4]`` the interaction columns), zero for padding."""
+    def _goal_features(self, goals: _Goals, interaction: np.ndarray | None) -> np.ndarray:
+        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`; with
+        ``interaction [A, G, 8]`` its columns), zero for padding."""
         features = [
             goal_node_features(
                 goals.paths[i],
@@ -411,7 +465,7 @@ class SampleBuilder:
                 goals.lane_change[i],
                 goals.speed_limit[i],
                 self.config.goal_feature_stride,
-                None if leaders is None else leaders[i],
+                None if interaction is None else interaction[i],
             )
             for i in range(len(goals.mask))
         ]

@@ -33,10 +33,17 @@ class SampleConfig:
             violates a feasibility limit (:data:`ptnet.metrics.feasibility.DEFAULT_LIMITS`), as
             the paper did for noisy real tracks; the rates are counted in the summary either way.
         interaction: add, per goal path, the nearest other actor ahead on it at the current
-            step (:func:`ptnet.data.samples.interaction.leaders_on_paths`) to the goal
-            features; False gives the paper's inputs (the actor, its past and the map).
-        leader_reach: metres along a path within which an actor ahead counts.
+            step (:func:`ptnet.data.samples.interaction.leaders_on_paths`) and the other
+            actors about to enter its junction conflict area
+            (:func:`ptnet.data.samples.interaction.conflicts_on_paths`) to the goal features;
+            False gives the paper's inputs (the actor, its past and the map).
+        leader_reach: metres along a path within which an actor ahead, or the start of a
+            junction conflict area, counts.
         leader_lateral: largest distance (metres) of an actor from the path to be on it.
+        conflict_horizon: seconds of constant-velocity motion within which another actor
+            entering a path's junction conflict area counts.
+        conflict_radius: an actor is in a conflict area when it is within this distance
+            (metres) of the path's centerline there.
         paths: goal-path generation.
     """
 
@@ -54,6 +61,8 @@ class SampleConfig:
     interaction: bool = False
     leader_reach: float = 60.0
     leader_lateral: float = 1.5
+    conflict_horizon: float = 3.0
+    conflict_radius: float = 2.0
     paths: PathConfig = field(default_factory=PathConfig)
 
     def __post_init__(self) -> None:
@@ -68,6 +77,8 @@ class SampleConfig:
             "lane_change_end_distance",
             "leader_reach",
             "leader_lateral",
+            "conflict_horizon",
+            "conflict_radius",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

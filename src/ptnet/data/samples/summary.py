@@ -46,6 +46,9 @@ class PreprocessSummary:
     map_repairs: dict[str, tuple[str, int]] = field(default_factory=dict)
     interaction_paths: int = 0
     paths_with_leader: int = 0
+    paths_with_conflict_area: int = 0
+    paths_with_conflict: int = 0
+    scenarios_without_intersections: int = 0
 
     def merge(self, other: PreprocessSummary) -> None:
         """Add the counts of ``other`` (from another worker) into this summary."""
@@ -63,6 +66,9 @@ class PreprocessSummary:
         self.map_repairs.update(other.map_repairs)
         self.interaction_paths += other.interaction_paths
         self.paths_with_leader += other.paths_with_leader
+        self.paths_with_conflict_area += other.paths_with_conflict_area
+        self.paths_with_conflict += other.paths_with_conflict
+        self.scenarios_without_intersections += other.scenarios_without_intersections
 
     def add_repairs(self, repairs: Iterable[Repair]) -> None:
         """Note the map repairs of a scenario (a detail seen before is not counted again)."""
@@ -99,11 +105,20 @@ class PreprocessSummary:
             + "".join(f", {k}: {v}" for k, v in sorted(repaired.items())),
         ]
         if self.interaction_paths:
-            out.append(
+            paths = self.interaction_paths
+            out += [
                 f"goal paths with an actor ahead (interaction features): {self.paths_with_leader}"
-                f" of {self.interaction_paths} "
-                f"({self.paths_with_leader / self.interaction_paths:.1%})"
-            )
+                f" of {paths} ({self.paths_with_leader / paths:.1%})",
+                f"goal paths entering a junction conflict area: {self.paths_with_conflict_area}"
+                f" of {paths} ({self.paths_with_conflict_area / paths:.1%}); with another actor"
+                f" in it or entering it: {self.paths_with_conflict}"
+                f" ({self.paths_with_conflict / paths:.1%})",
+            ]
+            if self.scenarios_without_intersections:
+                out.append(
+                    "scenarios whose map marks no intersection lanes (no conflict areas): "
+                    f"{self.scenarios_without_intersections}"
+                )
         out += [f"skipped {name}" for name in self.skipped_names[:20]]
         if len(self.skipped_names) > 20:
             out.append(f"... and {len(self.skipped_names) - 20} more skipped scenarios")

@@ -227,6 +227,7 @@ def lanes_from_map(
             right_neighbours=same_direction(
                 sid, "right_neighbor_id", segments[sid].right_neighbor_id
             ),
+            in_intersection=bool(segments[sid].is_intersection),
         )
         for sid, centerline in centerlines.items()
     }

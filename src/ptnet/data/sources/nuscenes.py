@@ -305,6 +305,7 @@ class _MapGraph:
     Attributes:
         lane_ids: lane and lane connector tokens with a usable centerline.
         centerlines: ``[P, 2]`` per lane, metres.
+        connectors: the lane connector tokens (lanes inside an intersection).
         successors / predecessors: per lane, connected tokens (all lanes of the map).
         boxes: ``[L, 4]`` centerline bounds ``(x_min, y_min, x_max, y_max)``.
         controls: ``(lane id, kind, position [2])`` per stop line crossing a centerline.
@@ -313,6 +314,7 @@ class _MapGraph:
 
     lane_ids: list[str]
     centerlines: list[np.ndarray]
+    connectors: frozenset[str]
     successors: list[tuple[str, ...]]
     predecessors: list[tuple[str, ...]]
     boxes: np.ndarray
@@ -343,6 +345,7 @@ class _MapGraph:
                 centerline=self.centerlines[k],
                 successors=tuple(t for t in self.successors[k] if t in ids),
                 predecessors=tuple(t for t in self.predecessors[k] if t in ids),
+                in_intersection=self.lane_ids[k] in self.connectors,
             )
             for k in kept
         }
@@ -447,8 +450,16 @@ def _map_graph(
                 + listed(unknown),
             )
         )
+    connectors = frozenset(record["token"] for record in nmap.lane_connector)
     return _MapGraph(
-        lane_ids, centerlines, successors, predecessors, boxes, controls, tuple(repairs)
+        lane_ids,
+        centerlines,
+        connectors,
+        successors,
+        predecessors,
+        boxes,
+        controls,
+        tuple(repairs),
     )
 
 

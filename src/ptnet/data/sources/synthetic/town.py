@@ -505,6 +505,7 @@ def _lanes(graph: _LaneGraph) -> dict[str, Lane]:
             predecessors[target].append(lane_id)
     left_of = {right: left for left, right in graph.neighbours}
     right_of = {left: right for left, right in graph.neighbours}
+    connectors = {lane_id for members in graph.connectors_at.values() for lane_id in members}
     return {
         lane_id: Lane(
             id=lane_id,
@@ -514,6 +515,7 @@ def _lanes(graph: _LaneGraph) -> dict[str, Lane]:
             left_neighbours=(left_of[lane_id],) if lane_id in left_of else (),
             right_neighbours=(right_of[lane_id],) if lane_id in right_of else (),
             speed_limit=graph.limits[lane_id],
+            in_intersection=lane_id in connectors,
         )
         for lane_id, line in graph.centerlines.items()
     }
