@@ -322,3 +322,43 @@ def test_speeds_respect_limits_and_nobody_reverses(realism):
 
 def test_most_driven_vehicles_move_in_each_window(small_scenarios):
     assert moving_vehicle_samples(small_scenarios) >= 0.6 * len(small_scenarios) * 8
+
+
+HALTING = SyntheticTownConfig(
+    num_logs=3,
+    log_duration=30.0,
+    towns=2,
+    off_map_probability=0.0,
+    halt_probability=0.5,
+    halt_after=(0.0, 40.0),
+    halt_duration=(100.0, 100.0),
+)
+"""Half the vehicles halt early in their lane and stand beyond the end of the log."""
+
+
+def test_halted_vehicles_stand_in_their_lane_and_the_traffic_behind_them_queues():
+    towns, logs = simulate_town_logs(HALTING, seed=0)
+    assert logs.halted.any() and not logs.halted[:, logs.parked].any()
+    standing = (logs.speed[..., -50:] < 0.05).all(-1)  # the last 5 s of the log
+    others = ~logs.halted & ~logs.parked[None]
+    # a halt outlasting the log ends it standing (unless moved so far along the route, out of
+    # the clearance of junctions and stop lines, that the log ends before it is reached)
+    assert standing[logs.halted].mean() >= 0.9 > 0.5 > standing[others].mean()
+    queued = 0
+    for log, town_index in enumerate(logs.town_of_log):
+        town = towns[town_index]
+        points, _, ids = _lane_points(town, (ROAD,))
+        halted = np.flatnonzero(logs.halted[log] & standing[log])
+        distance, index = _nearest(logs.position[log, halted, -1], points)
+        assert np.all(distance < 1.5), "halted in the lane, not at the kerb"
+        for lane in set(ids[index]):
+            centre = logs.position[log, :, -1]
+            near, lane_index = _nearest(centre, points)
+            behind = (ids[lane_index] == lane) & (near < 1.5) & ~logs.halted[log]
+            queued += int((behind & standing[log]).sum())
+    assert queued >= 1, "some vehicle stands behind a halted one"
+
+
+def test_a_halt_probability_outside_zero_one_is_refused_by_name():
+    with pytest.raises(ValueError, match="halt_probability"):
+        SyntheticTownConfig(halt_probability=1.5)

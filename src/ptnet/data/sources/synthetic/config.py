@@ -113,6 +113,14 @@ class SyntheticTownConfig:
     pull_over_offset: Range = (2.8, 3.4)
     """Lateral offset right of the lane centre of pulled-over and parked vehicles."""
     driveway_radius: Range = (5.5, 8.0)
+    halt_probability: float = 0.0
+    """Chance that a driven vehicle halts in its lane during the log (double-parked, loading,
+    waiting) and stands there for ``halt_duration`` while the traffic behind it queues; 0 keeps
+    the town as it was. ``python -m ptnet.calibrate`` measures what real recordings show."""
+    halt_after: Range = (0.0, 150.0)
+    """Metres driven on the route before the halt (moved past junctions and stop lines)."""
+    halt_duration: Range = (10.0, 60.0)
+    """Seconds a halted vehicle stands before driving on."""
 
     position_noise: Range = (0.1, 0.2)
     """Standard deviation of the AR(1) history position noise, per vehicle."""
@@ -131,6 +139,8 @@ class SyntheticTownConfig:
                 if not low <= high:
                     raise ValueError(f"{item.name}: low {low} > high {high}")
                 object.__setattr__(self, item.name, (low, high))
+        if not 0.0 <= self.halt_probability <= 1.0:
+            raise ValueError(f"halt_probability must be in [0, 1], got {self.halt_probability}")
         if abs(self.dt / self.sim_dt - round(self.dt / self.sim_dt)) > 1e-6:
             raise ValueError(f"dt {self.dt} is not a multiple of sim_dt {self.sim_dt}")
         if self.window_steps > self.recorded_steps:

@@ -16,7 +16,9 @@ different logs never interact; pairwise terms are ``[L, N, N]``):
   vehicle's own path; braking at constant deceleration for the next stop line (full stop, wait
   ``stop_wait``, go), for the end of the path and, at intersections, for a vehicle with right of
   way on a crossing or merging connector (first come, first served; vehicles that can no longer
-  stop comfortably go first);
+  stop comfortably go first); with ``halt_probability``, some vehicles also halt once in their
+  lane, away from junctions and stop lines, and stand for ``halt_duration`` (a stop target like
+  a stop line's, with its own wait), so that the traffic behind them queues;
 * lateral: rear-axle lane keeping (:func:`_lane_keeping_steer`): the curvature feed-forward
   ``atan(wheelbase k)`` plus the rear axle's heading error and a Stanley-like cross-track term
   ``-atan(gain e / (1 + v))``, so that without offsets the rear axle stays on the path, in
@@ -36,7 +38,7 @@ the vehicle has no lateral slip there), the yaw and the speed, every ``dt`` seco
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -95,6 +97,13 @@ START_SPACING = 15.0
 
 PARKED_SPACING = 8.0
 """Metres between parked vehicles."""
+
+HALT_CLEARANCE = 15.0
+"""A halt keeps this far (metres of route) from connectors, stop lines and the route's end."""
+
+HALT_START = 30.0
+"""A halt lies at least this far (metres) along the route: farther than any vehicle needs to
+stop from its initial speed, so no halt is skipped as too close at the start."""
 
 PULL_OVER = "pull_over"
 DRIVEWAY = "driveway"
@@ -196,6 +205,8 @@ class Route:
         connector_spans: ``[C, 2]`` arc lengths (metres) where each connector starts and ends.
         off_map: :data:`PULL_OVER`, :data:`DRIVEWAY` or None (the route ends there).
         lane_changes: number of lane changes on the route.
+        halt: ``(arc length of the rear axle, seconds)`` of the vehicle's halt in its lane, or
+            None.
     """
 
     points: np.ndarray
@@ -205,6 +216,7 @@ class Route:
     connector_spans: np.ndarray
     off_map: str | None
     lane_changes: int
+    halt: tuple[float, float] | None = None
 
     @property
     def length(self) -> float:
@@ -639,6 +651,7 @@ class SimulatedLogs:
         parked: ``[V]`` True for the parked vehicles.
         off_map: ``[L, V]`` :data:`PULL_OVER`, :data:`DRIVEWAY` or "" (parked: "").
         lane_changes: ``[L, V]`` number of lane changes on each vehicle's route.
+        halted: ``[L, V]`` True for the vehicles whose route has a halt in its lane.
     """
 
     town_of_log: np.ndarray
@@ -648,6 +661,7 @@ class SimulatedLogs:
     parked: np.ndarray
     off_map: np.ndarray
     lane_changes: np.ndarray
+    halted: np.ndarray
 
 
 def _place_log(
@@ -699,7 +713,30 @@ def _place_log(
         poses.append((point, np.arctan2(tangent[index, 1], tangent[index, 0])))
     positions = np.array([p for p, _ in poses]).reshape(-1, 2)
     headings = np.array([h for _, h in poses])
+    if config.halt_probability > 0:
+        routes = [_with_halt(route, rng, config) for route in routes]
     return routes, positions, headings
+
+
+def _with_halt(route: Route, rng: np.random.Generator, config: SyntheticTownConfig) -> Route:
+    """``route`` with a halt, with probability ``config.halt_probability``: after a distance
+    drawn from ``halt_after`` (at least :data:`HALT_START`), moved forward out of the
+    :data:`HALT_CLEARANCE` of every connector and stop line, standing for a time drawn from
+    ``halt_duration``; none where that leaves no room before the route's end."""
+    if rng.random() >= config.halt_probability:
+        return route
+    arc = max(rng.uniform(*config.halt_after), HALT_START)
+    duration = rng.uniform(*config.halt_duration)
+    kept_clear = sorted(
+        [(entry, exit_) for entry, exit_ in route.connector_spans]
+        + [(stop, stop) for stop in route.stop_arcs]
+    )
+    for start, end in kept_clear:
+        if start - HALT_CLEARANCE <= arc <= end + HALT_CLEARANCE:
+            arc = end + HALT_CLEARANCE
+    if arc > route.length - HALT_CLEARANCE:
+        return route
+    return replace(route, halt=(float(arc), float(duration)))
 
 
 def simulate_logs(
@@ -751,6 +788,8 @@ def simulate_logs(
     )
     lane_changes = np.zeros((logs, len(parked)), dtype=np.int64)
     lane_changes[:, :count] = np.array([r.lane_changes for r in routes]).reshape(logs, count)
+    halted = np.zeros((logs, len(parked)), dtype=bool)
+    halted[:, :count] = np.array([r.halt is not None for r in routes]).reshape(logs, count)
     return SimulatedLogs(
         town_of_log=np.asarray(town_of_log),
         position=position,
@@ -759,6 +798,7 @@ def simulate_logs(
         parked=parked,
         off_map=off_map,
         lane_changes=lane_changes,
+        halted=halted,
     )
 
 
@@ -767,7 +807,8 @@ class _Plan:
     """What lies along each of the ``M`` paths, arc lengths in metres along the path.
 
     Attributes:
-        stops: ``[M, S]`` rear-axle targets of the stop lines, ascending, inf-padded.
+        stops: ``[M, S]`` rear-axle targets of the stop lines and halts, ascending, inf-padded.
+        waits: ``[M, S]`` seconds to stand at each of them before going on.
         span_id: ``[M, C]`` global index of each connector on the route (``G``: none).
         span_entry / span_exit: ``[M, C]`` where each connector starts / ends (inf-padded).
         conflict: ``[G + 1, G + 1]`` True where two connectors cross or merge.
@@ -775,6 +816,7 @@ class _Plan:
     """
 
     stops: np.ndarray
+    waits: np.ndarray
     span_id: np.ndarray
     span_entry: np.ndarray
     span_exit: np.ndarray
@@ -789,8 +831,8 @@ def _make_plan(
     drivers: Drivers,
     initial_speed: np.ndarray,
 ) -> _Plan:
-    """Stop targets and connector spans of ``routes``, with a conflict matrix over the
-    connectors of all ``towns``."""
+    """Stop targets (stop lines and halts, with their waits) and connector spans of
+    ``routes``, with a conflict matrix over the connectors of all ``towns``."""
     index: dict[tuple[int, str], int] = {}
     for t, town in enumerate(towns):
         for connector in town.conflicts:
@@ -800,19 +842,26 @@ def _make_plan(
         for connector, others in town.conflicts.items():
             conflict[index[(t, connector)], [index[(t, o)] for o in others]] = True
     count = len(routes)
-    stops = np.full((count, 1 + max(len(r.stop_arcs) for r in routes)), np.inf)
+    stops = np.full(
+        (count, 1 + max(len(r.stop_arcs) + (r.halt is not None) for r in routes)), np.inf
+    )
+    waits = np.zeros_like(stops)
     width = 1 + max(len(r.connectors) for r in routes)
     span_id = np.full((count, width), len(index))
     span_entry = np.full((count, width), np.inf)
     span_exit = np.full((count, width), np.inf)
     to_front = drivers.wheelbase + drivers.front_overhang + STOP_LINE_MARGIN
     for m, route in enumerate(routes):
-        stops[m, : len(route.stop_arcs)] = route.stop_arcs - to_front[m]
+        targets = [(arc, drivers.stop_wait[m]) for arc in route.stop_arcs - to_front[m]]
+        targets = sorted(targets + ([route.halt] if route.halt else []))
+        stops[m, : len(targets)] = [arc for arc, _ in targets]
+        waits[m, : len(targets)] = [wait for _, wait in targets]
         used = len(route.connectors)
         span_id[m, :used] = [index[(town_of_vehicle[m], c)] for c in route.connectors]
         span_entry[m, :used], span_exit[m, :used] = route.connector_spans.T
     return _Plan(
         stops=stops,
+        waits=waits,
         span_id=span_id,
         span_entry=span_entry,
         span_exit=span_exit,
@@ -935,7 +984,7 @@ def _run(
         vehicles.steer = _limited_steer(vehicles, drift[:, step], sampler, drivers, config)
         accel, at_stop = _acceleration(vehicles, sampler, drivers, plan, end_target, logs, config)
         new_speed = np.maximum(vehicles.speed + accel * dt, 0.0)
-        _count_stop_wait(vehicles, at_stop, new_speed, drivers, dt)
+        _count_stop_wait(vehicles, at_stop, new_speed, plan, dt)
         _bicycle_step(vehicles, new_speed, drivers.wheelbase, dt)
     out[2] = np.angle(np.exp(1j * out[2]))
     return out[0], out[1], out[2], out[3]
@@ -1042,14 +1091,15 @@ def _acceleration(
 
 
 def _count_stop_wait(
-    vehicles: _Vehicles, at_stop: np.ndarray, new_speed: np.ndarray, drivers: Drivers, dt: float
+    vehicles: _Vehicles, at_stop: np.ndarray, new_speed: np.ndarray, plan: _Plan, dt: float
 ) -> None:
     """Add the sim step (``dt`` seconds) to the wait of the vehicles standing at their stop
-    line (``at_stop`` and ``new_speed`` ``[M]``); those that waited ``stop_wait`` move on to
-    their next stop line."""
+    (``at_stop`` and ``new_speed`` ``[M]``); those that waited its :attr:`_Plan.waits` move on
+    to their next stop."""
     waiting = at_stop & (new_speed == 0.0)
     vehicles.waited = np.where(waiting, vehicles.waited + dt, 0.0)
-    released = waiting & (vehicles.waited >= drivers.stop_wait)
+    wait = plan.waits[np.arange(len(waiting)), vehicles.next_stop]
+    released = waiting & (vehicles.waited >= wait)
     vehicles.next_stop = vehicles.next_stop + released
     vehicles.waited[released] = 0.0
 
