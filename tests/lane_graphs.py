@@ -5,64 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ptnet.data.geometry import resample_polyline
-from ptnet.data.scenario import STOP_SIGN, VEHICLE, Lane, Scenario, Track, TrafficControl
-
-
-def straight(start, end, spacing: float = 1.0) -> np.ndarray:
-    start, end = np.asarray(start, float), np.asarray(end, float)
-    n = max(2, int(np.ceil(np.linalg.norm(end - start) / spacing)) + 1)
-    return np.linspace(start, end, n)
-
-
-def arc(centre, radius: float, start_angle: float, end_angle: float, spacing: float = 1.0):
-    n = max(3, int(np.ceil(abs(end_angle - start_angle) * radius / spacing)) + 1)
-    angles = np.linspace(start_angle, end_angle, n)
-    return np.asarray(centre, float) + radius * np.stack([np.cos(angles), np.sin(angles)], -1)
-
-
-TURN_RADIUS = 10.0
-
-
-def t_junction_lanes(marks_intersection: bool = False) -> dict[str, Lane]:
-    """A stem road heading north (x = 0, y from -100 to -10) ending at a T-junction with an
-    east-west road at y = 0: a left connector into the westbound lane and a right connector
-    into the eastbound lane (radius 10 m). With ``marks_intersection`` the connectors are the
-    intersection lanes (``in_intersection``); without, the map does not say."""
-    r = TURN_RADIUS
-    road, junction = (False, True) if marks_intersection else (None, None)
-    lanes = [
-        Lane(
-            "stem",
-            straight((0, -100), (0, -r)),
-            successors=("left", "right"),
-            in_intersection=road,
-        ),
-        Lane(
-            "left",
-            arc((-r, -r), r, 0.0, np.pi / 2),
-            successors=("west",),
-            predecessors=("stem",),
-            in_intersection=junction,
-        ),
-        Lane(
-            "right",
-            arc((r, -r), r, np.pi, np.pi / 2),
-            successors=("east",),
-            predecessors=("stem",),
-            in_intersection=junction,
-        ),
-        Lane("west", straight((-r, 0), (-200, 0)), predecessors=("left",), in_intersection=road),
-        Lane("east", straight((r, 0), (200, 0)), predecessors=("right",), in_intersection=road),
-    ]
-    return {lane.id: lane for lane in lanes}
-
-
-def track(track_id: str, positions: np.ndarray, dt: float, kind: str = VEHICLE) -> Track:
-    """A fully valid track along ``positions`` ``[T, 2]`` with headings and velocities from
-    finite differences."""
-    velocity = np.gradient(positions, dt, axis=0)
-    heading = np.arctan2(velocity[:, 1], velocity[:, 0])
-    return Track(track_id, kind, positions, heading, velocity, np.ones(len(positions), bool))
+from ptnet.data.handbuilt import TURN_RADIUS, straight, t_junction_lanes, track
+from ptnet.data.scenario import STOP_SIGN, Lane, Scenario, TrafficControl
 
 
 def t_junction_scenario(

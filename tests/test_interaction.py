@@ -15,57 +15,34 @@ from ptnet.data.features import (
     INTERACTION_FEATURES,
     feature_dims,
 )
+from ptnet.data.handbuilt import stopped_car_scene, track
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.scenario import Scenario, Track
+from ptnet.data.scenario import Scenario
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
 from ptnet.models.nets.ptnet import PTNet
-from tests.lane_graphs import TURN_RADIUS, t_junction_lanes, track
 
 CONFIG = SampleConfig(interaction=True)
 HISTORY, FUTURE, DT = 20, 60, 0.1
 
 
-def _stopped_car_scene(
-    parked_on: str = "right", future_shift: float = 0.0, marks_intersection: bool = False
-) -> Scenario:
-    """An actor driving north up the stem at 8 m/s, 5 m before the T-junction, and a car
-    stopped 10 m into the ``parked_on`` connector (15 m ahead along that branch). The parked
-    car's positions after the current step are moved by ``future_shift`` metres."""
-    lanes = t_junction_lanes(marks_intersection)
-    steps = HISTORY + FUTURE + 1
-    t = DT * np.arange(-HISTORY, FUTURE + 1)
-    actor = np.stack([np.zeros_like(t), -TURN_RADIUS - 5.0 + 8.0 * t], axis=-1)
-    sign = 1.0 if parked_on == "right" else -1.0  # the connector arcs' centres: x = +-10
-    angle = np.pi - 1.0 if parked_on == "right" else 1.0  # 10 m (1 rad) into the arc
-    centre = np.array([sign * TURN_RADIUS, -TURN_RADIUS])
-    position = np.repeat(
-        (centre + TURN_RADIUS * np.array([np.cos(angle), np.sin(angle)]))[None], steps, 0
-    )
-    position[HISTORY + 1 :] += future_shift
-    heading = np.full(steps, np.pi / 2 - sign * 1.0)
-    still = np.zeros((steps, 2))
-    parked = Track("parked", "vehicle", position, heading, still, np.ones(steps, bool))
-    return Scenario("stopped-car", "log0", DT, HISTORY, lanes, [track("car", actor, DT), parked])
-
-
 def _crossing_car_scene(
     eastward: bool = True, future_shift: float = 0.0, marks_intersection: bool = True
 ) -> Scenario:
-    """The actor of :func:`_stopped_car_scene` (no parked car) and a car on the east-west
+    """The actor of :func:`stopped_car_scene` (no parked car) and a car on the east-west
     road's centerline (y = 0), at x = -34 m now, driving east at 10 m/s towards the junction
     (or west, away from it), context only; its positions after the current step moved by
     ``future_shift``."""
-    scene = _stopped_car_scene(marks_intersection=marks_intersection)
+    scene = stopped_car_scene(None, marks_intersection=marks_intersection)
     t = DT * np.arange(-HISTORY, FUTURE + 1)
     x = -34.0 + (10.0 if eastward else -10.0) * t
     crossing = track("crossing", np.stack([x, np.zeros_like(t)], axis=-1), DT)
     moved = crossing.position.copy()
     moved[HISTORY + 1 :, 0] += future_shift  # velocities stay those of the unmoved track
     crossing = dataclasses.replace(crossing, position=moved, predict=False)
-    return dataclasses.replace(scene, tracks=[scene.tracks[0], crossing])
+    return dataclasses.replace(scene, tracks=[*scene.tracks, crossing])
 
 
 def _conflict_columns(samples, actor: int = 0) -> np.ndarray:
@@ -94,14 +71,14 @@ def _branch(samples, actor: int, turn: str) -> int:
 
 
 def test_a_stopped_car_on_one_branch_is_the_leader_of_that_branch_only():
-    samples = build_samples([_stopped_car_scene("right")], CONFIG, HISTORY, FUTURE, DT)
+    samples = build_samples([stopped_car_scene("right")], CONFIG, HISTORY, FUTURE, DT)
     leaders = _leader_columns(samples)
     right, left = _branch(samples, 0, "right"), _branch(samples, 0, "left")
     assert leaders[right, 3] == 1.0
     assert abs(leaders[right, 0] - 15.0) < 0.5  # 5 m of stem + 10 m of the arc
     assert abs(leaders[right, 1]) < 1e-6 and abs(leaders[right, 2]) < 1e-6
     assert leaders[left, 3] == 0.0 and leaders[left, 0] == CONFIG.leader_reach
-    mirrored = build_samples([_stopped_car_scene("left")], CONFIG, HISTORY, FUTURE, DT)
+    mirrored = build_samples([stopped_car_scene("left")], CONFIG, HISTORY, FUTURE, DT)
     assert _leader_columns(mirrored)[_branch(mirrored, 0, "left"), 3] == 1.0
     assert _leader_columns(mirrored)[_branch(mirrored, 0, "right"), 3] == 0.0
 
@@ -122,7 +99,7 @@ def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reache
 
 
 def test_an_actor_standing_on_the_path_is_its_leader_not_a_conflict():
-    scene = _stopped_car_scene("right", marks_intersection=True)
+    scene = stopped_car_scene("right", marks_intersection=True)
     samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
     right = _branch(samples, 0, "right")
     assert _leader_columns(samples)[right, 3] == 1.0
@@ -141,8 +118,8 @@ def test_a_map_that_marks_no_intersections_gives_no_conflict_area_and_says_so():
 
 
 def test_the_switch_adds_exactly_the_interaction_columns():
-    plain = build_samples([_stopped_car_scene()], SampleConfig(), HISTORY, FUTURE, DT)
-    with_leaders = build_samples([_stopped_car_scene()], CONFIG, HISTORY, FUTURE, DT)
+    plain = build_samples([stopped_car_scene()], SampleConfig(), HISTORY, FUTURE, DT)
+    with_leaders = build_samples([stopped_car_scene()], CONFIG, HISTORY, FUTURE, DT)
     extra = with_leaders.tensors["goal_features"]
     assert extra.shape[-1] == feature_dims(CONFIG, HISTORY, FUTURE).goal
     assert extra.shape[-1] == plain.tensors["goal_features"].shape[-1] + INTERACTION_FEATURES
@@ -151,7 +128,7 @@ def test_the_switch_adds_exactly_the_interaction_columns():
 
 def test_the_summary_counts_the_goal_paths_with_an_actor_ahead():
     builder = SampleBuilder(CONFIG, HISTORY, FUTURE, DT)
-    builder.build(_stopped_car_scene())
+    builder.build(stopped_car_scene())
     builder.build(_crossing_car_scene())
     assert builder.summary.paths_with_leader == 2  # the crossing car drives on the left path
     assert builder.summary.interaction_paths >= 4
@@ -177,7 +154,7 @@ def test_no_future_information_leaks_into_the_features_or_the_predictions():
     (the test can fail)."""
 
     def scene(shift: float) -> Scenario:
-        stopped = _stopped_car_scene(future_shift=shift, marks_intersection=True)
+        stopped = stopped_car_scene(future_shift=shift, marks_intersection=True)
         crossing = _crossing_car_scene(future_shift=shift).tracks[1]
         return dataclasses.replace(stopped, tracks=[*stopped.tracks, crossing])
 

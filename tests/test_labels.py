@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import polyline_curvature, to_frame
+from ptnet.data.handbuilt import track
 from ptnet.data.paths import LaneIndex, PathConfig, generate_goal_paths, map_free_path
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.scenario import Scenario
-from tests.lane_graphs import LANE_WIDTH, t_junction_scenario, track, two_lane_scenario
+from tests.lane_graphs import LANE_WIDTH, t_junction_scenario, two_lane_scenario
 
 
 def build(scenario: Scenario, config: SampleConfig | None = None):

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import to_frame
+from ptnet.data.handbuilt import t_junction_lanes
 from ptnet.data.paths import LaneIndex, PathConfig, generate_goal_paths
 from ptnet.data.scenario import Scenario
-from tests.lane_graphs import t_junction_lanes
 
 CONFIG = PathConfig()
 

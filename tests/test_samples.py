@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
+from ptnet.data.handbuilt import track
 from ptnet.data.samples.builder import SampleBuilder, build_samples, zero_jerk_rollout
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario, Track
-from tests.lane_graphs import stem_scenario, t_junction_scenario, track
+from tests.lane_graphs import stem_scenario, t_junction_scenario
 
 
 def build(scenario):

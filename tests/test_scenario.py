@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
+from ptnet.data.handbuilt import t_junction_lanes, track
 from ptnet.data.scenario import Lane, Scenario, ScenarioError, TrafficControl
-from tests.lane_graphs import t_junction_lanes, t_junction_scenario, track
+from tests.lane_graphs import t_junction_scenario
 
 
 def rebuild(scenario: Scenario, **changes) -> Scenario:

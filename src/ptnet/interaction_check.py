@@ -1,0 +1,252 @@
+"""Does a trained goal net use the interaction features? ``python -m ptnet.interaction_check
+ckpt_path=<file> [data=...] [check.split=test]``.
+
+Two checks of a PTNet or GoalNet checkpoint trained with ``data.samples.interaction=true``:
+
+* **the standing car** (:func:`ptnet.data.handbuilt.stopped_car_scene`): at the T-junction an
+  actor drives up the stem at each of ``check.speeds`` (holding ``check.past_accel`` over its
+  history), with a car standing ``check.gap`` metres ahead on the left branch, on the right
+  branch, or nowhere. For each branch, the most probable mode on it: its progress along the
+  branch after the horizon (metres), its speed at 2 s and at the end (m/s), its mean
+  acceleration over the first 2 s (m/s^2), and whether it stops short of the standing car
+  (progress below ``gap`` minus :data:`CAR_LENGTH`);
+* **the leader hidden**: on the samples of ``check.split``, the actors whose labelled goal
+  path has a leader slower than ``check.slow_leader`` within ``check.near_leader`` metres: the
+  predicted progress over the horizon (most probable mode on the labelled goal) with the
+  leader columns as built and with them set to "no leader", against the ground truth's; its
+  mean absolute error and the share that travels past the leader's current position.
+
+Prints the tables and writes ``interaction_check.json`` and ``standing_car.png`` (speed
+profiles of the standing-car scenes at the highest speed) into the run's output dir.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import hydra
+import matplotlib
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from ptnet.checkpoint import load_checkpoint
+from ptnet.data.batch import Batch
+from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
+from ptnet.data.handbuilt import stopped_car_scene
+from ptnet.data.samples.builder import build_samples
+from ptnet.data.samples.store import SampleSet
+from ptnet.models.prediction import Prediction
+from ptnet.tasks.predict import prediction_loader, use_checkpoint_samples
+from ptnet.threads import set_threads
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+CAR_LENGTH = 4.5
+"""Metres; a mode stops short of the standing car when its progress stays this far behind it."""
+
+BRANCHES = ("left", "right")
+PLACEMENTS = (None, "left", "right")
+"""Where the standing car is: nowhere, on the left branch, on the right branch."""
+
+
+def progress(trajectories: torch.Tensor) -> torch.Tensor:
+    """``[..., T]`` distance travelled (metres) along ``trajectories [..., T, 2]`` from the
+    origin of the actor frame."""
+    steps = torch.diff(trajectories, dim=-2, prepend=torch.zeros_like(trajectories[..., :1, :]))
+    return steps.norm(dim=-1).cumsum(-1)
+
+
+def best_mode_on_goal(prediction: Prediction, goal: torch.Tensor) -> torch.Tensor:
+    """``[B]`` the most probable mode of each sample whose goal is ``goal [B]``."""
+    if prediction.goal_index is None:
+        raise ValueError(
+            "the interaction check needs a goal net (ptnet, goalnet): its modes name their goal"
+        )
+    on_goal = (prediction.goal_index == goal[:, None]) & prediction.mode_mask
+    if not on_goal.any(-1).all():
+        raise ValueError("a goal path has no mode of the net: is it a goal net?")
+    scores = torch.where(
+        on_goal, prediction.log_probs, torch.full_like(prediction.log_probs, -torch.inf)
+    )
+    return scores.argmax(-1)
+
+
+def _branch_goals(samples: SampleSet) -> dict[str, int]:
+    """The goal index of each branch of the T-junction (end point west or east of the stem) for
+    the scene's actor (sample 0; actor frame: x north, y west)."""
+    ends = samples.tensors["goal_paths"][0, :, -1, 1].numpy()
+    lane = (samples.tensors["goal_mask"][0] & ~samples.tensors["goal_is_map_free"][0]).numpy()
+    lateral = np.where(lane, ends, np.nan)
+    return {"left": int(np.nanargmax(lateral)), "right": int(np.nanargmin(lateral))}
+
+
+def standing_car_check(
+    module, data: dict, speeds: list[float], past_accel: float, gap: float, dt: float
+) -> tuple[list[dict], dict]:
+    """Rows (speed, car, branch, progress m, speed at 2 s and at the end m/s, mean
+    acceleration over the first 2 s m/s^2, stops short) of the standing-car scenes, and the
+    speed profiles ``{(speed, car, branch): [T]}``."""
+    sample_config = instantiate(data["samples"])
+    rows, profiles = [], {}
+    two_seconds = int(round(2.0 / dt))
+    for speed in speeds:
+        for car in PLACEMENTS:
+            scene = stopped_car_scene(car, speed, past_accel, gap, marks_intersection=True)
+            samples = build_samples(
+                [scene], sample_config, data["history_steps"], data["future_steps"], data["dt"]
+            )
+            batch = Batch.from_tensors(samples.tensors, slice(0, 1)).trim_goals()
+            with torch.no_grad():
+                prediction = module.net(batch)
+            for branch, goal in _branch_goals(samples).items():
+                mode = best_mode_on_goal(prediction, torch.tensor([goal]))[0]
+                travelled = progress(prediction.trajectories[0, mode])
+                speed_profile = torch.diff(travelled, prepend=travelled.new_zeros(1)) / dt
+                rows.append(
+                    {
+                        "speed": speed,
+                        "car": car or "none",
+                        "branch": branch,
+                        "progress": float(travelled[-1]),
+                        "speed_2s": float(speed_profile[two_seconds - 1]),
+                        "speed_end": float(speed_profile[-1]),
+                        "accel_0_2s": float((speed_profile[two_seconds - 1] - speed) / 2.0),
+                        "stops_short": bool(travelled[-1] < gap - CAR_LENGTH),
+                    }
+                )
+                profiles[(speed, car or "none", branch)] = speed_profile.numpy()
+    return rows, profiles
+
+
+def hidden_leader_check(
+    module, samples: SampleSet, batch_size: int, slow: float, near: float, reach: float
+) -> dict:
+    """The leader-hidden comparison (module docstring) over ``samples``."""
+    scale = torch.as_tensor(INTERACTION_SCALE[:LEADER_FEATURES], dtype=torch.float32)
+    hidden = torch.tensor([reach, 0.0, 0.0, 0.0]) * scale
+    start = -INTERACTION_FEATURES
+    leader_columns = slice(start, start + LEADER_FEATURES)
+    found = {"gap": [], "truth": [], "built": [], "hidden": []}
+    for batch in prediction_loader(samples, batch_size):
+        batch = batch.trim_goals()
+        label = torch.where(batch.goal_match, torch.arange(batch.goal_match.shape[1]), 10**9)
+        label = label.min(-1).values
+        labelled = label < 10**9
+        goal = label.clamp(max=batch.goal_match.shape[1] - 1)
+        rows = torch.arange(len(batch))
+        leader = batch.goal_features[rows, goal, leader_columns] / scale
+        chosen = labelled & (leader[:, 3] > 0) & (leader[:, 0] < near) & (leader[:, 1].abs() < slow)
+        if not chosen.any():
+            continue
+        features = batch.goal_features.clone()
+        features[..., leader_columns] = hidden
+        for name, inputs in (
+            ("built", batch),
+            ("hidden", dataclasses.replace(batch, goal_features=features)),
+        ):
+            with torch.no_grad():
+                prediction = module.net(inputs)
+            mode = best_mode_on_goal(prediction, goal)
+            found[name].append(progress(prediction.trajectories[rows, mode])[chosen, -1])
+        found["truth"].append(progress(batch.future)[chosen, -1])
+        found["gap"].append(leader[chosen, 0])
+    if not found["gap"]:
+        return {"actors": 0}
+    values = {name: torch.cat(v).double() for name, v in found.items()}
+    result = {"actors": len(values["gap"]), "gap_median": float(values["gap"].median())}
+    for name in ("truth", "built", "hidden"):
+        result[f"progress_{name}"] = float(values[name].mean())
+        result[f"past_leader_{name}"] = float((values[name] > values["gap"]).double().mean())
+    for name in ("built", "hidden"):
+        result[f"abs_error_{name}"] = float((values[name] - values["truth"]).abs().mean())
+    return result
+
+
+def _plot_profiles(profiles: dict, speed: float, dt: float, path: Path) -> Path:
+    """Speed profiles of the standing-car scenes at ``speed``: one panel per branch."""
+    fig, axes = plt.subplots(1, len(BRANCHES), figsize=(10, 3.8), sharey=True)
+    styles = {"none": ":", "left": "-", "right": "--"}
+    for ax, branch in zip(axes, BRANCHES, strict=True):
+        for car, style in styles.items():
+            profile = profiles[(speed, car, branch)]
+            time = dt * np.arange(1, len(profile) + 1)
+            ax.plot(time, profile, style, label=f"car on {car}" if car != "none" else "no car")
+        ax.set_title(f"mode on the {branch} branch")
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("predicted speed [m/s]")
+    axes[-1].legend()
+    fig.suptitle(f"actor at {speed:g} m/s, a car standing ahead on one branch")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _table(rows: list[dict]) -> str:
+    lines = ["speed  car    branch  progress [m]  v(2 s)  v(end)  a(0-2 s)  stops short"]
+    for r in rows:
+        lines.append(
+            f"{r['speed']:5.1f}  {r['car']:5s}  {r['branch']:6s}  {r['progress']:12.1f}"
+            f"  {r['speed_2s']:6.2f}  {r['speed_end']:6.2f}  {r['accel_0_2s']:+8.2f}"
+            f"  {'yes' if r['stops_short'] else 'no'}"
+        )
+    return "\n".join(lines)
+
+
+def run_check(cfg: DictConfig) -> dict:
+    """Both checks of ``cfg.ckpt_path`` (module docstring); returns what the JSON holds."""
+    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
+    module, config = load_checkpoint(cfg.ckpt_path)
+    data = config["data"]
+    if not data["samples"].get("interaction"):
+        raise ValueError(
+            f"{cfg.ckpt_path} was trained without the interaction features "
+            "(data.samples.interaction=false): there is nothing to check"
+        )
+    check = cfg.check
+    rows, profiles = standing_car_check(
+        module, data, list(check.speeds), check.past_accel, check.gap, data["dt"]
+    )
+    use_checkpoint_samples(cfg.data, data)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup()
+    samples = datamodule.sample_set
+    if check.split is not None:
+        samples = samples.subset(datamodule.split_indices[check.split])
+    hidden = hidden_leader_check(
+        module,
+        samples,
+        cfg.data.eval_batch_size,
+        check.slow_leader,
+        check.near_leader,
+        data["samples"]["leader_reach"],
+    )
+    output_dir = Path(cfg.paths.output_dir)
+    figure = _plot_profiles(
+        profiles, max(check.speeds), data["dt"], output_dir / "standing_car.png"
+    )
+    result = {"checkpoint": str(cfg.ckpt_path), "standing_car": rows, "leader_hidden": hidden}
+    (output_dir / "interaction_check.json").write_text(json.dumps(result, indent=1))
+    print(f"standing car {check.gap:g} m ahead (most probable mode per branch):")
+    print(_table(rows))
+    print(f"\nleader hidden, {check.split or 'all'} split: {json.dumps(hidden, indent=1)}")
+    print(f"\nfigure: {figure}")
+    return result
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="interaction_check")
+def main(cfg: DictConfig) -> None:
+    run_check(cfg)
+
+
+if __name__ == "__main__":
+    main()

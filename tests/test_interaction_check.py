@@ -1,0 +1,54 @@
+"""python -m ptnet.interaction_check: the standing-car scenes and the leader-hidden comparison
+of a checkpoint trained with the interaction features."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import open_dict
+
+from ptnet.interaction_check import BRANCHES, PLACEMENTS, run_check
+from tests.conftest import CONF_DIR, TINY_DATA
+from tests.test_predict import fit_briefly
+
+
+def _check_config(tmp_path, checkpoint, *overrides):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(
+            "interaction_check",
+            [*TINY_DATA, "data.samples.interaction=true", f"ckpt_path={checkpoint}", *overrides],
+        )
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(tmp_path / "check")
+        cfg.paths.cache_dir = str(tmp_path / "cache")
+    (tmp_path / "check").mkdir(exist_ok=True)
+    return cfg
+
+
+def test_the_check_reports_every_scene_and_branch_and_the_hidden_leader(make_config, tmp_path):
+    checkpoint = fit_briefly(make_config, tmp_path, "data.samples.interaction=true")
+    result = run_check(_check_config(tmp_path, checkpoint, "check.speeds=[4.0,8.0]"))
+    rows = result["standing_car"]
+    assert len(rows) == 2 * len(PLACEMENTS) * len(BRANCHES)
+    assert {(r["speed"], r["car"], r["branch"]) for r in rows} == {
+        (s, c or "none", b) for s in (4.0, 8.0) for c in PLACEMENTS for b in BRANCHES
+    }
+    assert all(r["progress"] > 0 for r in rows)
+    written = json.loads((tmp_path / "check" / "interaction_check.json").read_text())
+    assert written["standing_car"] == rows
+    assert (tmp_path / "check" / "standing_car.png").stat().st_size > 0
+    hidden = result["leader_hidden"]
+    assert hidden["actors"] >= 0
+    if hidden["actors"]:
+        assert 0.0 <= hidden["past_leader_truth"] <= 1.0
+        assert hidden["abs_error_built"] >= 0.0
+
+
+def test_a_checkpoint_without_the_features_is_refused_by_name(make_config, tmp_path):
+    checkpoint = fit_briefly(make_config, tmp_path)
+    with pytest.raises(ValueError, match="data.samples.interaction=false"):
+        run_check(_check_config(tmp_path, checkpoint))
