@@ -307,6 +307,20 @@ def test_sensor_tracks_are_continuous_in_the_city_frame(sensor):
     assert np.median(np.abs(wrap_angle(moving.heading[steps] - direction))) < 0.1
 
 
+def test_sensor_ego_track_is_on_the_log_grid_heading_where_it_drives(sensor):
+    for log in SENSOR_LOGS:
+        _, _, tracks, _ = sensor.log_tracks(f"val/{log}")
+        ego = sensor.ego_track(f"val/{log}")
+        assert (ego.id, ego.type) == ("ego", "vehicle")
+        # Valid at every sweep, that is wherever some cuboid is.
+        np.testing.assert_array_equal(ego.valid, np.any([t.valid for t in tracks], axis=0))
+        speed = np.linalg.norm(ego.velocity, axis=1)
+        driving = ego.valid & (speed > 2.0)
+        assert driving.sum() > 20
+        direction = np.arctan2(ego.velocity[driving, 1], ego.velocity[driving, 0])
+        assert np.median(np.abs(wrap_angle(ego.heading[driving] - direction))) < 0.05
+
+
 @pytest.mark.parametrize(("stride", "expected"), [(1.0, 8), (2.5, 4), (0.1, 76)])
 def test_sensor_window_count_follows_the_stride(samples_root, stride, expected):
     source = Av2SensorSource(

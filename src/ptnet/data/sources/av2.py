@@ -43,6 +43,7 @@ from ptnet.data.scenario import (
     DEGENERATE_LANE,
     MIN_DISTINCT_POINT_SPACING,
     UNKNOWN_LANE_LINK,
+    VEHICLE,
     Lane,
     Repair,
     Scenario,
@@ -55,6 +56,8 @@ from ptnet.data.sources.base import CONVERTER_VERSION, RecordError, install_hint
 SPLIT_NAMES = ("train", "val", "test")
 DEFAULT_SPLITS = {"train": "train", "val": "val", "test": "test"}
 DEFAULT_LANE_TYPES = ("VEHICLE", "BUS")
+SENSOR_EGO_ID = "ego"
+"""Track id of the recording vehicle of a sensor log (:meth:`Av2SensorSource.ego_track`)."""
 AV2_DT = 0.1
 """Seconds between steps of both AV2 datasets (10 Hz)."""
 
@@ -449,7 +452,8 @@ class Av2SensorSource:
     :func:`smoothed_velocity` over ``smoothing_window`` steps, using the sweeps' real
     timestamps. Types: REGULAR_VEHICLE -> ``"vehicle"``, every other category lowercased
     (``"bus"``, ``"box_truck"``, ``"pedestrian"``, ...); every track has ``predict=True``. The
-    ego vehicle is not annotated, so it is no track. Lanes follow the module docstring.
+    ego vehicle is not annotated, so it is no track (:meth:`ego_track` gives it). Lanes follow
+    the module docstring.
 
     Windows: a log of T steps is cut into windows of ``W = history_steps + 1 + future_steps``
     steps starting at ``0, s, 2 s, ...`` with ``s = window_stride / dt`` steps, as long as the
@@ -593,6 +597,36 @@ class Av2SensorSource:
         tracks = self._tracks(annotations, sweeps, grid[sweep_of_row], grid, position, yaw, folder)
         lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
         return folder.name, lanes, tracks, repairs
+
+    def ego_track(self, record: str) -> Track:
+        """The recording vehicle of one log on the step grid of :meth:`log_tracks`: id
+        :data:`SENSOR_EGO_ID`, type ``"vehicle"``, valid at every sweep, its city-frame pose
+        there (the egovehicle frame's origin, the centre of the rear axle; heading its yaw).
+
+        Raises:
+            RecordError: naming the file and the field that cannot be converted.
+        """
+        folder = self.root / record
+        annotations, poses, _, _ = self._read_log(folder)
+        sweeps, _, grid = self._sweep_grid(annotations, folder)
+        unposed = [int(t) for t in sweeps if t not in poses]
+        if unposed:
+            raise RecordError(
+                f"{folder / 'city_SE3_egovehicle.feather'}: field timestamp_ns: no ego pose at "
+                f"{len(unposed)} annotation timestamp(s), first {unposed[0]}"
+            )
+        num_steps = int(grid[-1]) + 1
+        valid = np.zeros(num_steps, bool)
+        valid[grid] = True
+        position, heading = np.zeros((num_steps, 2)), np.zeros(num_steps)
+        position[grid] = [poses[t].translation[:2] for t in sweeps]
+        heading[grid] = [
+            np.arctan2(poses[t].rotation[1, 0], poses[t].rotation[0, 0]) for t in sweeps
+        ]
+        times = self.dt * np.arange(num_steps)
+        times[grid] = (sweeps - sweeps[0]) * 1e-9
+        velocity = smoothed_velocity(position[None], valid[None], times, self.smoothing_window)
+        return Track(SENSOR_EGO_ID, VEHICLE, position, heading, velocity[0], valid)
 
     def _read_log(self, folder: Path) -> tuple[Any, Any, Path, Any]:
         """The cuboid table (its :data:`SENSOR_COLUMNS` present, the cuboid poses finite), the
