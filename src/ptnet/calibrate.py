@@ -1,17 +1,25 @@
 """Compare the synthetic town's driving with real recordings: ``python -m ptnet.calibrate``.
 
-Measures the statistics of :mod:`ptnet.data.driving_stats` on
+Measures on
 
 * the AV2 samples (``--av2``: both sensor logs and the motion scenario under
   ``sensor/val`` and ``motion_forecasting/val``, read with the project's converters), and
-* the default synthetic town (:class:`SyntheticTownConfig` defaults, seed 0; ``--town-logs``
-  fewer logs for speed), its true motion over whole logs,
+* the synthetic town (:class:`SyntheticTownConfig` defaults with any ``--town KEY=VALUE``
+  overrides, seed 0; ``--town-logs`` fewer logs for speed), its true motion over whole logs,
 
-using vehicles only (type ``"vehicle"``), every contiguous valid run of at least
-:data:`~ptnet.data.driving_stats.SMOOTHING_WINDOW` steps that travels at least
-:data:`MIN_TRAVEL` metres, and prints them side by side (optionally also as JSON). The town
-records rear axles, AV2 box centres: town positions are moved :data:`CENTRE_AHEAD` metres forward
-along the heading first, so both measure the same point of the vehicle.
+two tables side by side (optionally also as JSON):
+
+* the driving statistics of :mod:`ptnet.data.driving_stats`, using vehicles only (type
+  ``"vehicle"``), every contiguous valid run of at least
+  :data:`~ptnet.data.driving_stats.SMOOTHING_WINDOW` steps that travels at least
+  :data:`MIN_TRAVEL` metres; real: all AV2 samples together;
+* stopped vehicles and their followers (:mod:`ptnet.data.stopped_leaders`), every vehicle type,
+  whole tracks, the recording vehicle a follower and a leader too; for the real sensor logs,
+  the real motion scenario and the town apart.
+
+The town records rear axles, AV2 box centres: town positions (and the AV2 sensor logs' ego
+poses, also at the rear axle) are moved :data:`CENTRE_AHEAD` metres forward along the heading
+first, so all measure the same point of the vehicle.
 """
 
 from __future__ import annotations
@@ -20,8 +28,11 @@ import argparse
 import json
 import os
 import time
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
+from difflib import get_close_matches
 from pathlib import Path
+from types import UnionType
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
@@ -34,26 +45,37 @@ from ptnet.data.driving_stats import (
     driving_statistics,
     measure_drive,
 )
-from ptnet.data.scenario import VEHICLE, Track
+from ptnet.data.scenario import VEHICLE, Lane, Track
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import simulate_town_logs
+from ptnet.data.stopped_leaders import (
+    LanePaths,
+    Rate,
+    RecordMeasures,
+    Spread,
+    VehicleTracks,
+    contiguous_runs,
+    measure_record,
+    stopped_statistics,
+)
+from ptnet.data.stopped_leaders import as_dict as stopped_as_dict
 
 MIN_TRAVEL = 5.0
 """A run counts as moving when some step is this far (metres) from its first one."""
 
 CENTRE_AHEAD = 1.4
 """Metres from the rear axle to the box centre of a town vehicle (mean wheelbase / 2 plus the
-mean overhang difference, 0)."""
+mean overhang difference, 0); also applied to the AV2 sensor ego pose (rear axle too)."""
 
 AV2_DT = 0.1
 ALL_VAL = {"train": "val", "val": "val", "test": "val"}
+MOTION_EGO_ID = "AV"
+"""Track id of the recording vehicle in AV2 motion-forecasting scenarios."""
 
 
 def valid_runs(valid: np.ndarray) -> list[slice]:
     """Contiguous runs of True in ``valid`` ``[T]`` at least :data:`SMOOTHING_WINDOW` long."""
-    edges = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return [slice(a, b) for a, b in zip(starts, stops, strict=True) if b - a >= SMOOTHING_WINDOW]
+    return [run for run in contiguous_runs(valid) if run.stop - run.start >= SMOOTHING_WINDOW]
 
 
 def measure_tracks(
@@ -77,37 +99,155 @@ def vehicle_runs(tracks: list[Track]) -> list[np.ndarray]:
     ]
 
 
-def real_drives(root: Path) -> list[DriveSamples]:
-    """Drives of the AV2 sensor logs and motion scenarios under ``root``."""
-    from ptnet.data.sources.av2 import Av2MotionSource, Av2SensorSource
+def box_centre(position: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Rear-axle positions ``[..., 2]`` with headings ``[...]`` moved :data:`CENTRE_AHEAD`
+    forward."""
+    return position + CENTRE_AHEAD * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
 
-    drives: list[DriveSamples] = []
+
+@dataclass(frozen=True)
+class Recording:
+    """One real record: lanes, the converter's tracks, seconds per step, the recording
+    vehicle's track id and, where it is not among the tracks, its track (at the box centre)."""
+
+    lanes: dict[str, Lane]
+    tracks: list[Track]
+    dt: float
+    ego_id: str
+    ego: Track | None = None
+
+
+def real_recordings(root: Path) -> dict[str, list[Recording]]:
+    """The AV2 sensor logs and motion scenarios under ``root``, by source name."""
+    from ptnet.data.sources.av2 import SENSOR_EGO_ID, Av2MotionSource, Av2SensorSource
+
     sensor = Av2SensorSource(root / "sensor", 20, 60, AV2_DT, splits=ALL_VAL)
+    sensor_logs = []
     for record in sensor.records():
         _, lanes, tracks, _ = sensor.log_tracks(record)
-        drives += measure_tracks(vehicle_runs(tracks), AV2_DT, LaneMatcher(lanes))
+        ego = sensor.ego_track(record)
+        ego = replace(ego, position=box_centre(ego.position, ego.heading))
+        sensor_logs.append(Recording(lanes, tracks, AV2_DT, SENSOR_EGO_ID, ego))
     motion = Av2MotionSource(root / "motion_forecasting", splits=ALL_VAL)
+    scenarios = []
     for record in motion.records():
         for scenario in motion.load(record):
             if isinstance(scenario, tuple):
                 raise ValueError(f"{record}: {scenario[1]}")
-            drives += measure_tracks(
-                vehicle_runs(scenario.tracks), scenario.dt, LaneMatcher(scenario.lanes)
-            )
-    return drives
+            scenarios.append(Recording(scenario.lanes, scenario.tracks, scenario.dt, MOTION_EGO_ID))
+    return {"real sensor": sensor_logs, "real motion": scenarios}
 
 
-def town_drives(config: SyntheticTownConfig, seed: int = 0) -> list[DriveSamples]:
-    """Drives of the driven vehicles of every simulated log of the town (true motion)."""
-    towns, logs = simulate_town_logs(config, seed)
-    matchers = {t: LaneMatcher(towns[t].lanes) for t in np.unique(logs.town_of_log)}
-    forward = np.stack([np.cos(logs.heading), np.sin(logs.heading)], axis=-1)
-    centre = logs.position + CENTRE_AHEAD * forward
+def measure_real(root: Path) -> tuple[list[DriveSamples], dict[str, list[RecordMeasures]]]:
+    """Drives of all AV2 samples under ``root`` and the stopped-vehicle measures per source."""
     drives: list[DriveSamples] = []
+    measures: dict[str, list[RecordMeasures]] = {}
+    for source, recordings in real_recordings(root).items():
+        measures[source] = []
+        for recording in recordings:
+            matcher = LaneMatcher(recording.lanes)
+            drives += measure_tracks(vehicle_runs(recording.tracks), recording.dt, matcher)
+            tracks = recording.tracks + ([recording.ego] if recording.ego else [])
+            vehicles = VehicleTracks.from_tracks(tracks, recording.dt, recording.ego_id)
+            measures[source].append(measure_record(vehicles, matcher, LanePaths(recording.lanes)))
+    return drives, measures
+
+
+def measure_town(
+    config: SyntheticTownConfig, seed: int = 0
+) -> tuple[list[DriveSamples], list[RecordMeasures]]:
+    """Drives of the driven vehicles and the stopped-vehicle measures of all vehicles of every
+    simulated log of the town (true motion, box centres)."""
+    towns, logs = simulate_town_logs(config, seed)
+    maps = {
+        t: (LaneMatcher(dict(towns[t].lanes)), LanePaths(dict(towns[t].lanes)))
+        for t in np.unique(logs.town_of_log)
+    }
+    centre = box_centre(logs.position, logs.heading)
+    velocity = logs.speed[..., None] * np.stack([np.cos(logs.heading), np.sin(logs.heading)], -1)
+    drives: list[DriveSamples] = []
+    measures: list[RecordMeasures] = []
     for log, town in enumerate(logs.town_of_log):
-        runs = list(centre[log, ~logs.parked])
-        drives += measure_tracks(runs, config.dt, matchers[town])
-    return drives
+        matcher, paths = maps[town]
+        drives += measure_tracks(list(centre[log, ~logs.parked]), config.dt, matcher)
+        vehicles = VehicleTracks(
+            position=centre[log],
+            heading=logs.heading[log],
+            velocity=velocity[log],
+            valid=np.ones(logs.heading.shape[1:], bool),
+            ego=np.zeros(len(logs.parked), bool),
+            dt=config.dt,
+        )
+        measures.append(measure_record(vehicles, matcher, paths))
+    return drives, measures
+
+
+def parse_value(text: str, kind: Any) -> Any:
+    """``text`` as a value of type ``kind``: bool (true / false, yes / no, 1 / 0), int, float,
+    str, a tuple of them (comma-separated, e.g. ``10,60``) or an optional one (``none``).
+
+    Raises:
+        ValueError: saying what was expected.
+    """
+    text = text.strip()
+    origin, args = get_origin(kind), get_args(kind)
+    if origin in (Union, UnionType):
+        if text.lower() == "none" and type(None) in args:
+            return None
+        for option in (a for a in args if a is not type(None)):
+            try:
+                return parse_value(text, option)
+            except ValueError:
+                continue
+        raise ValueError(f"expected a value of type {kind}, got {text!r}")
+    if origin is tuple:
+        parts = text.split(",")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(parse_value(part, args[0]) for part in parts)
+        if len(parts) != len(args):
+            raise ValueError(f"expected {len(args)} comma-separated values, got {text!r}")
+        return tuple(parse_value(part, a) for part, a in zip(parts, args, strict=True))
+    if kind is bool:
+        if text.lower() in ("true", "yes", "1"):
+            return True
+        if text.lower() in ("false", "no", "0"):
+            return False
+        raise ValueError(f"expected true or false, got {text!r}")
+    if kind in (int, float, str):
+        try:
+            return kind(text)
+        except ValueError:
+            raise ValueError(f"expected {kind.__name__}, got {text!r}") from None
+    raise ValueError(f"a value of type {kind} cannot be given on the command line")
+
+
+def town_config(overrides: list[str], num_logs: int) -> SyntheticTownConfig:
+    """The default :class:`SyntheticTownConfig` with ``num_logs`` logs and every ``KEY=VALUE``
+    of ``overrides`` applied (each parsed with its field's type; later ones win).
+
+    Raises:
+        ValueError: naming the field that is unknown or whose value does not parse or fit.
+    """
+    types = {item.name: item.type for item in fields(SyntheticTownConfig)}
+    hints = get_type_hints(SyntheticTownConfig)
+    values: dict[str, Any] = {"num_logs": num_logs}
+    for override in overrides:
+        key, equals, text = override.partition("=")
+        key = key.strip()
+        if not equals:
+            raise ValueError(f"--town {override!r}: expected KEY=VALUE")
+        if key not in types:
+            close = get_close_matches(key, list(types), n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ValueError(f"--town {key}: SyntheticTownConfig has no field {key!r}{hint}")
+        try:
+            values[key] = parse_value(text, hints[key])
+        except ValueError as error:
+            raise ValueError(f"--town {key}={text}: field {key} ({types[key]}): {error}") from None
+    try:
+        return SyntheticTownConfig(**values)
+    except ValueError as error:
+        raise ValueError(f"--town: {error}") from None
 
 
 def _cell(value: float, digits: int = 3) -> str:
@@ -128,6 +268,31 @@ def format_table(columns: dict[str, dict[str, Summary]]) -> str:
     return "\n".join(lines)
 
 
+def _stopped_cell(row: Rate | Spread) -> str:
+    if isinstance(row, Spread):
+        if not row.count:
+            return "-"
+        return f"{row.median:.2f} [{row.p10:.2f}, {row.p90:.2f}] n={row.count}"
+    details = [f"{row.hits}/{row.total}"]
+    if row.leaders >= 0:
+        details.append(f"{row.leaders} leaders")
+    if row.censored:
+        details.append(f"{row.censored} censored")
+    return f"{_cell(row.share)} ({', '.join(details)})"
+
+
+def format_stopped_table(columns: dict[str, dict[str, Rate | Spread]]) -> str:
+    """Markdown table: one row per statistic, one column per source; rates as share (hits /
+    total, distinct leaders, censored), spreads as median [p10, p90] n."""
+    names = list(next(iter(columns.values())))
+    lines = ["| stopped vehicles |" + "".join(f" {c} |" for c in columns)]
+    lines.append("|---|" + "---:|" * len(columns))
+    for name in names:
+        cells = [_stopped_cell(stats[name]) for stats in columns.values()]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -137,23 +302,39 @@ def main(argv: list[str] | None = None) -> None:
         help="the AV2 samples folder (holding sensor/ and motion_forecasting/)",
     )
     parser.add_argument("--town-logs", type=int, default=SyntheticTownConfig.num_logs)
+    parser.add_argument(
+        "--town",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a SyntheticTownConfig field of the town (repeatable; ranges as 10,60)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the town")
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args(argv)
+    try:
+        config = town_config(args.town, args.town_logs)
+    except ValueError as error:
+        parser.error(str(error))
     start = time.perf_counter()
-    real = driving_statistics(real_drives(args.av2))
+    real_drives, real_measures = measure_real(args.av2)
     real_seconds = time.perf_counter() - start
-    town = driving_statistics(
-        town_drives(replace(SyntheticTownConfig(), num_logs=args.town_logs), args.seed)
-    )
+    town_drives, town_measures = measure_town(config, args.seed)
+    real, town = driving_statistics(real_drives), driving_statistics(town_drives)
+    stopped = {source: stopped_statistics(m) for source, m in real_measures.items()}
+    stopped["town"] = stopped_statistics(town_measures)
     print(format_table({"real": real, "town": town}))
+    print("\n" + format_stopped_table(stopped))
+    overrides = f", overrides {' '.join(args.town)}" if args.town else ""
     print(
-        f"\nreal: AV2 samples in {args.av2} ({real_seconds:.0f} s); town: {args.town_logs} logs, "
-        f"seed {args.seed} ({time.perf_counter() - start - real_seconds:.0f} s). Smoothing: "
-        f"Savitzky-Golay, cubic, {SMOOTHING_WINDOW} steps, on both."
+        f"\nreal: AV2 samples in {args.av2} ({real_seconds:.0f} s); town: {config.num_logs} logs, "
+        f"seed {args.seed}{overrides} ({time.perf_counter() - start - real_seconds:.0f} s). "
+        f"Smoothing: Savitzky-Golay, cubic, {SMOOTHING_WINDOW} steps, on both."
     )
     if args.json:
-        args.json.write_text(json.dumps({"real": as_dict(real), "town": as_dict(town)}, indent=1))
+        numbers = {"real": as_dict(real), "town": as_dict(town)}
+        numbers["stopped"] = {source: stopped_as_dict(s) for source, s in stopped.items()}
+        args.json.write_text(json.dumps(numbers, indent=1))
 
 
 if __name__ == "__main__":
