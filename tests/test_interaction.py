@@ -174,3 +174,15 @@ def test_no_future_information_leaks_into_the_features_or_the_predictions():
     )
     changed = build_samples([present], CONFIG, HISTORY, FUTURE, DT)
     assert not torch.equal(changed.tensors["goal_features"], built[0].tensors["goal_features"])
+
+
+def test_the_standing_car_scene_has_the_requested_speed_past_braking_and_gap():
+    scene = stopped_car_scene("left", speed=6.0, past_accel=-1.5, gap=30.0)
+    actor, parked = scene.tracks
+    c = scene.current_index
+    speed = np.linalg.norm(np.diff(actor.position[: c + 1], axis=0), axis=1) / DT
+    assert abs(speed[-1] - 6.0) < 0.1 and abs(speed[c - 20] - 9.0) < 0.1  # 2 s earlier
+    samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
+    left = _branch(samples, 0, "left")
+    assert abs(_leader_columns(samples)[left, 0] - 30.0) < 0.5
+    assert np.all(parked.velocity == 0.0)

@@ -37,7 +37,7 @@ def test_the_check_reports_every_scene_and_branch_and_the_hidden_leader(make_con
     assert {(r["speed"], r["car"], r["branch"]) for r in rows} == {
         (s, c or "none", b) for s in (4.0, 8.0) for c in PLACEMENTS for b in BRANCHES
     }
-    assert all(r["progress"] > 0 for r in rows)
+    assert all(r["progress"] > 0 and 0.0 <= r["stop_share"] <= 1.0 for r in rows)
     written = json.loads((tmp_path / "check" / "interaction_check.json").read_text())
     assert written["standing_car"] == rows
     assert (tmp_path / "check" / "standing_car.png").stat().st_size > 0

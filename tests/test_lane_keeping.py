@@ -36,6 +36,7 @@ def _steady_offset(radius: float, cut: float) -> float:
     paths = traffic._resample_paths([route], drivers, np.array([[cut, cut]]), CONFIG)
     plan = traffic._Plan(
         stops=np.full((1, 1), np.inf),
+        waits=np.zeros((1, 1)),
         span_id=np.zeros((1, 1), dtype=int),
         span_entry=np.full((1, 1), np.inf),
         span_exit=np.full((1, 1), np.inf),

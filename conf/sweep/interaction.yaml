@@ -1,6 +1,7 @@
 # @package _global_
-# Interaction features (beyond the paper): PTNet-1T and GoalNet-1T with and without the nearest
-# actor ahead on each goal path (data.samples.interaction), 3 seeds, full training data.
+# Interaction features (beyond the paper): PTNet-1T and GoalNet-1T with and without the actor
+# ahead and the junction conflict on each goal path (data.samples.interaction), 3 seeds, full
+# training data.
 defaults:
   - sample_efficiency
 

@@ -9,7 +9,8 @@ Two checks of a PTNet or GoalNet checkpoint trained with ``data.samples.interact
   branch, or nowhere. For each branch, the most probable mode on it: its progress along the
   branch after the horizon (metres), its speed at 2 s and at the end (m/s), its mean
   acceleration over the first 2 s (m/s^2), and whether it stops short of the standing car
-  (progress below ``gap`` minus :data:`CAR_LENGTH`);
+  (progress below ``gap`` minus :data:`CAR_LENGTH`); and the share of the probability of the
+  branch's modes that the modes stopping short hold;
 * **the leader hidden**: on the samples of ``check.split``, the actors whose labelled goal
   path has a leader slower than ``check.slow_leader`` within ``check.near_leader`` metres: the
   predicted progress over the horizon (most probable mode on the labelled goal) with the
@@ -91,9 +92,10 @@ def _branch_goals(samples: SampleSet) -> dict[str, int]:
 def standing_car_check(
     module, data: dict, speeds: list[float], past_accel: float, gap: float, dt: float
 ) -> tuple[list[dict], dict]:
-    """Rows (speed, car, branch, progress m, speed at 2 s and at the end m/s, mean
-    acceleration over the first 2 s m/s^2, stops short) of the standing-car scenes, and the
-    speed profiles ``{(speed, car, branch): [T]}``."""
+    """Rows (speed, car, branch; of the most probable mode on the branch its progress m, speed
+    at 2 s and at the end m/s, mean acceleration over the first 2 s m/s^2 and whether it stops
+    short; the probability share of the branch's modes that stop short) of the standing-car
+    scenes, and the speed profiles ``{(speed, car, branch): [T]}``."""
     sample_config = instantiate(data["samples"])
     rows, profiles = [], {}
     two_seconds = int(round(2.0 / dt))
@@ -106,8 +108,12 @@ def standing_car_check(
             batch = Batch.from_tensors(samples.tensors, slice(0, 1)).trim_goals()
             with torch.no_grad():
                 prediction = module.net(batch)
+            probabilities = prediction.probabilities()[0]
             for branch, goal in _branch_goals(samples).items():
                 mode = best_mode_on_goal(prediction, torch.tensor([goal]))[0]
+                on_branch = prediction.goal_index[0] == goal
+                short = progress(prediction.trajectories[0])[:, -1] < gap - CAR_LENGTH
+                stop_share = probabilities[on_branch & short].sum() / probabilities[on_branch].sum()
                 travelled = progress(prediction.trajectories[0, mode])
                 speed_profile = torch.diff(travelled, prepend=travelled.new_zeros(1)) / dt
                 rows.append(
@@ -120,6 +126,7 @@ def standing_car_check(
                         "speed_end": float(speed_profile[-1]),
                         "accel_0_2s": float((speed_profile[two_seconds - 1] - speed) / 2.0),
                         "stops_short": bool(travelled[-1] < gap - CAR_LENGTH),
+                        "stop_share": float(stop_share),
                     }
                 )
                 profiles[(speed, car or "none", branch)] = speed_profile.numpy()
@@ -192,12 +199,14 @@ def _plot_profiles(profiles: dict, speed: float, dt: float, path: Path) -> Path:
 
 
 def _table(rows: list[dict]) -> str:
-    lines = ["speed  car    branch  progress [m]  v(2 s)  v(end)  a(0-2 s)  stops short"]
+    lines = [
+        "speed  car    branch  progress [m]  v(2 s)  v(end)  a(0-2 s)  stops short  P(stop short)"
+    ]
     for r in rows:
         lines.append(
             f"{r['speed']:5.1f}  {r['car']:5s}  {r['branch']:6s}  {r['progress']:12.1f}"
             f"  {r['speed_2s']:6.2f}  {r['speed_end']:6.2f}  {r['accel_0_2s']:+8.2f}"
-            f"  {'yes' if r['stops_short'] else 'no'}"
+            f"  {'yes' if r['stops_short'] else 'no ':11s}  {r['stop_share']:13.2f}"
         )
     return "\n".join(lines)
 

@@ -518,7 +518,7 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
     if table:
         tables["interaction"] = table
         sections += [
-            "## Interaction features (nearest actor ahead on each goal path)",
+            "## Interaction features (the actor ahead and the junction conflict on each goal path)",
             "Without and with `data.samples.interaction`; best-matching ATE, most-probable ADE "
             "and violation rates, mean ± std over seeds.",
             table.markdown(),

@@ -99,7 +99,7 @@ def stopped_car_scene(
     lanes = t_junction_lanes(marks_intersection)
     t = dt * np.arange(-history, future + 1)
     past = np.minimum(t, 0.0)
-    along = speed * t - 0.5 * past_accel * past**2
+    along = speed * t + 0.5 * past_accel * past**2
     actor = np.stack([np.zeros_like(t), -TURN_RADIUS - APPROACH + along], axis=-1)
     tracks = [track("car", actor, dt)]
     if parked_on is not None:

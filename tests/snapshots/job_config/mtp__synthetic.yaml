@@ -75,6 +75,7 @@ data:
       two_lane_probability: 0.4
       stop_sign_probability: 0.35
       off_map_probability: 0.15
+      halt_probability: 0.0
       history_steps: ${data.history_steps}
       future_steps: ${data.future_steps}
       dt: ${data.dt}
