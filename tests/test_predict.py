@@ -162,6 +162,17 @@ def test_a_checkpoint_without_its_config_or_file_gives_a_clear_error(trained, tm
         load_checkpoint(tmp_path / "none.ckpt")
 
 
+def test_a_checkpoint_whose_weights_no_longer_fit_its_net_says_so(trained, tmp_path):
+    """As one trained with a goal-feature layout that changed since (the interaction columns
+    grew from 4 to 8): here its stored samples config gets the features switched on."""
+    _, checkpoint = trained
+    stale = torch.load(checkpoint, weights_only=False)
+    stale[CONFIG_KEY]["model"]["module"]["net"]["encoder"]["dims"]["samples"]["interaction"] = True
+    torch.save(stale, tmp_path / "stale.ckpt")
+    with pytest.raises(ValueError, match="weights do not fit the net .* retrain it"):
+        load_checkpoint(tmp_path / "stale.ckpt")
+
+
 def test_data_derived_buffers_load_from_the_checkpoint(make_config, tmp_path):
     checkpoint = fit_briefly(make_config, tmp_path, "model=covernet", "model.max_set_size=64")
     module, _ = load_checkpoint(checkpoint)

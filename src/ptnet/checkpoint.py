@@ -55,7 +55,8 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
 
     Raises:
         FileNotFoundError: no checkpoint there.
-        ValueError: the checkpoint stores no config (written before checkpoints held one).
+        ValueError: the checkpoint stores no config (written before checkpoints held one), or
+            its weights do not fit the net that config builds now.
     """
     path = Path(ckpt_path)
     if not path.is_file():
@@ -74,5 +75,12 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
         if key in own and own[key].numel() == 0 and value.numel() > 0:
             owner, _, name = key.rpartition(".")
             module.get_submodule(owner).register_buffer(name, value.clone())
-    module.load_state_dict(state)
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as error:
+        raise ValueError(
+            f"checkpoint {path}: its weights do not fit the net its stored config builds with "
+            f"this version of ptnet (a feature layout that changed since, e.g. the interaction "
+            f"columns); retrain it: {error}"
+        ) from error
     return module.eval(), config
