@@ -15,7 +15,7 @@ from ptnet.data.features import (
     INTERACTION_FEATURES,
     feature_dims,
 )
-from ptnet.data.handbuilt import stopped_car_scene, track
+from ptnet.data.handbuilt import branch_goals, stopped_car_scene, track
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario
@@ -59,28 +59,17 @@ def _leader_columns(samples, actor: int = 0) -> np.ndarray:
     return goal * np.array([FEATURE_SCALE, FEATURE_SCALE, 1.0, 1.0])
 
 
-def _branch(samples, actor: int, turn: str) -> int:
-    """The goal index of the left or right branch (end point west or east of the stem)."""
-    ends = samples.tensors["goal_paths"][actor, :, -1].numpy()  # actor frame: x north, y west
-    mask = (
-        samples.tensors["goal_mask"][actor].numpy()
-        & ~samples.tensors["goal_is_map_free"][actor].numpy()
-    )
-    lateral = np.where(mask, ends[:, 1], np.nan)
-    return int(np.nanargmax(lateral) if turn == "left" else np.nanargmin(lateral))
-
-
 def test_a_stopped_car_on_one_branch_is_the_leader_of_that_branch_only():
     samples = build_samples([stopped_car_scene("right")], CONFIG, HISTORY, FUTURE, DT)
     leaders = _leader_columns(samples)
-    right, left = _branch(samples, 0, "right"), _branch(samples, 0, "left")
+    right, left = branch_goals(samples)["right"], branch_goals(samples)["left"]
     assert leaders[right, 3] == 1.0
     assert abs(leaders[right, 0] - 15.0) < 0.5  # 5 m of stem + 10 m of the arc
     assert abs(leaders[right, 1]) < 1e-6 and abs(leaders[right, 2]) < 1e-6
     assert leaders[left, 3] == 0.0 and leaders[left, 0] == CONFIG.leader_reach
     mirrored = build_samples([stopped_car_scene("left")], CONFIG, HISTORY, FUTURE, DT)
-    assert _leader_columns(mirrored)[_branch(mirrored, 0, "left"), 3] == 1.0
-    assert _leader_columns(mirrored)[_branch(mirrored, 0, "right"), 3] == 0.0
+    assert _leader_columns(mirrored)[branch_goals(mirrored)["left"], 3] == 1.0
+    assert _leader_columns(mirrored)[branch_goals(mirrored)["right"], 3] == 0.0
 
 
 def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reaches_in_time():
@@ -89,7 +78,7 @@ def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reache
     horizon; driving west, it enters neither."""
     samples = build_samples([_crossing_car_scene()], CONFIG, HISTORY, FUTURE, DT)
     conflicts = _conflict_columns(samples)
-    right, left = _branch(samples, 0, "right"), _branch(samples, 0, "left")
+    right, left = branch_goals(samples)["right"], branch_goals(samples)["left"]
     np.testing.assert_allclose(conflicts[[left, right], 0], 5.0, atol=0.5)  # the stem's 5 m
     assert conflicts[left, 1] == 1.0 and conflicts[right, 1] == 1.0
     assert conflicts[left, 3] == 1.0 and conflicts[left, 2] == 2.5
@@ -101,7 +90,7 @@ def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reache
 def test_an_actor_standing_on_the_path_is_its_leader_not_a_conflict():
     scene = stopped_car_scene("right", marks_intersection=True)
     samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
-    right = _branch(samples, 0, "right")
+    right = branch_goals(samples)["right"]
     assert _leader_columns(samples)[right, 3] == 1.0
     assert _conflict_columns(samples)[right, 1] == 1.0
     assert not _conflict_columns(samples)[:, 3].any()
@@ -183,6 +172,6 @@ def test_the_standing_car_scene_has_the_requested_speed_past_braking_and_gap():
     speed = np.linalg.norm(np.diff(actor.position[: c + 1], axis=0), axis=1) / DT
     assert abs(speed[-1] - 6.0) < 0.1 and abs(speed[c - 20] - 9.0) < 0.1  # 2 s earlier
     samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
-    left = _branch(samples, 0, "left")
+    left = branch_goals(samples)["left"]
     assert abs(_leader_columns(samples)[left, 0] - 30.0) < 0.5
     assert np.all(parked.velocity == 0.0)

@@ -38,7 +38,7 @@ from omegaconf import DictConfig
 from ptnet.checkpoint import load_checkpoint
 from ptnet.data.batch import Batch
 from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
-from ptnet.data.handbuilt import stopped_car_scene
+from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.store import SampleSet
 from ptnet.models.prediction import Prediction
@@ -80,15 +80,6 @@ def best_mode_on_goal(prediction: Prediction, goal: torch.Tensor) -> torch.Tenso
     return scores.argmax(-1)
 
 
-def _branch_goals(samples: SampleSet) -> dict[str, int]:
-    """The goal index of each branch of the T-junction (end point west or east of the stem) for
-    the scene's actor (sample 0; actor frame: x north, y west)."""
-    ends = samples.tensors["goal_paths"][0, :, -1, 1].numpy()
-    lane = (samples.tensors["goal_mask"][0] & ~samples.tensors["goal_is_map_free"][0]).numpy()
-    lateral = np.where(lane, ends, np.nan)
-    return {"left": int(np.nanargmax(lateral)), "right": int(np.nanargmin(lateral))}
-
-
 def standing_car_check(
     module, data: dict, speeds: list[float], past_accel: float, gap: float, dt: float
 ) -> tuple[list[dict], dict]:
@@ -109,7 +100,7 @@ def standing_car_check(
             with torch.no_grad():
                 prediction = module.net(batch)
             probabilities = prediction.probabilities()[0]
-            for branch, goal in _branch_goals(samples).items():
+            for branch, goal in branch_goals(samples).items():
                 mode = best_mode_on_goal(prediction, torch.tensor([goal]))[0]
                 on_branch = prediction.goal_index[0] == goal
                 short = progress(prediction.trajectories[0])[:, -1] < gap - CAR_LENGTH

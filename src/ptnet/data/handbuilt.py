@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ptnet.data.geometry import resample_polyline
+from ptnet.data.samples.store import SampleSet
 from ptnet.data.scenario import VEHICLE, Lane, Scenario, Track
 
 TURN_RADIUS = 10.0
@@ -123,3 +124,14 @@ def stopped_car_scene(
         )
     name = f"stopped-car-{parked_on}-{speed:g}-{past_accel:g}-{gap:g}"
     return Scenario(name, "handbuilt", dt, history, lanes, tracks)
+
+
+def branch_goals(samples: SampleSet, actor: int = 0) -> dict[str, int]:
+    """The goal index of each T-junction branch ("left", "right": the lane path ending west or
+    east of the stem) of sample ``actor`` of ``samples`` built from a scene of
+    :func:`t_junction_lanes` (actor frame: x north, y west)."""
+    ends = samples.tensors["goal_paths"][actor, :, -1, 1].numpy()
+    tensors = samples.tensors
+    lane = (tensors["goal_mask"][actor] & ~tensors["goal_is_map_free"][actor]).numpy()
+    lateral = np.where(lane, ends, np.nan)
+    return {"left": int(np.nanargmax(lateral)), "right": int(np.nanargmin(lateral))}

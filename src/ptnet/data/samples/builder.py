@@ -19,7 +19,11 @@ from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_featu
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import LaneIndex, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.interaction import conflicts_on_paths, leaders_on_paths
+from ptnet.data.samples.interaction import (
+    conflicts_on_paths,
+    leaders_on_paths,
+    project_onto_paths,
+)
 from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.samples.summary import PreprocessSummary
@@ -421,10 +425,11 @@ class SampleBuilder:
             others = np.array([t is not actor for t in observed], bool)
             local_position = to_frame(position[others], origin[i], yaw[i])
             local_velocity = to_frame(velocity[others], zero, yaw[i])
+            on_paths = project_onto_paths(goals.paths[i], local_position)
             leaders = leaders_on_paths(
                 goals.paths[i],
                 goals.mask[i],
-                local_position,
+                on_paths,
                 local_velocity,
                 to_frame(past[others], zero, yaw[i]),
                 cfg.paths.behind,
@@ -435,6 +440,7 @@ class SampleBuilder:
             conflicts = conflicts_on_paths(
                 goals.paths[i],
                 goals.conflict_area[i],
+                on_paths,
                 local_position,
                 local_velocity,
                 cfg.paths.behind,

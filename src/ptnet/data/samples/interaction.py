@@ -20,15 +20,40 @@ so a sample built from a scenario whose future is unknown gets the same features
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ptnet.data.geometry import project_onto_polylines
 
 
+class OnPaths(NamedTuple):
+    """The other actors projected onto one actor's goal paths (:func:`project_onto_paths`).
+
+    Attributes:
+        along: ``[G, N]`` arc length of each projection, metres from the path's first point.
+        cross: ``[G, N]`` signed distance from the path, metres (+ left).
+        tangent: ``[G, N, 2]`` the path's unit direction there.
+    """
+
+    along: np.ndarray
+    cross: np.ndarray
+    tangent: np.ndarray
+
+
+def project_onto_paths(paths: np.ndarray, position: np.ndarray) -> OnPaths:
+    """The other actors' positions ``[N, 2]`` projected onto the goal paths ``[G, P, 2]``
+    (both in the actor frame), once for both feature groups."""
+    along, cross, heading = project_onto_polylines(
+        np.broadcast_to(position[None], (len(paths), *position.shape)), paths
+    )
+    return OnPaths(along, cross, np.stack([np.cos(heading), np.sin(heading)], axis=-1))
+
+
 def leaders_on_paths(
     paths: np.ndarray,
     mask: np.ndarray,
-    position: np.ndarray,
+    on_paths: OnPaths,
     velocity: np.ndarray,
     past_velocity: np.ndarray,
     behind: float,
@@ -42,8 +67,8 @@ def leaders_on_paths(
         paths: ``[G, P, 2]`` goal paths in the actor frame, metres, starting ``behind`` metres
             behind the actor.
         mask: ``[G]`` real paths (padding gets no leader).
-        position / velocity: ``[N, 2]`` the other actors' current positions (metres) and
-            velocities (m/s) in the actor frame.
+        on_paths: the other actors' current positions projected onto ``paths``.
+        velocity: ``[N, 2]`` their current velocities (m/s) in the actor frame.
         past_velocity: ``[N, 2]`` their velocities ``accel_dt`` seconds earlier (NaN where not
             observed: acceleration 0).
         behind / reach / lateral: metres (module docstring).
@@ -55,12 +80,10 @@ def leaders_on_paths(
     """
     features = np.zeros((len(paths), 4))
     features[:, 0] = reach
-    if len(position) == 0 or not mask.any():
+    if len(velocity) == 0 or not mask.any():
         return features
     goals = len(paths)
-    along, cross, heading = project_onto_polylines(
-        np.broadcast_to(position[None], (goals, *position.shape)), paths
-    )
+    along, cross, tangent = on_paths
     gap = along - behind
     length = np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(-1)
     on_path = (
@@ -70,7 +93,6 @@ def leaders_on_paths(
         & (np.abs(cross) <= lateral)
         & mask[:, None]
     )
-    tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # [G, N, 2]
     speed = np.einsum("gnk,nk->gn", tangent, velocity)
     past = np.einsum("gnk,nk->gn", tangent, past_velocity)
     accel = np.where(np.isfinite(past), (speed - past) / accel_dt, 0.0)
@@ -96,6 +118,7 @@ STOPPED_SPEED = 0.5
 def conflicts_on_paths(
     paths: np.ndarray,
     areas: np.ndarray,
+    on_paths: OnPaths,
     position: np.ndarray,
     velocity: np.ndarray,
     behind: float,
@@ -111,6 +134,7 @@ def conflicts_on_paths(
             behind the actor.
         areas: ``[G, 2]`` start and end of each path's conflict area, metres along the path
             from its first point; NaN where the path has none.
+        on_paths: the other actors' current positions projected onto ``paths``.
         position / velocity: ``[N, 2]`` the other actors' current positions (metres) and
             velocities (m/s) in the actor frame.
         behind / reach / lateral: metres (module docstring); ``reach`` is the distance given
@@ -131,7 +155,7 @@ def conflicts_on_paths(
     features[with_area, 1] = 1.0
     if len(position) == 0 or len(with_area) == 0:
         return features
-    along_path = _drives_along(paths[with_area], position, velocity, lateral)
+    along_path = _drives_along(on_paths, with_area, velocity, lateral)
     times = np.arange(0.0, horizon + 1e-9, CONFLICT_TIME_STEP)
     moved = (position[:, None] + velocity[:, None] * times[:, None]).reshape(-1, 2)
     stretches, start, end = _area_stretches(paths[with_area], areas[with_area])
@@ -148,14 +172,11 @@ def conflicts_on_paths(
 
 
 def _drives_along(
-    paths: np.ndarray, position: np.ndarray, velocity: np.ndarray, lateral: float
+    on_paths: OnPaths, goals: np.ndarray, velocity: np.ndarray, lateral: float
 ) -> np.ndarray:
-    """``[G, N]`` True for the actors within ``lateral`` of the path that stand still or move
-    within :data:`ALONG_PATH_HEADING` of its direction."""
-    _, cross, heading = project_onto_polylines(
-        np.broadcast_to(position[None], (len(paths), *position.shape)), paths
-    )
-    tangent = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    """``[len(goals), N]`` True for the actors within ``lateral`` of the paths ``goals`` that
+    stand still or move within :data:`ALONG_PATH_HEADING` of their direction."""
+    cross, tangent = on_paths.cross[goals], on_paths.tangent[goals]
     speed = np.linalg.norm(velocity, axis=-1)
     along_speed = np.einsum("gnk,nk->gn", tangent, velocity)
     aligned = (speed < STOPPED_SPEED) | (along_speed > np.cos(ALONG_PATH_HEADING) * speed)
