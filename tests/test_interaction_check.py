@@ -52,3 +52,19 @@ def test_a_checkpoint_without_the_features_is_refused_by_name(make_config, tmp_p
     checkpoint = fit_briefly(make_config, tmp_path)
     with pytest.raises(ValueError, match="data.samples.interaction=false"):
         run_check(_check_config(tmp_path, checkpoint))
+
+
+def test_a_ptnet_with_the_leader_cap_stops_short_of_the_standing_car_on_its_branch(
+    make_config, tmp_path
+):
+    """Trained (briefly) on the town with model.leader_cap.enabled: every mode on the branch
+    with the standing car stops short of it, at both speeds; the check says the cap was on."""
+    checkpoint = fit_briefly(
+        make_config, tmp_path, "data.samples.interaction=true", "model.leader_cap.enabled=true"
+    )
+    result = run_check(_check_config(tmp_path, checkpoint, "check.split=null"))
+    assert result["leader_cap"] is True
+    blocked = [r for r in result["standing_car"] if r["car"] == r["branch"]]
+    assert len(blocked) == 2 * len(BRANCHES)
+    assert all(r["stops_short"] and r["stop_share"] == 1.0 for r in blocked), blocked
+    assert all(r["accel_0_2s"] < 0 for r in blocked if r["speed"] == 8.0)

@@ -20,10 +20,12 @@ def fake_run(
     seed: int,
     metrics: dict[str, float],
     interaction: bool = False,
+    leader_cap: bool = False,
 ) -> None:
     run_dir = root / name
     (run_dir / ".hydra").mkdir(parents=True)
     model_cfg = {"name": model} | ({"temporal_modes": modes} if modes else {})
+    model_cfg |= {"leader_cap": {"enabled": leader_cap}} if model == "ptnet" else {}
     data = {"train_fraction": fraction, "samples": {"interaction": interaction}}
     OmegaConf.save(
         OmegaConf.create({"model": model_cfg, "data": data, "seed": seed}),
@@ -216,15 +218,23 @@ def test_sweep_logs_the_reports_tables_and_figures_to_the_sweeps_wandb_group(tmp
 
 
 def test_the_interaction_table_pairs_the_runs_by_seed_and_states_the_gain(tmp_path):
-    for seed, (without, with_features) in enumerate([(2.0, 1.5), (3.0, 2.0)]):
+    runs = [(2.0, 1.5, 1.25), (3.0, 2.0, 2.0)]
+    for seed, (without, with_features, capped) in enumerate(runs):
         fake_run(tmp_path, f"p{seed}", "ptnet", 1, 1.0, seed, metrics(without))
         fake_run(tmp_path, f"q{seed}", "ptnet", 1, 1.0, seed, metrics(with_features), True)
+        fake_run(tmp_path, f"r{seed}", "ptnet", 1, 1.0, seed, metrics(capped), True, True)
     report = write_report(tmp_path)
-    rows = table_rows(report.path.read_text(), "## Interaction features")
+    text = report.path.read_text()
+    rows = table_rows(text, "## Interaction features")
     assert rows["ptnet-1T"][0] == "2" and rows["ptnet-1T+interaction"][0] == "2"
     assert rows["ptnet-1T+interaction"][3] == f"1.750 ± {np.std([1.5, 2.0], ddof=1):.3f}"
+    capped_ade = f"1.625 ± {np.std([1.25, 2.0], ddof=1):.3f}"
+    assert rows["ptnet-1T+interaction+leader_cap"][3] == capped_ade
     gain = f"ADE {0.75:.3f} ± {np.std([0.5, 1.0], ddof=1):.3f} m"
-    assert gain in report.path.read_text() and "interaction" in report.tables
+    assert "ptnet-1T+interaction, gain of the features over 2 seeds" in text and gain in text
+    cap_gain = f"ADE {0.125:.3f} ± {np.std([0.25, 0.0], ddof=1):.3f} m"
+    assert "ptnet-1T+interaction+leader_cap, gain of the cap over 2 seeds" in text
+    assert cap_gain in text and "interaction" in report.tables
     plain = tmp_path / "plain"
     fake_run(plain, "a", "ptnet", 1, 1.0, 0, metrics(2.0))
     assert "Interaction features" not in write_report(plain).path.read_text()

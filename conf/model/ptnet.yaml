@@ -21,6 +21,10 @@ decoder:
   max_centripetal_accel: null
   accel_bounds: [-8.0, 8.0]
   implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU
+leader_cap:            # src/ptnet/models/decoders/leader_cap.py (beyond the paper)
+  enabled: false       # true: every mode can stop behind the actor ahead on its path; needs data.samples.interaction=true
+  standoff: 6.0        # m, centre to centre; the town's followers stand >= 6.2 m behind a standing leader (p1)
+  braking: 4.0         # m/s^2, above the town drivers' comfortable 1.5-3
 module:
   net:
     _target_: ptnet.models.nets.ptnet.PTNet
@@ -33,6 +37,14 @@ module:
       knots: ${model.profile_knots}
       separate_mode_network: ${model.separate_mode_network}
     decoder: ${model.decoder}
+    leader_cap:
+      _target_: ptnet.models.decoders.leader_cap.leader_cap
+      enabled: ${model.leader_cap.enabled}
+      interaction: ${data.samples.interaction}
+      standoff: ${model.leader_cap.standoff}
+      braking: ${model.leader_cap.braking}
+      dt: ${model.decoder.output_dt}
+      accel_bounds: ${model.decoder.accel_bounds}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
     regression_weight: 1.0

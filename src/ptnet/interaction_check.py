@@ -18,7 +18,9 @@ Two checks of a PTNet or GoalNet checkpoint trained with ``data.samples.interact
   mean absolute error and the share that travels past the leader's current position.
 
 Prints the tables and writes ``interaction_check.json`` and ``standing_car.png`` (speed
-profiles of the standing-car scenes at the highest speed) into the run's output dir.
+profiles of the standing-car scenes at the highest speed) into the run's output dir. For a PTNet
+trained with ``model.leader_cap.enabled=true`` both checks run with its cap, which reads the
+same leader columns: hiding them hides the leader from the cap as well.
 """
 
 from __future__ import annotations
@@ -234,9 +236,16 @@ def run_check(cfg: DictConfig) -> dict:
     figure = _plot_profiles(
         profiles, max(check.speeds), data["dt"], output_dir / "standing_car.png"
     )
-    result = {"checkpoint": str(cfg.ckpt_path), "standing_car": rows, "leader_hidden": hidden}
+    capped = getattr(module.net, "leader_cap", None) is not None
+    result = {
+        "checkpoint": str(cfg.ckpt_path),
+        "leader_cap": capped,
+        "standing_car": rows,
+        "leader_hidden": hidden,
+    }
     (output_dir / "interaction_check.json").write_text(json.dumps(result, indent=1))
-    print(f"standing car {check.gap:g} m ahead (most probable mode per branch):")
+    cap = "with the leader cap" if capped else "without a leader cap"
+    print(f"standing car {check.gap:g} m ahead (most probable mode per branch; {cap}):")
     print(_table(rows))
     print(f"\nleader hidden, {check.split or 'all'} split: {json.dumps(hidden, indent=1)}")
     print(f"\nfigure: {figure}")

@@ -25,6 +25,7 @@ GOAL_MODELS = ("ptnet", "ptnet_plus", "goalnet")
 """Models with temporal modes: their variants are named ``<model>-<N>T``."""
 
 INTERACTION_SUFFIX = "+interaction"
+LEADER_CAP_SUFFIX = "+leader_cap"
 INTERACTION_METRICS = (
     ("Best ATE 3 s [m]", "test/best_ate_3s", 1.0),
     ("Best ATE 6 s [m]", "test/best_ate_6s", 1.0),
@@ -94,11 +95,15 @@ class RunRecord:
     written)."""
 
 
-def variant_name(model: str, temporal_modes: int | None, interaction: bool = False) -> str:
+def variant_name(
+    model: str, temporal_modes: int | None, interaction: bool = False, leader_cap: bool = False
+) -> str:
     """``ptnet-2T`` for goal models, the model name otherwise; ``+interaction`` appended for
-    runs with the interaction features."""
+    runs with the interaction features and then ``+leader_cap`` for PTNet runs with
+    ``model.leader_cap.enabled``."""
     name = f"{model}-{temporal_modes}T" if model in GOAL_MODELS and temporal_modes else model
-    return f"{name}{INTERACTION_SUFFIX}" if interaction else name
+    name = f"{name}{INTERACTION_SUFFIX}" if interaction else name
+    return f"{name}{LEADER_CAP_SUFFIX}" if leader_cap else name
 
 
 def collect_runs(sweep_dir: Path) -> list[RunRecord]:
@@ -112,12 +117,15 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
         model = str(cfg.model.name)
         modes = cfg.model.get("temporal_modes")
         interaction = bool(cfg.data.get("samples", {}).get("interaction", False))
+        leader_cap = bool((cfg.model.get("leader_cap") or {}).get("enabled", False))
         written = json.loads(metrics_path.read_text())
         suite = str(written.pop("metric_suite", "unrecorded"))
         records.append(
             RunRecord(
                 path=metrics_path.parent,
-                variant=variant_name(model, None if modes is None else int(modes), interaction),
+                variant=variant_name(
+                    model, None if modes is None else int(modes), interaction, leader_cap
+                ),
                 model=model,
                 temporal_modes=None if modes is None else int(modes),
                 train_fraction=float(cfg.data.train_fraction),
@@ -387,36 +395,42 @@ def _metric(record: RunRecord, key: str) -> float:
 
 
 def interaction_table(records: list[RunRecord]) -> tuple[Table | None, str]:
-    """Each variant without and with the interaction features (full training data): the
-    :data:`INTERACTION_METRICS`, then the gain (without minus with, paired by seed: positive
-    means the features help) of the errors. ``(None, "")`` when no run has the features."""
+    """Each variant without and with the interaction features, and with the leader cap on top
+    (full training data): the :data:`INTERACTION_METRICS`, then the gains (without minus with,
+    paired by seed: positive means the features, or the cap, help) of the errors. ``(None,
+    "")`` when no run has the features."""
     full = [r for r in records if r.train_fraction == 1.0]
     if not any(r.interaction for r in full):
         return None, ""
-    groups = group_runs(full, lambda r: r.variant)
+    groups = dict(sorted(group_runs(full, lambda r: r.variant).items()))
     rows, sentences = [], []
     for variant, runs in groups.items():
         rows.append(
             [variant, str(len(runs))]
             + [str(summarise(f * _metric(r, k) for r in runs)) for _, k, f in INTERACTION_METRICS]
         )
-    for variant in [v for v in groups if not v.endswith(INTERACTION_SUFFIX)]:
-        with_features = groups.get(variant + INTERACTION_SUFFIX)
-        if not with_features:
-            continue
-        by_seed = {r.seed: r for r in with_features}
-        pairs = [(r, by_seed[r.seed]) for r in groups[variant] if r.seed in by_seed]
-        gains = [
-            f"{name.split(' [')[0]} {summarise(_metric(a, k) - _metric(b, k) for a, b in pairs)} m"
-            for name, k, factor in INTERACTION_METRICS
-            if factor == 1.0
-        ]
-        sentences.append(
-            f"{variant}, gain of the features over {len(pairs)} seeds: " + ", ".join(gains) + "."
-        )
+    for variant, runs in groups.items():
+        for suffix, what in ((INTERACTION_SUFFIX, "the features"), (LEADER_CAP_SUFFIX, "the cap")):
+            added = groups.get(variant + suffix)
+            if added:
+                gains = _paired_gains(runs, added)
+                sentences.append(f"{variant + suffix}, gain of {what} {gains}.")
     return Table(["Model", "Runs"] + [name for name, _, _ in INTERACTION_METRICS], rows), " ".join(
         sentences
     )
+
+
+def _paired_gains(runs: list[RunRecord], added: list[RunRecord]) -> str:
+    """The error gains (``runs`` minus ``added``, paired by seed; positive: ``added`` is better)
+    of the :data:`INTERACTION_METRICS` in metres."""
+    by_seed = {r.seed: r for r in added}
+    pairs = [(r, by_seed[r.seed]) for r in runs if r.seed in by_seed]
+    gains = [
+        f"{name.split(' [')[0]} {summarise(_metric(a, k) - _metric(b, k) for a, b in pairs)} m"
+        for name, k, factor in INTERACTION_METRICS
+        if factor == 1.0
+    ]
+    return f"over {len(pairs)} seeds: " + ", ".join(gains)
 
 
 def write_csv(records: list[RunRecord], path: Path) -> Path:

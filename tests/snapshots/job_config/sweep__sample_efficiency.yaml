@@ -108,6 +108,14 @@ model:
         knots: ${model.profile_knots}
         separate_mode_network: ${model.separate_mode_network}
       decoder: ${model.decoder}
+      leader_cap:
+        _target_: ptnet.models.decoders.leader_cap.leader_cap
+        enabled: ${model.leader_cap.enabled}
+        interaction: ${data.samples.interaction}
+        standoff: ${model.leader_cap.standoff}
+        braking: ${model.leader_cap.braking}
+        dt: ${model.decoder.output_dt}
+        accel_bounds: ${model.decoder.accel_bounds}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
       regression_weight: 1.0
@@ -143,6 +151,10 @@ model:
     - -8.0
     - 8.0
     implementation: auto
+  leader_cap:
+    enabled: false
+    standoff: 6.0
+    braking: 4.0
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

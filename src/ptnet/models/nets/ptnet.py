@@ -5,6 +5,7 @@ from __future__ import annotations
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.models.decoders.leader_cap import LeaderCap, leader_state
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
@@ -17,15 +18,22 @@ class PTNet(nn.Module):
 
     Modes are ordered goal-major: mode ``g * N + n`` is temporal mode n of goal g. Mode
     probabilities are a softmax over all valid (goal, temporal mode) pairs of an actor.
+    With a ``leader_cap`` (:mod:`ptnet.models.decoders.leader_cap`) the profiles are capped
+    behind each path's leader before Pure Pursuit executes them.
     """
 
     def __init__(
-        self, encoder: GoalGraphEncoder, head: TemporalProfileHead, decoder: PurePursuitDecoder
+        self,
+        encoder: GoalGraphEncoder,
+        head: TemporalProfileHead,
+        decoder: PurePursuitDecoder,
+        leader_cap: LeaderCap | None = None,
     ):
         super().__init__()
         self.encoder = encoder
         self.head = head
         self.decoder = decoder
+        self.leader_cap = leader_cap
 
     def forward(self, batch: Batch) -> Prediction:
         return self.decode(batch, *self.encoder(batch))
@@ -34,6 +42,9 @@ class PTNet(nn.Module):
         """Everything after the encoder (head and Pure Pursuit): ``actor [B, D]``,
         ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
         accelerations, logits = self.head(actor, edges, goals)
+        if self.leader_cap is not None:
+            leader = leader_state(batch.goal_features)
+            accelerations = self.leader_cap(accelerations, batch.current_speed, leader)
         rollout = self.decoder(batch.goal_paths, accelerations, batch.current_speed)
         return Prediction.from_goal_modes(
             rollout.positions,

@@ -1,0 +1,204 @@
+task_name: ${sweep_name}
+seed: 0
+threads: 1
+ckpt_path: null
+fit: true
+skip_finished: true
+data:
+  samples:
+    _target_: ptnet.data.samples.config.SampleConfig
+    actor_types:
+    - vehicle
+    min_motion: 2.0
+    max_step_speed: 70.0
+    match_distance: 2.5
+    match_heading: 0.6
+    lane_change_end_distance: 1.5
+    match_margin: 0.5
+    off_map_distance: 4.0
+    goal_feature_stride: 5
+    scene_lane_radius: 60.0
+    drop_infeasible_ground_truth: false
+    interaction: false
+    leader_reach: 60.0
+    leader_lateral: 1.5
+    conflict_horizon: 3.0
+    conflict_radius: 2.0
+    paths:
+      _target_: ptnet.data.paths.PathConfig
+      search_radius: 2.0
+      max_heading_difference: 0.8
+      behind: 5.0
+      length: 160.0
+      spacing: 1.0
+      max_paths: 10
+      reach_accel: 2.0
+      reach_margin: 10.0
+      min_reach: 30.0
+      lane_changes: true
+      lane_change_duration: 4.0
+      lane_change_length:
+      - 20.0
+      - 60.0
+      map_free_max_curvature: 0.1
+      map_free_max_turn: 1.5708
+  _target_: ptnet.data.datamodule.TrajectoryDataModule
+  root: null
+  history_steps: 20
+  future_steps: 60
+  dt: 0.1
+  cache_dir: ${paths.cache_dir}
+  batch_size: 64
+  eval_batch_size: 256
+  train_fraction: 1.0
+  fraction_seed: ${seed}
+  shuffle_seed: ${seed}
+  num_workers: 0
+  preprocess_workers: 2
+  val_fraction: 0.15
+  test_fraction: 0.15
+  split_seed: 0
+  records_per_shard: 4
+  source:
+    _target_: ptnet.data.sources.synthetic.source.SyntheticSource
+    seed: 0
+    config:
+      _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
+      num_logs: 48
+      log_duration: 30.0
+      warmup: 5.0
+      vehicles_per_log: 24
+      parked_per_log: 3
+      window_stride: 2.0
+      towns: 8
+      sim_dt: 0.02
+      two_lane_probability: 0.4
+      stop_sign_probability: 0.35
+      off_map_probability: 0.15
+      halt_probability: 0.35
+      history_steps: ${data.history_steps}
+      future_steps: ${data.future_steps}
+      dt: ${data.dt}
+metrics:
+  _target_: ptnet.metrics.benchmarks.Av2Suite
+  top_k:
+  - 1
+  - 6
+  miss_threshold: 2.0
+  monitor: brier_min_fde_k6
+model:
+  module:
+    net:
+      encoder:
+        _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
+        dims:
+          _target_: ptnet.data.features.feature_dims
+          samples: ${data.samples}
+          history_steps: ${data.history_steps}
+          future_steps: ${data.future_steps}
+        hidden_dim: ${model.hidden_dim}
+        num_layers: 2
+      _target_: ptnet.models.nets.ptnet.PTNet
+      head:
+        _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
+        hidden_dim: ${model.hidden_dim}
+        future_steps: ${data.future_steps}
+        temporal_modes: ${model.temporal_modes}
+        max_accel: ${model.max_accel}
+        knots: ${model.profile_knots}
+        separate_mode_network: ${model.separate_mode_network}
+      decoder: ${model.decoder}
+      leader_cap:
+        _target_: ptnet.models.decoders.leader_cap.leader_cap
+        enabled: ${model.leader_cap.enabled}
+        interaction: ${data.samples.interaction}
+        standoff: ${model.leader_cap.standoff}
+        braking: ${model.leader_cap.braking}
+        dt: ${model.decoder.output_dt}
+        accel_bounds: ${model.decoder.accel_bounds}
+    loss:
+      _target_: ptnet.losses.goal_modes.GoalModeLoss
+      regression_weight: 1.0
+      speed_weight: 1.0
+    optimizer:
+      _target_: torch.optim.AdamW
+      _partial_: true
+      lr: ${model.lr}
+      weight_decay: 0.0001
+    scheduler:
+      _target_: torch.optim.lr_scheduler.CosineAnnealingLR
+      _partial_: true
+      T_max: ${trainer.max_epochs}
+    _target_: ptnet.lit_module.TrajectoryModule
+    dt: ${data.dt}
+    future_steps: ${data.future_steps}
+    metrics: ${metrics}
+  name: ptnet
+  temporal_modes: 1
+  hidden_dim: 128
+  max_accel: 8.0
+  profile_knots: 13
+  lr: 0.001
+  separate_mode_network: true
+  decoder:
+    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
+    output_dt: ${data.dt}
+    sim_dt: 0.1
+    lookahead: 10.0
+    max_curvature: 0.3
+    max_centripetal_accel: null
+    accel_bounds:
+    - -8.0
+    - 8.0
+    implementation: auto
+  leader_cap:
+    enabled: false
+    standoff: 6.0
+    braking: 4.0
+trainer:
+  _target_: lightning.pytorch.Trainer
+  default_root_dir: ${paths.output_dir}
+  accelerator: auto
+  devices: 1
+  max_epochs: 15
+  gradient_clip_val: 1.0
+  log_every_n_steps: 10
+  num_sanity_val_steps: 0
+  deterministic: false
+logger:
+  wandb:
+    _target_: lightning.pytorch.loggers.WandbLogger
+    save_dir: ${paths.output_dir}
+    offline: true
+    project: ptnet
+    name: ${task_name}
+    group: ${sweep_name}
+    tags: []
+    log_model: false
+    id: null
+    resume: allow
+  csv:
+    _target_: lightning.pytorch.loggers.CSVLogger
+    save_dir: ${paths.output_dir}
+    name: csv
+callbacks:
+  model_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${paths.output_dir}/checkpoints
+    monitor: val/${metrics.monitor}
+    mode: min
+    save_last: true
+    filename: epoch{epoch:03d}
+    auto_insert_metric_name: false
+  progress_bar:
+    _target_: lightning.pytorch.callbacks.TQDMProgressBar
+    refresh_rate: 10
+  scene_plots:
+    _target_: ptnet.viz.callbacks.ScenePlotCallback
+    output_dir: ${paths.output_dir}
+    num_scenes: 4
+paths:
+  root_dir: ${oc.env:PTNET_ROOT,.}
+  cache_dir: ${paths.root_dir}/.cache/ptnet
+  output_dir: ${hydra:runtime.output_dir}
+sweep_name: interaction_halts
