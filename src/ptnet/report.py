@@ -533,8 +533,9 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
         tables["interaction"] = table
         sections += [
             "## Interaction features (the actor ahead and the junction conflict on each goal path)",
-            "Without and with `data.samples.interaction`; best-matching ATE, most-probable ADE "
-            "and violation rates, mean ± std over seeds.",
+            "Without and with `data.samples.interaction` (`+leader_cap`: PTNet with "
+            "`model.leader_cap.enabled` too); best-matching ATE, most-probable ADE and violation "
+            "rates, mean ± std over seeds.",
             table.markdown(),
             sentence,
         ]
