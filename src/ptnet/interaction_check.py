@@ -43,6 +43,7 @@ from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.store import SampleSet
+from ptnet.models.decoders.leader_cap import leader_state
 from ptnet.models.prediction import Prediction
 from ptnet.tasks.predict import prediction_loader, use_checkpoint_samples
 from ptnet.threads import set_threads
@@ -142,8 +143,9 @@ def hidden_leader_check(
         labelled = label < 10**9
         goal = label.clamp(max=batch.goal_match.shape[1] - 1)
         rows = torch.arange(len(batch))
-        leader = batch.goal_features[rows, goal, leader_columns] / scale
-        chosen = labelled & (leader[:, 3] > 0) & (leader[:, 0] < near) & (leader[:, 1].abs() < slow)
+        leader = leader_state(batch.goal_features[rows, goal][:, None])
+        gap, speed, present = leader.gap[:, 0], leader.speed[:, 0], leader.present[:, 0]
+        chosen = labelled & present & (gap < near) & (speed.abs() < slow)
         if not chosen.any():
             continue
         features = batch.goal_features.clone()
@@ -157,7 +159,7 @@ def hidden_leader_check(
             mode = best_mode_on_goal(prediction, goal)
             found[name].append(progress(prediction.trajectories[rows, mode])[chosen, -1])
         found["truth"].append(progress(batch.future)[chosen, -1])
-        found["gap"].append(leader[chosen, 0])
+        found["gap"].append(gap[chosen])
     if not found["gap"]:
         return {"actors": 0}
     values = {name: torch.cat(v).double() for name, v in found.items()}
