@@ -130,6 +130,8 @@ def test_bad_settings_are_refused_by_name():
         leader_cap(True, True, STANDOFF, 9.0, DT, (-8.0, 8.0))
     with pytest.raises(ValueError, match="model.leader_cap.standoff"):
         leader_cap(True, True, -1.0, BRAKING, DT, (-8.0, 8.0))
+    with pytest.raises(ValueError, match="positive command step dt"):
+        LeaderCap(STANDOFF, BRAKING, 0.0, (-8.0, 8.0))
     assert leader_cap(False, False, STANDOFF, BRAKING, DT, (-8.0, 8.0)) is None
 
 

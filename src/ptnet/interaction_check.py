@@ -143,8 +143,9 @@ def hidden_leader_check(
         labelled = label < 10**9
         goal = label.clamp(max=batch.goal_match.shape[1] - 1)
         rows = torch.arange(len(batch))
-        leader = leader_state(batch.goal_features[rows, goal][:, None])
-        gap, speed, present = leader.gap[:, 0], leader.speed[:, 0], leader.present[:, 0]
+        gap, speed, _, present = (
+            column[rows, goal] for column in leader_state(batch.goal_features)
+        )
         chosen = labelled & present & (gap < near) & (speed.abs() < slow)
         if not chosen.any():
             continue

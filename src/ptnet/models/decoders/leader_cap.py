@@ -91,6 +91,8 @@ class LeaderCap:
         accel_margin: float = DEFAULT_ACCEL_MARGIN,
     ) -> None:
         require_at_least("model.leader_cap.standoff", standoff, 0.0)
+        if not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"model.leader_cap needs a positive command step dt, got {dt}")
         low, high = float(accel_bounds[0]) + accel_margin, float(accel_bounds[1]) - accel_margin
         if not 0.0 < braking <= -low:
             raise ValueError(
@@ -155,6 +157,4 @@ def leader_cap(
             "model.leader_cap.enabled=true reads the leader columns of the goal features: "
             "set data.samples.interaction=true as well"
         )
-    if not math.isfinite(dt) or dt <= 0:
-        raise ValueError(f"model.leader_cap needs a positive command step dt, got {dt}")
     return LeaderCap(standoff, braking, dt, accel_bounds)
