@@ -14,6 +14,7 @@ pytest.importorskip("av2.datasets.motion_forecasting.scenario_serialization")
 from av2.datasets.motion_forecasting.data_schema import TrackCategory  # noqa: E402
 from av2.datasets.motion_forecasting.scenario_serialization import (  # noqa: E402
     load_argoverse_scenario_parquet,
+    serialize_argoverse_scenario_parquet,
 )
 from av2.map.map_api import ArgoverseStaticMap  # noqa: E402
 
@@ -24,11 +25,14 @@ from ptnet.data.sources.synthetic.export_av2 import (  # noqa: E402
     LANE_ID_BASE,
     MANIFEST,
     SCORED_RADIUS,
+    _LogAssignment,
     assign_logs,
     av2_town_config,
     export_town,
+    focal_candidates,
     main,
     parse_settings,
+    split_targets,
     track_categories,
 )
 
@@ -303,6 +307,8 @@ def test_settings_parse_town_fields_and_name_bad_ones():
         ["out=x", "scenarios=5", "val=0.2", "withhold_test_futures=false", "block_size=50,70"]
     )
     assert options == {"out": "x", "num_scenarios": 5, "val": 0.2, "withhold_test_futures": False}
+    options, _ = parse_settings(["out=x", "scenarios=5", "workers=2", "chunk_logs=4"])
+    assert options["workers"] == 2 and options["chunk_logs"] == 4
     assert config.block_size == (50.0, 70.0) and config.window_stride == 11.0
     with pytest.raises(ValueError, match="did you mean vehicles_per_log"):
         parse_settings(["out=x", "scenarios=5", "vehicle_per_log=3"])
@@ -318,3 +324,129 @@ def test_export_refuses_a_folder_that_is_not_empty(tmp_path):
     (tmp_path / "old.txt").write_text("x")
     with pytest.raises(ValueError, match="not empty"):
         export_town(tmp_path, 2, config=SMALL_TOWN)
+
+
+def test_export_refuses_fewer_than_one_worker_or_log_per_chunk(tmp_path):
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        export_town(tmp_path, 2, config=SMALL_TOWN, workers=0)
+    with pytest.raises(ValueError, match="chunk_logs must be a positive integer"):
+        export_town(tmp_path, 2, config=SMALL_TOWN, chunk_logs=0)
+
+
+def _same_scenarios(chunked: list[Scenario], whole: list[Scenario]) -> None:
+    assert [s.id for s in chunked] == [s.id for s in whole]
+    for part, all_at_once in zip(chunked, whole, strict=True):
+        assert part.log_id == all_at_once.log_id
+        assert list(part.lanes) == list(all_at_once.lanes)
+        for lane_id, lane in part.lanes.items():
+            np.testing.assert_array_equal(lane.centerline, all_at_once.lanes[lane_id].centerline)
+        assert [t.id for t in part.tracks] == [t.id for t in all_at_once.tracks]
+        for track, other in zip(part.tracks, all_at_once.tracks, strict=True):
+            for name in ("position", "heading", "velocity", "valid"):
+                np.testing.assert_array_equal(getattr(track, name), getattr(other, name))
+
+
+def test_logs_generated_in_chunks_equal_the_logs_generated_at_once():
+    config = replace(SMALL_TOWN, num_logs=5)
+    whole = generate_scenarios(config, SEED)
+    chunks = [range(0, 2), range(2, 3), range(3, 5)]
+    _same_scenarios([s for logs in chunks for s in generate_scenarios(config, SEED, logs)], whole)
+    _same_scenarios(generate_scenarios(config, SEED, [4]), whole[-2:])
+    with pytest.raises(ValueError, match=r"logs \[5\] are outside range\(5\)"):
+        generate_scenarios(config, SEED, [3, 5])
+    with pytest.raises(ValueError, match="distinct"):
+        generate_scenarios(config, SEED, [1, 1])
+
+
+def _all_at_once(config: SyntheticTownConfig, seed: int, num_scenarios: int):
+    """``num_logs`` and the ``(scenario id, split, focal track id)`` of each window as the
+    exporter chose them before it went chunk by chunk: all logs generated at once, their number
+    doubled until :func:`assign_logs` fills the splits."""
+    targets = split_targets(num_scenarios, 0.1, 0.1)
+    num_logs = -(-num_scenarios // len(av2_town_config(config, 1).window_starts)) + 3
+    while True:
+        town_config = av2_town_config(config, num_logs)
+        starts = town_config.window_starts.tolist()
+        usable: list[list] = [[] for _ in range(num_logs)]
+        for i, scenario in enumerate(generate_scenarios(town_config, seed)):
+            log, window = divmod(i, len(starts))
+            tracks = scenario.tracks
+            candidates = np.flatnonzero(
+                focal_candidates(
+                    np.stack([t.position for t in tracks]),
+                    np.stack([t.valid for t in tracks]),
+                    np.array([t.type == "vehicle" for t in tracks]),
+                    scenario.current_index,
+                )
+            )
+            if len(candidates):
+                rng = np.random.default_rng([seed, log, starts[window]])
+                focal = tracks[int(rng.choice(candidates))].id
+                usable[log].append((starts[window], focal))
+        taken = assign_logs([len(windows) for windows in usable], targets)
+        if sum(count for _, count in taken) == num_scenarios:
+            break
+        num_logs *= 2
+    chosen = [
+        (f"town{log % config.towns}-s{seed}-log{log:04d}-step{start:03d}", split, focal)
+        for log, (split, count) in enumerate(taken)
+        for start, focal in usable[log][:count]
+    ]
+    return num_logs, chosen
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    """Every file under ``root`` by its relative path."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_export_in_chunks_of_two_logs_chooses_as_all_logs_at_once(exported, tmp_path):
+    """Chunks of two logs write the windows, splits and focal tracks the exporter chose with
+    all logs in memory, and the same files as one chunk (the fixture's: its first chunk holds
+    the 8 logs the splits need)."""
+    written = export_town(tmp_path, 10, seed=SEED, config=SMALL_TOWN, chunk_logs=2)
+    num_logs, chosen = _all_at_once(SMALL_TOWN, SEED, 10)
+    assert [(e.scenario_id, e.split, e.focal_track_id) for e in written] == chosen
+    assert {e.split for e in written} == {"train", "val", "test"}
+    manifest = json.loads((tmp_path / MANIFEST).read_text())
+    assert manifest["town_config"]["num_logs"] == num_logs
+    assert written == exported["written"]
+    assert _files(tmp_path) == _files(exported["root"])
+
+
+def test_two_workers_write_the_files_of_one(exported, tmp_path):
+    written = export_town(tmp_path, 10, seed=SEED, config=SMALL_TOWN, workers=2, chunk_logs=2)
+    assert written == exported["written"]
+    assert _files(tmp_path) == _files(exported["root"])
+
+
+def test_a_failing_worker_fails_the_export_with_its_error(tmp_path):
+    """Turns too tight for the town fail while the workers build it (the configuration itself
+    is valid)."""
+    tight = replace(SMALL_TOWN, right_turn_radius=(1.0, 1.0))
+    with pytest.raises(ValueError, match=r"turn radius 1\.00 m") as caught:
+        export_town(tmp_path, 4, config=tight, workers=2, chunk_logs=1)
+    assert "in export worker" in str(caught.value.__cause__)
+
+
+def test_log_assignment_streams_assign_logs_and_doubles_num_logs():
+    targets = {"train": 8, "val": 1, "test": 1}
+    assignment = _LogAssignment(targets, first_logs=3)
+    taken = assignment.take(range(0, 4), [2, 2, 2, 2]) + assignment.take(range(4, 8), [2] * 4)
+    assert taken == assign_logs([2] * 8, targets)
+    assert assignment.full and assignment.num_logs == 6  # log 5 fills the splits: 3 -> 6
+    empty = _LogAssignment(targets, first_logs=3)
+    empty.take(range(0, 2), [0, 0])
+    with pytest.raises(ValueError, match="no window of 3 logs"):
+        empty.take(range(2, 4), [0, 2])
+
+
+def test_parquets_are_the_bytes_av2_writes(exported, tmp_path):
+    """av2's ``serialize_argoverse_scenario_parquet`` writes each parquet as read back with
+    av2 (timestamps back to integers) byte for byte."""
+    for path in sorted(exported["root"].glob("*/*/scenario_*.parquet")):
+        scenario = load_argoverse_scenario_parquet(path)
+        scenario = replace(scenario, timestamps_ns=scenario.timestamps_ns.round().astype(np.int64))
+        again = tmp_path / path.name
+        serialize_argoverse_scenario_parquet(again, scenario)
+        assert again.read_bytes() == path.read_bytes(), path

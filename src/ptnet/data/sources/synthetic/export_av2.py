@@ -1,21 +1,32 @@
 """The synthetic town as an Argoverse 2 motion-forecasting dataset.
 
 ``python -m ptnet.data.sources.synthetic.export_av2 out=<dir> scenarios=N [seed=S] [val=0.1]
-[test=0.1] [withhold_test_futures=true] [KEY=VALUE ...]``; every other ``KEY=VALUE`` sets a
-:class:`SyntheticTownConfig` field (ranges as ``low,high``), except ``num_logs`` (as many logs
-as ``N`` scenarios need) and ``history_steps`` / ``future_steps`` / ``dt`` (fixed by AV2).
+[test=0.1] [withhold_test_futures=true] [workers=1] [chunk_logs=32] [KEY=VALUE ...]``; every
+other ``KEY=VALUE`` sets a :class:`SyntheticTownConfig` field (ranges as ``low,high``), except
+``num_logs`` (as many logs as ``N`` scenarios need) and ``history_steps`` / ``future_steps`` /
+``dt`` (fixed by AV2).
+
+The logs are generated ``chunk_logs`` (default :data:`CHUNK_LOGS`) at a time and the chunk's
+windows written before the next one, so memory does not grow with ``N`` (about 0.35 GB per
+process for the default town). ``workers=W`` spreads the chunks over ``W`` spawned processes:
+each generates a chunk, this process assigns the chunks' logs to the splits in log order, the
+worker writes its chunk and takes the next; a worker's error fails the export. The files do not
+depend on ``workers`` or ``chunk_logs``.
 
 Layout (``out`` must be new or empty):
 
-* ``<out>/{train,val,test}/<scenario_id>/scenario_<scenario_id>.parquet`` (written by av2's
-  ``serialize_argoverse_scenario_parquet``) and ``log_map_archive_<scenario_id>.json`` (the AV2
-  map schema), readable by :class:`~ptnet.data.sources.av2.Av2MotionSource` (``data=av2``);
+* ``<out>/{train,val,test}/<scenario_id>/scenario_<scenario_id>.parquet`` (the bytes av2's
+  ``serialize_argoverse_scenario_parquet`` writes, see :func:`scenario_frame`) and
+  ``log_map_archive_<scenario_id>.json`` (the AV2 map schema), readable by
+  :class:`~ptnet.data.sources.av2.Av2MotionSource` (``data=av2``);
 * with ``withhold_test_futures=true`` (default) the test parquets hold the 50 observed steps
   only (like the AV2 test download) and ``<out>/test_full/`` holds the same scenarios with all
   110 steps in the same layout (a split folder a scorer can read); with ``false`` ``test/``
   holds all 110 steps and there is no ``test_full/``;
-* ``<out>/town_export.json``: the seed, the town configuration, each scenario's split, log,
-  town and window, and the lane id mapping (town lane id -> its AV2 segment ids, per town).
+* ``<out>/town_export.json``: the seed, the town configuration (``num_logs``: ``ceil(N / windows
+  per log) + 3`` doubled until the splits are full, the logs the exporter once generated at
+  once), each scenario's split, log, town and window, and the lane id mapping (town lane id ->
+  its AV2 segment ids, per town).
 
 Scenarios: the town of :func:`generate_scenarios` with AV2's grid (10 Hz, 110 steps, the first 50
 observed, ``current_index`` 49; history steps carry the town's tracker noise) in windows every
@@ -65,11 +76,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import re
 import time
-from collections.abc import Sequence
+import traceback
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from difflib import get_close_matches
+from functools import partial
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any, get_type_hints
 
@@ -368,7 +383,7 @@ def _drivable_areas(
     }
 
 
-def argoverse_scenario(
+def scenario_frame(
     scenario: Scenario,
     scenario_id: str,
     categories: Sequence[Any],
@@ -377,46 +392,60 @@ def argoverse_scenario(
     map_id: int,
     slice_id: str,
 ) -> Any:
-    """The av2 ``ArgoverseScenario`` of the first ``steps`` steps of a town ``scenario``.
+    """The ``pandas.DataFrame`` that av2's ``serialize_argoverse_scenario_parquet`` writes for
+    the first ``steps`` steps of a town ``scenario``: a row per track and valid step, track by
+    track, with av2's columns and dtypes (so the parquet bytes are av2's), built column-wise (av2
+    builds a DataFrame per track: a 110-step scenario takes 85 ms to write that way, 6 ms so).
 
     Args:
         scenario: a town scenario on AV2's grid (110 steps).
         scenario_id: the AV2 scenario id.
-        categories: ``TrackCategory`` of each of ``scenario.tracks``.
+        categories: ``TrackCategory`` of each of ``scenario.tracks``, one FOCAL_TRACK.
         start: recording step of the log at the scenario's first step (timestamps).
         steps: 110, or 50 to withhold the future; tracks with no valid step among them are left
             out.
         map_id / slice_id: AV2's bookkeeping fields (the town, the log).
+
+    Raises:
+        ValueError: if a track's type is none of av2's ``ObjectType`` values.
     """
-    tracks, focal_id = [], None
-    for track, category in zip(scenario.tracks, categories, strict=True):
-        states = [
-            schema.ObjectState(
-                observed=t < OBSERVED_STEPS,
-                timestep=t,
-                position=(float(track.position[t, 0]), float(track.position[t, 1])),
-                heading=float(track.heading[t]),
-                velocity=(float(track.velocity[t, 0]), float(track.velocity[t, 1])),
-            )
-            for t in np.flatnonzero(track.valid[:steps]).tolist()
-        ]
-        if category == schema.TrackCategory.FOCAL_TRACK:
-            focal_id = track.id
+    import pandas as pd  # av2's dependency: imported here, after av2, to keep its install hint
+
+    tracks = scenario.tracks
+    for track in tracks:
         if track.type not in OBJECT_TYPES:
             raise ValueError(
                 f"scenario {scenario.id!r}: track {track.id!r}: type {track.type!r} is none of "
                 f"av2's ObjectType values {sorted(OBJECT_TYPES)}"
             )
-        if states:
-            tracks.append(schema.Track(track.id, states, OBJECT_TYPES[track.type], category))
-    return schema.ArgoverseScenario(
-        scenario_id=scenario_id,
-        timestamps_ns=(start + np.arange(steps, dtype=np.int64)) * STEP_NS,
-        tracks=tracks,
-        focal_track_id=focal_id,
-        city_name=CITY_NAME,
-        map_id=map_id,
-        slice_id=slice_id,
+    row_track, timestep = np.nonzero(np.stack([t.valid[:steps] for t in tracks]))  # [R] each
+    position = np.stack([t.position for t in tracks], dtype=np.float64)[row_track, timestep]
+    heading = np.stack([t.heading for t in tracks], dtype=np.float64)[row_track, timestep]
+    velocity = np.stack([t.velocity for t in tracks], dtype=np.float64)[row_track, timestep]
+    focal = list(categories).index(schema.TrackCategory.FOCAL_TRACK)
+    return pd.DataFrame(
+        {
+            "observed": timestep < OBSERVED_STEPS,
+            "track_id": np.array([t.id for t in tracks], dtype=object)[row_track],
+            "object_type": np.array([OBJECT_TYPES[t.type].value for t in tracks], dtype=object)[
+                row_track
+            ],
+            "object_category": np.array([c.value for c in categories], dtype=np.int64)[row_track],
+            "timestep": timestep.astype(np.int64),
+            "position_x": position[:, 0],
+            "position_y": position[:, 1],
+            "heading": heading,
+            "velocity_x": velocity[:, 0],
+            "velocity_y": velocity[:, 1],
+            "scenario_id": scenario_id,
+            "start_timestamp": start * STEP_NS,
+            "end_timestamp": (start + steps - 1) * STEP_NS,
+            "num_timestamps": steps,
+            "focal_track_id": tracks[focal].id,
+            "city": CITY_NAME,
+            "map_id": map_id,
+            "slice_id": slice_id,
+        }
     )
 
 
@@ -438,29 +467,107 @@ def split_targets(num_scenarios: int, val: float, test: float) -> dict[str, int]
     return {split: targets[split] for split in SPLITS}
 
 
+class _SplitFiller:
+    """The greedy of :func:`assign_logs`, one log at a time."""
+
+    def __init__(self, targets: dict[str, int]) -> None:
+        self.targets = targets
+        self.remaining = dict(targets)
+
+    @property
+    def full(self) -> bool:
+        """True once every split has its scenarios."""
+        return not any(self.remaining.values())
+
+    def take(self, windows: int) -> tuple[str, int]:
+        """Split and number of windows taken of the next log, which has ``windows`` usable."""
+        open_splits = [s for s in SPLITS if self.remaining[s] > 0]
+        if not open_splits or windows == 0:
+            return "", 0
+        split = max(open_splits, key=lambda s: self.remaining[s] / self.targets[s])
+        take = min(windows, self.remaining[split])
+        self.remaining[split] -= take
+        return split, take
+
+
 def assign_logs(windows: Sequence[int], targets: dict[str, int]) -> list[tuple[str, int]]:
     """Split and number of windows taken of each log, in order, until every split is full.
 
     Each log goes to the split with the largest remaining share (remaining / target, ties to
     the first of :data:`SPLITS`) and gives it ``min(windows, remaining)`` windows; logs after
-    all splits are full get ``("", 0)``.
+    all splits are full get ``("", 0)``. Log ``l``'s share depends on logs ``0 .. l`` only, so
+    the logs can be assigned chunk by chunk.
 
     Args:
         windows: usable windows of each log.
         targets: scenarios per split.
     """
-    remaining = dict(targets)
-    taken = []
-    for count in windows:
-        open_splits = [s for s in SPLITS if remaining[s] > 0]
-        if not open_splits or count == 0:
-            taken.append(("", 0))
-            continue
-        split = max(open_splits, key=lambda s: remaining[s] / targets[s])
-        take = min(count, remaining[split])
-        remaining[split] -= take
-        taken.append((split, take))
-    return taken
+    filler = _SplitFiller(targets)
+    return [filler.take(count) for count in windows]
+
+
+class _LogAssignment:
+    """:func:`assign_logs` over the logs chunk by chunk, in order, as they are generated.
+
+    ``first_logs`` is the number of logs the splits are expected to need (the exporter first
+    generated that many and doubled it until the splits were full, which fixes the manifest's
+    ``num_logs`` and the error for a town without focal vehicles).
+    """
+
+    def __init__(self, targets: dict[str, int], first_logs: int) -> None:
+        self.filler = _SplitFiller(targets)
+        self.first_logs = first_logs
+        self.assigned_logs = 0
+        self.first_logs_usable = False
+        self.filling_log = -1
+
+    @property
+    def full(self) -> bool:
+        """True once every split has its scenarios."""
+        return self.filler.full
+
+    def take(self, logs: range, windows: Sequence[int]) -> list[tuple[str, int]]:
+        """Split and number of windows taken of each of ``logs`` (the next logs in order, with
+        ``windows`` usable windows each), ``("", 0)`` once the splits are full.
+
+        Raises:
+            ValueError: once the first ``first_logs`` logs are assigned, if none of them has a
+                window with a focal candidate.
+        """
+        taken = []
+        for log, count in zip(logs, windows, strict=True):
+            self.first_logs_usable |= log < self.first_logs and count > 0
+            was_full = self.filler.full
+            taken.append(self.filler.take(count))
+            if self.filler.full and not was_full:
+                self.filling_log = log
+        self.assigned_logs = logs.stop
+        if self.assigned_logs >= self.first_logs and not self.first_logs_usable:
+            raise ValueError(
+                f"no window of {self.first_logs} logs has a vehicle that moves to be focal"
+            )
+        return taken
+
+    @property
+    def num_logs(self) -> int:
+        """``first_logs`` doubled until the log that filled the splits is among them (once
+        :attr:`full`)."""
+        num_logs = self.first_logs
+        while num_logs <= self.filling_log:
+            num_logs *= 2
+        return num_logs
+
+
+def _log_chunks(first_logs: int, chunk_logs: int) -> Iterator[range]:
+    """Consecutive ranges of at most ``chunk_logs`` logs from log 0, one of them ending at
+    ``first_logs`` (the logs the splits are expected to need)."""
+    start = 0
+    while True:
+        stop = start + chunk_logs
+        if start < first_logs < stop:
+            stop = first_logs
+        yield range(start, stop)
+        start = stop
 
 
 @dataclass(frozen=True)
@@ -484,28 +591,41 @@ class ExportedScenario:
     focal_track_id: str
 
 
-def _write(folder: Path, scenario_id: str, scenario: Any, archive_text: str) -> None:
-    folder.mkdir(parents=True)
-    serialization.serialize_argoverse_scenario_parquet(
-        folder / f"scenario_{scenario_id}.parquet", scenario
-    )
-    (folder / f"log_map_archive_{scenario_id}.json").write_text(archive_text)
+SegmentIds = dict[int, dict[str, list[int]]]
+"""Town index -> :attr:`TownMap.segment_ids`."""
 
 
-def _town_windows(
-    config: SyntheticTownConfig, seed: int, num_scenarios: int, targets: dict[str, int]
-) -> tuple[SyntheticTownConfig, list[tuple[Scenario, str, int, int, int]]]:
-    """The AV2 town configuration and the chosen windows ``(scenario, split, log, start,
-    focal index)``; the logs are doubled until the splits are full (log ``l`` does not depend
-    on the number of logs)."""
-    per_log = len(av2_town_config(config, 1).window_starts)
-    num_logs = -(-num_scenarios // per_log) + 3
-    while True:
-        town_config = av2_town_config(config, num_logs)
+class _ChunkWriter:
+    """Generates a chunk of logs, chooses the focal of each window and writes the windows the
+    splits take (one writer per process; it maps each town once, when it first writes it).
+
+    Args:
+        out: the export folder (split folders made).
+        seed: seed of the town and of the focal draws.
+        config: the town, before :func:`av2_town_config`.
+        withhold_test_futures: as :func:`export_town`.
+    """
+
+    def __init__(
+        self, out: Path, seed: int, config: SyntheticTownConfig, withhold_test_futures: bool
+    ) -> None:
+        self.out = out
+        self.seed = seed
+        self.config = config
+        self.withhold_test_futures = withhold_test_futures
+        self.maps: dict[int, tuple[TownMap, bytes]] = {}
+        self.logs = range(0)
+        self.usable: list[list[tuple[Scenario, int, int]]] = []
+
+    def prepare(self, logs: range) -> list[int]:
+        """Generate ``logs`` and keep each log's usable windows ``(scenario, start, focal
+        index)``, those with a focal candidate; returns their number per log."""
+        town_config = av2_town_config(self.config, logs.stop)
         starts = town_config.window_starts.tolist()
-        usable: list[list[tuple[Scenario, int, int]]] = [[] for _ in range(num_logs)]
-        for i, scenario in enumerate(generate_scenarios(town_config, seed)):
-            log, start = divmod(i, len(starts))  # log-major order, windows by start
+        self.logs = logs
+        self.usable = [[] for _ in logs]
+        for i, scenario in enumerate(generate_scenarios(town_config, self.seed, logs)):
+            row, window = divmod(i, len(starts))  # log-major order, windows by start
             tracks = scenario.tracks
             candidates = np.flatnonzero(
                 focal_candidates(
@@ -516,20 +636,157 @@ def _town_windows(
                 )
             )
             if len(candidates):
-                rng = np.random.default_rng([seed, log, starts[start]])
-                usable[log].append((scenario, starts[start], int(rng.choice(candidates))))
-        if not any(usable):
-            raise ValueError(f"no window of {num_logs} logs has a vehicle that moves to be focal")
-        taken = assign_logs([len(windows) for windows in usable], targets)
-        if sum(count for _, count in taken) == num_scenarios:
-            break
-        num_logs *= 2
-    chosen = [
-        (scenario, split, log, start, focal)
-        for log, (split, count) in enumerate(taken)
-        for scenario, start, focal in usable[log][:count]
-    ]
-    return town_config, chosen
+                rng = np.random.default_rng([self.seed, logs[row], starts[window]])
+                self.usable[row].append((scenario, starts[window], int(rng.choice(candidates))))
+        return [len(windows) for windows in self.usable]
+
+    def _town_map(self, town: int, lanes: dict[str, Lane]) -> bytes:
+        """The map archive of ``town`` as JSON bytes (built on first use)."""
+        if town not in self.maps:
+            built = town_map(lanes, self.config.lane_width)
+            self.maps[town] = built, json.dumps(built.archive, separators=(",", ":")).encode()
+        return self.maps[town][1]
+
+    def write(self, taken: Sequence[tuple[str, int]]) -> tuple[list[ExportedScenario], SegmentIds]:
+        """Write the first ``count`` usable windows of each prepared log to ``split`` (``taken``
+        per log as :func:`assign_logs` gives it) and forget the chunk; returns what went where,
+        in order, and the segment ids of the towns written."""
+        exported = []
+        for log, windows, (split, count) in zip(self.logs, self.usable, taken, strict=True):
+            town = log % self.config.towns
+            slice_id = f"s{self.seed}-log{log:04d}"
+            for scenario, start, focal in windows[:count]:
+                archive = self._town_map(town, scenario.lanes)
+                scenario_id = f"town{town}-s{self.seed}-log{log:04d}-step{start:03d}"
+                categories = track_categories(
+                    np.stack([t.position for t in scenario.tracks]),
+                    np.stack([t.valid for t in scenario.tracks]),
+                    focal,
+                )
+                frame = partial(
+                    scenario_frame, scenario, scenario_id, categories, start, map_id=town
+                )
+                full = frame(SCENARIO_STEPS, slice_id=slice_id)
+                if split == "test" and self.withhold_test_futures:
+                    _write(self.out / FULL_TEST / scenario_id, scenario_id, full, archive)
+                    observed = frame(OBSERVED_STEPS, slice_id=slice_id)
+                    _write(self.out / split / scenario_id, scenario_id, observed, archive)
+                else:
+                    _write(self.out / split / scenario_id, scenario_id, full, archive)
+                exported.append(
+                    ExportedScenario(
+                        scenario_id, split, scenario.id, log, town, start, scenario.tracks[focal].id
+                    )
+                )
+        self.logs, self.usable = range(0), []
+        towns = {e.town for e in exported}
+        return exported, {town: self.maps[town][0].segment_ids for town in sorted(towns)}
+
+
+def _write(folder: Path, scenario_id: str, frame: Any, archive: bytes) -> None:
+    """The scenario parquet of ``frame`` (:func:`scenario_frame`) and the map ``archive``
+    (JSON bytes) into the new ``folder``."""
+    folder.mkdir(parents=True)
+    frame.to_parquet(folder / f"scenario_{scenario_id}.parquet")
+    (folder / f"log_map_archive_{scenario_id}.json").write_bytes(archive)
+
+
+def _export_worker(pipe: Connection, writer_args: tuple[Any, ...]) -> None:
+    """A worker process: for each chunk ``logs`` the pipe sends (until ``None``), sends
+    ``("windows", counts)`` (:meth:`_ChunkWriter.prepare`), receives ``taken`` and sends
+    ``("written", exported, segment_ids)``; on an error sends ``("failed", error, traceback)``."""
+    try:
+        writer = _ChunkWriter(*writer_args)
+        while (logs := pipe.recv()) is not None:
+            pipe.send(("windows", writer.prepare(logs)))
+            pipe.send(("written", *writer.write(pipe.recv())))
+    except Exception as error:
+        pipe.send(("failed", error, traceback.format_exc()))
+
+
+def _export_in_workers(
+    workers: int,
+    writer_args: tuple[Any, ...],
+    chunks: Iterator[range],
+    assignment: _LogAssignment,
+) -> list[tuple[list[ExportedScenario], SegmentIds]]:
+    """:meth:`_ChunkWriter.write`'s result for each chunk, in order, from ``workers`` spawned
+    processes: each generates a chunk, the parent assigns the chunks' logs in order and the
+    worker writes its chunk, then takes the next chunk until the splits are full (at most
+    ``workers - 1`` chunks are generated for nothing).
+
+    Raises:
+        Exception: the error of a worker that fails (from a RuntimeError with its traceback),
+            or RuntimeError if one exits without a word; the other workers are then terminated.
+    """
+    context = multiprocessing.get_context("spawn")
+    pipes: list[Connection] = []
+    processes = []
+    try:
+        for _ in range(workers):
+            here, there = context.Pipe()
+            process = context.Process(target=_export_worker, args=(there, writer_args))
+            process.start()
+            there.close()
+            pipes.append(here)
+            processes.append(process)
+        chunk_logs: list[range] = []  # by chunk number
+        owners: list[int] = []  # the worker of each chunk
+        chunk_of_worker: dict[int, int] = {}
+        windows: dict[int, Sequence[int]] = {}  # of the chunks generated but not yet assigned
+        assigned = 0
+        results: dict[int, tuple[list[ExportedScenario], SegmentIds]] = {}
+
+        def hand_out(worker: int) -> None:
+            chunk_of_worker[worker] = len(chunk_logs)
+            chunk_logs.append(next(chunks))
+            owners.append(worker)
+            pipes[worker].send(chunk_logs[-1])
+
+        for worker in range(workers):
+            hand_out(worker)
+        busy = set(range(workers))
+        while busy:
+            for pipe in wait([pipes[w] for w in busy]):
+                worker = pipes.index(pipe)
+                try:
+                    kind, *message = pipe.recv()
+                except EOFError:
+                    processes[worker].join(timeout=5)
+                    raise RuntimeError(
+                        f"export worker {processes[worker].pid} exited with code "
+                        f"{processes[worker].exitcode} before finishing its chunk"
+                    ) from None
+                if kind == "failed":
+                    error, text = message
+                    where = f"in export worker {processes[worker].pid}:\n{text}"
+                    raise error from RuntimeError(where)
+                if kind == "windows":
+                    windows[chunk_of_worker[worker]] = message[0]
+                    while assigned in windows:
+                        taken = assignment.take(chunk_logs[assigned], windows.pop(assigned))
+                        pipes[owners[assigned]].send(taken)
+                        assigned += 1
+                else:
+                    results[chunk_of_worker[worker]] = (message[0], message[1])
+                    if assignment.full:
+                        pipe.send(None)
+                        busy.discard(worker)
+                    else:
+                        hand_out(worker)
+        for process in processes:
+            process.join()
+        return [results[chunk] for chunk in range(len(chunk_logs))]
+    finally:
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+            process.join()
+
+
+CHUNK_LOGS = 32
+"""Default logs generated and written at a time (per worker): about 250 MB of memory and
+140 ms per log for the default town (fewer logs per chunk cost more time per log)."""
 
 
 def export_town(
@@ -540,9 +797,12 @@ def export_town(
     val: float = 0.1,
     test: float = 0.1,
     withhold_test_futures: bool = True,
+    workers: int = 1,
+    chunk_logs: int = CHUNK_LOGS,
 ) -> list[ExportedScenario]:
     """Write ``num_scenarios`` town scenarios as an AV2 motion-forecasting dataset under
-    ``out`` (layout and rules in the module docstring).
+    ``out`` (layout and rules in the module docstring), ``chunk_logs`` logs at a time; the files
+    do not depend on ``workers`` or ``chunk_logs``.
 
     Args:
         out: a new or empty folder.
@@ -554,65 +814,56 @@ def export_town(
         val / test: fractions of the scenarios in the val / test split.
         withhold_test_futures: test parquets with the 50 observed steps only (and the full ones
             under ``test_full/``), else with all 110.
+        workers: processes that generate and write the chunks (1: this one; more: spawned
+            ones, each mapping the towns it writes itself, about 1 s per default town).
+        chunk_logs: logs generated at a time by each worker (memory grows with it, not with
+            ``num_scenarios``).
 
     Returns:
-        what went where, in the order written.
+        what went where, in log order (windows by start).
 
     Raises:
-        ValueError: naming the argument that is out of range, or if ``out`` is not empty.
+        ValueError: naming the argument that is out of range, or if ``out`` is not empty; the
+            error of a worker that fails.
     """
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"out: {out} is not empty; give a new or empty folder")
+    for name, value in (("workers", workers), ("chunk_logs", chunk_logs)):
+        if value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value}")
     targets = split_targets(num_scenarios, val, test)
     base = (
         config
         if config is not None
         else replace(SyntheticTownConfig(), window_stride=WINDOW_STRIDE)
     )
-    town_config, chosen = _town_windows(base, seed, num_scenarios, targets)
+    per_log = len(av2_town_config(base, 1).window_starts)
+    assignment = _LogAssignment(targets, first_logs=-(-num_scenarios // per_log) + 3)
+    chunks = _log_chunks(assignment.first_logs, chunk_logs)
     for split in SPLITS:
         (out / split).mkdir(parents=True, exist_ok=True)
-    maps: dict[int, tuple[TownMap, str]] = {}
-    exported = []
-    for scenario, split, log, start, focal in chosen:
-        town = log % town_config.towns
-        if town not in maps:
-            built = town_map(scenario.lanes, town_config.lane_width)
-            maps[town] = built, json.dumps(built.archive, separators=(",", ":"))
-        scenario_id = f"town{town}-s{seed}-log{log:04d}-step{start:03d}"
-        slice_id = f"s{seed}-log{log:04d}"
-        categories = track_categories(
-            np.stack([t.position for t in scenario.tracks]),
-            np.stack([t.valid for t in scenario.tracks]),
-            focal,
-        )
-        full = argoverse_scenario(
-            scenario, scenario_id, categories, start, SCENARIO_STEPS, town, slice_id
-        )
-        archive_text = maps[town][1]
-        if split == "test" and withhold_test_futures:
-            _write(out / FULL_TEST / scenario_id, scenario_id, full, archive_text)
-            observed = argoverse_scenario(
-                scenario, scenario_id, categories, start, OBSERVED_STEPS, town, slice_id
-            )
-            _write(out / split / scenario_id, scenario_id, observed, archive_text)
-        else:
-            _write(out / split / scenario_id, scenario_id, full, archive_text)
-        exported.append(
-            ExportedScenario(
-                scenario_id, split, scenario.id, log, town, start, scenario.tracks[focal].id
-            )
-        )
+    writer_args = (out, seed, base, withhold_test_futures)
+    if workers == 1:
+        writer = _ChunkWriter(*writer_args)
+        results = []
+        while not assignment.full:
+            logs = next(chunks)
+            taken = assignment.take(logs, writer.prepare(logs))
+            results.append(writer.write(taken))
+    else:
+        results = _export_in_workers(workers, writer_args, chunks, assignment)
+    exported = [e for chunk_exported, _ in results for e in chunk_exported]
+    segment_ids: SegmentIds = {}
+    for _, chunk_segment_ids in results:
+        segment_ids |= chunk_segment_ids
     manifest = {
         "seed": seed,
         "city_name": CITY_NAME,
         "withhold_test_futures": withhold_test_futures,
-        "town_config": asdict(town_config),
+        "town_config": asdict(av2_town_config(base, assignment.num_logs)),
         "scenarios": [asdict(e) for e in exported],
-        "lane_segments": {
-            f"town{town}": built.segment_ids for town, (built, _) in sorted(maps.items())
-        },
+        "lane_segments": {f"town{town}": segment_ids[town] for town in sorted(segment_ids)},
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return exported
@@ -625,6 +876,8 @@ OPTIONS: dict[str, type] = {
     "val": float,
     "test": float,
     "withhold_test_futures": bool,
+    "workers": int,
+    "chunk_logs": int,
 }
 """The exporter's own ``KEY=VALUE`` settings and their types (``out`` and ``scenarios`` are
 required)."""
@@ -670,7 +923,9 @@ def main(argv: list[str] | None = None) -> None:
         prog="python -m ptnet.data.sources.synthetic.export_av2",
         description=__doc__.splitlines()[0],
         epilog="settings: out=DIR scenarios=N [seed=0] [val=0.1] [test=0.1] "
-        "[withhold_test_futures=true] and any SyntheticTownConfig field (ranges as low,high)",
+        "[withhold_test_futures=true] [workers=1] (processes generating and writing chunks of "
+        f"logs) [chunk_logs={CHUNK_LOGS}] (logs per chunk; memory grows with it) and any "
+        "SyntheticTownConfig field (ranges as low,high)",
     )
     parser.add_argument("settings", nargs="*", metavar="KEY=VALUE")
     args = parser.parse_args(argv)
