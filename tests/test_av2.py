@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from ptnet.data.cache import file_listing
 from ptnet.data.geometry import wrap_angle
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
@@ -420,14 +421,20 @@ def test_bad_sensor_files_yield_reasons_naming_them(samples_root, tmp_path):
     assert "map" in reason and "log_map_archive_*.json, found 0" in reason
 
 
-def test_cache_key_follows_options_and_file_sizes(samples_root, tmp_path):
+def test_cache_key_follows_options_and_the_listing_follows_the_files(samples_root, tmp_path):
     root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
     key = Av2MotionSource(root, splits=ALL_VAL).cache_key()
     assert Av2MotionSource(root, splits=ALL_VAL).cache_key() == key
     assert Av2MotionSource(root, splits=ALL_VAL, lane_types=["VEHICLE"]).cache_key() != key
-    with (root / "val" / MOTION_ID / f"log_map_archive_{MOTION_ID}.json").open("a") as file:
+    listing = file_listing(Av2MotionSource(root, splits=ALL_VAL))
+    archive = root / "val" / MOTION_ID / f"log_map_archive_{MOTION_ID}.json"
+    assert str(archive) in listing and len(listing) == 2
+    with archive.open("a") as file:
         file.write(" ")
-    assert Av2MotionSource(root, splits=ALL_VAL).cache_key() != key
+    assert Av2MotionSource(root, splits=ALL_VAL).cache_key() == key
+    assert (
+        file_listing(Av2MotionSource(root, splits=ALL_VAL))[str(archive)] != listing[str(archive)]
+    )
 
 
 def test_sources_survive_a_pickle_round_trip(motion, sensor):

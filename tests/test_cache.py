@@ -1,12 +1,24 @@
 """The sharded sample cache: parallel equals serial, interrupted builds resume, bad records
-are skipped and named, and a source's own splits are used."""
+are skipped and named, a source's own splits are used; the store is memory-mapped and loads
+without unpickling; damaged files, older formats and changed dataset files are rebuilt with a
+message naming them; builders share the shards through claims; a worker that cannot start or
+dies fails the build."""
 
 import json
+import os
+import pickle
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
 
-from ptnet.data.cache import build_cache, load_cache
+from ptnet.data import cache
+from ptnet.data.cache import CacheDamaged, build_cache, load_cache
+from ptnet.data.datamodule import SampleDataset
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from tests.test_datamodule import ListSource, make_datamodule
@@ -65,11 +77,7 @@ def test_an_interrupted_build_resumes_with_the_missing_shards_only(tmp_path):
             records_per_shard=1,
             progress=False,
         )
-    assert sorted(p.name for p in directory.glob("shard-*.pt")) == [
-        "shard-00000.pt",
-        "shard-00001.pt",
-        "shard-00002.pt",
-    ]
+    assert sorted(p.name for p in (directory / "shards").iterdir()) == ["00000", "00001", "00002"]
     assert json.loads((directory / "index.json").read_text())["complete"] is False
     with pytest.raises(RuntimeError, match="incomplete"):
         load_cache(directory)
@@ -147,3 +155,195 @@ def test_a_build_inside_a_joblib_sweep_job_runs_in_process(tmp_path):
     serial = build(source, tmp_path / "serial", records_per_shard=2, workers=0)
     assert scene_ids == serial.scene_ids
     assert_same_samples(load_cache(tmp_path / "in-worker"), serial)
+
+
+def test_the_store_is_memory_mapped_and_equals_its_in_memory_read(tmp_path):
+    mapped = build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    maps = Path("/proc/self/maps").read_text()
+    assert str(tmp_path / "samples" / "goal_paths.npy") in maps
+    assert_same_samples(mapped, load_cache(tmp_path, in_memory=True))
+    assert mapped.tensors["origin"].dtype == torch.float64
+    assert mapped.tensors["history"].dtype == torch.float32
+    assert len(mapped.scene_lanes) == 5 and mapped.scene_lanes[4][0].shape[1] == 2
+    assert not (tmp_path / "shards").exists()  # merged, then deleted
+
+
+def test_the_store_loads_without_unpickling(tmp_path, monkeypatch):
+    build(ListSource(TURNS), tmp_path, records_per_shard=2)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the cache must not unpickle")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(torch, "load", refuse)
+    assert len(load_cache(tmp_path)) == 5
+
+
+def _halve(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _flip_last_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [(_halve, "bytes, written with"), (_flip_last_byte, "checksum differs")],
+)
+def test_a_damaged_store_file_is_named_and_rebuilt(tmp_path, caplog, damage, why):
+    first = make_datamodule(tmp_path, ListSource(TURNS))
+    first.prepare_data()
+    intact = load_cache(first.cache_path, in_memory=True)  # a mapping of a truncated file faults
+    damaged = first.cache_path / "samples" / "goal_paths.npy"
+    damage(damaged)
+    with pytest.raises(CacheDamaged, match=f"{damaged}: .*{why}"):
+        load_cache(first.cache_path)
+    again = make_datamodule(tmp_path, ListSource(TURNS))
+    with caplog.at_level("WARNING"):
+        again.setup()
+    assert f"the sample cache is damaged: {damaged}" in caplog.text
+    assert_same_samples(again.sample_set, intact)
+
+
+def test_a_damaged_shard_is_named_and_built_again_before_the_merge(tmp_path, caplog):
+    assert not build_cache(
+        ListSource(TURNS), builder(), tmp_path, records_per_shard=2, progress=False, merge=False
+    )
+    damaged = tmp_path / "shards" / "00001" / "history.npy"
+    _halve(damaged)
+    source = ListSource(TURNS)
+    with caplog.at_level("WARNING"):
+        samples = build(source, tmp_path, records_per_shard=2)
+    assert f"{damaged}: " in caplog.text and "building shard 1 again" in caplog.text
+    assert source.loaded == ["log2", "log3"]
+    assert_same_samples(samples, build(ListSource(TURNS), tmp_path / "whole", records_per_shard=2))
+
+
+def test_a_cache_of_another_format_is_never_read(tmp_path, caplog):
+    dm = make_datamodule(tmp_path, ListSource(TURNS))
+    old = tmp_path / "list-0123456789abcdef"
+    old.mkdir()
+    (old / "index.json").write_text(json.dumps({"complete": True, "shards": []}))
+    (old / "shard-00000.pt").write_bytes(b"pickled")
+    with caplog.at_level("WARNING"):
+        dm.setup()
+    assert "1 sample cache(s) of an older format" in caplog.text and old.name in caplog.text
+    index = dm.cache_path / "index.json"
+    plan = json.loads(index.read_text())
+    index.write_text(json.dumps(plan | {"format": cache.CACHE_FORMAT - 1}))
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        make_datamodule(tmp_path, ListSource(TURNS)).setup()
+    assert f"it has format {cache.CACHE_FORMAT - 1}, this code reads" in caplog.text
+
+
+class FileSource(ListSource):
+    """A :class:`ListSource` whose records read files of ``folder`` (for the listing)."""
+
+    def __init__(self, turns, folder: Path):
+        super().__init__(turns)
+        self.folder = folder
+
+    def files(self) -> list[Path]:
+        return sorted(self.folder.glob("*.parquet"))
+
+
+def test_changed_dataset_files_rebuild_the_cache_and_unchanged_ones_are_stat_once(
+    tmp_path, caplog, monkeypatch
+):
+    data = tmp_path / "data"
+    data.mkdir()
+    for i in range(len(TURNS)):
+        (data / f"log{i}.parquet").write_text("x")
+    build(FileSource(TURNS, data), tmp_path / "cache", records_per_shard=2)
+    listed = []
+    real_listing = cache.file_listing
+    monkeypatch.setattr(cache, "file_listing", lambda s: listed.append(1) or real_listing(s))
+    make_datamodule(tmp_path / "dm", FileSource(TURNS, data)).setup()
+    dm = make_datamodule(tmp_path / "dm", FileSource(TURNS, data))
+    dm.setup()
+    dm.prepare_data()  # Lightning calls it again: the files are not listed again
+    assert len(listed) == 2  # once when the first built, once when the second checked
+    (data / "log3.parquet").write_text("changed")
+    source = FileSource(TURNS, data)
+    with caplog.at_level("WARNING"):
+        build(source, tmp_path / "cache", records_per_shard=2)
+    assert "dataset files 1 changed (e.g. " in caplog.text and "log3.parquet" in caplog.text
+    assert source.loaded == [f"log{i}" for i in range(len(TURNS))]
+
+
+def _claim_file(directory: Path, name: str, host: str, pid: int, age: float = 0.0) -> Path:
+    path = directory / "claims" / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"host": host, "pid": pid, "token": "other"}))
+    if age:
+        then = time.time() - age
+        os.utime(path, (then, then))
+    return path
+
+
+def test_builders_skip_live_claims_and_take_over_stopped_ones(tmp_path, caplog):
+    (tmp_path / "index.json").parent.mkdir(exist_ok=True)
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        _claim_file(tmp_path, "00001", socket.gethostname(), other.pid)
+        _claim_file(tmp_path, "00002", "another-host", 1, age=cache.STALE_SECONDS + 5)
+        source = ListSource(TURNS)
+        done = build_cache(
+            source, builder(), tmp_path, records_per_shard=2, progress=False, merge=False
+        )
+        assert not done and source.loaded == ["log0", "log1", "log4"]  # shard 1 is held
+        other.kill()
+        other.wait()
+        resumed = ListSource(TURNS)
+        with caplog.at_level("WARNING"):
+            samples = build(resumed, tmp_path, records_per_shard=2)
+        assert "00001: its builder stopped; taking its claim over" in caplog.text
+        assert resumed.loaded == ["log2", "log3"]
+    finally:
+        other.kill()
+    assert_same_samples(samples, build(ListSource(TURNS), tmp_path / "whole", records_per_shard=2))
+    assert not list((tmp_path / "claims").iterdir())
+
+
+class DyingSource(ListSource):
+    """Kills the worker process that loads ``log1``."""
+
+    def load(self, record: str):
+        if record == "log1":
+            os._exit(3)
+        yield from super().load(record)
+
+
+class UnstartableSource(ListSource):
+    """Cannot be unpickled: a spawned worker fails before it starts."""
+
+    def __setstate__(self, state):
+        raise ImportError("this source cannot be loaded in a worker")
+
+
+@pytest.mark.parametrize("source", [DyingSource(TURNS), UnstartableSource(TURNS)])
+def test_a_worker_that_dies_or_cannot_start_fails_the_build(tmp_path, source):
+    started = time.perf_counter()
+    with pytest.raises(RuntimeError, match="a preprocessing worker could not start or died"):
+        build_cache(source, builder(), tmp_path, records_per_shard=1, workers=2, progress=False)
+    assert time.perf_counter() - started < 120
+    assert not list((tmp_path / "claims").iterdir())
+
+
+def test_released_pages_read_back_the_same_samples_and_loaders_release_them(tmp_path):
+    mapped = build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    expected = load_cache(tmp_path, in_memory=True)
+    for _ in range(2):
+        assert_same_samples(mapped, expected)
+        mapped.release_pages()
+    released = []
+    dataset = SampleDataset(mapped.tensors, torch.arange(5), lambda: released.append(1))
+    for _ in range(3):
+        dataset[[0, 1]]
+    assert len(released) == 3

@@ -50,6 +50,9 @@ class ListSource:
     def cache_key(self) -> str:
         return f"{self.turns}|{self.tag}|{sorted(self.broken)}"
 
+    def files(self) -> list:
+        return []
+
     def records(self) -> list[str]:
         return [f"log{i}" for i in range(len(self.turns))]
 

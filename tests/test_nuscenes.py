@@ -12,6 +12,7 @@ import pytest
 
 pytest.importorskip("nuscenes")
 
+from ptnet.data.cache import file_listing
 from ptnet.data.geometry import from_frame, wrap_angle  # noqa: E402
 from ptnet.data.samples.builder import SampleBuilder  # noqa: E402
 from ptnet.data.samples.config import SampleConfig  # noqa: E402
@@ -285,17 +286,19 @@ def test_only_scenes_of_the_configured_splits_are_records(dataset):
     ]
 
 
-def test_cache_key_changes_with_options_and_files(tmp_path):
+def test_cache_key_changes_with_options_and_the_listing_with_files(tmp_path):
     dataset = write_nuscenes_fixture(tmp_path)
     key = NuScenesSource(tmp_path, dataset["version"]).cache_key()
     assert NuScenesSource(str(tmp_path), dataset["version"]).cache_key() == key
     assert NuScenesSource(tmp_path, dataset["version"], lane_radius=50.0).cache_key() != key
+    listing = file_listing(NuScenesSource(tmp_path, dataset["version"]))
     table = tmp_path / dataset["version"] / "sample_annotation.json"
     table.write_text(table.read_text() + "\n")
-    assert NuScenesSource(tmp_path, dataset["version"]).cache_key() != key
-    changed = NuScenesSource(tmp_path, dataset["version"]).cache_key()
     dataset["map_files"][BOSTON].write_text(dataset["map_files"][BOSTON].read_text() + " ")
-    assert NuScenesSource(tmp_path, dataset["version"]).cache_key() != changed
+    changed = file_listing(NuScenesSource(tmp_path, dataset["version"]))
+    assert NuScenesSource(tmp_path, dataset["version"]).cache_key() == key
+    differing = {path for path in listing if listing[path] != changed[path]}
+    assert differing == {str(table), str(dataset["map_files"][BOSTON])}
 
 
 # -- bad input ------------------------------------------------------------------------------------

@@ -18,6 +18,9 @@ fraction_seed: ${seed}
 shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
 num_workers: 0
 preprocess_workers: 2   # processes building samples (0: in-process)
+# false: the cached samples stay memory-mapped (on disk and in the page cache, shared by every
+# process: DDP ranks, sweep jobs); true reads them into this process's RAM.
+cache_in_memory: false
 # Pairs of the dataset's own splits allowed to share logs (train/val, train/test, val/test);
 # any other overlap stops the run: its metrics would not be held-out figures.
 allow_split_overlap: []

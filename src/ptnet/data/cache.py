@@ -1,37 +1,81 @@
-"""The sample cache: parallel, sharded and resumable preprocessing of a scenario source.
+"""The sample cache: sharded, resumable preprocessing that concurrent builders share, and a
+memory-mapped store that loads without unpickling.
 
 A source lists its records (files, logs, scenes: units that load independently). The records
-are cut into shards of ``records_per_shard``; worker processes load and build one shard at a
-time, and the main process writes each finished shard to its own file as it arrives, so an
-interrupted build continues with the shards that are missing. ``index.json`` holds the shard
-plan and, once every shard exists, ``complete: true``; ``summary.txt`` holds the summary of what
-was kept and dropped and why.
+are cut into shards of ``records_per_shard``. A builder claims a shard (an exclusive-create
+claim file, kept fresh by a heartbeat), builds it in a worker process and writes it as a folder
+that appears by one rename; so builders started together (sweep jobs, DDP ranks, array tasks,
+``python -m ptnet.preprocess``) split the shards, an interrupted build resumes with the missing
+ones, and the claim of a builder that stopped (its process is gone, or its heartbeat is older
+than :data:`STALE_SECONDS`) is taken over. Correctness never rests on the claims: shards are
+deterministic and written atomically, so a shard built twice (a lost race) is only work
+repeated. When every shard exists, one builder (holding the ``merge`` claim) concatenates them
+into one ``.npy`` file per field, float64 fields in float32 except
+:data:`~ptnet.data.samples.store.FLOAT64_KEYS`, and the shards are deleted.
+
+The merged store is read with ``np.load(mmap_mode=...)`` and JSON: no pickle runs, the samples
+stay on disk and in the page cache (shared by every process that reads them), and a split or a
+training fraction touches only its own rows. Every file's size and BLAKE2 checksum are recorded
+at writing and checked at loading; a file that fails raises :class:`CacheDamaged` naming it.
 
 Layout of a cache folder::
 
-    <cache_dir>/<source name>-<hash>/index.json
-                                    /shard-00000.pt ...
+    <cache_dir>/<source name>-<hash>/index.json      format, source, shard plan, complete
+                                    /listing.json    size and mtime of every dataset file
+                                    /claims/00000    who builds shard 0 (JSON), heartbeat mtime
+                                    /shards/00000/   a built shard: <field>.npy, meta.json
+                                    /samples/        the merged store: <field>.npy, meta.json
                                     /summary.txt
 """
 
 from __future__ import annotations
 
+import concurrent.futures as futures
+import hashlib
 import json
 import logging
+import math
+import mmap
 import multiprocessing as mp
 import os
 import shutil
-from collections.abc import Iterator
+import socket
+import threading
+import time
+import uuid
+import warnings
+from collections.abc import Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from typing import BinaryIO
 
+import numpy as np
 import torch
 
 from ptnet.data.samples.builder import SampleBuilder, build_shard
-from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
+from ptnet.data.samples.store import SampleSet, SampleShard, stored
+from ptnet.data.samples.summary import PreprocessSummary
 from ptnet.data.scenario import Scenario
 from ptnet.data.sources.base import ScenarioSource
 
 log = logging.getLogger(__name__)
+
+CACHE_FORMAT = 8
+"""Version of the cache layout and sample fields: bump it when either changes, so that caches
+of another version are rebuilt (it is part of the cache folder's hash and of ``index.json``)."""
+HEARTBEAT_SECONDS = 10.0
+"""How often a builder refreshes the mtime of its claims."""
+STALE_SECONDS = 120.0
+"""A claim whose heartbeat is older than this is taken over (its builder stopped)."""
+POLL_SECONDS = 1.0
+"""How often a builder waiting for shards (or the merge) of other builders looks again."""
+LANE_FILES = ("lane_points", "lane_sizes", "scene_lane_counts")
+"""The scene lanes of a store: points ``[P, 2]`` (float32, world frame), points per lane
+``[L]`` and lanes per scene ``[S]``."""
+
+
+class CacheDamaged(Exception):
+    """A cache file is missing, truncated or altered; the message names it."""
 
 
 _worker: tuple[ScenarioSource, SampleBuilder] | None = None
@@ -54,14 +98,9 @@ def _records_scenarios(
             yield record, f"{type(error).__name__}: {error}"
 
 
-def _build_shard(job: tuple[int, list[str]]) -> tuple[int, SampleShard]:
-    index, records = job
+def _build_shard(records: list[str]) -> SampleShard:
     source, builder = _worker
-    return index, build_shard(builder, _records_scenarios(source, records))
-
-
-def _shard_path(directory: Path, index: int) -> Path:
-    return directory / f"shard-{index:05d}.pt"
+    return build_shard(builder, _records_scenarios(source, records))
 
 
 def save_atomically(value: object, path: Path) -> None:
@@ -71,10 +110,191 @@ def save_atomically(value: object, path: Path) -> None:
     partial.replace(path)
 
 
-def _write_index(directory: Path, plan: dict) -> None:
-    partial = directory / f"index.json.partial-{os.getpid()}"
-    partial.write_text(json.dumps(plan, indent=1))
-    partial.replace(directory / "index.json")
+def _write_json(path: Path, value: object) -> None:
+    """Write JSON to a partial file, then rename."""
+    partial = path.with_name(f"{path.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    partial.write_text(json.dumps(value, indent=1))
+    partial.replace(path)
+
+
+def file_checksum(path: Path) -> str:
+    """BLAKE2b (16 bytes, hex) of a file's bytes, read in 16 MiB blocks."""
+    digest = hashlib.blake2b(digest_size=16)
+    with path.open("rb") as file:
+        while block := file.read(1 << 24):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _record_files(folder: Path, names: Sequence[str]) -> dict[str, dict]:
+    """``{name: {"bytes", "blake2b"}}`` of the ``<name>.npy`` files in ``folder``."""
+    files = {}
+    for name in names:
+        path = folder / f"{name}.npy"
+        files[name] = {"bytes": path.stat().st_size, "blake2b": file_checksum(path)}
+    return files
+
+
+def _read_meta(folder: Path) -> dict:
+    """The ``meta.json`` of a shard or store folder whose files pass their checks.
+
+    Raises:
+        CacheDamaged: naming the file that is missing, unreadable, of the wrong size or
+            checksum.
+    """
+    meta_path = folder / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+        files = meta["files"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise CacheDamaged(f"{meta_path}: unreadable ({type(error).__name__}: {error})") from None
+    for name, expected in files.items():
+        path = folder / f"{name}.npy"
+        if not path.is_file():
+            raise CacheDamaged(f"{path}: missing")
+        size = path.stat().st_size
+        if size != expected["bytes"]:
+            raise CacheDamaged(f"{path}: {size} bytes, written with {expected['bytes']}")
+        if file_checksum(path) != expected["blake2b"]:
+            raise CacheDamaged(f"{path}: checksum differs from the one written")
+    return meta
+
+
+def _lane_arrays(scene_lanes: Sequence[Sequence[np.ndarray]]) -> dict[str, np.ndarray]:
+    """The :data:`LANE_FILES` arrays of per-scene lane polylines."""
+    lanes = [lane for scene in scene_lanes for lane in scene]
+    return {
+        "lane_points": (
+            np.concatenate(lanes).astype(np.float32) if lanes else np.zeros((0, 2), np.float32)
+        ),
+        "lane_sizes": np.array([len(lane) for lane in lanes], dtype=np.int64),
+        "scene_lane_counts": np.array([len(scene) for scene in scene_lanes], dtype=np.int64),
+    }
+
+
+def write_shard(folder: Path, shard: SampleShard) -> bool:
+    """Write ``shard`` as the folder ``folder`` (built aside, then renamed into place).
+
+    Returns:
+        False if another builder wrote ``folder`` first (ours is discarded).
+    """
+    partial = folder.with_name(f"{folder.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    partial.mkdir(parents=True)
+    arrays = {key: stored(key, value) for key, value in (shard.arrays or {}).items()}
+    arrays |= _lane_arrays(shard.scene_lanes)
+    for name, values in arrays.items():
+        np.save(partial / f"{name}.npy", values, allow_pickle=False)
+    meta = {
+        "samples": len(shard.track_ids),
+        "fields": sorted(shard.arrays or {}),
+        "scene_ids": shard.scene_ids,
+        "log_ids": shard.log_ids,
+        "track_ids": shard.track_ids,
+        "summary": shard.summary.to_json(),
+        "files": _record_files(partial, list(arrays)),
+    }
+    (partial / "meta.json").write_text(json.dumps(meta))
+    try:
+        partial.rename(folder)
+    except OSError:  # the folder exists: a builder that lost the race for this shard
+        shutil.rmtree(partial)
+        return False
+    return True
+
+
+class _Claims:
+    """This process's claims on the builds of a cache folder (files under ``claims/``), their
+    heartbeat kept by a thread.
+
+    A claim file holds ``{"host", "pid", "token"}``; it is taken with an exclusive create, and
+    taken over (renamed aside first, so that only one taker wins) when it is stale: its builder
+    ran on this host and its process is gone, or its mtime is older than
+    :data:`STALE_SECONDS`.
+    """
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.token = uuid.uuid4().hex
+        self.held: set[Path] = set()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True, name="cache-claims")
+        self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_SECONDS):
+            with self._lock:
+                for path in list(self.held):
+                    try:
+                        os.utime(path)
+                    except FileNotFoundError:  # taken over as stale: our build still counts
+                        self.held.discard(path)
+
+    def is_stale(self, path: Path) -> bool:
+        try:
+            age = time.time() - path.stat().st_mtime
+            owner = json.loads(path.read_text())
+        except FileNotFoundError:
+            return False
+        except ValueError:  # being written (or written by a builder that died right then)
+            return age > STALE_SECONDS
+        if owner.get("host") == socket.gethostname() and not _process_alive(owner.get("pid")):
+            return True
+        return age > STALE_SECONDS
+
+    def take(self, name: str) -> bool:
+        """Claim ``name``; False if a live builder holds it."""
+        path = self.folder / name
+        for _ in range(2):
+            try:
+                descriptor = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                if not self.is_stale(path):
+                    return False
+                aside = path.with_name(f"{name}.stale-{self.token}")
+                try:
+                    path.rename(aside)
+                except FileNotFoundError:
+                    return False
+                log.warning("%s: its builder stopped; taking its claim over", path)
+                aside.unlink(missing_ok=True)
+                continue
+            owner = {"host": socket.gethostname(), "pid": os.getpid(), "token": self.token}
+            with os.fdopen(descriptor, "w") as file:
+                json.dump(owner, file)
+            with self._lock:
+                self.held.add(path)
+            return True
+        return False
+
+    def release(self, name: str) -> None:
+        path = self.folder / name
+        with self._lock:
+            self.held.discard(path)
+        try:
+            if json.loads(path.read_text()).get("token") == self.token:
+                path.unlink()
+        except (FileNotFoundError, ValueError):
+            pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        for path in list(self.held):
+            self.release(path.name)
+
+
+def _process_alive(pid: object) -> bool:
+    if not isinstance(pid, int):
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
 
 
 def _why_no_worker_pool() -> str | None:
@@ -87,8 +307,128 @@ def _why_no_worker_pool() -> str | None:
     return None
 
 
-def _load_shard(path: Path) -> SampleShard:
-    return SampleShard(**torch.load(path, weights_only=False))
+def _shard_name(index: int) -> str:
+    return f"{index:05d}"
+
+
+def _plan(source: ScenarioSource, records_per_shard: int) -> dict:
+    if records_per_shard < 1:
+        raise ValueError(f"records_per_shard must be >= 1, got {records_per_shard}")
+    records = source.records()
+    if not records:
+        raise ValueError(f"data source {source.name!r} lists no record (is data.root right?)")
+    return {
+        "format": CACHE_FORMAT,
+        "source": source.name,
+        "records_per_shard": records_per_shard,
+        "shards": [
+            records[start : start + records_per_shard]
+            for start in range(0, len(records), records_per_shard)
+        ],
+        "complete": False,
+    }
+
+
+def file_listing(source: ScenarioSource) -> dict[str, list[int]]:
+    """``{path: [size, mtime_ns]}`` of every file the source's records read (one stat each)."""
+    listing = {}
+    for path in source.files():
+        try:
+            stat = path.stat()
+        except FileNotFoundError:
+            listing[str(path)] = [-1, -1]
+        else:
+            listing[str(path)] = [stat.st_size, stat.st_mtime_ns]
+    return listing
+
+
+def _listing_change(stored: dict[str, list[int]], current: dict[str, list[int]]) -> str | None:
+    """What changed between two listings, in words, or None."""
+    added = sorted(set(current) - set(stored))
+    removed = sorted(set(stored) - set(current))
+    changed = sorted(p for p in set(stored) & set(current) if stored[p] != current[p])
+    if not (added or removed or changed):
+        return None
+    parts = [
+        f"{len(names)} {what} (e.g. {names[0]})"
+        for names, what in ((added, "added"), (removed, "removed"), (changed, "changed"))
+        if names
+    ]
+    return "dataset files " + ", ".join(parts)
+
+
+def _open_folder(source: ScenarioSource, directory: Path, plan: dict) -> dict:
+    """The cache folder's index, made fresh where it is missing, of another format, of another
+    shard plan, or built from files that have changed since (each said in a warning)."""
+    index_path = directory / "index.json"
+    problem = None
+    if index_path.exists():
+        try:
+            previous = json.loads(index_path.read_text())
+        except ValueError:
+            previous, problem = None, f"{index_path} is unreadable"
+        if previous is not None and previous.get("format") != CACHE_FORMAT:
+            problem = f"it has format {previous.get('format')}, this code reads {CACHE_FORMAT}"
+        elif previous is not None and previous["shards"] != plan["shards"]:
+            problem = "the dataset's records changed"
+        elif previous is not None:
+            try:
+                stored = json.loads((directory / "listing.json").read_text())
+            except (OSError, ValueError):
+                stored = None
+            change = (
+                "listing.json is missing"
+                if stored is None
+                else _listing_change(stored, file_listing(source))
+            )
+            if change is None:
+                return previous
+            problem = change
+        log.warning("rebuilding the sample cache in %s: %s", directory, problem)
+        shutil.rmtree(directory, ignore_errors=True)
+    else:
+        _note_older_caches(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    _write_json(directory / "listing.json", file_listing(source))
+    _write_json(index_path, plan)
+    return plan
+
+
+def _note_older_caches(directory: Path) -> None:
+    """Say so where caches of this source in another format lie beside ``directory`` (they are
+    never read: the format is part of the folder's hash)."""
+    older = []
+    for sibling in directory.parent.glob(f"{directory.name.rsplit('-', 1)[0]}-*"):
+        try:
+            found = json.loads((sibling / "index.json").read_text()).get("format")
+        except (OSError, ValueError):
+            continue
+        if found != CACHE_FORMAT:
+            older.append(sibling)
+    if older:
+        size = sum(f.stat().st_size for folder in older for f in folder.rglob("*") if f.is_file())
+        log.warning(
+            "%d sample cache(s) of an older format beside %s (e.g. %s, %.1f GB in all) are not "
+            "read: building a format-%d cache; delete them to free the space",
+            len(older),
+            directory,
+            older[0].name,
+            size / 1e9,
+            CACHE_FORMAT,
+        )
+
+
+def _missing_shards(directory: Path, count: int) -> list[int]:
+    """Indices of the shards of ``directory``'s plan of ``count`` shards not written yet."""
+    return [i for i in range(count) if not (directory / "shards" / _shard_name(i)).is_dir()]
+
+
+def _is_complete(directory: Path) -> bool:
+    """Whether the cache's index says the store is merged."""
+    try:
+        return bool(json.loads((directory / "index.json").read_text()).get("complete"))
+    except (OSError, ValueError):
+        return False
 
 
 def build_cache(
@@ -98,99 +438,354 @@ def build_cache(
     records_per_shard: int = 32,
     workers: int = 0,
     progress: bool = True,
-) -> None:
-    """Build the missing shards of ``source`` into ``directory`` (no-op when complete).
+    merge: bool = True,
+) -> bool:
+    """Build the shards of ``source`` into ``directory`` that no other builder holds, wait for
+    the others' shards, and merge them (no-op when the cache is complete and its files are
+    unchanged).
 
     Args:
         source: the dataset.
         builder: sample building (config and time grid).
         directory: the cache folder of this source and config.
-        records_per_shard: records per shard file (the unit of resumption).
+        records_per_shard: records per shard (the unit of resumption and of sharing).
         workers: processes building shards (0 or 1: in this process).
         progress: show a progress bar over records.
+        merge: merge once every shard exists; False returns as soon as no shard is left to
+            claim (an array task whose launcher merges).
+
+    Returns:
+        whether the cache is complete.
 
     Raises:
         ValueError: the source lists no record, or ``records_per_shard < 1``.
+        RuntimeError: a worker process could not start or died (naming the shard).
     """
+    plan = _open_folder(source, directory, _plan(source, records_per_shard))
+    if plan.get("complete"):
+        return True
+    claims = _Claims(directory / "claims")
+    try:
+        while True:
+            _build_missing(source, builder, directory, plan, claims, workers, progress, merge)
+            if not merge:
+                return False
+            if _merge(directory, plan, claims):
+                return True
+    finally:
+        claims.close()
+
+
+def _build_missing(
+    source: ScenarioSource,
+    builder: SampleBuilder,
+    directory: Path,
+    plan: dict,
+    claims: _Claims,
+    workers: int,
+    progress: bool,
+    wait: bool,
+) -> None:
+    """Build every missing shard this process can claim; with ``wait``, until no shard is
+    missing (waiting on, or taking over, other builders' claims)."""
     from tqdm.auto import tqdm
 
-    if records_per_shard < 1:
-        raise ValueError(f"records_per_shard must be >= 1, got {records_per_shard}")
-    records = source.records()
-    if not records:
-        raise ValueError(f"data source {source.name!r} lists no record (is data.root right?)")
-    plan = {
-        "source": source.name,
-        "records_per_shard": records_per_shard,
-        "shards": [
-            records[start : start + records_per_shard]
-            for start in range(0, len(records), records_per_shard)
-        ],
-        "complete": False,
-    }
-    index_path = directory / "index.json"
-    if index_path.exists():
-        previous = json.loads(index_path.read_text())
-        if previous.get("complete"):
-            return
-        if previous["shards"] != plan["shards"]:
-            log.warning("cache plan in %s changed: rebuilding it from scratch", directory)
-            shutil.rmtree(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    _write_index(directory, plan)
-    pending = [
-        (i, shard)
-        for i, shard in enumerate(plan["shards"])
-        if not _shard_path(directory, i).exists()
-    ]
-    done_records = len(records) - sum(len(shard) for _, shard in pending)
+    shards = plan["shards"]
+    missing = _missing_shards(directory, len(shards))
+    total = sum(len(records) for records in shards)
+    done_records = total - sum(len(shards[i]) for i in missing)
+    if not missing:
+        return
     if done_records:
         log.info(
             "resuming the cache in %s: %d of %d records already built",
             directory,
             done_records,
-            len(records),
+            total,
         )
+    no_pool = _why_no_worker_pool() if workers > 1 and len(missing) > 1 else None
+    if no_pool:
+        log.info("building the samples in this process, not in %d workers: %s", workers, no_pool)
+    pooled = workers > 1 and len(missing) > 1 and not no_pool
+    executor = (
+        futures.ProcessPoolExecutor(
+            min(workers, len(missing)),
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(source, builder),
+        )
+        if pooled
+        else None
+    )
+    if executor is None:
+        _init_worker(source, builder)
     bar = tqdm(
-        total=len(records),
+        total=total,
         initial=done_records,
         desc=f"preprocessing {source.name}",
         unit="record",
         disable=not progress,
         mininterval=2.0,
     )
-    no_pool = _why_no_worker_pool() if workers > 1 and len(pending) > 1 else None
-    if no_pool:
-        log.info("building the samples in this process, not in %d workers: %s", workers, no_pool)
-    if workers > 1 and len(pending) > 1 and not no_pool:
-        pool = mp.get_context("spawn").Pool(
-            min(workers, len(pending)), _init_worker, (source, builder)
-        )
-        results = pool.imap_unordered(_build_shard, pending)
-    else:
-        pool = None
-        _init_worker(source, builder)
-        results = map(_build_shard, pending)
+    running: dict[futures.Future, tuple[int, float]] = {}
+    capacity = min(workers, len(missing)) if pooled else 1
     try:
-        for index, shard in results:
-            save_atomically(vars(shard), _shard_path(directory, index))
-            bar.update(len(plan["shards"][index]))
+        while True:
+            if _is_complete(directory):  # another builder merged: the shards are gone
+                return
+            missing = _missing_shards(directory, len(shards))
+            in_flight = {index for index, _ in running.values()}
+            for index in missing:
+                if len(running) >= capacity:
+                    break
+                if index in in_flight or not claims.take(_shard_name(index)):
+                    continue
+                if (directory / "shards" / _shard_name(index)).is_dir():
+                    claims.release(_shard_name(index))  # written since we looked: its builder
+                    continue  # held the claim until then
+                started = time.perf_counter()
+                if executor is None:
+                    _write_built(directory, index, shards, _build_shard(shards[index]), started)
+                    claims.release(_shard_name(index))
+                    bar.update(len(shards[index]))
+                    continue
+                running[executor.submit(_build_shard, shards[index])] = (index, started)
+            if not running:
+                missing = _missing_shards(directory, len(shards))
+                if not missing or not wait:
+                    return
+                time.sleep(POLL_SECONDS)  # the rest is claimed by other builders
+                bar.n = total - sum(len(shards[i]) for i in missing)
+                bar.refresh()
+                continue
+            finished, _ = futures.wait(
+                running, timeout=POLL_SECONDS, return_when=futures.FIRST_COMPLETED
+            )
+            for future in finished:
+                index, started = running.pop(future)
+                try:
+                    shard = future.result()
+                except BrokenProcessPool as error:
+                    raise RuntimeError(
+                        f"a preprocessing worker could not start or died while building shard "
+                        f"{index} (records {shards[index][0]} .. {shards[index][-1]}) of "
+                        f"{directory}: {error}; its traceback, if any, is in the log above"
+                    ) from error
+                _write_built(directory, index, shards, shard, started)
+                claims.release(_shard_name(index))
+                bar.update(len(shards[index]))
+    except BaseException:
+        if executor is not None:  # workers still building must not outlive the build
+            for process in list((executor._processes or {}).values()):
+                process.terminate()
+        raise
     finally:
         bar.close()
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-    plan["complete"] = True
-    _write_index(directory, plan)
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
 
 
-def load_cache(directory: Path) -> SampleSet:
-    """The samples of a complete cache folder, shards in plan order; writes ``summary.txt``."""
-    plan = json.loads((directory / "index.json").read_text())
+def _write_built(
+    directory: Path, index: int, shards: list[list[str]], shard: SampleShard, started: float
+) -> None:
+    written = write_shard(directory / "shards" / _shard_name(index), shard)
+    log.info(
+        "built shard %d of %d (%d records, %d samples) in %.1f s%s",
+        index,
+        len(shards),
+        len(shards[index]),
+        len(shard.track_ids),
+        time.perf_counter() - started,
+        "" if written else "; another builder wrote it first",
+    )
+
+
+def _merge(directory: Path, plan: dict, claims: _Claims) -> bool:
+    """Merge the shards into ``samples/`` if this process holds the merge claim; wait while
+    another builder merges. False if a shard was found damaged (it is deleted, to be built
+    again)."""
+    index_path = directory / "index.json"
+    while not claims.take("merge"):
+        time.sleep(POLL_SECONDS)
+        if _is_complete(directory):
+            return True
+    try:
+        if _is_complete(directory):
+            return True
+        metas = []
+        for i in range(len(plan["shards"])):
+            folder = directory / "shards" / _shard_name(i)
+            try:
+                metas.append(_read_meta(folder))
+            except CacheDamaged as error:
+                log.warning("%s: building shard %d again", error, i)
+                shutil.rmtree(folder, ignore_errors=True)
+                return False
+        _write_store(directory, metas)
+        plan["complete"] = True
+        _write_json(index_path, plan)
+        shutil.rmtree(directory / "shards", ignore_errors=True)
+    finally:
+        claims.release("merge")
+    return True
+
+
+def _write_store(directory: Path, metas: list[dict]) -> None:
+    """Concatenate the shards (in plan order) into ``<directory>/samples/``, field by field and
+    shard by shard (one shard's field in memory at a time), scene indices offset per shard."""
+    shards = directory / "shards"
+    summary = PreprocessSummary()
+    for meta in metas:
+        summary.merge(PreprocessSummary.from_json(meta["summary"]))
+    kept = [(i, meta) for i, meta in enumerate(metas) if meta["samples"]]
+    partial = directory / f"samples.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    partial.mkdir()
+    names = [*kept[0][1]["fields"], *LANE_FILES] if kept else []
+    for name in names:
+        paths = [shards / _shard_name(i) / f"{name}.npy" for i, _ in kept]
+        shapes = []
+        for path in paths:
+            with path.open("rb") as file:
+                part_shape, dtype = _npy_header(file)
+            shapes.append(part_shape)
+        header = {
+            "descr": np.lib.format.dtype_to_descr(dtype),
+            "fortran_order": False,
+            "shape": (sum(shape[0] for shape in shapes), *shapes[0][1:]),
+        }
+        with (partial / f"{name}.npy").open("wb") as out:
+            np.lib.format.write_array_header_1_0(out, header)
+            scene_offset = 0
+            for path, (_, meta) in zip(paths, kept, strict=True):
+                part = np.load(path, allow_pickle=False)
+                (part + scene_offset if name == "scene" else part).tofile(out)
+                scene_offset += len(meta["scene_ids"])
+    meta = {
+        "format": CACHE_FORMAT,
+        "samples": sum(meta["samples"] for _, meta in kept),
+        "fields": kept[0][1]["fields"] if kept else [],
+        "scene_ids": [i for _, meta in kept for i in meta["scene_ids"]],
+        "log_ids": [i for _, meta in kept for i in meta["log_ids"]],
+        "track_ids": [i for _, meta in kept for i in meta["track_ids"]],
+        "summary": summary.to_json(),
+        "files": _record_files(partial, names),
+    }
+    (partial / "meta.json").write_text(json.dumps(meta))
+    shutil.rmtree(directory / "samples", ignore_errors=True)
+    partial.rename(directory / "samples")
+    (directory / "summary.txt").write_text("\n".join(summary.lines()) + "\n")
+
+
+class SceneLanes(Sequence):
+    """Per scene, its lane centerlines ``[P, 2]`` (world frame), read from the store's lane
+    arrays on demand."""
+
+    def __init__(self, points: np.ndarray, sizes: np.ndarray, counts: np.ndarray):
+        self.points = points
+        self.lane_starts = np.concatenate([[0], np.cumsum(sizes)])
+        self.scene_starts = np.concatenate([[0], np.cumsum(counts)])
+
+    def __len__(self) -> int:
+        return len(self.scene_starts) - 1
+
+    def __getitem__(self, scene: int) -> list[np.ndarray]:
+        if not -len(self) <= scene < len(self):
+            raise IndexError(f"scene {scene} of {len(self)}")
+        scene %= len(self)
+        first, last = self.scene_starts[scene], self.scene_starts[scene + 1]
+        return [
+            np.array(self.points[self.lane_starts[i] : self.lane_starts[i + 1]])
+            for i in range(first, last)
+        ]
+
+
+def load_cache(directory: Path, in_memory: bool = False) -> SampleSet:
+    """The samples of a complete cache folder, memory-mapped (``in_memory``: read into RAM);
+    logs the summary (``summary.txt`` holds it since the merge).
+
+    Raises:
+        RuntimeError: the cache is incomplete.
+        CacheDamaged: a file of the store fails its checks (the message names it).
+        ValueError: preprocessing kept no sample (the message holds the summary).
+    """
+    try:
+        plan = json.loads((directory / "index.json").read_text())
+    except (OSError, ValueError) as error:
+        raise CacheDamaged(f"{directory / 'index.json'}: unreadable ({error})") from None
     if not plan.get("complete"):
         raise RuntimeError(f"the sample cache in {directory} is incomplete: build it first")
-    samples = stack_shards(
-        [_load_shard(_shard_path(directory, i)) for i in range(len(plan["shards"]))]
+    store = directory / "samples"
+    meta = _read_meta(store)
+    try:
+        summary = PreprocessSummary.from_json(meta["summary"])
+    except (ValueError, TypeError, KeyError) as error:
+        raise CacheDamaged(f"{store / 'meta.json'}: summary unreadable ({error})") from None
+    summary.log()
+    if not meta["samples"]:
+        raise ValueError("preprocessing kept no sample: " + "; ".join(summary.lines()))
+
+    maps: list[mmap.mmap] = []
+
+    def read(name: str) -> np.ndarray:
+        path = store / f"{name}.npy"
+        try:
+            if in_memory:
+                return np.load(path, allow_pickle=False)
+            values, mapping = map_npy(path)
+        except ValueError as error:
+            raise CacheDamaged(f"{path}: {error}") from None
+        maps.append(mapping)
+        return values
+
+    with warnings.catch_warnings():  # read-only on purpose: see map_npy
+        warnings.filterwarnings("ignore", "The given NumPy array is not writable")
+        tensors = {name: torch.from_numpy(read(name)) for name in meta["fields"]}
+    lanes = SceneLanes(*(read(name) for name in LANE_FILES))
+    return SampleSet(
+        tensors,
+        meta["scene_ids"],
+        meta["log_ids"],
+        lanes,
+        summary,
+        meta["track_ids"],
+        maps,
     )
-    (directory / "summary.txt").write_text("\n".join(samples.summary.lines()) + "\n")
-    return samples
+
+
+def _npy_header(file: BinaryIO) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of the ``.npy`` file open at its start; leaves it at the data.
+
+    Raises:
+        ValueError: not a ``.npy`` header of a C-ordered array of plain values.
+    """
+    version = np.lib.format.read_magic(file)
+    read_header = {
+        (1, 0): np.lib.format.read_array_header_1_0,
+        (2, 0): np.lib.format.read_array_header_2_0,
+    }.get(version)
+    if read_header is None:
+        raise ValueError(f"npy format version {version} is not read here")
+    shape, fortran_order, dtype = read_header(file)
+    if fortran_order or dtype.hasobject:
+        raise ValueError("not a C-ordered array of plain values")
+    return shape, dtype
+
+
+def map_npy(path: Path) -> tuple[np.ndarray, mmap.mmap]:
+    """A ``.npy`` file's array mapped read-only (pages read on demand; a write into it faults,
+    so nothing can change a cached sample in place), and its mapping
+    (:meth:`SampleSet.release_pages` drops the mapped pages).
+
+    Raises:
+        ValueError: the header is not a C-ordered array's, or the file is too short for it.
+    """
+    with path.open("rb") as file:
+        shape, dtype = _npy_header(file)
+        offset = file.tell()
+        size = os.fstat(file.fileno()).st_size
+        count = math.prod(shape)
+        if size < offset + count * dtype.itemsize:
+            raise ValueError(f"{size} bytes hold fewer than the header's {shape} {dtype}")
+        mapping = mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ)
+    values = np.frombuffer(mapping, dtype=dtype, count=count, offset=offset).reshape(shape)
+    return values, mapping

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ptnet.data.batch import Batch
-from ptnet.data.cache import build_cache, load_cache, save_atomically
+from ptnet.data.cache import CACHE_FORMAT, CacheDamaged, build_cache, load_cache, save_atomically
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.population import (
@@ -32,23 +33,44 @@ SPLITS = ("train", "val", "test")
 SPLIT_PAIRS = ("train/val", "train/test", "val/test")
 """Names of the split pairs that ``allow_split_overlap`` may list."""
 
-CACHE_FORMAT_VERSION = 7
-"""Bump when the sample layout changes, so old caches are rebuilt."""
+
+RELEASE_EVERY = 1
+"""Batches between two releases of the memory-mapped samples' pages (see
+:class:`SampleDataset`). Measured on the 20,000-scenario town, training batches: every batch
+2.8 ms per batch drawn and at most 5 MB of mapped samples resident; every 4 batches 2.3 ms and
+220 MB; never 1.2 ms and 430 MB (most of the training split)."""
 
 
 class SampleDataset(Dataset):
-    """Samples held as stacked tensors; indexing with a list of indices returns a :class:`Batch`."""
+    """Samples held as stacked tensors; indexing with a list of indices returns a :class:`Batch`.
 
-    def __init__(self, tensors: dict[str, torch.Tensor], indices: torch.Tensor):
+    ``release_pages`` (e.g. :meth:`SampleSet.release_pages`) is called every
+    :data:`RELEASE_EVERY` batches, so that reading a memory-mapped dataset does not leave it in
+    the process's resident set: the kernel maps the cached pages around every page read
+    (fault-around), so a few random batches would otherwise map most of the files.
+    """
+
+    def __init__(
+        self,
+        tensors: dict[str, torch.Tensor],
+        indices: torch.Tensor,
+        release_pages: Callable[[], None] | None = None,
+    ):
         self.tensors = tensors
         self.indices = indices
+        self.release_pages = release_pages
+        self.batches = 0
 
     def __len__(self) -> int:
         return len(self.indices)
 
     def __getitem__(self, positions: list[int]) -> Batch:
         index = self.indices[torch.as_tensor(positions)]
-        return Batch.from_tensors(self.tensors, index).trim_goals()
+        batch = Batch.from_tensors(self.tensors, index).trim_goals()
+        self.batches += 1
+        if self.release_pages is not None and self.batches % RELEASE_EVERY == 0:
+            self.release_pages()
+        return batch
 
 
 def _already_collated(batch: Batch) -> Batch:
@@ -174,6 +196,8 @@ class TrajectoryDataModule(L.LightningDataModule):
         allow_split_overlap: pairs of the dataset's own splits (:data:`SPLIT_PAIRS`, e.g.
             ``"val/test"``) that may share logs; any other overlap stops the run, since the
             second split's metrics would not be held-out figures.
+        cache_in_memory: read the cached samples into RAM instead of memory-mapping them
+            (the default keeps them on disk and in the page cache, shared by every process).
 
     Training batches hold the training actors of the train split; validation and test
     batches the evaluated actors (``samples.population``) with a recorded future. A val or
@@ -203,6 +227,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         preprocess_workers: int = 2,
         records_per_shard: int = 32,
         allow_split_overlap: tuple[str, ...] = (),
+        cache_in_memory: bool = False,
         progress: bool = True,
     ):
         super().__init__()
@@ -246,7 +271,10 @@ class TrajectoryDataModule(L.LightningDataModule):
                 f"allow_split_overlap lists {unknown}; the split pairs are {list(SPLIT_PAIRS)}"
             )
         self.allow_split_overlap = tuple(allow_split_overlap)
+        self.cache_in_memory = cache_in_memory
         self.progress = progress
+        self._cache_path: Path | None = None
+        self._prepared = False
         self.sample_set: SampleSet | None = None
         self.split_indices: dict[str, torch.Tensor] = {}
         self.evaluated_indices: dict[str, torch.Tensor] = {}
@@ -255,10 +283,14 @@ class TrajectoryDataModule(L.LightningDataModule):
 
     @property
     def cache_path(self) -> Path:
-        """The cache folder of this source and sample config (see :mod:`ptnet.data.cache`)."""
+        """The cache folder of this source and sample config (see :mod:`ptnet.data.cache`):
+        a hash of the options only; the dataset files are checked against the listing stored
+        in the folder, once per process (:meth:`prepare_data`)."""
+        if self._cache_path is not None:
+            return self._cache_path
         key = "|".join(
             [
-                str(CACHE_FORMAT_VERSION),
+                str(CACHE_FORMAT),
                 self.source.cache_key(),
                 repr(self.sample_config),
                 str(self.history_steps),
@@ -268,9 +300,19 @@ class TrajectoryDataModule(L.LightningDataModule):
             ]
         )
         digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-        return self.cache_dir / f"{self.source.name}-{digest}"
+        self._cache_path = self.cache_dir / f"{self.source.name}-{digest}"
+        return self._cache_path
 
     def prepare_data(self) -> None:
+        """Build the sample cache, or check that the complete one matches the dataset files
+        (once per process); concurrent callers share the shards (:func:`build_cache`)."""
+        if not self._prepared:
+            self.build_cache()
+
+    def build_cache(self, merge: bool = True) -> bool:
+        """Build the shards of the sample cache that no other builder holds and, with
+        ``merge``, wait for the rest and merge them (:func:`ptnet.data.cache.build_cache`);
+        returns whether the cache is complete."""
         path = self.cache_path
         if self.root is not None:
             log.info("dataset %s at %s", self.source.name, self.root)
@@ -279,20 +321,30 @@ class TrajectoryDataModule(L.LightningDataModule):
         else:
             log.info("no sample cache at %s: building it", path)
         builder = SampleBuilder(self.sample_config, self.history_steps, self.future_steps, self.dt)
-        build_cache(
+        complete = build_cache(
             self.source,
             builder,
             path,
             records_per_shard=self.records_per_shard,
             workers=self.preprocess_workers,
             progress=self.progress,
+            merge=merge,
         )
+        self._prepared = complete
+        return complete
 
     def setup(self, stage: str | None = None) -> None:
         if self.sample_set is not None:
             return
         self.prepare_data()
-        self.sample_set = load_cache(self.cache_path)
+        try:
+            self.sample_set = load_cache(self.cache_path, self.cache_in_memory)
+        except CacheDamaged as error:
+            log.warning("the sample cache is damaged: %s; rebuilding it", error)
+            shutil.rmtree(self.cache_path)
+            self._prepared = False
+            self.prepare_data()
+            self.sample_set = load_cache(self.cache_path, self.cache_in_memory)
         splits = self._log_splits()
         logs = self.sample_set.sample_logs()
         splits["train"] = training_subset(splits["train"], self.train_fraction, self.fraction_seed)
@@ -398,7 +450,9 @@ class TrajectoryDataModule(L.LightningDataModule):
         return {name: sorted(own[name]) for name in ("train", "val", "test")}
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        dataset = SampleDataset(self.sample_set.tensors, self.split_indices[split])
+        dataset = SampleDataset(
+            self.sample_set.tensors, self.split_indices[split], self.sample_set.release_pages
+        )
         trainer = self.trainer
         batches = EpochSeededBatchSampler(
             len(dataset),

@@ -58,6 +58,7 @@ data:
   shuffle_seed: ${seed}
   num_workers: 0
   preprocess_workers: 2
+  cache_in_memory: false
   allow_split_overlap: []
   records_per_shard: 256
   source:

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import mmap
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +37,14 @@ FLOAT64_KEYS = ("origin", "yaw", "future_exact")
 millimetre) and the scored ground truth (the benchmarks' official code scores in float64)."""
 
 
+def stored(key: str, values: np.ndarray) -> np.ndarray:
+    """``values`` of field ``key`` as datasets hold them: float64 in float32, except
+    :data:`FLOAT64_KEYS`."""
+    if values.dtype == np.float64 and key not in FLOAT64_KEYS:
+        return values.astype(np.float32)
+    return values
+
+
 def stack_shards(shards: list[SampleShard]) -> SampleSet:
     """One :class:`SampleSet` from shards (in order); float64 arrays become float32, except
     :data:`FLOAT64_KEYS`.
@@ -55,10 +65,7 @@ def stack_shards(shards: list[SampleShard]) -> SampleSet:
         parts = [shard.arrays[key] for shard in kept]
         if key == "scene":
             parts = [part + offset for part, offset in zip(parts, offsets, strict=False)]
-        stacked = np.concatenate(parts)
-        if stacked.dtype == np.float64 and key not in FLOAT64_KEYS:
-            stacked = stacked.astype(np.float32)
-        tensors[key] = torch.from_numpy(stacked)
+        tensors[key] = torch.from_numpy(stored(key, np.concatenate(parts)))
     return SampleSet(
         tensors,
         [i for shard in kept for i in shard.scene_ids],
@@ -76,23 +83,34 @@ class SampleSet:
     Attributes:
         tensors: name -> tensor ``[N, ...]`` (see :class:`ptnet.data.batch.Batch` for fields).
         scene_ids / log_ids: per scene; ``tensors["scene"]`` indexes them.
-        scene_lanes: per scene, lane centerlines near its actors (world frame) for plots.
+        scene_lanes: per scene, lane centerlines near its actors (world frame) for plots (read
+            on demand from a memory-mapped cache).
         summary: how preprocessing went.
         track_ids: per sample, the track id of its actor.
+        mappings: the memory mappings the tensors and lanes read (empty in RAM).
     """
 
     tensors: dict[str, torch.Tensor]
     scene_ids: list[str]
     log_ids: list[str]
-    scene_lanes: list[list[np.ndarray]]
+    scene_lanes: Sequence[list[np.ndarray]]
     summary: PreprocessSummary
     track_ids: list[str]
+    mappings: list[mmap.mmap] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.tensors["history"])
 
+    def release_pages(self) -> None:
+        """Drop the pages of the memory-mapped files from this process's resident set (they
+        stay in the page cache, so the next read is a minor fault, not a disk read); no-op for
+        samples in RAM."""
+        for mapping in self.mappings:
+            mapping.madvise(mmap.MADV_DONTNEED)
+
     def subset(self, index: torch.Tensor) -> SampleSet:
-        """The samples at ``index`` ``[K]`` (scenes, lanes and summary are shared)."""
+        """The samples at ``index`` ``[K]``, copied into RAM (scenes, lanes and summary are
+        shared)."""
         return SampleSet(
             {key: value[index] for key, value in self.tensors.items()},
             self.scene_ids,

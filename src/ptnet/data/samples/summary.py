@@ -73,6 +73,43 @@ class PreprocessSummary:
             else:
                 setattr(self, item.name, mine + theirs)
 
+    def to_json(self) -> dict:
+        """This summary as JSON values (for the cache's metadata; :meth:`from_json` reads it)."""
+        out = {}
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if isinstance(value, PathCounts):
+                value = vars(value)
+            elif isinstance(value, dict):
+                value = {key: list(v) if isinstance(v, tuple) else v for key, v in value.items()}
+            out[item.name] = value
+        return out
+
+    @classmethod
+    def from_json(cls, values: Mapping) -> PreprocessSummary:
+        """The summary :meth:`to_json` wrote.
+
+        Raises:
+            ValueError: a field is missing or unknown (metadata of another version).
+        """
+        summary = cls()
+        names = {item.name for item in fields(cls)}
+        if set(values) != names:
+            raise ValueError(
+                f"summary fields differ: missing {sorted(names - set(values))}, "
+                f"unknown {sorted(set(values) - names)}"
+            )
+        for name in names:
+            mine, value = getattr(summary, name), values[name]
+            if isinstance(mine, Counter):
+                value = Counter(value)
+            elif isinstance(mine, PathCounts):
+                value = PathCounts(**value)
+            elif isinstance(mine, dict):
+                value = {key: tuple(v) for key, v in value.items()}
+            setattr(summary, name, value)
+        return summary
+
     def add_repairs(self, repairs: Iterable[Repair]) -> None:
         """Note the map repairs of a scenario (a detail seen before is not counted again)."""
         for repair in repairs:

@@ -30,7 +30,6 @@ Shared map conversion (both datasets ship AV2 vector maps, ``log_map_archive_*.j
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -145,15 +144,6 @@ def _check_lane_types(lane_types: Sequence[str]) -> tuple[str, ...]:
     if not checked or unknown:
         raise ValueError(f"lane_types must be a non-empty subset of {known}, got {list(checked)}")
     return checked
-
-
-def _file_digest(root: Path, files: Iterator[Path]) -> str:
-    """sha256 over the paths (relative to ``root``) and sizes of ``files`` (-1: missing)."""
-    digest = hashlib.sha256()
-    for path in files:
-        size = path.stat().st_size if path.is_file() else -1
-        digest.update(f"{path.relative_to(root)}:{size}\n".encode())
-    return digest.hexdigest()
 
 
 def _sub_folders(root: Path, folders: Sequence[str]) -> list[str]:
@@ -306,12 +296,13 @@ class Av2MotionSource:
         return _sub_folders(self.root, list(self.split_folders.values()))
 
     def cache_key(self) -> str:
-        files = (path for record in self.records() for path in self._files(record))
         return (
             f"{self.name}|converter={CONVERTER_VERSION}|root={self.root}"
             f"|splits={sorted(self.split_folders.items())}|lane_types={list(self.lane_types)}"
-            f"|files={_file_digest(self.root, files)}"
         )
+
+    def files(self) -> list[Path]:
+        return [path for record in self.records() for path in self._files(record)]
 
     def splits(self) -> dict[str, list[str]]:
         """Scenario ids (= log ids) per split, from the split folders."""
@@ -540,14 +531,15 @@ class Av2SensorSource:
         ]
 
     def cache_key(self) -> str:
-        files = (path for record in self.records() for path in self._files(record))
         return (
             f"{self.name}|converter={CONVERTER_VERSION}|root={self.root}"
             f"|splits={sorted(self.split_folders.items())}|lane_types={list(self.lane_types)}"
             f"|history={self.history_steps}|future={self.future_steps}|dt={self.dt}"
             f"|stride_steps={self.stride_steps}|smoothing={self.smoothing_window}"
-            f"|files={_file_digest(self.root, files)}"
         )
+
+    def files(self) -> list[Path]:
+        return [path for record in self.records() for path in self._files(record)]
 
     def splits(self) -> dict[str, list[str]]:
         """Log ids per split, from the split folders."""

@@ -5,6 +5,7 @@ dataset packages."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Protocol
 
 from ptnet.data.scenario import Scenario
@@ -35,7 +36,14 @@ class ScenarioSource(Protocol):
     name: str
 
     def cache_key(self) -> str:
-        """A string that changes whenever the scenarios this source yields change."""
+        """A string that changes whenever the options that shape the yielded scenarios change
+        (cheap: no file is read; the files are checked through :meth:`files`)."""
+        ...
+
+    def files(self) -> list[Path]:
+        """The dataset files the records read: the sample cache stores their sizes and
+        modification times when it is built and rebuilds when they change (``[]`` for
+        generated data)."""
         ...
 
     def records(self) -> list[str]:

@@ -647,16 +647,17 @@ class NuScenesSource:
         """Steps of every scenario: history, the current step and the future."""
         return self.history_steps + 1 + self.future_steps
 
-    def cache_key(self) -> str:
-        """The options, the resolved root, and size and modification time of every table, map
-        expansion and the split file, as JSON."""
+    def files(self) -> list[Path]:
+        """Every table, map expansion and the split file."""
         files = [self.root / self.version / f"{t}.json" for t in TABLES]
-        files += sorted((self.root / MAP_FOLDER).glob("*.json")) + [self.root / PREDICTION_SCENES]
-        stats = {}
-        for path in files:
-            stat = path.stat() if path.exists() else None
-            key = str(path.relative_to(self.root))
-            stats[key] = None if stat is None else [stat.st_size, stat.st_mtime_ns]
+        return (
+            files
+            + sorted((self.root / MAP_FOLDER).glob("*.json"))
+            + [self.root / PREDICTION_SCENES]
+        )
+
+    def cache_key(self) -> str:
+        """The options and the resolved root, as JSON."""
         return json.dumps(
             {
                 "converter": CONVERTER_VERSION,
@@ -669,7 +670,6 @@ class NuScenesSource:
                 "lane_radius": self.lane_radius,
                 "stop_line_types": self.stop_line_types,
                 "category_types": self.category_types,
-                "files": stats,
             },
             sort_keys=True,
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 from ptnet.data.scenario import Scenario
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
@@ -24,6 +25,9 @@ class SyntheticSource:
 
     def cache_key(self) -> str:
         return f"{self.config!r}|seed={self.seed}"
+
+    def files(self) -> list[Path]:
+        return []
 
     def records(self) -> list[str]:
         return [f"log{log:04d}" for log in range(self.config.num_logs)]
