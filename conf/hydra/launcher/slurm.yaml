@@ -7,9 +7,14 @@ defaults:
 
 timeout_min: 240
 cpus_per_task: 8
-tasks_per_node: 1
+# Lightning's DDP runs one process per device and takes its rank from Slurm: one task per
+# device (trainer=ddp sets trainer.devices), on each of `nodes` (set trainer.num_nodes too).
+tasks_per_node: ${trainer.devices}
 nodes: 1
-mem_gb: 32
+# Per node: the peak resident memory of a training process times the tasks, with room; the
+# samples are memory-mapped and shared, so it does not grow with the dataset (README, Full
+# scale: measured peaks).
+mem_gb: 8
 gpus_per_node: null
 partition: null
 array_parallelism: 64
