@@ -1,4 +1,4 @@
-"""Benchmarks with ratios: ``python -m ptnet.bench [--repeats N] [--av2 PATH]``.
+"""Benchmarks with ratios: ``python -m ptnet.bench [--repeats N] [--av2 PATH] [--scale-root DIR]``.
 
 Every figure is the median over ``repeats`` timed runs (after warm-up runs), printed next to its
 reference measured in the same process, as a ratio; the targets are the issue's. What is timed:
@@ -20,6 +20,11 @@ reference measured in the same process, as a ratio; the targets are the issue's.
    process that keeps one core busy;
 7. the fused rollout's first call in a fresh process: JIT compile with an empty numba cache,
    then the load from that cache by a second process;
+8. the sample cache: trainer iterations per second with the memory-mapped cache vs the same
+   cache read into RAM (default config, PTNet), and its bytes per sample on disk;
+9. with ``--scale-root DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
+   per scenario, our converter and sample builder vs av2's bare load of the same files, and
+   scenarios per second per core;
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
 Figures 1-3 are measured at each of ``--threads`` (torch's and numba's intra-op threads).
 Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
@@ -72,14 +77,32 @@ def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> f
     return statistics.median(times)
 
 
-def report(name: str, value: float, reference: float, target: float | None, unit="ms") -> str:
-    """One line: the figure, its reference, the ratio and whether it meets ``target``."""
+def report(
+    name: str,
+    value: float | None,
+    reference: float | None,
+    target: float | None,
+    unit="ms",
+    at_least: bool = False,
+) -> str:
+    """One line: the figure, its reference, the ratio and whether it meets ``target`` (at
+    most; ``at_least``: at least). A missing or non-positive figure or reference prints
+    "n/a" for the ratio and the run goes on."""
     scale = 1e3 if unit == "ms" else 1.0
-    ratio = value / reference
-    verdict = "" if target is None else (" ok" if ratio <= target else f" MISSES {target}x")
+
+    def shown(figure: float | None) -> str:
+        return "      n/a" if figure is None else f"{figure * scale:9.2f}"
+
+    measured = value is not None and reference is not None and value >= 0 and reference > 0
+    ratio = value / reference if measured else None
+    goal = "" if target is None else f" (target {'>=' if at_least else '<='} {target})"
+    verdict = ""
+    if ratio is not None and target is not None:
+        met = ratio >= target if at_least else ratio <= target
+        verdict = " ok" if met else f" MISSES {target}x"
     line = (
-        f"{name:<58} {value * scale:9.2f} {unit} vs {reference * scale:9.2f} {unit}  "
-        f"ratio {ratio:5.2f}{'' if target is None else f' (target <= {target})'}{verdict}"
+        f"{name:<58} {shown(value)} {unit} vs {shown(reference)} {unit}  "
+        f"ratio {'  n/a' if ratio is None else f'{ratio:5.2f}'}{goal}{verdict}"
     )
     print(line, flush=True)
     return line
@@ -367,12 +390,78 @@ class _BatchClock(L.Callback):
         self.batches = batch_idx + 1 - self.skip
 
 
-def default_datamodule(cache_dir: Path | None):
-    """The default config's DataModule, set up (its sample cache built if missing)."""
-    cfg = bench_config(*([f"data.cache_dir={cache_dir}"] if cache_dir else []))
+def default_datamodule(cache_dir: Path | None, in_memory: bool = False):
+    """The default config's DataModule, set up (its sample cache built if missing), its
+    samples memory-mapped or (``in_memory``) read into RAM."""
+    overrides = [f"data.cache_dir={cache_dir}"] if cache_dir else []
+    cfg = bench_config(*overrides, f"data.cache_in_memory={in_memory}")
     datamodule = instantiate(cfg.data)
     datamodule.setup()
     return datamodule
+
+
+def folder_bytes(folder: Path) -> int:
+    return sum(path.stat().st_size for path in folder.rglob("*") if path.is_file())
+
+
+def bench_cache(batches: int, cache_dir: Path | None) -> None:
+    """8. The memory-mapped sample cache against the same cache read into RAM: trainer
+    iterations per second on the default config (PTNet), and the cache's bytes per sample."""
+    mapped = default_datamodule(cache_dir)
+    in_ram = default_datamodule(cache_dir, in_memory=True)
+    samples = len(mapped.sample_set)
+    per_sample = folder_bytes(mapped.cache_path) / samples
+    ram_seconds = trainer_seconds_per_batch("ptnet", in_ram, batches)
+    mapped_seconds = trainer_seconds_per_batch("ptnet", mapped, batches)
+    report(
+        "8. trainer it/s, memory-mapped vs in-RAM cache (PTNet)",
+        1 / mapped_seconds,
+        1 / ram_seconds,
+        0.95,
+        unit="it/s",
+        at_least=True,
+    )
+    print(
+        f"   sample cache: {samples} samples, {per_sample / 1e3:.1f} kB per sample on disk "
+        f"({mapped.cache_path})",
+        flush=True,
+    )
+
+
+def bench_scale(root: Path, scenarios: int) -> None:
+    """9. Preprocessing of an AV2-format dataset (e.g. the exported town): the first
+    ``scenarios`` records of ``root``'s train folder through our converter and sample builder
+    (data=av2's grid) against av2's bare load of the same files, each file once."""
+    from ptnet.data.samples.builder import SampleBuilder
+    from ptnet.data.sources.av2 import Av2MotionSource, import_av2
+
+    serialization = import_av2("datasets.motion_forecasting.scenario_serialization")
+    map_api = import_av2("map.map_api")
+    source = Av2MotionSource(root, splits={"train": "train", "val": "train", "test": "train"})
+    records = source.records()[:scenarios]
+    builder = SampleBuilder(SampleConfig(population="focal"), 49, 60, 0.1)
+    start = time.perf_counter()
+    for record in records:
+        for scenario in source.load(record):
+            builder.build(scenario)
+    ours = (time.perf_counter() - start) / len(records)
+    start = time.perf_counter()
+    for record in records:
+        parquet, archive = (next((root / record).glob(f"{kind}_*")) for kind in ("scenario", "log"))
+        serialization.load_argoverse_scenario_parquet(parquet)
+        map_api.ArgoverseStaticMap.from_json(archive)
+    bare = (time.perf_counter() - start) / len(records)
+    report(
+        f"9. AV2-format preprocessing per scenario ({len(records)}): ours vs bare av2",
+        ours,
+        bare,
+        None,
+    )
+    print(
+        f"   {1 / ours:.1f} scenarios/s per core ({1 / bare:.1f} for the bare load); "
+        f"{builder.summary.actors_kept / len(records):.2f} samples per scenario",
+        flush=True,
+    )
 
 
 def trainer_seconds_per_batch(model: str, datamodule, batches: int) -> float:
@@ -506,21 +595,45 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="sample cache of the default config for figure 6 (default: the config's own)",
     )
-    parser.add_argument("--skip-trainer", action="store_true", help="skip figure 6")
+    parser.add_argument("--skip-trainer", action="store_true", help="skip figures 6 and 8")
+    parser.add_argument(
+        "--figures",
+        default="1,2,3,4,5,6,7,8,9",
+        help="comma-separated figures to run (1-3 run together); 9 needs --scale-root",
+    )
+    parser.add_argument(
+        "--scale-root",
+        type=Path,
+        default=None,
+        help="an AV2-format dataset (e.g. the exported town) for figure 9",
+    )
+    parser.add_argument(
+        "--scale-scenarios", type=int, default=100, help="scenarios timed in figure 9"
+    )
     args = parser.parse_args(argv)
     for name in ("lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.WARNING)
     print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {args.repeats}")
     start = time.perf_counter()
-    for position, threads in enumerate(int(t) for t in args.threads.split(",")):
-        print(f"--- {set_threads(threads)} intra-op threads", flush=True)
-        bench_models(args.repeats, memory=position == 0)
+    figures = {int(figure) for figure in args.figures.split(",")}
+    trainer = not args.skip_trainer
+    if figures & {1, 2, 3}:
+        for position, threads in enumerate(int(t) for t in args.threads.split(",")):
+            print(f"--- {set_threads(threads)} intra-op threads", flush=True)
+            bench_models(args.repeats, memory=position == 0)
     set_threads(bench_config().threads)
-    bench_data(args.repeats, args.cache_dir)
-    bench_av2(args.repeats, args.av2)
-    if not args.skip_trainer:
+    if 4 in figures:
+        bench_data(args.repeats, args.cache_dir)
+    if 5 in figures:
+        bench_av2(args.repeats, args.av2)
+    if 6 in figures and trainer:
         bench_trainer(args.trainer_batches, args.trainer_cache_dir)
-    bench_jit()
+    if 7 in figures:
+        bench_jit()
+    if 8 in figures and trainer:
+        bench_cache(args.trainer_batches, args.trainer_cache_dir)
+    if 9 in figures and args.scale_root is not None:
+        bench_scale(args.scale_root, args.scale_scenarios)
     print(f"benchmark done in {time.perf_counter() - start:.0f} s")
 
 
