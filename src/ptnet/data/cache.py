@@ -423,7 +423,7 @@ def _missing_shards(directory: Path, count: int) -> list[int]:
     return [i for i in range(count) if not (directory / "shards" / _shard_name(i)).is_dir()]
 
 
-def _is_complete(directory: Path) -> bool:
+def is_complete(directory: Path) -> bool:
     """Whether the cache's index says the store is merged."""
     try:
         return bool(json.loads((directory / "index.json").read_text()).get("complete"))
@@ -476,6 +476,18 @@ def build_cache(
         claims.close()
 
 
+def _claim_next(directory: Path, count: int, claims: _Claims, skip: set[int]) -> int | None:
+    """A missing shard of the plan's ``count`` that this process now holds the claim on (none
+    of ``skip``), or None when every missing shard is claimed."""
+    for index in _missing_shards(directory, count):
+        if index in skip or not claims.take(_shard_name(index)):
+            continue
+        if not (directory / "shards" / _shard_name(index)).is_dir():
+            return index
+        claims.release(_shard_name(index))  # written since we looked: its builder held the claim
+    return None
+
+
 def _build_missing(
     source: ScenarioSource,
     builder: SampleBuilder,
@@ -486,38 +498,33 @@ def _build_missing(
     progress: bool,
     wait: bool,
 ) -> None:
-    """Build every missing shard this process can claim; with ``wait``, until no shard is
-    missing (waiting on, or taking over, other builders' claims)."""
+    """Build every missing shard this process can claim, in ``workers`` spawned processes (or
+    in this one); with ``wait``, until no shard is missing (waiting on, or taking over, other
+    builders' claims)."""
     from tqdm.auto import tqdm
 
     shards = plan["shards"]
     missing = _missing_shards(directory, len(shards))
-    total = sum(len(records) for records in shards)
-    done_records = total - sum(len(shards[i]) for i in missing)
     if not missing:
         return
+    total = sum(len(records) for records in shards)
+    done_records = total - sum(len(shards[i]) for i in missing)
     if done_records:
-        log.info(
-            "resuming the cache in %s: %d of %d records already built",
-            directory,
-            done_records,
-            total,
-        )
-    no_pool = _why_no_worker_pool() if workers > 1 and len(missing) > 1 else None
+        log.info("resuming the cache in %s: %d of %d records built", directory, done_records, total)
+    capacity = min(workers, len(missing))
+    no_pool = _why_no_worker_pool() if capacity > 1 else None
     if no_pool:
         log.info("building the samples in this process, not in %d workers: %s", workers, no_pool)
-    pooled = workers > 1 and len(missing) > 1 and not no_pool
-    executor = (
-        futures.ProcessPoolExecutor(
-            min(workers, len(missing)),
+    executor = None
+    if capacity > 1 and not no_pool:
+        executor = futures.ProcessPoolExecutor(
+            capacity,
             mp_context=mp.get_context("spawn"),
             initializer=_init_worker,
             initargs=(source, builder),
         )
-        if pooled
-        else None
-    )
-    if executor is None:
+    else:
+        capacity = 1
         _init_worker(source, builder)
     bar = tqdm(
         total=total,
@@ -527,29 +534,25 @@ def _build_missing(
         disable=not progress,
         mininterval=2.0,
     )
+
+    def finish(index: int, shard: SampleShard, started: float) -> None:
+        _write_built(directory, index, shards, shard, started)
+        claims.release(_shard_name(index))
+        bar.update(len(shards[index]))
+
     running: dict[futures.Future, tuple[int, float]] = {}
-    capacity = min(workers, len(missing)) if pooled else 1
     try:
-        while True:
-            if _is_complete(directory):  # another builder merged: the shards are gone
-                return
-            missing = _missing_shards(directory, len(shards))
-            in_flight = {index for index, _ in running.values()}
-            for index in missing:
-                if len(running) >= capacity:
+        while not is_complete(directory):  # complete: another builder merged
+            while len(running) < capacity:
+                skip = {index for index, _ in running.values()}
+                index = _claim_next(directory, len(shards), claims, skip)
+                if index is None:
                     break
-                if index in in_flight or not claims.take(_shard_name(index)):
-                    continue
-                if (directory / "shards" / _shard_name(index)).is_dir():
-                    claims.release(_shard_name(index))  # written since we looked: its builder
-                    continue  # held the claim until then
-                started = time.perf_counter()
                 if executor is None:
-                    _write_built(directory, index, shards, _build_shard(shards[index]), started)
-                    claims.release(_shard_name(index))
-                    bar.update(len(shards[index]))
-                    continue
-                running[executor.submit(_build_shard, shards[index])] = (index, started)
+                    finish(index, _build_shard(shards[index]), time.perf_counter())
+                else:
+                    future = executor.submit(_build_shard, shards[index])
+                    running[future] = (index, time.perf_counter())
             if not running:
                 missing = _missing_shards(directory, len(shards))
                 if not missing or not wait:
@@ -558,10 +561,8 @@ def _build_missing(
                 bar.n = total - sum(len(shards[i]) for i in missing)
                 bar.refresh()
                 continue
-            finished, _ = futures.wait(
-                running, timeout=POLL_SECONDS, return_when=futures.FIRST_COMPLETED
-            )
-            for future in finished:
+            done, _ = futures.wait(running, POLL_SECONDS, futures.FIRST_COMPLETED)
+            for future in done:
                 index, started = running.pop(future)
                 try:
                     shard = future.result()
@@ -571,9 +572,7 @@ def _build_missing(
                         f"{index} (records {shards[index][0]} .. {shards[index][-1]}) of "
                         f"{directory}: {error}; its traceback, if any, is in the log above"
                     ) from error
-                _write_built(directory, index, shards, shard, started)
-                claims.release(_shard_name(index))
-                bar.update(len(shards[index]))
+                finish(index, shard, started)
     except BaseException:
         if executor is not None:  # workers still building must not outlive the build
             for process in list((executor._processes or {}).values()):
@@ -607,10 +606,10 @@ def _merge(directory: Path, plan: dict, claims: _Claims) -> bool:
     index_path = directory / "index.json"
     while not claims.take("merge"):
         time.sleep(POLL_SECONDS)
-        if _is_complete(directory):
+        if is_complete(directory):
             return True
     try:
-        if _is_complete(directory):
+        if is_complete(directory):
             return True
         metas = []
         for i in range(len(plan["shards"])):

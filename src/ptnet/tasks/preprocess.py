@@ -17,6 +17,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.data.cache import is_complete
 from ptnet.threads import set_threads
 
 log = logging.getLogger(__name__)
@@ -95,7 +96,7 @@ def run(cfg: DictConfig) -> Path:
     tasks = cfg.array.tasks
     started = time.perf_counter()
     datamodule = instantiate(cfg.data)
-    if tasks and not (datamodule.cache_path / "samples").is_dir():
+    if tasks and not is_complete(datamodule.cache_path):
         _run_array(cfg)
     datamodule.build_cache()
     log.info(
