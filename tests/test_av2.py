@@ -15,13 +15,14 @@ import pytest
 import torch
 
 from ptnet.data.cache import file_listing
-from ptnet.data.geometry import wrap_angle
+from ptnet.data.geometry import project_onto_polylines, wrap_angle
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario
 from ptnet.data.sources.av2 import (
     Av2MotionSource,
     Av2SensorSource,
+    boundary_width,
     import_av2,
     lanes_from_map,
     sensor_type,
@@ -118,8 +119,20 @@ def _violation_rates(arrays: list[dict[str, np.ndarray]]) -> dict[str, float]:
 # --- hand-made inputs -------------------------------------------------------------------------
 
 
+def _boundary(points) -> SimpleNamespace:
+    """An av2 ``Polyline`` stand-in: ``xyz`` ``[N, 3]``."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    return SimpleNamespace(xyz=np.concatenate([points, np.zeros((len(points), 1))], axis=1))
+
+
 def _segment(
-    lane_type, successors=(), predecessors=(), left=None, right=None, is_intersection=False
+    lane_type,
+    successors=(),
+    predecessors=(),
+    left=None,
+    right=None,
+    is_intersection=False,
+    boundaries=(((0.0, 1.75), (10.0, 1.75)), ((0.0, -1.75), (10.0, -1.75))),
 ):
     return SimpleNamespace(
         lane_type=SimpleNamespace(value=lane_type),
@@ -128,6 +141,8 @@ def _segment(
         predecessors=list(predecessors),
         left_neighbor_id=left,
         right_neighbor_id=right,
+        left_lane_boundary=_boundary(boundaries[0]),
+        right_lane_boundary=_boundary(boundaries[1]),
     )
 
 
@@ -170,6 +185,57 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     ]
     assert repairs[0].detail.startswith("map.json: lane_segments [5]: fields left_lane_boundary")
     assert repairs[1].detail.endswith("removed: 1.successors -> 99, 1.predecessors -> 5")
+
+
+def _arc(radius: float, count: int = 50) -> np.ndarray:
+    angles = np.linspace(0.0, np.pi / 2, count)
+    return radius * np.stack([np.cos(angles), np.sin(angles)], -1)
+
+
+def test_lane_width_is_the_perpendicular_distance_between_the_boundaries():
+    right = np.array([[0.0, -2.0, 0.0], [10.0, -2.0, 0.0]])
+    assert boundary_width(right + [0.0, 4.0, 0.0], right) == pytest.approx(4.0)
+    # the right boundary starts 3 m later: av2's ladder rungs measure 5 m, the lane is 4 m wide
+    shifted = right + [3.0, 0.0, 0.0]
+    assert boundary_width(right + [0.0, 4.0, 0.0], shifted) == pytest.approx(4.0)
+    # a quarter turn of radius 10 (left boundary inside, radius 8; right outside, radius 12)
+    assert boundary_width(_arc(8.0), _arc(12.0)) == pytest.approx(4.0, abs=0.01)
+    # widening from 3 m to 4 m: the mean
+    widening = np.array([[0.0, 1.0], [10.0, 2.0]])
+    assert boundary_width(widening, right[:, :2]) == pytest.approx(3.5, abs=0.02)
+
+
+@pytest.mark.parametrize(
+    "left",
+    [
+        np.array([[5.0, 2.0, 0.0]]),  # a cul-de-sac: one point
+        np.array([[5.0, 2.0, 0.0], [5.0, 2.0, 0.0]]),  # two equal points
+        np.array([[0.0, 2.0, 0.0], [10.0, np.nan, 0.0]]),
+        np.zeros((0, 3)),
+    ],
+)
+def test_degenerate_boundaries_give_no_width(left):
+    assert boundary_width(left, np.array([[0.0, -2.0, 0.0], [10.0, -2.0, 0.0]])) is None
+
+
+def test_lane_graph_reads_the_widths_and_reports_lanes_without_one():
+    east = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    wide = (((0.0, 2.5), (10.0, 2.5)), ((0.0, -2.5), (10.0, -2.5)))
+    cul_de_sac = (((10.0, 0.0),), ((0.0, -2.0), (10.0, -2.0)))
+    segments = {
+        1: _segment("VEHICLE"),
+        2: _segment("VEHICLE", boundaries=wide),
+        3: _segment("VEHICLE", boundaries=cul_de_sac),
+    }
+    static_map = SimpleNamespace(
+        vector_lane_segments=segments, get_lane_segment_centerline=lambda sid: east
+    )
+    lanes, repairs = lanes_from_map(static_map, ("VEHICLE",), "map.json")
+    assert lanes["1"].width == pytest.approx(3.5)
+    assert lanes["2"].width == pytest.approx(5.0)
+    assert lanes["3"].width is None
+    assert [(r.kind, r.count) for r in repairs] == [("unknown_lane_width", 1)]
+    assert repairs[0].detail.startswith("map.json: lane_segments [3]: fields left_lane_boundary")
 
 
 def test_smoothed_velocity_fits_lines_within_contiguous_runs():
@@ -346,6 +412,34 @@ def test_sensor_window_count_follows_the_stride(samples_root, stride, expected):
 
 
 # --- samples and ground truth -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "log, mean_width", [(SENSOR_LOGS[0], 4.59), (SENSOR_LOGS[1], 3.58), (MOTION_ID, 3.40)]
+)
+def test_every_sample_lane_has_the_width_between_its_boundaries(
+    samples_root, motion_scenario, sensor_scenarios, log, mean_width
+):
+    """Checked against the centreline, the midpoint ladder of the boundaries: the width is the
+    sum of its (interior points') distances to both boundaries."""
+    if log == MOTION_ID:
+        archive = next((samples_root / "motion_forecasting" / "val" / log).glob("log_map_*.json"))
+        lanes = motion_scenario.lanes
+    else:
+        archive = next((samples_root / "sensor" / "val" / log / "map").glob("log_map_*.json"))
+        lanes = sensor_scenarios[log][0].lanes
+    static_map = import_av2("map.map_api").ArgoverseStaticMap.from_json(archive)
+    widths = np.array([lane.width for lane in lanes.values()], float)
+    assert np.isfinite(widths).all() and widths.min() > 2.4 and widths.max() < 9.0
+    assert widths.mean() == pytest.approx(mean_width, abs=0.01)
+    across = []
+    for lane_id, lane in lanes.items():
+        segment = static_map.vector_lane_segments[int(lane_id)]
+        sides = (segment.left_lane_boundary.xyz[:, :2], segment.right_lane_boundary.xyz[:, :2])
+        cross = [project_onto_polylines(lane.centerline[1:-1], side)[1] for side in sides]
+        across.append(np.abs(cross[0]).mean() + np.abs(cross[1]).mean())
+    gap = np.abs(np.array(across) - widths)
+    assert gap.mean() < 0.05 and gap.max() < 0.4
 
 
 def test_every_source_yields_samples_with_the_default_config(motion_scenario, sensor_scenarios):

@@ -116,7 +116,7 @@ def test_cache_is_reused_and_its_key_follows_the_config(tmp_path, caplog):
     assert again.cache_path == first.cache_path
     other_source = make_datamodule(tmp_path, ListSource(["left"] * 5, tag="b"))
     other_samples = make_datamodule(
-        tmp_path, ListSource(["left"] * 5), samples=SampleConfig(match_distance=1.0)
+        tmp_path, ListSource(["left"] * 5), samples=SampleConfig(match_allowance=0.25)
     )
     assert len({first.cache_path, other_source.cache_path, other_samples.cache_path}) == 3
 

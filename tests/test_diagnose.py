@@ -15,9 +15,14 @@ from omegaconf import DictConfig, open_dict
 
 from ptnet.data.batch import Batch
 from ptnet.data.samples.labels import LABEL_KINDS
-from ptnet.diagnose import LABEL_GROUPS, label_groups, run, summarise
-from ptnet.metrics.decoder_floor import decoder_floor, ground_truth_accelerations
+from ptnet.diagnose import FLOOR_FIELDS, LABEL_GROUPS, label_groups, run, summarise
+from ptnet.metrics.decoder_floor import (
+    decoder_floor,
+    fitted_offset_floor,
+    ground_truth_accelerations,
+)
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
+from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from tests.conftest import CONF_DIR
 
@@ -143,6 +148,7 @@ def batch_of(paths, match, future, future_heading, future_speed, current_speed) 
         goal_mask=torch.ones(size, goals, dtype=torch.bool),
         goal_match=match,
         goal_is_map_free=torch.zeros(size, goals, dtype=torch.bool),
+        goal_lane_width=torch.full((size, goals), 3.5),
         edge_features=torch.zeros(size, goals, STEPS, 2),
         origin=torch.zeros(size, 2),
         yaw=zeros,
@@ -182,14 +188,46 @@ def test_floor_is_zero_for_a_future_the_decoder_drove_itself(decoder, curvature,
     assert floor.ade[1].isnan() and floor.fde[1].isnan()
 
 
+@pytest.mark.parametrize("curvature", [0.0, 1 / 30])
+def test_fitted_offsets_take_the_floor_of_a_driver_who_keeps_left_in_the_lane(decoder, curvature):
+    """Actor 0 drives 1.2 m left of its path's centreline, then drifts back to 0.3 m from
+    40 m on: the goal path's own floor keeps the cross-track error the fitted offsets remove."""
+    path = arc_path(curvature)
+    shifted = OffsetProfile()(
+        path[None, None],
+        OffsetProfile().raw_values(
+            torch.zeros(1, 1, dtype=torch.float64),
+            torch.tensor([[[[1.2, 1.2, 1.0, 0.3, 0.3]]]], dtype=torch.float64),
+            torch.full((1, 1), 3.5, dtype=torch.float64),
+        ),
+        torch.full((1, 1), 3.5, dtype=torch.float64),
+    )[0, 0]
+    profile = torch.full((1, 1, 1, STEPS), 0.5, dtype=torch.float64)
+    speed = torch.tensor([8.0], dtype=torch.float64)
+    with torch.no_grad():
+        truth = decoder(shifted[None], profile, speed)
+    batch = batch_of(
+        path[None, None],
+        torch.tensor([[True]]),
+        truth.positions[:, 0, 0],
+        truth.headings[:, 0, 0],
+        truth.speeds[:, 0, 0],
+        speed,
+    )
+    plain = decoder_floor(decoder, batch)
+    fitted = fitted_offset_floor(decoder, OffsetProfile(), batch)
+    assert plain.ade[0] > 0.5 and plain.cte_share[0] > 0.4
+    assert fitted.ade[0] < 0.1 * plain.ade[0]
+    assert fitted.cte[0] < plain.cte[0]
+
+
 def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
     none = LABEL_GROUPS.index("none")
     actors = {
         "manoeuvre": torch.tensor([0, 0, 1]),
         "label": torch.tensor([none, none, none]),
         "label_kind": torch.full((3,), LABEL_KINDS.index("no_future")),
-        "ade": torch.full((3,), torch.nan),
-        "fde": torch.full((3,), torch.nan),
+        **{name: torch.full((3,), torch.nan) for name in FLOOR_FIELDS},
     }
     rows = summarise(actors)
     assert rows["all"]["labelled"] == 0 and rows["all"]["ade_mean"] is None
@@ -237,7 +275,18 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
     written = json.loads((Path(cfg.paths.output_dir) / "diagnose.json").read_text())
     assert written == report
     assert list(written["rows"]) == [*MANOEUVRES, "all", "lane_labelled"]
-    assert set(written) == {"split", "profile", "decoder", "thresholds", "rows", "logs"}
+    assert set(written) == {
+        "split",
+        "profile",
+        "decoder",
+        "lateral_offset",
+        "thresholds",
+        "rows",
+        "logs",
+    }
+    fitted = written["rows"]["lane_labelled"]["fitted_offsets"]
+    assert fitted["ade_mean"] <= written["rows"]["lane_labelled"]["ade_mean"]
+    assert 0 <= fitted["cte_share"] <= 1
     assert (Path(cfg.paths.output_dir) / "label_audit.png").stat().st_size > 0
     assert written["decoder"]["lookahead"] == 10.0
     rows = written["rows"]

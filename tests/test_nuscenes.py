@@ -23,6 +23,7 @@ from tests.nuscenes_fixture import (  # noqa: E402
     AGENTS,
     CHALLENGE_AGENTS,
     CHALLENGE_KEYFRAMES,
+    LANE_HALF_WIDTH,
     _keyframe_time,
     write_nuscenes_fixture,
 )
@@ -188,6 +189,35 @@ def test_lanes_include_the_connectors_with_their_successors(source, dataset):
     spacing = np.linalg.norm(np.diff(lanes["approach"].centerline, axis=0), axis=1)
     assert spacing.min() > 0.9 and spacing.max() <= 1.0 + 1e-9  # no duplicate where paths join
     assert all(not lane.left_neighbours and not lane.right_neighbours for lane in lanes.values())
+
+
+def test_lane_widths_are_the_polygon_area_over_the_centreline_length(source, dataset):
+    scenario = scenario_at(source, dataset, TRAIN, 4)
+    widths = {lane_name(dataset, lane_id): lane.width for lane_id, lane in scenario.lanes.items()}
+    turn = widths.pop("right_connector")
+    assert widths == pytest.approx(dict.fromkeys(widths, 2 * LANE_HALF_WIDTH), abs=1e-9)
+    # the fixture's polygon follows 9 points of the turn: its chords cut 0.5 % of the area
+    assert turn == pytest.approx(2 * LANE_HALF_WIDTH, abs=0.03)
+    assert scenario.repairs == ()
+
+
+def test_a_lane_whose_polygon_has_no_area_has_no_width_and_is_reported(tmp_path):
+    dataset = write_nuscenes_fixture(tmp_path)
+    map_file = dataset["map_files"][BOSTON]
+    records = json.loads(map_file.read_text())
+    west_exit = dataset["lanes"][BOSTON]["west_exit"]
+    (lane,) = [record for record in records["lane"] if record["token"] == west_exit]
+    (polygon,) = [p for p in records["polygon"] if p["token"] == lane["polygon_token"]]
+    for node in records["node"]:
+        if node["token"] in polygon["exterior_node_tokens"]:
+            node["y"] = 104.0  # the polygon collapses onto the centreline
+    map_file.write_text(json.dumps(records))
+    scenario = scenario_at(NuScenesSource(tmp_path, dataset["version"]), dataset, TRAIN, 4)
+    assert scenario.lanes[west_exit].width is None
+    assert scenario.lanes[dataset["lanes"][BOSTON]["approach"]].width == pytest.approx(4.0)
+    (repair,) = scenario.repairs
+    assert (repair.kind, repair.count) == ("unknown_lane_width", 1)
+    assert f"lane/lane_connector [{west_exit}]: field polygon_token" in repair.detail
 
 
 def test_lane_radius_keeps_only_near_lanes_and_consistent_connections(dataset):

@@ -7,6 +7,7 @@ from ptnet.data.features import feature_dims
 from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss, goal_mode_targets
 from ptnet.metrics.feasibility import feasibility_violations
+from ptnet.models.decoders.lateral_offset import LateralOffset
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
@@ -17,12 +18,13 @@ from tests.lane_graphs import batch_of, junction_batch, stem_scenario
 CONFIG = SampleConfig()
 
 
-def make_net(temporal_modes: int = 2, **decoder) -> PTNet:
+def make_net(temporal_modes: int = 2, lateral: bool = False, **decoder) -> PTNet:
     torch.manual_seed(0)
     return PTNet(
         GoalGraphEncoder(feature_dims(CONFIG, 20, 60), hidden_dim=64),
         TemporalProfileHead(64, 60, temporal_modes),
         PurePursuitDecoder(output_dt=0.1, **decoder),
+        lateral_offset=LateralOffset(64, temporal_modes) if lateral else None,
     )
 
 
@@ -40,7 +42,7 @@ def test_padded_goals_do_not_change_the_real_goals_outputs():
     batch = junction_batch()
     padded = Batch(**{**vars(batch)})
     extra = lambda x: torch.cat([x, torch.zeros_like(x[:, :1])], dim=1)  # noqa: E731
-    for name in ("goal_paths", "goal_mask", "goal_match", "goal_is_map_free"):
+    for name in ("goal_paths", "goal_mask", "goal_match", "goal_is_map_free", "goal_lane_width"):
         setattr(padded, name, extra(getattr(batch, name)))
     padded.goal_features = torch.cat(
         [batch.goal_features, torch.randn_like(batch.goal_features[:, :1])], 1
@@ -102,8 +104,33 @@ def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
     )
 
 
+def test_lateral_offsets_learn_where_in_the_lane_the_futures_drive():
+    """Futures 0.9 m left of their lanes' centrelines: with lateral offsets the regression
+    error falls far below what the goal paths alone allow."""
+    batch = junction_batch()
+    batch.future = batch.future + torch.tensor([0.0, 0.9])
+    errors = {}
+    for lateral in (False, True):
+        net = make_net(temporal_modes=1, lateral=lateral)
+        optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+        for _ in range(150):
+            losses = GoalModeLoss()(net(batch), batch)
+            optimizer.zero_grad()
+            losses["loss"].backward()
+            optimizer.step()
+        with torch.no_grad():
+            prediction = net(batch)
+        best = goal_mode_targets(prediction, batch).argmax(-1)
+        chosen = prediction.trajectories[torch.arange(len(best)), best]
+        errors[lateral] = float((chosen - batch.future).norm(dim=-1).mean())
+    assert errors[True] < 0.5 * errors[False], errors
+
+
+@pytest.mark.parametrize("lateral", [False, True])
 @pytest.mark.parametrize("implementation", ["fused", "reference"])
-def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel(implementation):
+def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel(
+    implementation, lateral
+):
     batch = junction_batch()
     for decoder, keys in (
         ({}, ("curvature", "traversal_accel_min", "traversal_accel_max")),
@@ -112,7 +139,10 @@ def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel(im
             ("curvature", "traversal_accel_min", "traversal_accel_max", "centripetal_accel"),
         ),
     ):
-        prediction = make_net(temporal_modes=3, implementation=implementation, **decoder)(batch)
+        net = make_net(3, lateral, implementation=implementation, **decoder)
+        if lateral:  # offsets far from the measured ones, up to the bound
+            torch.nn.init.normal_(net.lateral_offset.mlp[-1].weight, std=1.0)
+        prediction = net(batch)
         b, m = prediction.log_probs.shape
         violations = feasibility_violations(
             prediction.trajectories,
@@ -133,5 +163,8 @@ def test_model_configs_build_the_nets(make_config):
     plus = instantiate(make_config("model=ptnet_plus", tiny=False).model.module)
     assert plus.net.decoder.max_centripetal_accel == 9.0
     assert plus.net.decoder.implementation == "auto"
+    assert isinstance(plus.net.lateral_offset, LateralOffset)
+    paper = make_config("model=ptnet", "model.lateral_offset.enabled=false", tiny=False)
+    assert instantiate(paper.model.module).net.lateral_offset is None
     reference = make_config("model=ptnet", "model.decoder.implementation=reference", tiny=False)
     assert instantiate(reference.model.module).net.decoder.implementation == "reference"

@@ -97,7 +97,9 @@ def test_training_on_real_av2_data_runs_end_to_end(make_config, samples_root, na
     assert metrics["metric_suite"] == "av2"
     for key in ("min_ade_k6", "min_fde_k6", "miss_rate_k6", "brier_min_fde_k6", "min_fde_k1"):
         assert metrics[f"test/{key}"] == metrics[f"test/{key}"], key
-    assert metrics["test/min_fde_k1"] == metrics["test/fde"]
+    # the suite's min_fde_k1 and the most probable mode's fde, summed over actors by two
+    # metrics in their own order: equal to float64 rounding
+    assert metrics["test/min_fde_k1"] == pytest.approx(metrics["test/fde"], rel=1e-12)
 
 
 @pytest.mark.slow

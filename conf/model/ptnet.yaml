@@ -25,6 +25,10 @@ leader_cap:            # src/ptnet/models/decoders/leader_cap.py (beyond the pap
   enabled: false       # true: every mode can stop behind the actor ahead on its path; needs data.samples.interaction=true
   standoff: 6.0        # m, centre to centre; the town's followers stand >= 6.2 m behind a standing leader (p1)
   braking: 4.0         # m/s^2, above the town drivers' comfortable 1.5-3
+lateral_offset:        # src/ptnet/models/decoders/lateral_offset.py (beyond the paper)
+  enabled: true        # every mode drives at its own offset in the lane; false: on the goal path itself (the paper's PTNet)
+  stations: [0.0, 10.0, 20.0, 35.0, 55.0, 80.0]   # m ahead of the actor: knots of the offset profile (the first: the measured offset)
+  allowance: ${data.samples.match_allowance}   # m past the lane's half width: the offsets' bound is the label corridor (2.5 m in 3.5 m lanes)
 module:
   net:
     _target_: ptnet.models.nets.ptnet.PTNet
@@ -45,6 +49,13 @@ module:
       braking: ${model.leader_cap.braking}
       dt: ${model.decoder.output_dt}
       accel_bounds: ${model.decoder.accel_bounds}
+    lateral_offset:
+      _target_: ptnet.models.decoders.lateral_offset.lateral_offset
+      enabled: ${model.lateral_offset.enabled}
+      hidden_dim: ${model.hidden_dim}
+      temporal_modes: ${model.temporal_modes}
+      stations: ${model.lateral_offset.stations}
+      allowance: ${model.lateral_offset.allowance}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
     regression_weight: 1.0

@@ -128,7 +128,8 @@ def scene_batch(future_steps: int = 60) -> Batch:
     counts = batch.goal_mask.sum(-1)
     cycle = torch.arange(GOALS)[None] % counts[:, None]  # [B, 6] goal slots to copy
     fields = {}
-    for name in ("goal_paths", "goal_features", "edge_features", "goal_match", "goal_is_map_free"):
+    goal_fields = ("goal_paths", "goal_features", "edge_features", "goal_match", "goal_is_map_free")
+    for name in (*goal_fields, "goal_lane_width"):
         values = getattr(batch, name)
         index = cycle.reshape(ACTORS, GOALS, *[1] * (values.ndim - 2)).expand(
             ACTORS, GOALS, *values.shape[2:]

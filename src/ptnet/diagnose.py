@@ -4,8 +4,11 @@ Executes every actor's ground-truth acceleration profile with the model's Pure P
 along each of its labelled goal paths (:mod:`ptnet.metrics.decoder_floor`) and reports, per
 ground-truth manoeuvre class (:mod:`ptnet.metrics.manoeuvres`), the share of actors, the share
 of each label kind (:data:`LABEL_GROUPS`; the JSON also by the finer sample ``label_kind``) and
-the floor ADE / FDE (mean and 90th percentile, metres, over the labelled actors of the class),
-plus an ``all`` row and a ``lane_labelled`` row (actors with a lane or lane-change label).
+the floor ADE / FDE (mean and 90th percentile, metres, over the labelled actors of the class)
+and its cross-track share, then the same floor with fitted lateral offsets (the profile of
+``model.lateral_offset`` fitted to the ground truth per labelled path; skipped for a model
+without lateral offsets), plus an ``all`` row and a ``lane_labelled`` row (actors with a lane
+or lane-change label).
 Then, per log, the shares of the label kinds and the lane-label share of the actors whose future
 stays on the map; and ``label_audit.png``, ``audit_samples`` random samples with their goal paths
 and labels. Prints the tables and writes ``diagnose.json``, ``diagnose.txt`` and the figure into
@@ -29,8 +32,9 @@ from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.samples.summary import lane_label_share_on_map
 from ptnet.metrics import manoeuvres
-from ptnet.metrics.decoder_floor import decoder_floor
+from ptnet.metrics.decoder_floor import DecoderFloor, decoder_floor, fitted_offset_floor
 from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
+from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.threads import set_threads
 from ptnet.viz.plots import LabelledSample, plot_label_audit
@@ -63,18 +67,24 @@ THRESHOLDS = (
 """Names of the manoeuvre thresholds of :mod:`ptnet.metrics.manoeuvres`, reported in the JSON."""
 
 
+FLOOR_FIELDS = DecoderFloor._fields
+"""Per-actor floor values: ``ade``, ``fde``, ``cte``, ``cte_share``; with fitted offsets the same
+with a ``fit_`` prefix."""
+
+
 def actor_diagnostics(
-    decoder: PurePursuitDecoder, samples: SampleSet, batch_size: int
+    decoder: PurePursuitDecoder,
+    samples: SampleSet,
+    batch_size: int,
+    offsets: OffsetProfile | None = None,
 ) -> dict[str, torch.Tensor]:
-    """Per actor ``[N]``: manoeuvre class, label kind and floor ADE / FDE (NaN when unlabelled),
-    in batches of ``batch_size`` actors."""
-    parts: dict[str, list[torch.Tensor]] = {
-        "manoeuvre": [],
-        "label": [],
-        "label_kind": [],
-        "ade": [],
-        "fde": [],
-    }
+    """Per actor ``[N]``: manoeuvre class, label kind and the floor's :data:`FLOOR_FIELDS`
+    (NaN when unlabelled), with ``offsets`` also those of the floor with fitted offsets
+    (prefixed ``fit_``), in batches of ``batch_size`` actors."""
+    names = ["manoeuvre", "label", "label_kind", *FLOOR_FIELDS]
+    if offsets is not None:
+        names += [f"fit_{name}" for name in FLOOR_FIELDS]
+    parts: dict[str, list[torch.Tensor]] = {name: [] for name in names}
     for start in range(0, len(samples), batch_size):
         rows = slice(start, start + batch_size)
         batch = Batch.from_tensors(samples.tensors, rows)
@@ -91,9 +101,12 @@ def actor_diagnostics(
                 kinds == LABEL_GROUPS.index("map_free"),
             )
         )
-        floor = decoder_floor(decoder, batch)
-        parts["ade"].append(floor.ade)
-        parts["fde"].append(floor.fde)
+        for name, value in decoder_floor(decoder, batch)._asdict().items():
+            parts[name].append(value)
+        if offsets is not None:
+            fitted = fitted_offset_floor(decoder, offsets, batch)
+            for name, value in fitted._asdict().items():
+                parts[f"fit_{name}"].append(value)
     return {name: torch.cat(values) for name, values in parts.items()}
 
 
@@ -104,14 +117,27 @@ def _mean_p90(values: torch.Tensor) -> tuple[float | None, float | None]:
     return float(values.mean()), float(torch.quantile(values, 0.9))
 
 
+def floor_summary(actors: dict[str, torch.Tensor], rows: torch.Tensor, prefix: str = "") -> dict:
+    """Mean and 90th percentile of the floor ADE and FDE, mean CTE and mean CTE share of the
+    actors ``rows`` (of the floor named by ``prefix``, "" or "fit_")."""
+    ade_mean, ade_p90 = _mean_p90(actors[f"{prefix}ade"][rows])
+    fde_mean, fde_p90 = _mean_p90(actors[f"{prefix}fde"][rows])
+    return {
+        "ade_mean": ade_mean,
+        "ade_p90": ade_p90,
+        "fde_mean": fde_mean,
+        "fde_p90": fde_p90,
+        "cte_mean": _mean_p90(actors[f"{prefix}cte"][rows])[0],
+        "cte_share": _mean_p90(actors[f"{prefix}cte_share"][rows])[0],
+    }
+
+
 def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
     """The report line of the actors selected by ``rows`` ``[N]`` (bool) among ``actors``."""
     count = int(rows.sum())
     kinds = actors["label"][rows]
     fine = actors["label_kind"][rows]
-    ade_mean, ade_p90 = _mean_p90(actors["ade"][rows])
-    fde_mean, fde_p90 = _mean_p90(actors["fde"][rows])
-    return {
+    row = {
         "actors": count,
         "share": count / len(rows),
         "label_share": {
@@ -123,11 +149,11 @@ def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
             for i, kind in enumerate(LABEL_KINDS)
         },
         "labelled": int((kinds != LABEL_GROUPS.index("none")).sum()),
-        "ade_mean": ade_mean,
-        "ade_p90": ade_p90,
-        "fde_mean": fde_mean,
-        "fde_p90": fde_p90,
+        **floor_summary(actors, rows),
     }
+    if "fit_ade" in actors:
+        row["fitted_offsets"] = floor_summary(actors, rows, "fit_")
+    return row
 
 
 def summarise(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
@@ -146,22 +172,30 @@ def format_table(rows: dict[str, dict]) -> str:
     def number(value: float | None) -> str:
         return "-" if value is None else f"{value:.3f}"
 
+    def percent(value: float | None) -> str:
+        return "-" if value is None else f"{100 * value:.0f}%"
+
     header = (
         f"{'class':<14}{'actors':>8}{'share':>8}{'lane':>8}{'lane-chg':>9}{'map-free':>9}"
         f"{'none':>7}"
-        f"{'ADE':>8}{'ADE p90':>9}{'FDE':>8}{'FDE p90':>9}"
+        f"{'ADE':>8}{'ADE p90':>9}{'FDE':>8}{'FDE p90':>9}{'CTE%':>6}"
+        f"{'fit ADE':>9}{'fit FDE':>9}{'CTE%':>6}"
     )
     lines = [header, "-" * len(header)]
     for name, row in rows.items():
         if name == "all":
             lines.append("-" * len(header))
         shares = row["label_share"]
+        fitted = row.get("fitted_offsets", {})
         lines.append(
             f"{name:<14}{row['actors']:>8}{100 * row['share']:>7.1f}%"
             f"{100 * shares['lane']:>7.1f}%{100 * shares['lane_change']:>8.1f}%"
             f"{100 * shares['map_free']:>8.1f}%{100 * shares['none']:>6.1f}%"
             f"{number(row['ade_mean']):>8}"
             f"{number(row['ade_p90']):>9}{number(row['fde_mean']):>8}{number(row['fde_p90']):>9}"
+            f"{percent(row['cte_share']):>6}"
+            f"{number(fitted.get('ade_mean')):>9}{number(fitted.get('fde_mean')):>9}"
+            f"{percent(fitted.get('cte_share')):>6}"
         )
     return "\n".join(lines)
 
@@ -254,6 +288,15 @@ def _decoder(cfg: DictConfig) -> PurePursuitDecoder:
     return decoder
 
 
+def _offset_profile(cfg: DictConfig) -> OffsetProfile | None:
+    """The offset profile of ``model.lateral_offset`` to fit, or None for a model without
+    lateral offsets (or with them disabled)."""
+    settings = cfg.model.get("lateral_offset")
+    if settings is None or not settings.enabled:
+        return None
+    return OffsetProfile(tuple(settings.stations), settings.allowance)
+
+
 def run(cfg: DictConfig) -> dict:
     """Build the samples, measure the decoder floor per manoeuvre class, print the table and
     write ``diagnose.json`` / ``diagnose.txt`` into ``cfg.paths.output_dir``; returns the JSON
@@ -261,12 +304,13 @@ def run(cfg: DictConfig) -> dict:
     log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
     decoder = _decoder(cfg)
     samples = _samples(cfg)
-    actors = actor_diagnostics(decoder, samples, cfg.data.eval_batch_size)
+    offsets = _offset_profile(cfg)
+    actors = actor_diagnostics(decoder, samples, cfg.data.eval_batch_size, offsets)
     rows = summarise(actors)
     if rows["all"]["labelled"] == 0:
         log.warning(
             "none of the %d actors has a labelled goal path (goal_match & goal_mask): the "
-            "decoder floor is undefined; check data.samples (match_distance, match_heading)",
+            "decoder floor is undefined; check data.samples (match_allowance, match_heading)",
             len(samples),
         )
     output_dir = Path(cfg.paths.output_dir)
@@ -278,6 +322,11 @@ def run(cfg: DictConfig) -> dict:
         "split": cfg.get("split"),
         "profile": "a_t = (v_t - v_{t-1}) / dt, v_0 = current speed",
         "decoder": OmegaConf.to_container(cfg.model.decoder, resolve=True),
+        "lateral_offset": (
+            None
+            if offsets is None
+            else OmegaConf.to_container(cfg.model.lateral_offset, resolve=True)
+        ),
         "thresholds": {name: getattr(manoeuvres, name) for name in THRESHOLDS},
         "rows": rows,
         "logs": per_log,

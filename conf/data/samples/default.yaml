@@ -9,11 +9,13 @@ max_step_speed: 70.0   # m/s between two steps of the window; faster is a telepo
 population: training
 stationary_speed: 0.5  # m/s; slower now and within min_motion over the history: standing
 # Labels (rule in src/ptnet/data/samples/labels.py; thresholds from `python -m ptnet.calibrate`):
-match_distance: 2.5    # m, lane corridor: largest distance of a future from a fitting own-lane path
+match_allowance: 0.75  # m; lane corridor (largest distance of a future from a fitting own-lane
+                       # path) = the path's lane width / 2 + this: 2.5 m on a 3.5 m lane
 match_heading: 0.6     # rad, largest heading difference from a fitting path
 lane_change_end_distance: 1.5  # m, largest end offset from a fitting lane-change path
 match_margin: 0.5      # m, labels: fitting paths whose end offset is within this of the best
 off_map_distance: 4.0  # m, a future point this far from every lane centreline has left the map
+default_lane_width: 3.5  # m, goal_lane_width of the map-free path, padding, lanes of unknown width
 goal_feature_stride: 5
 scene_lane_radius: 60.0
 drop_infeasible_ground_truth: false  # true: drop windows whose ground truth breaks the limits

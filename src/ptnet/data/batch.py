@@ -30,6 +30,11 @@ class Batch:
         goal_mask: ``[B, G]`` True for real goals.
         goal_match: ``[B, G]`` True for the goals the future matches (the labels).
         goal_is_map_free: ``[B, G]`` True for the map-free path.
+        goal_lane_width: ``[B, G]`` float32 metres, the mean width of each map path's lanes over
+            the actor's reach (for a lane-change path, of the lanes it changes into; see
+            :meth:`ptnet.data.samples.builder.SampleBuilder._lane_width`);
+            ``data.samples.default_lane_width`` where the map gives none, for the map-free path
+            and for padding.
         edge_features: ``[B, G, T, 2]`` zero-jerk rollout in each path's frame (along, cross).
         origin: ``[B, 2]`` actor position in the world frame (float64).
         yaw: ``[B]`` actor heading in the world frame (float64).
@@ -54,6 +59,7 @@ class Batch:
     goal_mask: Tensor
     goal_match: Tensor
     goal_is_map_free: Tensor
+    goal_lane_width: Tensor
     edge_features: Tensor
     origin: Tensor
     yaw: Tensor
@@ -78,6 +84,7 @@ class Batch:
             "goal_mask",
             "goal_match",
             "goal_is_map_free",
+            "goal_lane_width",
             "edge_features",
         )
         trimmed = {name: getattr(self, name)[:, :used] for name in goal_fields}

@@ -1,7 +1,8 @@
 """Goal-path generation (GoalNet's path generation, as used by PTNet).
 
 For an actor, the map-based goal paths are the lane sequences reachable from the lanes whose
-centerline lies within ``search_radius`` of the actor and whose direction agrees with its heading,
+centerline lies within ``search_radius`` of the actor (or within half their own width, for a
+vehicle keeping to one side of a wide lane) and whose direction agrees with its heading,
 rolled out along successors (depth-first, branching at junctions) as far as the actor can get over
 the horizon, then continued along the straightest successor up to a fixed length.
 
@@ -40,7 +41,9 @@ class PathConfig:
     """How goal paths are generated (metres, radians, seconds, m/s^2).
 
     Attributes:
-        search_radius: lanes whose centerline lies within this distance of the actor start paths.
+        search_radius: lanes whose centerline lies within this distance of the actor start paths,
+            and so do those within half their own width (``Lane.width``) of it: on AV2 a
+            vehicle 2.1 m off the centreline of a 5.5 m lane is in that lane.
         max_heading_difference: a start lane's direction at the actor must agree with the
             actor's heading within this angle.
         behind: every path starts this far behind the actor.
@@ -120,12 +123,15 @@ class GoalPath:
             sequence it changes into).
         is_map_free: True for the map-free path.
         is_lane_change: True for a lane-change path.
+        start_along: arc length (metres) of the actor's projection onto the first lane of
+            ``lane_ids`` (0 for the map-free path).
     """
 
     points: np.ndarray
     lane_ids: tuple[str, ...]
     is_map_free: bool
     is_lane_change: bool = False
+    start_along: float = 0.0
 
 
 @dataclass
@@ -167,6 +173,8 @@ class LaneIndex:
         self.seg_end = np.concatenate(ends) if ends else np.zeros((0, 2))
         self.seg_lane = np.concatenate(owners) if owners else np.zeros(0, dtype=int)
         self.seg_offset = np.searchsorted(self.seg_lane, np.arange(len(self.lane_ids)))
+        widths = [lane.width or 0.0 for lane in scenario.lanes.values()]
+        self.seg_half_width = 0.5 * np.asarray(widths, dtype=np.float64)[self.seg_lane]
 
     def nearby_lanes(
         self, position: np.ndarray, heading: float, config: PathConfig
@@ -184,7 +192,8 @@ class LaneIndex:
         dist = np.linalg.norm(self.seg_start + t[:, None] * d - position, axis=1)
         seg_heading = np.arctan2(d[:, 1], d[:, 0])
         agrees = np.abs(wrap_angle(seg_heading - heading)) <= config.max_heading_difference
-        close = (dist <= config.search_radius) & agrees & (seg_len2 > 1e-10)
+        radius = np.maximum(config.search_radius, self.seg_half_width)
+        close = (dist <= radius) & agrees & (seg_len2 > 1e-10)
         found: dict[str, tuple[float, float]] = {}
         for seg in np.flatnonzero(close):
             lane_id = self.lane_ids[self.seg_lane[seg]]
@@ -239,6 +248,28 @@ class LaneIndex:
         ahead = self.lengths[sequence[0]][-1] - start_along
         ahead += sum(self.lengths[lane_id][-1] for lane_id in sequence[1:])
         return bool(ahead < distance)
+
+    def mean_width(
+        self, sequence: tuple[str, ...], start_along: float, distance: float, default: float
+    ) -> tuple[float, bool]:
+        """The mean width (metres) of the lanes of ``sequence`` over the ``distance`` metres
+        ahead of arc length ``start_along`` on its first lane, each lane weighted by its length
+        within that stretch (the first lane alone where the stretch covers none, the last where
+        it starts past the sequence's end); ``default`` stands in for a lane without a width.
+        Also whether every lane of the stretch has a width."""
+        lengths = np.array([self.lengths[lane_id][-1] for lane_id in sequence])
+        starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+        cover = np.minimum(starts + lengths, start_along + distance)
+        cover = np.maximum(cover - np.maximum(starts, start_along), 0.0)
+        if not cover.sum() > 0:
+            cover = np.zeros(len(sequence))
+            cover[-1 if start_along >= starts[-1] else 0] = 1.0
+        widths = [self.scenario.lanes[lane_id].width for lane_id in sequence]
+        values = np.array([default if width is None else width for width in widths])
+        covered = cover > 0
+        known = all(width is not None for width, c in zip(widths, covered, strict=True) if c)
+        mean = cover @ values / cover.sum()  # clipped: exact where the covered lanes agree
+        return float(np.clip(mean, values[covered].min(), values[covered].max())), known
 
     def sequence_polyline(self, sequence: tuple[str, ...]) -> np.ndarray:
         """The concatenated centerlines ``[Q, 2]`` of a lane sequence."""
@@ -327,7 +358,7 @@ def generate_goal_paths(
     lane_paths: list[GoalPath] = []
     change_paths: list[GoalPath] = []
 
-    def add(points: np.ndarray, sequence: tuple[str, ...], lane_change: bool) -> None:
+    def add(points: np.ndarray, sequence: tuple[str, ...], lane_change: bool, along: float) -> None:
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
         if not np.all(np.isfinite(points)) or np.any(steps < 0.5 * config.spacing):
             counts.degenerate_paths += 1
@@ -338,7 +369,7 @@ def generate_goal_paths(
         ):
             return
         kept = change_paths if lane_change else lane_paths
-        kept.append(GoalPath(points, sequence, False, lane_change))
+        kept.append(GoalPath(points, sequence, False, lane_change, along))
 
     starts = index.nearby_lanes(position, heading, config)
     if not starts:
@@ -352,7 +383,7 @@ def generate_goal_paths(
                 at_edge.add(sequence)
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
             own = points if own is None else own
-            add(points, sequence, False)
+            add(points, sequence, False, along)
         if not config.lane_changes or own is None:
             continue
         lane = index.scenario.lanes[lane_id]
@@ -366,7 +397,12 @@ def generate_goal_paths(
                 target = resample_polyline(
                     index.sequence_polyline(sequence), neighbour_along + config.stations
                 )
-                add(blend_into(own, target, config.stations, change_length), sequence, True)
+                add(
+                    blend_into(own, target, config.stations, change_length),
+                    sequence,
+                    True,
+                    neighbour_along,
+                )
     room = config.max_paths - 1
     kept = lane_paths[:room]
     kept += change_paths[: room - len(kept)]

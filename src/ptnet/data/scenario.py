@@ -8,8 +8,8 @@ reads only this structure, so a new dataset needs nothing but a converter to it.
 Construction validates the data and raises :class:`ScenarioError` naming the scenario and the
 field that is wrong, so a converter never hands a broken scenario to the sample builder. Where a
 converter repairs its input to meet the contract instead (drops a degenerate lane, removes a link
-to a lane the map lacks), it says so in :attr:`Scenario.repairs`, which the preprocessing summary
-counts and names.
+to a lane the map lacks, leaves a width unknown that the map's boundaries do not give), it says
+so in :attr:`Scenario.repairs`, which the preprocessing summary counts and names.
 """
 
 from __future__ import annotations
@@ -30,6 +30,9 @@ DEGENERATE_LANE = "degenerate_lane"
 UNKNOWN_LANE_LINK = "unknown_lane_link"
 """Repair kind: a successor, predecessor or neighbour id naming no lane of the map (or a
 dropped one), removed."""
+UNKNOWN_LANE_WIDTH = "unknown_lane_width"
+"""Repair kind: a lane whose boundaries give no usable width (a boundary of fewer than 2
+distinct points, a non-finite or non-positive width); its width is left None."""
 
 
 class ScenarioError(ValueError):
@@ -49,6 +52,8 @@ class Lane:
         speed_limit: metres per second, or None where the map does not say.
         in_intersection: True for a lane inside an intersection (a junction connector; the
             junction's conflict area), False for one outside, None where the map does not say.
+        width: the lane's mean width in metres (between its left and right boundaries), or
+            None where the map does not say.
     """
 
     id: str
@@ -59,6 +64,7 @@ class Lane:
     right_neighbours: tuple[str, ...] = ()
     speed_limit: float | None = None
     in_intersection: bool | None = None
+    width: float | None = None
 
 
 @dataclass(frozen=True)
@@ -66,7 +72,8 @@ class Repair:
     """Elements a converter dropped from one map file so that its scenarios meet the contract.
 
     Attributes:
-        kind: what was dropped, :data:`DEGENERATE_LANE` or :data:`UNKNOWN_LANE_LINK`.
+        kind: what was dropped, :data:`DEGENERATE_LANE`, :data:`UNKNOWN_LANE_LINK` or
+            :data:`UNKNOWN_LANE_WIDTH`.
         count: how many elements.
         detail: names the file, the field and the elements; scenarios sharing a map file carry
             the same detail, and the summary counts each detail once.
@@ -197,6 +204,8 @@ def validate_scenario(scenario: Scenario) -> None:
             np.isfinite(lane.speed_limit) and lane.speed_limit > 0
         ):
             _fail(sid, f"{where}.speed_limit", f"must be positive m/s, got {lane.speed_limit}")
+        if lane.width is not None and not (np.isfinite(lane.width) and lane.width > 0):
+            _fail(sid, f"{where}.width", f"must be a positive number of metres, got {lane.width}")
         if lane.in_intersection not in (None, True, False):
             _fail(
                 sid,

@@ -13,11 +13,12 @@ data:
     max_step_speed: 70.0
     population: training
     stationary_speed: 0.5
-    match_distance: 2.5
+    match_allowance: 0.75
     match_heading: 0.6
     lane_change_end_distance: 1.5
     match_margin: 0.5
     off_map_distance: 4.0
+    default_lane_width: 3.5
     goal_feature_stride: 5
     scene_lane_radius: 60.0
     drop_infeasible_ground_truth: false

@@ -13,11 +13,12 @@ data:
     max_step_speed: 70.0
     population: training
     stationary_speed: 0.5
-    match_distance: 2.5
+    match_allowance: 0.75
     match_heading: 0.6
     lane_change_end_distance: 1.5
     match_margin: 0.5
     off_map_distance: 4.0
+    default_lane_width: 3.5
     goal_feature_stride: 5
     scene_lane_radius: 60.0
     drop_infeasible_ground_truth: false
@@ -121,6 +122,13 @@ model:
         braking: ${model.leader_cap.braking}
         dt: ${model.decoder.output_dt}
         accel_bounds: ${model.decoder.accel_bounds}
+      lateral_offset:
+        _target_: ptnet.models.decoders.lateral_offset.lateral_offset
+        enabled: ${model.lateral_offset.enabled}
+        hidden_dim: ${model.hidden_dim}
+        temporal_modes: ${model.temporal_modes}
+        stations: ${model.lateral_offset.stations}
+        allowance: ${model.lateral_offset.allowance}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
       regression_weight: 1.0
@@ -167,6 +175,16 @@ model:
     enabled: false
     standoff: 6.0
     braking: 4.0
+  lateral_offset:
+    enabled: true
+    stations:
+    - 0.0
+    - 10.0
+    - 20.0
+    - 35.0
+    - 55.0
+    - 80.0
+    allowance: ${data.samples.match_allowance}
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

@@ -17,7 +17,7 @@ import torch
 
 from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_features
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
-from ptnet.data.paths import LaneIndex, generate_goal_paths
+from ptnet.data.paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.interaction import (
     conflicts_on_paths,
@@ -65,6 +65,9 @@ class _Goals(NamedTuple):
         stop_distance: ``[A, G]`` metres along the path to the next stop control ahead
             (:data:`NO_STOP_DISTANCE` for none).
         speed_limit: ``[A, G]`` m/s of the path's first lane (NaN where unknown or map-free).
+        lane_width: ``[A, G]`` metres, the mean width of the path's lanes over the actor's
+            reach (:meth:`SampleBuilder._lane_width`); ``default_lane_width`` for the map-free
+            path and padding.
         conflict_area: ``[A, G, 2]`` start and end (metres along the path from its first
             point) of its first stretch over intersection lanes that ends ahead of the actor and
             starts within ``leader_reach``; NaN where there is none or interaction is off.
@@ -76,6 +79,7 @@ class _Goals(NamedTuple):
     lane_change: np.ndarray
     stop_distance: np.ndarray
     speed_limit: np.ndarray
+    lane_width: np.ndarray
     conflict_area: np.ndarray
 
 
@@ -359,6 +363,7 @@ class SampleBuilder:
             "goal_match": match,
             "goal_is_map_free": goals.map_free,
             "goal_is_lane_change": goals.lane_change,
+            "goal_lane_width": goals.lane_width,
             "label_kind": label_kind,
             "edge_features": self._edge_features(rollout, near, goals.mask),
             "origin": origin,
@@ -402,6 +407,7 @@ class SampleBuilder:
             lane_change=np.zeros(shape, bool),
             stop_distance=np.full(shape, NO_STOP_DISTANCE),
             speed_limit=np.full(shape, np.nan),
+            lane_width=np.full(shape, self.config.default_lane_width),
             conflict_area=np.full((*shape, 2), np.nan),
         )
         for i, actor in enumerate(actors):
@@ -418,12 +424,14 @@ class SampleBuilder:
                 curvature=yaw_rate[i] / max(speed[i], MAP_FREE_MIN_SPEED),
             )
             self.summary.paths.add(counts)
+            reach = actor_reach(speed[i], self.future_steps * self.dt, cfg)
             for j, goal in enumerate(goal_paths):
                 goals.paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
                 goals.mask[i, j] = True
                 goals.map_free[i, j] = goal.is_map_free
                 goals.lane_change[i, j] = goal.is_lane_change
                 if goal.lane_ids:
+                    goals.lane_width[i, j] = self._lane_width(index, goal, reach)
                     limit = scenario.lanes[goal.lane_ids[0]].speed_limit
                     goals.speed_limit[i, j] = np.nan if limit is None else limit
                     positions = [p for lane in goal.lane_ids for p in stops.get(lane, [])]
@@ -437,6 +445,19 @@ class SampleBuilder:
                             scenario, goal.lane_ids, goals.paths[i, j], origin[i], yaw[i]
                         )
         return goals
+
+    def _lane_width(self, index: LaneIndex, goal: GoalPath, reach: float) -> float:
+        """The width (metres) of a map path's lanes over its first stretch ahead of the actor:
+        from the actor's projection onto the path's first lane (for a lane-change path, onto
+        the lane it changes into) to ``reach`` (:func:`~ptnet.data.paths.actor_reach`, metres)
+        along its lane sequence, each lane weighted by its length there;
+        ``default_lane_width`` stands in for a lane the map gives no width, counted in the
+        summary (``paths_without_lane_width``)."""
+        width, known = index.mean_width(
+            goal.lane_ids, goal.start_along, reach, self.config.default_lane_width
+        )
+        self.summary.paths_without_lane_width += int(not known)
+        return width
 
     def _conflict_area(
         self,
@@ -522,6 +543,7 @@ class SampleBuilder:
             heading_error,
             lane_paths,
             goals.lane_change[rows],
+            goals.lane_width[rows],
             future_off_map(index, future_world[rows], near_lane, cfg.off_map_distance),
             cfg,
             max(1, int(round(END_SECONDS / self.dt))),

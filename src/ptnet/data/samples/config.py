@@ -21,8 +21,9 @@ class SampleConfig:
         max_step_speed: an actor that moves faster than this (m/s) between two consecutive
             steps of the window has a teleport jump (a tracking error: an id switch, a bad
             detection) and is dropped, counted as ``teleport``; 70 m/s is 7 m per 0.1 s step.
-        match_distance: largest distance of the future from a fitting path of the actor's own
-            lanes (the lane corridor; see the module docstring).
+        match_allowance: metres; the lane corridor, the largest distance of the future from
+            a fitting path of the actor's own lanes, is half the path's lane width plus this
+            (:func:`ptnet.data.samples.labels.lane_corridor`; 2.5 m on a 3.5 m lane).
         match_heading: largest heading difference of the future from a fitting path.
         lane_change_end_distance: largest end offset of the future from a fitting
             lane-change path.
@@ -30,6 +31,8 @@ class SampleConfig:
             best fitting path's.
         off_map_distance: a future point farther than this from every lane centreline has
             left the map.
+        default_lane_width: metres; the ``goal_lane_width`` of the map-free path, of padded
+            goals, and of a map path's lanes the map gives no width (counted in the summary).
         goal_feature_stride: every this many path points enter the goal-node features.
         scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots.
         drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
@@ -64,11 +67,12 @@ class SampleConfig:
     actor_types: tuple[str, ...] = ("vehicle",)
     min_motion: float = 2.0
     max_step_speed: float = 70.0
-    match_distance: float = 2.5
+    match_allowance: float = 0.75
     match_heading: float = 0.6
     lane_change_end_distance: float = 1.5
     match_margin: float = 0.5
     off_map_distance: float = 4.0
+    default_lane_width: float = 3.5
     goal_feature_stride: int = 5
     scene_lane_radius: float = 60.0
     drop_infeasible_ground_truth: bool = False
@@ -88,17 +92,17 @@ class SampleConfig:
         if not self.max_step_speed > 0:
             raise ValueError(f"max_step_speed must be > 0 m/s, got {self.max_step_speed}")
         for name in (
-            "match_distance",
             "match_heading",
             "lane_change_end_distance",
             "leader_reach",
             "leader_lateral",
             "conflict_horizon",
             "conflict_radius",
+            "default_lane_width",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("match_margin", "off_map_distance"):
+        for name in ("match_allowance", "match_margin", "off_map_distance"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.population not in POPULATIONS:

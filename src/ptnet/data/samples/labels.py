@@ -5,10 +5,11 @@ so that it fits how real drivers keep their lanes, see ``python -m ptnet.calibra
 *fits* the future when
 
 * the future heading agrees with the path's direction within ``match_heading`` at every step,
-* and, for a path of the actor's own lanes, every future point stays within ``match_distance``
-  of it (a corridor wide enough for a driver who cuts a corner by 2 m or drifts within the
-  lane, narrower than the 3.5 m to the next lane's centreline), or, for a lane-change path, the
-  future ends on it: its mean distance over the last second is within
+* and, for a path of the actor's own lanes, every future point stays within the path's lane
+  corridor of it (:func:`lane_corridor`: half the path's lane width plus ``match_allowance``;
+  2.5 m on a 3.5 m lane, wide enough for a driver who cuts a corner by 2 m or drifts within the
+  lane, narrower than the lane width to the next lane's centreline), or, for a lane-change
+  path, the future ends on it: its mean distance over the last second is within
   ``lane_change_end_distance``.
 
 The labels are the fitting paths whose end offset (mean distance over the last second) is within
@@ -38,11 +39,19 @@ END_SECONDS = 1.0
 """The end offset of a future from a path is its mean distance over this last stretch (s)."""
 
 
+def lane_corridor(lane_width: np.ndarray, config: SampleConfig) -> np.ndarray:
+    """The lane corridor (metres, same shape as ``lane_width``): the largest distance of a
+    future point from a fitting path of the actor's own lanes, ``lane_width / 2 +
+    match_allowance`` (``lane_width`` the path's lane width in metres, ``goal_lane_width``)."""
+    return 0.5 * np.asarray(lane_width) + config.match_allowance
+
+
 def label_goals(
     cross: np.ndarray,
     heading_error: np.ndarray,
     lane_mask: np.ndarray,
     lane_change: np.ndarray,
+    lane_width: np.ndarray,
     off_map: np.ndarray,
     config: SampleConfig,
     end_steps: int,
@@ -55,6 +64,8 @@ def label_goals(
         heading_error: ``[A, G, T]`` absolute heading difference, radians.
         lane_mask: ``[A, G]`` the real lane paths (no padding, no map-free path).
         lane_change: ``[A, G]`` the lane-change paths among them.
+        lane_width: ``[A, G]`` metres, each path's lane width (its corridor's, see
+            :func:`lane_corridor`).
         off_map: ``[A]`` the futures that leave the map.
         config: the thresholds.
         end_steps: steps of the last stretch the end offset is averaged over.
@@ -69,7 +80,7 @@ def label_goals(
     lateral_fits = np.where(
         lane_change,
         end_offset <= config.lane_change_end_distance,
-        distance.max(-1) <= config.match_distance,
+        distance.max(-1) <= lane_corridor(lane_width, config),
     )
     fits = heading_fits & lateral_fits
     best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)

@@ -29,7 +29,9 @@ class PreprocessSummary:
 
     ``map_repairs`` maps the detail of each :class:`~ptnet.data.scenario.Repair` the converters
     reported to ``(kind, count)``; keyed by detail, a map file shared by many scenarios counts
-    once.
+    once. ``paths_without_lane_width`` counts the map paths (lane and lane-change paths) with a
+    lane the map gives no width over the stretch their ``goal_lane_width`` averages, where
+    ``default_lane_width`` stood in.
     """
 
     scenarios_read: int = 0
@@ -40,6 +42,7 @@ class PreprocessSummary:
     actors_dropped: Counter = field(default_factory=Counter)
     paths: PathCounts = field(default_factory=PathCounts)
     map_free_labels: int = 0
+    paths_without_lane_width: int = 0
     label_kinds: Counter = field(default_factory=Counter)
     ground_truth_checked: int = 0
     ground_truth_violations: Counter = field(default_factory=Counter)
@@ -141,6 +144,8 @@ class PreprocessSummary:
             f"map-free labels: {self.map_free_labels}, map paths ending at the map's edge "
             f"within reach at the decoder's largest acceleration (extended straight): "
             f"{self.paths.map_edge_paths}",
+            f"map paths with a lane of unknown width within reach (default_lane_width stands "
+            f"in for it): {self.paths_without_lane_width} of {self.paths.map_paths}",
             self.label_line(),
             f"ground truth of {self.ground_truth_checked} moving actors violating the "
             "feasibility limits: "

@@ -13,6 +13,11 @@ Shared map conversion (both datasets ship AV2 vector maps, ``log_map_archive_*.j
   ``ArgoverseStaticMap.get_lane_segment_centerline`` (the midpoint ladder of the left and right
   boundaries, 10 points), so both datasets get the same centerlines. Segments whose centerline
   has fewer than 2 distinct points (or a non-finite one, or none) are dropped.
+* The lane width (:attr:`~ptnet.data.scenario.Lane.width`) is :func:`boundary_width`: the mean
+  distance between the left and right boundaries, measured perpendicular to the opposite
+  boundary from :data:`WIDTH_SAMPLES` points spread evenly along each boundary (both ways,
+  averaged). A segment whose boundaries give none (a boundary of fewer than 2 distinct points,
+  as at a cul-de-sac, or a non-finite one) keeps ``width`` None, reported as a repair.
 * Successors and predecessors come from the map. AV2 local maps reference lanes outside the
   archive; such ids (and ids of dropped segments) are removed, since the lane contract allows
   known ids only. Dropped segments and removed ids are reported as repairs
@@ -38,10 +43,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline
 from ptnet.data.scenario import (
     DEGENERATE_LANE,
     MIN_DISTINCT_POINT_SPACING,
     UNKNOWN_LANE_LINK,
+    UNKNOWN_LANE_WIDTH,
     VEHICLE,
     Lane,
     Repair,
@@ -86,6 +93,9 @@ SENSOR_MODULES = ("utils.io", "geometry.geometry", "map.map_api")
 """The av2 modules each converter uses, imported by its constructor to fail early."""
 
 T = TypeVar("T")
+
+WIDTH_SAMPLES = 10
+"""Points per boundary at which :func:`boundary_width` measures the lane width."""
 
 
 def import_av2(module: str) -> ModuleType:
@@ -164,6 +174,30 @@ def _split_log_ids(root: Path, splits: dict[str, str]) -> dict[str, list[str]]:
     }
 
 
+def boundary_width(left: np.ndarray, right: np.ndarray) -> float | None:
+    """Mean width (metres) of a lane between its ``left`` and ``right`` boundaries ``[N, 2+]``
+    (xy first): the distance of :data:`WIDTH_SAMPLES` points spread evenly along each boundary
+    (ends excluded) from the other boundary polyline (its end segments extended as rays), the
+    two directions averaged. None for a boundary of fewer than 2 distinct points or with a
+    non-finite point, and for a width that is not positive."""
+    sides = [np.asarray(line, float) for line in (left, right)]
+    if any(side.ndim != 2 or len(side) < 2 or side.shape[1] < 2 for side in sides):
+        return None
+    sides = [side[:, :2] for side in sides]
+    if any(not np.all(np.isfinite(side)) for side in sides):
+        return None
+    if any(arc_length(side)[-1] <= MIN_DISTINCT_POINT_SPACING for side in sides):
+        return None
+    distances = []
+    for side, other in (sides, sides[::-1]):
+        total = arc_length(side)[-1]
+        stations = total * (np.arange(WIDTH_SAMPLES) + 0.5) / WIDTH_SAMPLES
+        _, cross, _ = project_onto_polylines(resample_polyline(side, stations), other)
+        distances.append(np.abs(cross).mean())
+    width = float(np.mean(distances))
+    return width if np.isfinite(width) and width > 0 else None
+
+
 def lanes_from_map(
     static_map: Any, lane_types: tuple[str, ...], map_file: str | Path = "map"
 ) -> tuple[dict[str, Lane], tuple[Repair, ...]]:
@@ -177,7 +211,8 @@ def lanes_from_map(
     Returns:
         lane id (the segment id as a string) -> :class:`Lane`, centerlines ``[10, 2]`` metres in
         the map's city frame; and the repairs: dropped degenerate segments, removed links to ids
-        that are no segment of the archive or a dropped one (at most one repair of each kind).
+        that are no segment of the archive or a dropped one, segments without a width (at most
+        one repair of each kind).
     """
     all_segments = static_map.vector_lane_segments
     segments = {sid: seg for sid, seg in all_segments.items() if seg.lane_type.value in lane_types}
@@ -194,6 +229,12 @@ def lanes_from_map(
         else:
             degenerate.add(sid)
     chords = {sid: c[-1] - c[0] for sid, c in centerlines.items()}
+    widths = {
+        sid: boundary_width(
+            segments[sid].left_lane_boundary.xyz, segments[sid].right_lane_boundary.xyz
+        )
+        for sid in centerlines
+    }
     unknown: list[str] = []
 
     def known(sid: int, name: str, others: list[int | None]) -> list[int]:
@@ -221,10 +262,12 @@ def lanes_from_map(
                 sid, "right_neighbor_id", segments[sid].right_neighbor_id
             ),
             in_intersection=bool(segments[sid].is_intersection),
+            width=widths[sid],
         )
         for sid, centerline in centerlines.items()
     }
     repairs = []
+    no_width = sorted(str(sid) for sid, width in widths.items() if width is None)
     if degenerate:
         repairs.append(
             Repair(
@@ -242,6 +285,16 @@ def lanes_from_map(
                 len(unknown),
                 f"{map_file}: lane_segments: {len(unknown)} link(s) to no lane segment of the "
                 f"archive (or a dropped one), removed: {listed(unknown)}",
+            )
+        )
+    if no_width:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_WIDTH,
+                len(no_width),
+                f"{map_file}: lane_segments [{listed(no_width)}]: fields "
+                "left_lane_boundary/right_lane_boundary give no lane width (a boundary of fewer "
+                "than 2 distinct points, or a non-finite one); width left unknown",
             )
         )
     return lanes, tuple(repairs)

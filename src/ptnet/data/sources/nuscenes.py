@@ -29,6 +29,10 @@ Conversion, in the global map frame (metres, radians counter-clockwise from +x):
   point lies within ``lane_radius`` of an agent's current position. Successors and
   predecessors come from the map's connectivity, restricted to the kept lanes. The map
   expansion has no lane-change relation, so lanes have no neighbours; it has no speed limits.
+  A lane's width (:attr:`~ptnet.data.scenario.Lane.width`) is :func:`polygon_width`, its
+  polygon's area over its centerline's length (the mean across-width of a band along the
+  centerline); a lane whose polygon is missing, invalid or empty keeps ``width`` None, reported
+  as a repair.
   Lanes without an arcline path of 2 distinct points and connectivity tokens naming no usable
   lane are dropped, reported as repairs (:class:`~ptnet.data.scenario.Repair`) of the map file,
   which the preprocessing summary counts and names.
@@ -65,6 +69,7 @@ from ptnet.data.scenario import (
     STOP_LINE,
     STOP_SIGN,
     UNKNOWN_LANE_LINK,
+    UNKNOWN_LANE_WIDTH,
     Lane,
     Repair,
     Scenario,
@@ -308,6 +313,7 @@ class _MapGraph:
         centerlines: ``[P, 2]`` per lane, metres.
         connectors: the lane connector tokens (lanes inside an intersection).
         successors / predecessors: per lane, connected tokens (all lanes of the map).
+        widths: per lane, its mean width in metres (:func:`polygon_width`), None where unknown.
         boxes: ``[L, 4]`` centerline bounds ``(x_min, y_min, x_max, y_max)``.
         controls: ``(lane id, kind, position [2])`` per stop line crossing a centerline.
         repairs: lanes and connections dropped from the map file.
@@ -318,6 +324,7 @@ class _MapGraph:
     connectors: frozenset[str]
     successors: list[tuple[str, ...]]
     predecessors: list[tuple[str, ...]]
+    widths: list[float | None]
     boxes: np.ndarray
     controls: list[tuple[str, str, np.ndarray]]
     repairs: tuple[Repair, ...] = ()
@@ -347,6 +354,7 @@ class _MapGraph:
                 successors=tuple(t for t in self.successors[k] if t in ids),
                 predecessors=tuple(t for t in self.predecessors[k] if t in ids),
                 in_intersection=self.lane_ids[k] in self.connectors,
+                width=self.widths[k],
             )
             for k in kept
         }
@@ -383,6 +391,24 @@ def _crossing(line: Any, polygon: Any) -> np.ndarray | None:
     return position
 
 
+def polygon_width(polygon: Any, centerline: np.ndarray) -> float | None:
+    """Mean width (metres) of a lane: the area of its ``polygon`` (shapely) over the length of
+    its ``centerline`` ``[P, 2]``; None for a missing, invalid or empty polygon."""
+    length = float(np.linalg.norm(np.diff(centerline, axis=0), axis=1).sum())
+    if polygon is None or not polygon.is_valid or polygon.is_empty or length <= 0:
+        return None
+    width = float(polygon.area) / length
+    return width if np.isfinite(width) and width > 0 else None
+
+
+def _lane_polygon(nmap: Any, record: dict) -> Any:
+    """The shapely polygon of a lane or lane connector record, None where it has none."""
+    try:
+        return nmap.extract_polygon(record["polygon_token"])
+    except (KeyError, IndexError, ValueError):
+        return None
+
+
 @functools.lru_cache(maxsize=4)
 def _map_graph(
     root: str, location: str, resolution: float, stop_line_types: tuple[str, ...]
@@ -391,7 +417,8 @@ def _map_graph(
     devkit = import_devkit()
     nmap = devkit.NuScenesMap(dataroot=root, map_name=location)
     lane_ids, centerlines, successors, predecessors, degenerate = [], [], [], [], []
-    with _reading("lane / lane_connector / arcline_path_3 / connectivity"):
+    widths: list[float | None] = []
+    with _reading("lane / lane_connector / arcline_path_3 / connectivity / polygon"):
         for record in nmap.lane + nmap.lane_connector:
             token = record["token"]
             paths = nmap.arcline_path_3.get(token)
@@ -401,6 +428,7 @@ def _map_graph(
                 continue
             lane_ids.append(token)
             centerlines.append(centerline)
+            widths.append(polygon_width(_lane_polygon(nmap, record), centerline))
             connections = nmap.connectivity.get(token, {"outgoing": [], "incoming": []})
             successors.append(tuple(connections["outgoing"]))
             predecessors.append(tuple(connections["incoming"]))
@@ -433,6 +461,7 @@ def _map_graph(
         if other not in known
     ]
     repairs = []
+    no_width = [token for token, width in zip(lane_ids, widths, strict=True) if width is None]
     if degenerate:
         repairs.append(
             Repair(
@@ -451,6 +480,15 @@ def _map_graph(
                 + listed(unknown),
             )
         )
+    if no_width:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_WIDTH,
+                len(no_width),
+                f"{map_file}: lane/lane_connector [{listed(no_width)}]: field polygon_token "
+                "gives no valid polygon of positive area; width left unknown",
+            )
+        )
     connectors = frozenset(record["token"] for record in nmap.lane_connector)
     return _MapGraph(
         lane_ids,
@@ -458,6 +496,7 @@ def _map_graph(
         connectors,
         successors,
         predecessors,
+        widths,
         boxes,
         controls,
         tuple(repairs),

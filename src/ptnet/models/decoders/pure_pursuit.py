@@ -622,27 +622,33 @@ class PurePursuitDecoder(nn.Module):
         """Roll out every temporal mode of every goal path.
 
         Args:
-            paths: ``[B, G, P, 2]`` goal paths in the actor frame, metres.
+            paths: ``[B, G, P, 2]`` goal paths in the actor frame, metres, shared by a goal's
+                modes, or ``[B, G, N, P, 2]``, one path per mode (e.g. lateral offset paths).
             accelerations: ``[B, G, N, T]`` commanded accelerations, m/s^2.
             initial_speed: ``[B]`` m/s, >= 0.
 
         Returns:
             :class:`RolloutResult` with ``[B, G, N, T, 2]`` positions and ``[B, G, N, T]`` rest.
         """
-        if paths.ndim != 4 or accelerations.ndim != 4 or initial_speed.ndim != 1:
+        if paths.ndim not in (4, 5) or accelerations.ndim != 4 or initial_speed.ndim != 1:
             raise ValueError(
-                "expected paths [B, G, P, 2], accelerations [B, G, N, T] and initial_speed [B], "
-                f"got {tuple(paths.shape)}, {tuple(accelerations.shape)}, "
+                "expected paths [B, G, P, 2] or [B, G, N, P, 2], accelerations [B, G, N, T] and "
+                f"initial_speed [B], got {tuple(paths.shape)}, {tuple(accelerations.shape)}, "
                 f"{tuple(initial_speed.shape)}"
             )
         batch, goals = paths.shape[:2]
-        if accelerations.shape[:2] != (batch, goals) or initial_speed.shape[0] != batch:
+        per_mode = paths.ndim == 5
+        if (
+            accelerations.shape[:2] != (batch, goals)
+            or initial_speed.shape[0] != batch
+            or (per_mode and paths.shape[2] != accelerations.shape[2])
+        ):
             raise ValueError(
-                f"B and G disagree: paths {tuple(paths.shape)}, accelerations "
+                f"B, G or N disagree: paths {tuple(paths.shape)}, accelerations "
                 f"{tuple(accelerations.shape)}, initial_speed {tuple(initial_speed.shape)}"
             )
         return pure_pursuit_rollout(
-            paths[:, :, None],
+            paths if per_mode else paths[:, :, None],
             accelerations,
             initial_speed[:, None, None],
             output_dt=self.output_dt,

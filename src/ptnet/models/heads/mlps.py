@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from ptnet.models.layers import MLP
@@ -34,3 +35,9 @@ def profiles_and_logits(
         out = mlp(features).unflatten(-1, (modes, values + 1))
         return out[..., :-1], out[..., -1]
     return mlp(features).unflatten(-1, (modes, values)), mode_mlp(features)
+
+
+def goal_inputs(actor: Tensor, edges: Tensor, goals: Tensor) -> Tensor:
+    """The per-goal input ``[B, G, 3 D]`` of the goal heads' MLPs: the actor embedding
+    ``[B, D]`` beside each goal's edge and goal embeddings ``[B, G, D]``."""
+    return torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)

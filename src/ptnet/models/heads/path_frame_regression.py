@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.heads.mlps import profile_and_mode_mlps, profiles_and_logits
+from ptnet.models.heads.mlps import goal_inputs, profile_and_mode_mlps, profiles_and_logits
 
 
 class PathFrameHead(nn.Module):
@@ -50,7 +49,7 @@ class PathFrameHead(nn.Module):
         """``actor [B, D]``, ``edges``/``goals [B, G, D]`` -> along and cross residuals
         ``[B, G, N, T]`` (metres), heading residuals ``[B, G, N, T]`` (radians) and logits
         ``[B, G, N]``."""
-        features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
+        features = goal_inputs(actor, edges, goals)
         t = self.future_steps
         out, logits = profiles_and_logits(
             self.mlp, self.mode_mlp, features, self.temporal_modes, 3 * t

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.heads.mlps import profile_and_mode_mlps, profiles_and_logits
+from ptnet.models.heads.mlps import goal_inputs, profile_and_mode_mlps, profiles_and_logits
 
 
 class TemporalProfileHead(nn.Module):
@@ -58,7 +58,7 @@ class TemporalProfileHead(nn.Module):
     def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
         """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
         ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``."""
-        features = torch.cat([actor[:, None].expand_as(edges), edges, goals], dim=-1)
+        features = goal_inputs(actor, edges, goals)
         profiles, logits = profiles_and_logits(
             self.mlp, self.mode_mlp, features, self.temporal_modes, self.knots
         )

@@ -5,6 +5,7 @@ from __future__ import annotations
 from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
+from ptnet.models.decoders.lateral_offset import LateralOffset
 from ptnet.models.decoders.leader_cap import LeaderCap, leader_state
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
@@ -19,7 +20,9 @@ class PTNet(nn.Module):
     Modes are ordered goal-major: mode ``g * N + n`` is temporal mode n of goal g. Mode
     probabilities are a softmax over all valid (goal, temporal mode) pairs of an actor.
     With a ``leader_cap`` (:mod:`ptnet.models.decoders.leader_cap`) the profiles are capped
-    behind each path's leader before Pure Pursuit executes them.
+    behind each path's leader before Pure Pursuit executes them. With a ``lateral_offset``
+    (:mod:`ptnet.models.decoders.lateral_offset`) every mode also predicts where in its lane it
+    drives, and Pure Pursuit tracks the mode's offset path instead of the goal path.
     """
 
     def __init__(
@@ -28,12 +31,14 @@ class PTNet(nn.Module):
         head: TemporalProfileHead,
         decoder: PurePursuitDecoder,
         leader_cap: LeaderCap | None = None,
+        lateral_offset: LateralOffset | None = None,
     ):
         super().__init__()
         self.encoder = encoder
         self.head = head
         self.decoder = decoder
         self.leader_cap = leader_cap
+        self.lateral_offset = lateral_offset
 
     def forward(self, batch: Batch) -> Prediction:
         return self.decode(batch, *self.encoder(batch))
@@ -45,7 +50,10 @@ class PTNet(nn.Module):
         if self.leader_cap is not None:
             leader = leader_state(batch.goal_features)
             accelerations = self.leader_cap(accelerations, batch.current_speed, leader)
-        rollout = self.decoder(batch.goal_paths, accelerations, batch.current_speed)
+        paths = batch.goal_paths
+        if self.lateral_offset is not None:
+            paths = self.lateral_offset(paths, actor, edges, goals, batch.goal_lane_width)
+        rollout = self.decoder(paths, accelerations, batch.current_speed)
         return Prediction.from_goal_modes(
             rollout.positions,
             logits,

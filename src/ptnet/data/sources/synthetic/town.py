@@ -306,7 +306,7 @@ def build_town(index: int, config: SyntheticTownConfig, rng: np.random.Generator
             controls.extend(_add_intersection(graph, grid, i, j, bool(stop_at[i, j]), config))
     return Town(
         index=index,
-        lanes=_lanes(graph),
+        lanes=_lanes(graph, config.lane_width),
         traffic_controls=tuple(controls),
         kinds=graph.kinds,
         conflicts=_conflicts(graph),
@@ -497,8 +497,9 @@ def _conflicts(graph: _LaneGraph) -> dict[str, frozenset[str]]:
     return {lane_id: frozenset(others) for lane_id, others in conflicts.items()}
 
 
-def _lanes(graph: _LaneGraph) -> dict[str, Lane]:
-    """The finished lanes: read-only centerlines, successors, predecessors and neighbours."""
+def _lanes(graph: _LaneGraph, width: float) -> dict[str, Lane]:
+    """The finished lanes: read-only centerlines, successors, predecessors and neighbours,
+    every lane ``width`` metres wide (``lane_width``)."""
     predecessors: dict[str, list[str]] = {lane_id: [] for lane_id in graph.centerlines}
     for lane_id, targets in graph.successors.items():
         for target in targets:
@@ -516,6 +517,7 @@ def _lanes(graph: _LaneGraph) -> dict[str, Lane]:
             right_neighbours=(right_of[lane_id],) if lane_id in right_of else (),
             speed_limit=graph.limits[lane_id],
             in_intersection=lane_id in connectors,
+            width=width,
         )
         for lane_id, line in graph.centerlines.items()
     }
