@@ -237,3 +237,12 @@ def test_offset_geometry_on_a_turn_moves_the_path_along_its_normal():
         radius[far], torch.full_like(radius[far], 15.0 - 2.5), atol=1e-3, rtol=0
     )
     assert math.isclose(float(radius[5]), 15.0, abs_tol=1e-4)
+
+
+def test_an_actor_far_along_a_long_path_is_projected_beyond_the_first_window():
+    """A path starting 60 m behind the actor: its projection lies past the first segments
+    searched, and the whole path is searched then."""
+    path = (straight_path(back=60.0, length=200.0) + torch.tensor([0.0, -0.8]))[None]
+    frame = path_frame(path)
+    assert frame.start_offset.item() == pytest.approx(0.8)
+    assert frame.stations[0, 60].item() == pytest.approx(0.0)

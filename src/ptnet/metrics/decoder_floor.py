@@ -33,7 +33,7 @@ from torch import Tensor
 
 from ptnet.data.batch import Batch
 from ptnet.metrics.trajectory import along_cross_track_errors
-from ptnet.models.decoders.lateral_offset import OffsetProfile, path_frame
+from ptnet.models.decoders.lateral_offset import OffsetProfile, PathFrame, path_frame
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 
 FIT_STEPS = 40
@@ -121,7 +121,7 @@ def fitted_offset_floor(
     speed = batch.current_speed[actor]
     with torch.no_grad():
         frame = path_frame(paths)
-        wanted = ground_truth_knot_offsets(paths, future, profile.stations.to(paths.dtype))
+        wanted = ground_truth_knot_offsets(paths, frame, future, profile.stations.to(paths.dtype))
         raw = profile.raw_values(frame.start_offset, wanted[:, None], width)
     raw = raw.clone().requires_grad_()
     optimiser = torch.optim.Adam([raw], lr=learning_rate)
@@ -129,13 +129,14 @@ def fitted_offset_floor(
         for _ in range(steps):
             optimiser.zero_grad()
             rollout = decoder(
-                profile(paths, raw, width)[:, None], accelerations[:, None, None], speed
+                profile(paths, raw, width, frame)[:, None], accelerations[:, None, None], speed
             )
             error = torch.linalg.vector_norm(rollout.positions[:, 0, 0] - future, dim=-1)
             error.mean(-1).sum().backward()
             optimiser.step()
     with torch.no_grad():
-        rollout = decoder(profile(paths, raw, width)[:, None], accelerations[:, None, None], speed)
+        offset_paths = profile(paths, raw, width, frame)
+        rollout = decoder(offset_paths[:, None], accelerations[:, None, None], speed)
     return _best_per_actor(batch, actor, rollout.positions[:, 0, 0])
 
 
@@ -151,11 +152,13 @@ def labelled_pairs(
     return actor, batch.goal_paths[actor, goal], profile[actor]
 
 
-def ground_truth_knot_offsets(paths: Tensor, future: Tensor, stations: Tensor) -> Tensor:
+def ground_truth_knot_offsets(
+    paths: Tensor, frame: PathFrame, future: Tensor, stations: Tensor
+) -> Tensor:
     """``[K, S - 1]`` signed offsets (metres, left +) of the ground truth ``future [K, T, 2]``
-    from ``paths [K, P, 2]`` at the knot ``stations [S]`` after the first: those of the future
-    point whose station along the path is nearest to each (the last one past its end)."""
-    frame = path_frame(paths)
+    from ``paths [K, P, 2]`` (``frame``, their :func:`path_frame`) at the knot ``stations [S]``
+    after the first: those of the future point whose station along the path is nearest to each
+    (the last one past its end)."""
     distance = torch.cdist(future, paths)
     nearest = distance.argmin(-1)
     point = paths.gather(1, nearest[..., None].expand(-1, -1, 2))

@@ -45,9 +45,10 @@ DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
 wider later, where the horizon's positions are less certain; 80 m is 6 s at 13 m/s."""
 
 START_SEGMENTS = 32
-"""Segments searched for the actor's projection, from the path's start: goal paths start
+"""Segments searched first for the actor's projection, from the path's start: goal paths start
 ``behind`` (5 m) behind the actor at 1 m spacing (:class:`ptnet.data.paths.PathConfig`), so the
-projection lies in the first few."""
+projection lies in the first few; where the nearest is the window's last, the whole path is
+searched."""
 
 START_CLIP = 0.99
 """The measured offset enters the atanh clipped to this fraction of the bound."""
@@ -61,8 +62,7 @@ class PathFrame(NamedTuple):
             the point is at least :data:`MIN_SEGMENT_LENGTH` long, e.g. padded paths).
         stations: ``[..., P]`` arc length of each point from the actor's projection, metres.
         start_offset: ``[...]`` signed distance of the actor from the path at its projection
-            (the nearest of the first :data:`START_SEGMENTS` segments), metres, positive to the
-            left.
+            (nearest segment), metres, positive to the left.
     """
 
     normals: Tensor
@@ -84,7 +84,20 @@ def path_frame(paths: Tensor) -> PathFrame:
     normals = torch.stack([-tangent[..., 1], tangent[..., 0]], dim=-1)
 
     arc = torch.nn.functional.pad(torch.cumsum(length, dim=-1), (1, 0))
-    window = slice(0, START_SEGMENTS)
+    along, offset, nearest = _projection(paths, delta, length, usable, arc, START_SEGMENTS)
+    if length.shape[-1] > START_SEGMENTS and bool((nearest == START_SEGMENTS - 1).any()):
+        along, offset, _ = _projection(paths, delta, length, usable, arc, length.shape[-1])
+    return PathFrame(normals, arc - along, offset.squeeze(-1))
+
+
+def _projection(
+    paths: Tensor, delta: Tensor, length: Tensor, usable: Tensor, arc: Tensor, segments: int
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The actor's projection onto the nearest of the paths' first ``segments`` segments:
+    its arc length ``[..., 1]``, the actor's signed offset ``[..., 1]`` (metres, left +) and the
+    segment ``[..., 1]``; ``delta``, ``length`` and ``usable`` are the segments' vectors,
+    lengths and usability, ``arc`` the points' arc lengths."""
+    window = slice(0, segments)
     start, delta, length = (
         paths[..., :-1, :][..., window, :],
         delta[..., window, :],
@@ -96,14 +109,14 @@ def path_frame(paths: Tensor) -> PathFrame:
     foot = start + fraction[..., None] * delta
     distance = torch.where(usable, torch.linalg.vector_norm(foot, dim=-1), torch.inf)
     nearest = distance.argmin(-1, keepdim=True)
-    along = (arc[..., window][..., : length.shape[-1]] + fraction * length).gather(-1, nearest)
+    along = (arc[..., : length.shape[-1]] + fraction * length).gather(-1, nearest)
     start, delta = (
         t.gather(-2, nearest[..., None].expand(*nearest.shape, 2)) for t in (start, delta)
     )
     side = delta[..., 0] * -start[..., 1] - delta[..., 1] * -start[..., 0]
     found = usable.gather(-1, nearest)
     offset = torch.where(found, torch.sign(side) * distance.gather(-1, nearest), 0.0)
-    return PathFrame(normals, arc - along, offset.squeeze(-1))
+    return along, offset, nearest
 
 
 def knot_weights(stations: Tensor, knot_stations: Tensor) -> Tensor:
@@ -113,8 +126,7 @@ def knot_weights(stations: Tensor, knot_stations: Tensor) -> Tensor:
     upper = torch.searchsorted(knot_stations, clamped.contiguous()).clamp(1, len(knot_stations) - 1)
     low, high = knot_stations[upper - 1], knot_stations[upper]
     fraction = (clamped - low) / (high - low)
-    weights = torch.zeros(*stations.shape, len(knot_stations), dtype=stations.dtype)
-    weights = weights.to(stations.device)
+    weights = stations.new_zeros(*stations.shape, len(knot_stations))
     weights.scatter_(-1, (upper - 1)[..., None], (1 - fraction)[..., None])
     weights.scatter_add_(-1, upper[..., None], fraction[..., None])
     return weights
@@ -168,15 +180,18 @@ class OffsetProfile(nn.Module):
         inside = (offsets / bound).clamp(-START_CLIP, START_CLIP)
         return torch.atanh(inside) - start_atanh(start, bound)
 
-    def forward(self, paths: Tensor, raw: Tensor, lane_width: Tensor) -> Tensor:
+    def forward(
+        self, paths: Tensor, raw: Tensor, lane_width: Tensor, frame: PathFrame | None = None
+    ) -> Tensor:
         """Offset paths ``[..., N, P, 2]`` of ``paths [..., P, 2]`` (actor frame, metres) for
-        raw values ``raw [..., N, K]`` and ``lane_width [...]`` (metres)."""
+        raw values ``raw [..., N, K]`` and ``lane_width [...]`` (metres); ``frame``, the paths'
+        :func:`path_frame`, where the caller already has it."""
         if raw.shape[-1] != self.knots or raw.shape[:-2] != paths.shape[:-2]:
             raise ValueError(
                 f"expected raw offsets [..., N, {self.knots}] for paths {tuple(paths.shape)}, "
                 f"got {tuple(raw.shape)}"
             )
-        frame = path_frame(paths)
+        frame = path_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
         weights = knot_weights(frame.stations, self.stations.to(paths.dtype)).to(knots.dtype)
         point_offsets = torch.einsum("...nk,...pk->...np", knots, weights)
