@@ -14,6 +14,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, open_dict
 
 from ptnet.data.batch import Batch
+from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.diagnose import FLOOR_FIELDS, LABEL_GROUPS, label_groups, run, summarise
 from ptnet.metrics.decoder_floor import (
@@ -130,6 +131,9 @@ def arc_path(curvature: float, lateral: float = 0.0) -> torch.Tensor:
     return torch.cat([behind, ahead]) + torch.tensor([0.0, lateral], dtype=torch.float64)
 
 
+FRAME_FIELDS = ("goal_normals", "goal_stations", "goal_start_offset")
+
+
 def batch_of(paths, match, future, future_heading, future_speed, current_speed) -> Batch:
     """A :class:`Batch` with the fields the floor reads, zeros elsewhere."""
     size, goals = match.shape
@@ -149,6 +153,7 @@ def batch_of(paths, match, future, future_heading, future_speed, current_speed) 
         goal_match=match,
         goal_is_map_free=torch.zeros(size, goals, dtype=torch.bool),
         goal_lane_width=torch.full((size, goals), 3.5),
+        **dict(zip(FRAME_FIELDS, goal_frame(paths), strict=True)),
         edge_features=torch.zeros(size, goals, STEPS, 2),
         origin=torch.zeros(size, 2),
         yaw=zeros,

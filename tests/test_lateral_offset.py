@@ -9,13 +9,15 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ptnet.data.samples import goal_frame as goal_frame_module
+from ptnet.data.samples.goal_frame import goal_frame
+from ptnet.models.decoders import pure_pursuit
 from ptnet.models.decoders.lateral_offset import (
     DEFAULT_STATIONS,
     LateralOffset,
     OffsetProfile,
     knot_weights,
     lateral_offset,
-    path_frame,
 )
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from tests.test_pure_pursuit import (
@@ -35,18 +37,18 @@ def offsets_module(**kwargs) -> OffsetProfile:
     return OffsetProfile(**kwargs)
 
 
-def test_path_frame_of_a_straight_path_beside_the_actor():
+def test_goal_frame_of_a_straight_path_beside_the_actor():
     path = straight_path() + torch.tensor([0.0, -1.2])
-    frame = path_frame(path)
+    frame = goal_frame(path)
     assert frame.start_offset.item() == pytest.approx(1.2)
     torch.testing.assert_close(frame.stations, path[:, 0])
     torch.testing.assert_close(frame.normals, torch.tensor([0.0, 1.0]).expand_as(path))
 
 
-def test_path_frame_of_a_circle_has_radial_normals():
+def test_goal_frame_of_a_circle_has_radial_normals():
     radius = 20.0
     path = circle_path(radius, behind=5.0, length=60.0)
-    frame = path_frame(path)
+    frame = goal_frame(path)
     centre = torch.tensor([0.0, radius])
     inward = (centre - path) / torch.linalg.vector_norm(centre - path, dim=-1, keepdim=True)
     torch.testing.assert_close(frame.normals[1:-1], inward[1:-1], atol=1e-4, rtol=0)
@@ -92,6 +94,10 @@ def test_raw_values_invert_the_offsets():
     torch.testing.assert_close(module.offsets(start, raw, width)[..., 1:], wanted)
 
 
+def test_the_frame_shares_pure_pursuits_segment_threshold():
+    assert goal_frame_module.MIN_SEGMENT_LENGTH == pure_pursuit.MIN_SEGMENT_LENGTH
+
+
 def test_padded_paths_stay_zero():
     module = offsets_module()
     pushed = module(torch.zeros(2, 3, 20, 2), torch.randn(2, 3, 2, 5), WIDTH)
@@ -104,7 +110,7 @@ def test_the_module_starts_at_the_measured_offset_and_is_trainable():
     module = LateralOffset(8, 2)
     path = (straight_path() + torch.tensor([0.0, 0.7]))[None, None]
     embeddings = [torch.randn(1, 8), torch.randn(1, 1, 8), torch.randn(1, 1, 8)]
-    out = module(path, *embeddings, WIDTH)
+    out = module(path, goal_frame(path), WIDTH, *embeddings)
     torch.testing.assert_close(out[0, 0, :, :, 1], torch.zeros(2, path.shape[2]))
     out[..., 1].sum().backward()
     assert module.mlp[-1].weight.grad.abs().sum() > 0
@@ -231,7 +237,7 @@ def test_offset_geometry_on_a_turn_moves_the_path_along_its_normal():
     pushed = module(path, raw, WIDTH)[0, 0, 0]
     centre = torch.tensor([0.0, 15.0])
     radius = torch.linalg.vector_norm(pushed - centre, dim=-1)
-    far = path_frame(path[0, 0]).stations >= 35.0
+    far = goal_frame(path[0, 0]).stations >= 35.0
     far[-1] = False  # the end point's normal is its one segment's
     torch.testing.assert_close(
         radius[far], torch.full_like(radius[far], 15.0 - 2.5), atol=1e-3, rtol=0
@@ -243,6 +249,6 @@ def test_an_actor_far_along_a_long_path_is_projected_beyond_the_first_window():
     """A path starting 60 m behind the actor: its projection lies past the first segments
     searched, and the whole path is searched then."""
     path = (straight_path(back=60.0, length=200.0) + torch.tensor([0.0, -0.8]))[None]
-    frame = path_frame(path)
+    frame = goal_frame(path)
     assert frame.start_offset.item() == pytest.approx(0.8)
     assert frame.stations[0, 60].item() == pytest.approx(0.0)

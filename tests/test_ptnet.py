@@ -42,7 +42,9 @@ def test_padded_goals_do_not_change_the_real_goals_outputs():
     batch = junction_batch()
     padded = Batch(**{**vars(batch)})
     extra = lambda x: torch.cat([x, torch.zeros_like(x[:, :1])], dim=1)  # noqa: E731
-    for name in ("goal_paths", "goal_mask", "goal_match", "goal_is_map_free", "goal_lane_width"):
+    padded_fields = ("goal_paths", "goal_mask", "goal_match", "goal_is_map_free")
+    frame_fields = ("goal_lane_width", "goal_normals", "goal_stations", "goal_start_offset")
+    for name in (*padded_fields, *frame_fields):
         setattr(padded, name, extra(getattr(batch, name)))
     padded.goal_features = torch.cat(
         [batch.goal_features, torch.randn_like(batch.goal_features[:, :1])], 1

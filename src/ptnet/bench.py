@@ -1,7 +1,9 @@
 """Benchmarks with ratios: ``python -m ptnet.bench [--repeats N] [--av2 PATH] [--scale-root DIR]``.
 
 Every figure is the median over ``repeats`` timed runs (after warm-up runs), printed next to its
-reference measured in the same process, as a ratio; the targets are the issue's. What is timed:
+reference measured in the same process, as a ratio; a figure and its reference run in turns
+(:func:`paired_median_seconds`), so a slower stretch of a shared machine slows both; the
+targets are the issue's. What is timed:
 
 1. decoder: everything after the encoder (``net.decode``), forward + backward, on the same
    embeddings: PTNet's temporal-profile head and Pure Pursuit rollout vs GoalNet's path-frame
@@ -77,6 +79,23 @@ def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> f
     return statistics.median(times)
 
 
+def paired_median_seconds(
+    fn: Callable[[], object], reference: Callable[[], object], repeats: int, warmup: int = 2
+) -> tuple[float, float]:
+    """Median wall times (seconds) of ``fn()`` and ``reference()`` over ``repeats`` runs each,
+    after ``warmup`` runs each, the two timed in turns."""
+    for _ in range(warmup):
+        fn()
+        reference()
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for timed, call in zip(times, (fn, reference), strict=True):
+            start = time.perf_counter()
+            call()
+            timed.append(time.perf_counter() - start)
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
 def report(
     name: str,
     value: float | None,
@@ -129,7 +148,8 @@ def scene_batch(future_steps: int = 60) -> Batch:
     cycle = torch.arange(GOALS)[None] % counts[:, None]  # [B, 6] goal slots to copy
     fields = {}
     goal_fields = ("goal_paths", "goal_features", "edge_features", "goal_match", "goal_is_map_free")
-    for name in (*goal_fields, "goal_lane_width"):
+    frame_fields = ("goal_normals", "goal_stations", "goal_start_offset")
+    for name in (*goal_fields, "goal_lane_width", *frame_fields):
         values = getattr(batch, name)
         index = cycle.reshape(ACTORS, GOALS, *[1] * (values.ndim - 2)).expand(
             ACTORS, GOALS, *values.shape[2:]
@@ -239,8 +259,11 @@ def bench_models(repeats: int, memory: bool) -> None:
     embeddings = nets["ptnet"].net.encoder(batch)
     report(
         "1. decoder fwd+bwd (64x6x3, 6 s): PTNet vs GoalNet",
-        median_seconds(after_encoder(nets["ptnet"].net, batch, embeddings), repeats),
-        median_seconds(after_encoder(nets["goalnet"].net, batch, embeddings), repeats),
+        *paired_median_seconds(
+            after_encoder(nets["ptnet"].net, batch, embeddings),
+            after_encoder(nets["goalnet"].net, batch, embeddings),
+            repeats,
+        ),
         1.0,
     )
     for horizon in (3, 6, 12):
@@ -250,11 +273,10 @@ def bench_models(repeats: int, memory: bool) -> None:
         scaled_embeddings = scaled_nets["ptnet"].net.encoder(scaled)
         report(
             f"   decoder at {horizon:2d} s horizon, 3 modes: PTNet vs GoalNet",
-            median_seconds(
-                after_encoder(scaled_nets["ptnet"].net, scaled, scaled_embeddings), repeats
-            ),
-            median_seconds(
-                after_encoder(scaled_nets["goalnet"].net, scaled, scaled_embeddings), repeats
+            *paired_median_seconds(
+                after_encoder(scaled_nets["ptnet"].net, scaled, scaled_embeddings),
+                after_encoder(scaled_nets["goalnet"].net, scaled, scaled_embeddings),
+                repeats,
             ),
             None,
         )
@@ -262,21 +284,26 @@ def bench_models(repeats: int, memory: bool) -> None:
         mode_nets = modules(temporal_modes=modes)
         report(
             f"   decoder with {modes} temporal modes, 6 s: PTNet vs GoalNet",
-            median_seconds(after_encoder(mode_nets["ptnet"].net, batch, embeddings), repeats),
-            median_seconds(after_encoder(mode_nets["goalnet"].net, batch, embeddings), repeats),
+            *paired_median_seconds(
+                after_encoder(mode_nets["ptnet"].net, batch, embeddings),
+                after_encoder(mode_nets["goalnet"].net, batch, embeddings),
+                repeats,
+            ),
             None,
         )
     nets = modules(temporal_modes=1)
     report(
         "2. training step (64 actors, 1T): PTNet vs GoalNet",
-        median_seconds(training_step(nets["ptnet"], batch), repeats),
-        median_seconds(training_step(nets["goalnet"], batch), repeats),
+        *paired_median_seconds(
+            training_step(nets["ptnet"], batch), training_step(nets["goalnet"], batch), repeats
+        ),
         1.3,
     )
     report(
         "3. scene inference (64 actors, 1T, no grad): PTNet vs GoalNet",
-        median_seconds(inference(nets["ptnet"], batch), repeats),
-        median_seconds(inference(nets["goalnet"], batch), repeats),
+        *paired_median_seconds(
+            inference(nets["ptnet"], batch), inference(nets["goalnet"], batch), repeats
+        ),
         1.2,
     )
     if not memory:
@@ -368,8 +395,7 @@ def bench_av2(repeats: int, root: Path) -> None:
 
     report(
         "5. AV2 scenario: our load + convert + samples vs bare av2 load",
-        median_seconds(ours, repeats),
-        median_seconds(bare, repeats),
+        *paired_median_seconds(ours, bare, repeats),
         3.0,
     )
 

@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
+from ptnet.data.samples.goal_frame import GoalFrame
+
 
 @dataclass
 class Batch:
@@ -35,6 +37,10 @@ class Batch:
             :meth:`ptnet.data.samples.builder.SampleBuilder._lane_width`);
             ``data.samples.default_lane_width`` where the map gives none, for the map-free path
             and for padding.
+        goal_normals: ``[B, G, P, 2]`` unit left normals of the goal paths' points (zero where
+            padded), goal_stations: ``[B, G, P]`` their arc length from the actor's projection
+            (metres), goal_start_offset: ``[B, G]`` the actor's signed offset from each path
+            (metres, left +): the paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame`.
         edge_features: ``[B, G, T, 2]`` zero-jerk rollout in each path's frame (along, cross).
         origin: ``[B, 2]`` actor position in the world frame (float64).
         yaw: ``[B]`` actor heading in the world frame (float64).
@@ -60,6 +66,9 @@ class Batch:
     goal_match: Tensor
     goal_is_map_free: Tensor
     goal_lane_width: Tensor
+    goal_normals: Tensor
+    goal_stations: Tensor
+    goal_start_offset: Tensor
     edge_features: Tensor
     origin: Tensor
     yaw: Tensor
@@ -85,6 +94,9 @@ class Batch:
             "goal_match",
             "goal_is_map_free",
             "goal_lane_width",
+            "goal_normals",
+            "goal_stations",
+            "goal_start_offset",
             "edge_features",
         )
         trimmed = {name: getattr(self, name)[:, :used] for name in goal_fields}
@@ -99,6 +111,11 @@ class Batch:
 
     def __len__(self) -> int:
         return len(self.history)
+
+    @property
+    def goal_frame(self) -> GoalFrame:
+        """The goal paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame` (``[B, G, ...]``)."""
+        return GoalFrame(self.goal_normals, self.goal_stations, self.goal_start_offset)
 
     @property
     def start_position(self) -> Tensor:

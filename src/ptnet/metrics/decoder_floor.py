@@ -32,8 +32,9 @@ import torch
 from torch import Tensor
 
 from ptnet.data.batch import Batch
+from ptnet.data.samples.goal_frame import GoalFrame
 from ptnet.metrics.trajectory import along_cross_track_errors
-from ptnet.models.decoders.lateral_offset import OffsetProfile, PathFrame, path_frame
+from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 
 FIT_STEPS = 40
@@ -117,10 +118,11 @@ def fitted_offset_floor(
         return _best_per_actor(batch, None, None)
     actor, paths, accelerations = pairs
     future = batch.future[actor]
-    width = batch.goal_lane_width[batch.goal_match & batch.goal_mask].to(paths.dtype)
+    labelled = batch.goal_match & batch.goal_mask
+    width = batch.goal_lane_width[labelled].to(paths.dtype)
+    frame = GoalFrame(*(field[labelled].to(paths.dtype) for field in batch.goal_frame))
     speed = batch.current_speed[actor]
     with torch.no_grad():
-        frame = path_frame(paths)
         wanted = ground_truth_knot_offsets(paths, frame, future, profile.stations.to(paths.dtype))
         raw = profile.raw_values(frame.start_offset, wanted[:, None], width)
     raw = raw.clone().requires_grad_()
@@ -153,10 +155,10 @@ def labelled_pairs(
 
 
 def ground_truth_knot_offsets(
-    paths: Tensor, frame: PathFrame, future: Tensor, stations: Tensor
+    paths: Tensor, frame: GoalFrame, future: Tensor, stations: Tensor
 ) -> Tensor:
     """``[K, S - 1]`` signed offsets (metres, left +) of the ground truth ``future [K, T, 2]``
-    from ``paths [K, P, 2]`` (``frame``, their :func:`path_frame`) at the knot ``stations [S]``
+    from ``paths [K, P, 2]`` (``frame``, their :class:`GoalFrame`) at the knot ``stations [S]``
     after the first: those of the future point whose station along the path is nearest to each
     (the last one past its end)."""
     distance = torch.cdist(future, paths)

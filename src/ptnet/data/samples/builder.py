@@ -19,6 +19,7 @@ from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_featu
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.interaction import (
     conflicts_on_paths,
     leaders_on_paths,
@@ -330,6 +331,7 @@ class SampleBuilder:
         accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
         rollout = zero_jerk_rollout(speed, accel, dt * np.arange(1, t + 1))
         near = self._near_paths(goals.paths, local[:, h:], rollout)
+        frame = goal_frame(torch.from_numpy(goals.paths.astype(np.float32)))
         match, label_kind = self._labels(
             index, position[:, h + 1 :], future, future_heading, near, goals, has_future
         )
@@ -364,6 +366,9 @@ class SampleBuilder:
             "goal_is_map_free": goals.map_free,
             "goal_is_lane_change": goals.lane_change,
             "goal_lane_width": goals.lane_width,
+            "goal_normals": frame.normals.numpy(),
+            "goal_stations": frame.stations.numpy(),
+            "goal_start_offset": frame.start_offset.numpy(),
             "label_kind": label_kind,
             "edge_features": self._edge_features(rollout, near, goals.mask),
             "origin": origin,

@@ -52,7 +52,9 @@ class PTNet(nn.Module):
             accelerations = self.leader_cap(accelerations, batch.current_speed, leader)
         paths = batch.goal_paths
         if self.lateral_offset is not None:
-            paths = self.lateral_offset(paths, actor, edges, goals, batch.goal_lane_width)
+            paths = self.lateral_offset(
+                paths, batch.goal_frame, batch.goal_lane_width, actor, edges, goals
+            )
         rollout = self.decoder(paths, accelerations, batch.current_speed)
         return Prediction.from_goal_modes(
             rollout.positions,
