@@ -15,6 +15,7 @@ from ptnet.models.decoders.pure_pursuit import (
     DEFAULT_CURVATURE_MARGIN,
     PurePursuitDecoder,
     RolloutResult,
+    lane_lookaheads,
     pure_pursuit_rollout,
 )
 
@@ -130,6 +131,47 @@ def test_circular_path_is_followed(side, implementation):
         result.curvatures[30:], torch.full((50,), side / radius), atol=2e-3, rtol=0
     )
     torch.testing.assert_close(result.speeds, torch.full((80,), 10.0))
+
+
+@BOTH
+def test_an_adaptive_lookahead_is_each_lanes_fixed_one_from_its_initial_speed(implementation):
+    """Three lanes at 3, 7 and 15 m/s with ``clip(1 s x v0, 5, 10)``: each rollout is the one
+    with its own fixed lookahead (5, 7 and 10 m), also batched with the others."""
+    path = circle_path(8.0, behind=5.0, length=80.0).double()
+    speeds = torch.tensor([3.0, 7.0, 15.0], dtype=torch.float64)
+    profile = torch.full((3, 40), -1.0, dtype=torch.float64)
+    adaptive = pure_pursuit_rollout(
+        path,
+        profile,
+        speeds,
+        output_dt=0.1,
+        lookahead=10.0,
+        lookahead_time=1.0,
+        min_lookahead=5.0,
+        implementation=implementation,
+    )
+    for lane, fixed in enumerate((5.0, 7.0, 10.0)):
+        alone = pure_pursuit_rollout(
+            path,
+            profile[lane],
+            speeds[lane],
+            output_dt=0.1,
+            lookahead=fixed,
+            implementation=implementation,
+        )
+        for got, want in zip(adaptive, alone, strict=True):
+            torch.testing.assert_close(got[lane], want, rtol=0, atol=1e-12)
+    tight = adaptive.positions[0] - torch.tensor([0.0, 8.0], dtype=torch.float64)
+    wide = adaptive.positions[2] - torch.tensor([0.0, 8.0], dtype=torch.float64)
+    assert (tight.norm(dim=-1) - 8.0).abs().max() < (wide.norm(dim=-1)[:10] - 8.0).abs().max()
+
+
+def test_adaptive_lookaheads_do_not_carry_the_speeds_gradient():
+    speed = torch.tensor([2.0, 7.5, 30.0], requires_grad=True)
+    lookaheads = lane_lookaheads(speed, 10.0, 1.0, 5.0)
+    assert lookaheads.tolist() == [5.0, 7.5, 10.0]
+    assert not lookaheads.requires_grad
+    assert lane_lookaheads(speed, 10.0, None, None).tolist() == [10.0] * 3
 
 
 @BOTH
@@ -292,6 +334,9 @@ def test_decoder_broadcasts_over_goals_and_modes():
         ({"output_dt": 0.25}, "integer multiple"),
         ({"output_dt": 0.05}, "integer multiple"),
         ({"output_dt": 0.1, "lookahead": 0.0}, "lookahead"),
+        ({"output_dt": 0.1, "lookahead_time": 1.0}, "go together"),
+        ({"output_dt": 0.1, "lookahead_time": 0.0, "min_lookahead": 5.0}, "lookahead_time"),
+        ({"output_dt": 0.1, "lookahead_time": 1.0, "min_lookahead": 12.0}, "min_lookahead"),
         ({"output_dt": 0.1, "curvature_margin": 0.3}, "curvature_margin"),
         ({"output_dt": 0.1, "accel_bounds": (1.0, 8.0)}, "accel_bounds"),
         ({"output_dt": 0.1, "search_window": 1}, "search_window"),
@@ -322,6 +367,16 @@ def test_bad_inputs_raise():
 
 
 accel_values = st.one_of(st.sampled_from([-8.0, 8.0, 0.0]), st.floats(-8.0, 8.0))
+lookaheads = st.sampled_from(
+    [
+        {"lookahead": 10.0},
+        {"lookahead": 4.0},
+        {"lookahead": 1.5},
+        {"lookahead": 10.0, "lookahead_time": 1.0, "min_lookahead": 5.0},
+        {"lookahead": 10.0, "lookahead_time": 0.3, "min_lookahead": 1.5},
+    ]
+)
+"""Fixed lookaheads and speed-adaptive ones (the default's and a short one)."""
 
 
 @st.composite
@@ -345,8 +400,7 @@ def scenes(draw):
         profile = [draw(accel_values)] * 60
     else:
         profile = draw(st.lists(accel_values, min_size=60, max_size=60))
-    lookahead = draw(st.sampled_from([10.0, 4.0, 1.5]))
-    return path, torch.tensor(profile), torch.tensor(speed), lookahead
+    return path, torch.tensor(profile), torch.tensor(speed), draw(lookaheads)
 
 
 @BOTH
@@ -359,7 +413,7 @@ def test_property_finite_and_feasible(implementation, scene):
         result = pure_pursuit_rollout(
             *inputs,
             output_dt=0.1,
-            lookahead=lookahead,
+            **lookahead,
             max_centripetal_accel=max_centripetal,
             implementation=implementation,
         )
@@ -393,13 +447,14 @@ def test_coarse_outputs_keep_the_curvature_limit_within_the_stated_condition(
         braking, -8.0, 16 * torch.rand(count, steps, generator=generator) - 8
     )
     speed = speed_cap * torch.rand(count, generator=generator)
-    for lookahead in (10.0, 1.5):
+    adaptive = {"lookahead": 10.0, "lookahead_time": 1.0, "min_lookahead": 5.0}
+    for lookahead in ({"lookahead": 10.0}, {"lookahead": 1.5}, adaptive):
         result = pure_pursuit_rollout(
             paths,
             accelerations,
             speed,
             output_dt=output_dt,
-            lookahead=lookahead,
+            **lookahead,
             implementation=implementation,
         )
         within = torch.maximum(result.speeds.amax(-1), speed) <= speed_cap

@@ -21,7 +21,7 @@ from ptnet.models.decoders.pure_pursuit import (
     _fused_for,
     pure_pursuit_rollout,
 )
-from tests.test_pure_pursuit import polyline
+from tests.test_pure_pursuit import lookaheads, polyline
 
 FORWARD_TOLERANCE = 1e-10
 GRADIENT_TOLERANCE = 1e-8
@@ -147,7 +147,7 @@ def goal_scenes(draw):
 @given(
     scene=goal_scenes(),
     substeps=st.sampled_from([1, 2, 5]),
-    lookahead=st.sampled_from([10.0, 4.0, 1.5]),
+    lookahead=lookaheads,
     max_centripetal_accel=st.sampled_from([None, 9.0]),
     search_window=st.sampled_from([16, 2]),
 )
@@ -160,7 +160,7 @@ def test_property_fused_equals_the_reference(
     paths, accelerations, speed = scene
     kwargs = {
         "output_dt": 0.1 * substeps,
-        "lookahead": lookahead,
+        **lookahead,
         "max_centripetal_accel": max_centripetal_accel,
         "search_window": search_window,
     }
@@ -171,12 +171,11 @@ def test_property_fused_equals_the_reference(
         assert_same(results, paths, conditioning(paths, accelerations, speed, **kwargs))
 
 
-def law(substeps: int, max_centripetal: float, lookahead: float = 6.0):
+def law(substeps: int, max_centripetal: float):
     return pure_pursuit_fused.Law(
         substeps=substeps,
         window=16,
         sim_dt=0.1,
-        sq_lookahead=lookahead**2,
         curvature_limit=0.295,
         max_centripetal=max_centripetal,
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
@@ -188,7 +187,8 @@ def law(substeps: int, max_centripetal: float, lookahead: float = 6.0):
 
 @pytest.mark.parametrize("max_centripetal", [0.0, 9.0])
 def test_gradcheck_of_the_function(max_centripetal):
-    """Two paths shared by three lanes (lanes 0 and 2 on path 0), 2 sim steps per output."""
+    """Two paths shared by three lanes (lanes 0 and 2 on path 0, with their own lookaheads),
+    2 sim steps per output."""
     curvature = torch.tensor([[0.02], [-0.25]], dtype=torch.float64).expand(2, 40)
     paths = polyline(curvature, back=3.3, lateral=0.4).requires_grad_()
     steps = torch.arange(6, dtype=torch.float64)
@@ -197,9 +197,12 @@ def test_gradcheck_of_the_function(max_centripetal):
     ).requires_grad_()
     speed = torch.tensor([8.0, 11.0, 4.0], dtype=torch.float64, requires_grad=True)
     rows = torch.tensor([0, 1, 0])
+    lookaheads = torch.tensor([6.0, 6.0, 4.5], dtype=torch.float64)
 
     def rollout(p, a, v):
-        return pure_pursuit_fused.FusedRollout.apply(p, a, v, rows, law(2, max_centripetal))
+        return pure_pursuit_fused.FusedRollout.apply(
+            p, a, v, rows, lookaheads, law(2, max_centripetal)
+        )
 
     assert torch.autograd.gradcheck(rollout, (paths, commands, speed))
 

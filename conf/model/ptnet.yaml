@@ -16,7 +16,9 @@ decoder:
   _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
   output_dt: ${data.dt}
   sim_dt: 0.1          # s, simulation step
-  lookahead: 10.0      # m, the paper's L
+  lookahead: 10.0      # m, the paper's L (the longest one with lookahead_time)
+  lookahead_time: 1.0  # s: L = clip(lookahead_time x initial speed, min_lookahead, lookahead) (beyond the paper); null: the paper's fixed L
+  min_lookahead: 5.0   # m, with lookahead_time; null with it
   max_curvature: 0.3   # 1/m, the paper's M_c
   max_centripetal_accel: null
   accel_bounds: [-8.0, 8.0]

@@ -165,6 +165,8 @@ model:
     output_dt: ${data.dt}
     sim_dt: 0.1
     lookahead: 10.0
+    lookahead_time: 1.0
+    min_lookahead: 5.0
     max_curvature: 0.3
     max_centripetal_accel: 9.0
     accel_bounds:

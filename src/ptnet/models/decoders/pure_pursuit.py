@@ -12,6 +12,12 @@ CPU rollout of :mod:`ptnet.models.decoders.pure_pursuit_fused`, compiled loops w
 adjoint, about 6x faster (README, Performance). They agree to float64 rounding in outputs and
 gradients (property-tested), and every guarantee below is tested on both.
 
+The lookahead is the paper's fixed L (10 m), or, beyond the paper, adapts to the actor's speed:
+``L = clip(lookahead_time v_0, min_lookahead, lookahead)`` from its initial speed ``v_0``, one
+per rollout. Below about 10 m/s the town's drivers turn at radii near the 10 m lookahead, and a
+fixed one cuts tight (mostly right) turns (README, Decoder floor). The lookahead is data, like
+the path: nothing is differentiated through it, and the guarantees below hold for any L > 0.
+
 Frame and units: the actor frame (x forward, y left), the actor at the origin heading along +x.
 Metres, seconds, radians, m/s, m/s^2; curvature in 1/m, positive = turning left.
 
@@ -177,6 +183,8 @@ def _fused_for(implementation: str, device: torch.device) -> ModuleType | None:
 
 def _check_config(
     lookahead: float,
+    lookahead_time: float | None,
+    min_lookahead: float | None,
     max_curvature: float,
     max_centripetal_accel: float | None,
     accel_bounds: tuple[float, float],
@@ -191,6 +199,17 @@ def _check_config(
         )
     if not lookahead > 0:
         raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
+    if (lookahead_time is None) != (min_lookahead is None):
+        raise ValueError(
+            "lookahead_time and min_lookahead go together (a speed-adaptive lookahead) or are "
+            f"both None (a fixed one), got {lookahead_time=} and {min_lookahead=}"
+        )
+    if lookahead_time is not None and not lookahead_time > 0:
+        raise ValueError(f"lookahead_time must be > 0 s, got {lookahead_time}")
+    if min_lookahead is not None and not 0 < min_lookahead <= lookahead:
+        raise ValueError(
+            f"need 0 < min_lookahead <= lookahead, got {min_lookahead=} and {lookahead=}"
+        )
     if not 0 <= curvature_margin < max_curvature:
         raise ValueError(
             f"need 0 <= curvature_margin < max_curvature, got {curvature_margin=} and "
@@ -239,7 +258,7 @@ def _target_point(
     num_segments: int,
     x: Tensor,
     y: Tensor,
-    lookahead: float,
+    lookahead: Tensor,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Target point of every actor and the segment it lies on.
 
@@ -261,12 +280,13 @@ def _target_point(
         offsets: ``[W]`` segment offsets searched.
         num_segments: S, segments per path.
         x, y: ``[M]`` actor position, metres.
-        lookahead: circle radius, metres.
+        lookahead: ``[M]`` circle radius, metres.
 
     Returns:
         target x, target y (``[M]``, metres) and the target's segment ``[M]``.
     """
     sq_lookahead = lookahead * lookahead
+    sq_window = sq_lookahead[:, None]
     index = (segment[:, None] + offsets).clamp(max=num_segments - 1)
     # The search only picks a segment: it runs without autograd, and the exit point is then
     # recomputed, differentiably, on the chosen segment alone (same operations, same values).
@@ -276,10 +296,8 @@ def _target_point(
         rel_x = start_x - x[:, None]
         rel_y = start_y - y[:, None]
         half_b = rel_x * delta_x + rel_y * delta_y
-        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
-        usable = (sq_len > MIN_SEGMENT_LENGTH**2) & (
-            disc > TANGENCY_TOLERANCE * sq_len * sq_lookahead
-        )
+        disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_window)
+        usable = (sq_len > MIN_SEGMENT_LENGTH**2) & (disc > TANGENCY_TOLERANCE * sq_len * sq_window)
         exit_s = (torch.sqrt(torch.where(usable, disc, 1.0)) - half_b) / torch.where(
             usable, sq_len, 1.0
         )
@@ -288,7 +306,7 @@ def _target_point(
         # without one, the fallback (keys = misses >= 0).
         end_x = end_x - x[:, None]
         end_y = end_y - y[:, None]
-        miss = (end_x * end_x + end_y * end_y - sq_lookahead).abs()
+        miss = (end_x * end_x + end_y * end_y - sq_window).abs()
         key = torch.where(valid, offsets - float(len(offsets)), miss)
         column = key.argmin(-1, keepdim=True)
         found = valid.gather(1, column).squeeze(1)
@@ -315,6 +333,8 @@ def pure_pursuit_rollout(
     output_dt: float,
     sim_dt: float = 0.1,
     lookahead: float = 10.0,
+    lookahead_time: float | None = None,
+    min_lookahead: float | None = None,
     max_curvature: float = 0.3,
     max_centripetal_accel: float | None = None,
     accel_bounds: tuple[float, float] = (-8.0, 8.0),
@@ -325,7 +345,10 @@ def pure_pursuit_rollout(
 ) -> RolloutResult:
     """Execute acceleration profiles along goal paths with a differentiable Pure Pursuit tracker.
 
-    The actor starts at the origin heading along +x at ``initial_speed``. Each sim step:
+    The actor starts at the origin heading along +x at ``initial_speed``. Its lookahead L is
+    ``lookahead``, or, with ``lookahead_time``, ``clip(lookahead_time v_0, min_lookahead,
+    lookahead)`` from its initial speed ``v_0``, held over the rollout (data: the rollout is not
+    differentiated through it). Each sim step:
 
     1. Target point: the first exit, at or after the previous target's segment (segment 0 at the
        start), of the path from the circle of radius ``lookahead`` L around the actor,
@@ -360,7 +383,11 @@ def pure_pursuit_rollout(
         initial_speed: ``[...]`` m/s, >= 0.
         output_dt: seconds per output step, an integer multiple of ``sim_dt`` (within 1e-6).
         sim_dt: seconds per simulation step.
-        lookahead: Pure Pursuit lookahead distance L, metres.
+        lookahead: Pure Pursuit lookahead distance L, metres (the largest one with
+            ``lookahead_time``).
+        lookahead_time: seconds of the initial speed the lookahead reaches ahead, or None
+            for the fixed ``lookahead`` (the paper's).
+        min_lookahead: metres, the shortest lookahead with ``lookahead_time`` (None without).
         max_curvature: curvature limit, 1/m.
         max_centripetal_accel: optional centripetal acceleration limit, m/s^2.
         accel_bounds: (min, max) commanded acceleration, m/s^2.
@@ -384,6 +411,8 @@ def pure_pursuit_rollout(
     substeps = _substeps(output_dt, sim_dt)
     _check_config(
         lookahead,
+        lookahead_time,
+        min_lookahead,
         max_curvature,
         max_centripetal_accel,
         accel_bounds,
@@ -404,6 +433,7 @@ def pure_pursuit_rollout(
         batch,
     )
     curvature_limit = max_curvature - curvature_margin
+    lookaheads = lane_lookaheads(speed, lookahead, lookahead_time, min_lookahead)
     fused = _fused_for(implementation, paths.device)
     if fused is not None:
         law = _fused_law(
@@ -411,12 +441,11 @@ def pure_pursuit_rollout(
             substeps,
             search_window,
             sim_dt,
-            lookahead,
             curvature_limit,
             max_centripetal_accel,
         )
         columns = fused.fused_rollout(
-            flat_paths.double(), commands.double(), speed.double(), rows, law
+            flat_paths.double(), commands.double(), speed.double(), rows, lookaheads, law
         )
     else:
         columns = _reference_columns(
@@ -426,7 +455,7 @@ def pure_pursuit_rollout(
             speed,
             substeps=substeps,
             sim_dt=sim_dt,
-            lookahead=lookahead,
+            lookahead=lookaheads,
             curvature_limit=curvature_limit,
             max_centripetal_accel=max_centripetal_accel,
             search_window=search_window,
@@ -485,12 +514,21 @@ def _lanes(
     return flat_paths, rows, commands, speed
 
 
+def lane_lookaheads(
+    speed: Tensor, lookahead: float, lookahead_time: float | None, min_lookahead: float | None
+) -> Tensor:
+    """``[R]`` lookahead of each lane (metres) from its initial ``speed [R]`` (m/s, detached):
+    ``lookahead``, or ``clip(lookahead_time speed, min_lookahead, lookahead)``."""
+    if lookahead_time is None or min_lookahead is None:
+        return torch.full_like(speed, lookahead).detach()
+    return (speed.detach() * lookahead_time).clamp(min_lookahead, lookahead)
+
+
 def _fused_law(
     fused: ModuleType,
     substeps: int,
     search_window: int,
     sim_dt: float,
-    lookahead: float,
     curvature_limit: float,
     max_centripetal_accel: float | None,
 ) -> tuple:
@@ -500,7 +538,6 @@ def _fused_law(
         substeps=substeps,
         window=search_window,
         sim_dt=float(sim_dt),
-        sq_lookahead=float(lookahead * lookahead),
         curvature_limit=float(curvature_limit),
         max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
@@ -518,15 +555,15 @@ def _reference_columns(
     *,
     substeps: int,
     sim_dt: float,
-    lookahead: float,
+    lookahead: Tensor,
     curvature_limit: float,
     max_centripetal_accel: float | None,
     search_window: int,
 ) -> tuple[Tensor, ...]:
     """The rollout in torch operations (autograd differentiates it): lane ``r`` of ``R``
     executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
-    (``[M, P, 2]``). Returns x, y, heading, speed, executed acceleration and curvature, each
-    ``[R, T]``."""
+    (``[M, P, 2]``) with lookahead ``lookahead[r]`` (metres). Returns x, y, heading, speed,
+    executed acceleration and curvature, each ``[R, T]``."""
     num_segments = flat_paths.shape[1] - 1
     table = _segment_table(flat_paths)
     row = rows * num_segments
@@ -587,6 +624,8 @@ class PurePursuitDecoder(nn.Module):
         output_dt: float,
         sim_dt: float = 0.1,
         lookahead: float = 10.0,
+        lookahead_time: float | None = None,
+        min_lookahead: float | None = None,
         max_curvature: float = 0.3,
         max_centripetal_accel: float | None = None,
         accel_bounds: tuple[float, float] = (-8.0, 8.0),
@@ -599,6 +638,8 @@ class PurePursuitDecoder(nn.Module):
         _substeps(output_dt, sim_dt)
         _check_config(
             lookahead,
+            lookahead_time,
+            min_lookahead,
             max_curvature,
             max_centripetal_accel,
             accel_bounds,
@@ -610,6 +651,8 @@ class PurePursuitDecoder(nn.Module):
         self.output_dt = output_dt
         self.sim_dt = sim_dt
         self.lookahead = lookahead
+        self.lookahead_time = lookahead_time
+        self.min_lookahead = min_lookahead
         self.max_curvature = max_curvature
         self.max_centripetal_accel = max_centripetal_accel
         self.accel_bounds = (float(accel_bounds[0]), float(accel_bounds[1]))
@@ -654,6 +697,8 @@ class PurePursuitDecoder(nn.Module):
             output_dt=self.output_dt,
             sim_dt=self.sim_dt,
             lookahead=self.lookahead,
+            lookahead_time=self.lookahead_time,
+            min_lookahead=self.min_lookahead,
             max_curvature=self.max_curvature,
             max_centripetal_accel=self.max_centripetal_accel,
             accel_bounds=self.accel_bounds,

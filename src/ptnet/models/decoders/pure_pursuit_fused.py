@@ -5,9 +5,10 @@ The same sim-step law as the reference
 and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
 small tensor operations per step. The forward pass saves only what the backward pass needs: the
 state at the start of every sim step (x, y, the heading's cosine and sine, speed) and the chosen
-target segment (with whether the lookahead circle was left on it). The backward pass recomputes
-each step from that state and runs the step's adjoint in reverse order. Both compute in float64
-whatever the input dtype.
+target segment (with whether the lookahead circle was left on it). Each lane has its own
+lookahead (``sq_lookaheads``, squared, metres^2: data, not differentiated). The backward pass
+recomputes each step from that state and runs the step's adjoint in reverse order. Both compute
+in float64 whatever the input dtype.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
 same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
@@ -53,7 +54,6 @@ class Law(NamedTuple):
     substeps: int  # sim steps per output step
     window: int  # segments searched per sim step after the first
     sim_dt: float  # s
-    sq_lookahead: float  # m^2
     curvature_limit: float  # 1/m, max_curvature - curvature_margin
     max_centripetal: float  # m/s^2, 0 for no centripetal limit
     min_segment_sq: float  # m^2, shorter segments never hold the target
@@ -63,11 +63,11 @@ class Law(NamedTuple):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _segment(paths, m, j, x, y, law):
+def _segment(paths, m, j, x, y, sq_lookahead):
     """Segment ``j`` of path ``m`` seen from an actor at ``(x, y)``: ``(start_x, start_y,
     delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc)``, with ``rel`` the start relative
     to the actor and ``disc`` the (quarter) discriminant of the segment's line with the
-    lookahead circle, ``half_b^2 - sq_len (|rel|^2 - L^2)``."""
+    lookahead circle (radius ``L = sqrt(sq_lookahead)``), ``half_b^2 - sq_len (|rel|^2 - L^2)``."""
     start_x = paths[m, j, 0]
     start_y = paths[m, j, 1]
     delta_x = paths[m, j + 1, 0] - start_x
@@ -76,7 +76,7 @@ def _segment(paths, m, j, x, y, law):
     rel_x = start_x - x
     rel_y = start_y - y
     half_b = rel_x * delta_x + rel_y * delta_y
-    disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - law.sq_lookahead)
+    disc = half_b * half_b - sq_len * (rel_x * rel_x + rel_y * rel_y - sq_lookahead)
     return start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc
 
 
@@ -93,7 +93,7 @@ def _ray_segment(paths, m, law):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _search(paths, m, ray, first, count, x, y, law):
+def _search(paths, m, ray, first, count, x, y, sq_lookahead, law):
     """Target segment of an actor at ``(x, y)`` on path ``m``: the first of segments
     ``first .. first + count - 1`` (clipped to the last) on which the path leaves the lookahead
     circle, segment ``ray`` (:func:`_ray_segment`) extended beyond its end point as a ray; else
@@ -105,14 +105,14 @@ def _search(paths, m, ray, first, count, x, y, law):
     best_miss = 0.0
     for k in range(count):
         j = min(first + k, last)
-        sq_len, _, _, half_b, disc = _segment(paths, m, j, x, y, law)[4:]
-        if sq_len > law.min_segment_sq and disc > law.tangency * sq_len * law.sq_lookahead:
+        sq_len, _, _, half_b, disc = _segment(paths, m, j, x, y, sq_lookahead)[4:]
+        if sq_len > law.min_segment_sq and disc > law.tangency * sq_len * sq_lookahead:
             exit_s = (sqrt(disc) - half_b) / sq_len
             if exit_s >= 0.0 and (exit_s <= 1.0 or j == ray):
                 return j, True, exit_s
         end_x = paths[m, j + 1, 0] - x
         end_y = paths[m, j + 1, 1] - y
-        miss = abs(end_x * end_x + end_y * end_y - law.sq_lookahead)
+        miss = abs(end_x * end_x + end_y * end_y - sq_lookahead)
         if best < 0 or miss < best_miss:
             best = j
             best_miss = miss
@@ -120,18 +120,18 @@ def _search(paths, m, ray, first, count, x, y, law):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _target(paths, m, j, found, x, y, law):
+def _target(paths, m, j, found, x, y, sq_lookahead):
     """Target point on segment ``j`` of path ``m``: the circle's exit point when ``found``
     (beyond the end point on the ray segment), else the segment's end point. Returns
     ``(target_x, target_y, fraction)`` and the :func:`_segment` quantities."""
-    geometry = _segment(paths, m, j, x, y, law)
+    geometry = _segment(paths, m, j, x, y, sq_lookahead)
     start_x, start_y, delta_x, delta_y, sq_len, _, _, half_b, disc = geometry
     fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
     return start_x + fraction * delta_x, start_y + fraction * delta_y, fraction, geometry
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law):
+def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
     """The sim step's steering toward the target from the state at its start (position,
     cosine and sine of the heading, speed):
     ``(cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
@@ -146,7 +146,7 @@ def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law):
     if law.max_centripetal > 0.0:
         centripetal_limit = law.max_centripetal / max(speed * speed, law.speed_eps)
         limit = min(limit, centripetal_limit)
-    u = 2.0 * lateral / (law.sq_lookahead * limit)
+    u = 2.0 * lateral / (sq_lookahead * limit)
     tanh_u = tanh(u)
     curvature = limit * tanh_u
     turn = travel * curvature
@@ -157,8 +157,9 @@ def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law):
 
 
 @njit(cache=True, error_model="numpy")
-def _lane_forward(paths, m, commands, r, speed, law, outputs, state, segments, save):
-    """Roll out lane ``r`` on path ``m`` from ``speed``; writes ``outputs[:, r]`` and, with
+def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, state, segments, save):
+    """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``;
+    writes ``outputs[:, r]`` and, with
     ``save``, the per-sim-step ``state[r]`` and ``segments[r]``."""
     num_segments = paths.shape[1] - 1
     ray = _ray_segment(paths, m, law)
@@ -170,12 +171,14 @@ def _lane_forward(paths, m, commands, r, speed, law, outputs, state, segments, s
     curvature_sum = 0.0
     for step in range(commands.shape[1] * law.substeps):
         count = num_segments if step == 0 else min(law.window, num_segments)
-        segment, found, fraction = _search(paths, m, ray, segment, count, x, y, law)
+        segment, found, fraction = _search(paths, m, ray, segment, count, x, y, sq_lookahead, law)
         start_x = paths[m, segment, 0]
         start_y = paths[m, segment, 1]
         target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
         target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
-        steering = _steer(target_x, target_y, x, y, cos(heading), sin(heading), speed, law)
+        steering = _steer(
+            target_x, target_y, x, y, cos(heading), sin(heading), speed, sq_lookahead, law
+        )
         cos_h, sin_h, travel = steering[0], steering[1], steering[3]
         curvature, turn = steering[9], steering[10]
         if save:
@@ -207,16 +210,18 @@ def _lane_forward(paths, m, commands, r, speed, law, outputs, state, segments, s
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _forward_kernel(
-    paths, rows, lane_order, group_starts, commands, speed, law, outputs, state, segments, save
-):
+    paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, outputs, state,
+    segments, save,
+):  # fmt: skip
     """Every lane; lanes ``lane_order[group_starts[g]:group_starts[g + 1]]`` share a path, and
     groups run in parallel."""
     for group in prange(group_starts.shape[0] - 1):
         for i in range(group_starts[group], group_starts[group + 1]):
             r = lane_order[i]
             _lane_forward(
-                paths, rows[r], commands, r, speed[r], law, outputs, state, segments, save
-            )
+                paths, rows[r], commands, r, speed[r], sq_lookaheads[r], law, outputs, state,
+                segments, save,
+            )  # fmt: skip
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -246,11 +251,11 @@ def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel,
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _saturation_adjoint(adj_curvature, u, tanh_u, law):
+def _saturation_adjoint(adj_curvature, u, tanh_u, sq_lookahead):
     """Adjoint of ``curvature = limit tanh(u)``, ``u = 2 lateral / (L^2 limit)``: the
     adjoints of ``lateral`` and ``limit``."""
     sech2 = 1.0 - tanh_u * tanh_u
-    adj_lateral = adj_curvature * 2.0 * sech2 / law.sq_lookahead
+    adj_lateral = adj_curvature * 2.0 * sech2 / sq_lookahead
     adj_limit = adj_curvature * (tanh_u - u * sech2)
     return adj_lateral, adj_limit
 
@@ -301,8 +306,9 @@ def _lateral_adjoint(
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _target_adjoint(
-    m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, law, grad_paths
-):
+    m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, sq_lookahead,
+    grad_paths,
+):  # fmt: skip
     """Adjoint of ``target = start + fraction delta`` on segment ``j`` of path ``m``, with
     ``fraction`` the circle's exit when ``found`` (else 1; above 1 on the ray past the path's
     end, the same expression): adds into ``grad_paths[m, j]`` and ``grad_paths[m, j + 1]`` and
@@ -315,7 +321,7 @@ def _target_adjoint(
     if found:
         # fraction = (sqrt(disc) - half_b) / sq_len, disc = half_b^2 - sq_len offset
         root = sqrt(disc)
-        offset = rel_x * rel_x + rel_y * rel_y - law.sq_lookahead
+        offset = rel_x * rel_x + rel_y * rel_y - sq_lookahead
         adj_fraction = adj_target_x * delta_x + adj_target_y * delta_y
         adj_half_b = -adj_fraction / sq_len
         adj_sq_len = -adj_fraction * fraction / sq_len
@@ -340,8 +346,9 @@ def _target_adjoint(
 
 @njit(cache=True, error_model="numpy")
 def _lane_backward(
-    paths, m, commands, r, law, state, segments, grads, grad_paths, grad_commands, grad_speed
-):
+    paths, m, commands, r, sq_lookahead, law, state, segments, grads, grad_paths, grad_commands,
+    grad_speed,
+):  # fmt: skip
     """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads[:, r]``:
     adds into ``grad_paths[m]`` and writes ``grad_commands[r]`` and ``grad_speed[r]``. Each
     sim step, in reverse order, is recomputed from its saved state and then differentiated
@@ -372,11 +379,11 @@ def _lane_backward(
         code = segments[r, step]
         found = code >= 0
         j = code if found else -1 - code
-        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, law)
+        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, sq_lookahead)
         (
             _, _, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
             curvature, turn,
-        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, law)  # fmt: skip
+        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)  # fmt: skip
 
         adj_speed, adj_command, adj_turn = _speed_adjoint(
             adj_speed, adj_accel_sum, adj_heading, commands[r, k], turn, cos(0.5 * turn), dt
@@ -385,7 +392,7 @@ def _lane_backward(
         adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
             adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
         )
-        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, law)
+        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, sq_lookahead)
         adj_speed, adj_travel = _limit_adjoint(
             adj_limit, adj_speed, adj_travel, speed, travel, heading_limit, centripetal_limit, law
         )
@@ -395,16 +402,16 @@ def _lane_backward(
         )  # fmt: skip
         adj_speed += adj_travel * dt
         adj_x, adj_y = _target_adjoint(
-            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, law,
-            grad_paths,
+            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y,
+            sq_lookahead, grad_paths,
         )  # fmt: skip
     grad_speed[r] = adj_speed
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _backward_kernel(
-    paths, rows, lane_order, group_starts, commands, law, state, segments, grads, grad_paths,
-    grad_commands, grad_speed,
+    paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments, grads,
+    grad_paths, grad_commands, grad_speed,
 ):  # fmt: skip
     """Adjoint of :func:`_forward_kernel`; a path's lanes run on one thread, so no two threads
     add to the same path gradient."""
@@ -412,8 +419,8 @@ def _backward_kernel(
         for i in range(group_starts[group], group_starts[group + 1]):
             r = lane_order[i]
             _lane_backward(
-                paths, rows[r], commands, r, law, state, segments, grads, grad_paths,
-                grad_commands, grad_speed,
+                paths, rows[r], commands, r, sq_lookaheads[r], law, state, segments, grads,
+                grad_paths, grad_commands, grad_speed,
             )  # fmt: skip
 
 
@@ -430,8 +437,9 @@ def _float64(tensor: Tensor) -> np.ndarray:
     return tensor.detach().to(torch.float64).contiguous().numpy()
 
 
-def _run_forward(paths, rows, commands, speed, law: Law, save: bool):
-    """The forward kernel on numpy inputs: ``[6, R, T]`` outputs, the saved state
+def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
+    """The forward kernel on numpy inputs (``sq_lookaheads [R]``, each lane's squared
+    lookahead): ``[6, R, T]`` outputs, the saved state
     ``[R, steps, 5]`` (x, y, cosine and sine of the heading, speed) and segment codes
     ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
     ``save``) and the lane grouping."""
@@ -442,31 +450,34 @@ def _run_forward(paths, rows, commands, speed, law: Law, save: bool):
     segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
     lane_order, group_starts = _lane_groups(rows)
     _forward_kernel(
-        paths, rows, lane_order, group_starts, commands, speed, law, outputs, state, segments, save
-    )
+        paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, outputs,
+        state, segments, save,
+    )  # fmt: skip
     return outputs, state, segments, lane_order, group_starts
 
 
 class FusedRollout(torch.autograd.Function):
-    """``(paths [M, P, 2], commands [R, T], initial_speed [R], rows [R], law)`` to the six
-    :data:`COLUMNS`, each ``[R, T]`` float64: lane ``r`` executes the (already clamped)
-    commanded accelerations ``commands[r]`` along path ``rows[r]``. Differentiable in paths,
-    commands and initial speed through the hand-derived adjoint."""
+    """``(paths [M, P, 2], commands [R, T], initial_speed [R], rows [R], lookaheads [R], law)``
+    to the six :data:`COLUMNS`, each ``[R, T]`` float64: lane ``r`` executes the (already
+    clamped) commanded accelerations ``commands[r]`` along path ``rows[r]`` with lookahead
+    ``lookaheads[r]`` (metres). Differentiable in paths, commands and initial speed through the
+    hand-derived adjoint (not in the lookaheads)."""
 
     @staticmethod
-    def forward(ctx, paths, commands, initial_speed, rows, law):
+    def forward(ctx, paths, commands, initial_speed, rows, lookaheads, law):
         inputs = (_float64(paths), rows.detach().to(torch.int64).contiguous().numpy())
         commands_np = _float64(commands)
+        sq_lookaheads = _float64(lookaheads) ** 2
         outputs, state, segments, lane_order, group_starts = _run_forward(
-            *inputs, commands_np, _float64(initial_speed), law, save=True
+            *inputs, commands_np, _float64(initial_speed), sq_lookaheads, law, save=True
         )
-        ctx.kernel_inputs = (*inputs, lane_order, group_starts, commands_np, law)
+        ctx.kernel_inputs = (*inputs, lane_order, group_starts, commands_np, sq_lookaheads, law)
         ctx.saved_state = (state, segments)
         return tuple(torch.from_numpy(column) for column in outputs)
 
     @staticmethod
     def backward(ctx, *grad_outputs):
-        paths, rows, lane_order, group_starts, commands, law = ctx.kernel_inputs
+        paths, rows, lane_order, group_starts, commands, sq_lookaheads, law = ctx.kernel_inputs
         state, segments = ctx.saved_state
         grads = np.zeros((len(COLUMNS), *commands.shape))
         for column, grad in enumerate(grad_outputs):
@@ -476,8 +487,8 @@ class FusedRollout(torch.autograd.Function):
         grad_commands = np.zeros(commands.shape)
         grad_speed = np.zeros(commands.shape[0])
         _backward_kernel(
-            paths, rows, lane_order, group_starts, commands, law, state, segments, grads,
-            grad_paths, grad_commands, grad_speed,
+            paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments,
+            grads, grad_paths, grad_commands, grad_speed,
         )  # fmt: skip
         return (
             torch.from_numpy(grad_paths),
@@ -485,22 +496,29 @@ class FusedRollout(torch.autograd.Function):
             torch.from_numpy(grad_speed),
             None,
             None,
+            None,
         )
 
 
 def fused_rollout(
-    paths: Tensor, commands: Tensor, initial_speed: Tensor, rows: Tensor, law: Law
+    paths: Tensor,
+    commands: Tensor,
+    initial_speed: Tensor,
+    rows: Tensor,
+    lookaheads: Tensor,
+    law: Law,
 ) -> tuple[Tensor, ...]:
     """The six :data:`COLUMNS` (``[R, T]`` float64) of :class:`FusedRollout`; where autograd is
     not needed (no grad mode, or no input requires grad) the forward kernel runs alone and
     saves nothing."""
     if torch.is_grad_enabled() and any(t.requires_grad for t in (paths, commands, initial_speed)):
-        return FusedRollout.apply(paths, commands, initial_speed, rows, law)
+        return FusedRollout.apply(paths, commands, initial_speed, rows, lookaheads, law)
     outputs = _run_forward(
         _float64(paths),
         rows.detach().to(torch.int64).contiguous().numpy(),
         _float64(commands),
         _float64(initial_speed),
+        _float64(lookaheads) ** 2,
         law,
         save=False,
     )[0]
@@ -511,11 +529,12 @@ def warm_up() -> float:
     """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
     law values: the kernels' types do not depend on them); returns the seconds it took."""
     start = time.perf_counter()
-    law = Law(1, 4, 0.1, 25.0, 0.295, 9.0, 1e-6, 1e-6, 1.5, 1e-6)
+    law = Law(1, 4, 0.1, 0.295, 9.0, 1e-6, 1e-6, 1.5, 1e-6)
     path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
     commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
     speed = torch.ones(1, dtype=torch.float64)
-    columns = fused_rollout(path, commands, speed, torch.zeros(1, dtype=torch.long), law)
+    rows, lookaheads = torch.zeros(1, dtype=torch.long), torch.full((1,), 5.0, dtype=torch.float64)
+    columns = fused_rollout(path, commands, speed, rows, lookaheads, law)
     columns[0].sum().backward()
     return time.perf_counter() - start
 
