@@ -125,6 +125,8 @@ DECODER = "model.module.net.decoder"
         ("data.train_fraction=0", "train_fraction must be in (0, 1], got 0", "data"),
         ("model.decoder.lookahead=0", "lookahead must be > 0 m, got 0", DECODER),
         ("model.decoder.lookahead=-5", "lookahead must be > 0 m, got -5", DECODER),
+        ("model.decoder.min_lookahead=12", "need 0 < min_lookahead <= lookahead", DECODER),
+        ("model.decoder.min_lookahead=null", "lookahead_time and min_lookahead go", DECODER),
     ],
 )
 def test_bad_config_values_stop_the_run_at_start_naming_key_and_range(override, message, full_key):
