@@ -14,9 +14,10 @@ gradients (property-tested), and every guarantee below is tested on both.
 
 The lookahead is the paper's fixed L (10 m), or, beyond the paper, adapts to the actor's speed:
 ``L = clip(lookahead_time v_0, min_lookahead, lookahead)`` from its initial speed ``v_0``, one
-per rollout. Below about 10 m/s the town's drivers turn at radii near the 10 m lookahead, and a
-fixed one cuts tight (mostly right) turns (README, Decoder floor). The lookahead is data, like
-the path: nothing is differentiated through it, and the guarantees below hold for any L > 0.
+per rollout. A fixed 10 m lookahead cuts tight, slow turns: on the town's right turns the
+decoder floor with fitted lateral offsets was 0.25 m with it and 0.15 m with ``clip(1 s v_0,
+5 m, 10 m)`` (README, Decoder floor). The lookahead is data, like the path: nothing is
+differentiated through it, and the guarantees below hold for any L > 0.
 
 Frame and units: the actor frame (x forward, y left), the actor at the origin heading along +x.
 Metres, seconds, radians, m/s, m/s^2; curvature in 1/m, positive = turning left.
