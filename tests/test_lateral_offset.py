@@ -245,6 +245,22 @@ def test_offset_geometry_on_a_turn_moves_the_path_along_its_normal():
     assert math.isclose(float(radius[5]), 15.0, abs_tol=1e-4)
 
 
+def test_only_the_paths_projected_at_the_windows_edge_are_searched_whole():
+    """Beside a path starting 60 m behind the actor (searched whole), a path that turns back
+    and passes closer to the actor near its end keeps its projection near its start."""
+    far = straight_path(back=60.0, length=200.0) + torch.tensor([0.0, -0.8])
+    out = torch.stack([torch.arange(-5.0, 41.0), torch.full((46,), 1.0)], -1)
+    angle = torch.linspace(0.0, math.pi, 5)[1:-1]
+    turn = torch.stack([40.0 + 0.4 * torch.sin(angle), 0.6 + 0.4 * torch.cos(angle)], -1)
+    back = torch.stack([torch.arange(40.0, -40.0, -1.0), torch.full((80,), 0.2)], -1)
+    loop = torch.cat([out, turn, back])
+    loop = torch.cat([loop, loop[-1:].expand(len(far) - len(loop), 2)])
+    frame = goal_frame(torch.stack([far, loop]))
+    assert frame.start_offset[0].item() == pytest.approx(0.8)
+    assert frame.start_offset[1].item() == pytest.approx(-1.0)
+    assert frame.stations[1, 5].item() == pytest.approx(0.0)
+
+
 def test_an_actor_far_along_a_long_path_is_projected_beyond_the_first_window():
     """A path starting 60 m behind the actor: its projection lies past the first segments
     searched, and the whole path is searched then."""

@@ -2,7 +2,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.data.batch import Batch
+from ptnet.data.batch import GOAL_FIELDS, Batch
 from ptnet.data.features import feature_dims
 from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss, goal_mode_targets
@@ -42,9 +42,7 @@ def test_padded_goals_do_not_change_the_real_goals_outputs():
     batch = junction_batch()
     padded = Batch(**{**vars(batch)})
     extra = lambda x: torch.cat([x, torch.zeros_like(x[:, :1])], dim=1)  # noqa: E731
-    padded_fields = ("goal_paths", "goal_mask", "goal_match", "goal_is_map_free")
-    frame_fields = ("goal_lane_width", "goal_normals", "goal_stations", "goal_start_offset")
-    for name in (*padded_fields, *frame_fields):
+    for name in set(GOAL_FIELDS) - {"goal_features", "edge_features"}:
         setattr(padded, name, extra(getattr(batch, name)))
     padded.goal_features = torch.cat(
         [batch.goal_features, torch.randn_like(batch.goal_features[:, :1])], 1

@@ -55,7 +55,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from ptnet.data.batch import Batch
+from ptnet.data.batch import GOAL_FIELDS, Batch
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
@@ -147,9 +147,7 @@ def scene_batch(future_steps: int = 60) -> Batch:
     counts = batch.goal_mask.sum(-1)
     cycle = torch.arange(GOALS)[None] % counts[:, None]  # [B, 6] goal slots to copy
     fields = {}
-    goal_fields = ("goal_paths", "goal_features", "edge_features", "goal_match", "goal_is_map_free")
-    frame_fields = ("goal_normals", "goal_stations", "goal_start_offset")
-    for name in (*goal_fields, "goal_lane_width", *frame_fields):
+    for name in GOAL_FIELDS:
         values = getattr(batch, name)
         index = cycle.reshape(ACTORS, GOALS, *[1] * (values.ndim - 2)).expand(
             ACTORS, GOALS, *values.shape[2:]

@@ -9,6 +9,20 @@ from torch import Tensor
 
 from ptnet.data.samples.goal_frame import GoalFrame
 
+GOAL_FIELDS = (
+    "goal_paths",
+    "goal_features",
+    "goal_mask",
+    "goal_match",
+    "goal_is_map_free",
+    "goal_lane_width",
+    "goal_normals",
+    "goal_stations",
+    "goal_start_offset",
+    "edge_features",
+)
+"""The :class:`Batch` fields with one entry per goal slot (``[B, G, ...]``)."""
+
 
 @dataclass
 class Batch:
@@ -87,19 +101,7 @@ class Batch:
         used = max(int(self.goal_mask.sum(1).max()), 1)
         if used == self.goal_mask.shape[1]:
             return self
-        goal_fields = (
-            "goal_paths",
-            "goal_features",
-            "goal_mask",
-            "goal_match",
-            "goal_is_map_free",
-            "goal_lane_width",
-            "goal_normals",
-            "goal_stations",
-            "goal_start_offset",
-            "edge_features",
-        )
-        trimmed = {name: getattr(self, name)[:, :used] for name in goal_fields}
+        trimmed = {name: getattr(self, name)[:, :used] for name in GOAL_FIELDS}
         return Batch(**{f.name: trimmed.get(f.name, getattr(self, f.name)) for f in fields(self)})
 
     def select(self, rows: Tensor) -> Batch:

@@ -22,10 +22,11 @@ MIN_SEGMENT_LENGTH = 1e-3
 as Pure Pursuit's (:data:`ptnet.models.decoders.pure_pursuit.MIN_SEGMENT_LENGTH`)."""
 
 START_SEGMENTS = 32
-"""Segments searched first for the actor's projection, from the path's start: goal paths start
+"""Segments searched for the actor's projection, from the path's start: goal paths start
 ``behind`` (5 m) behind the actor at 1 m spacing (:class:`ptnet.data.paths.PathConfig`), so the
-projection lies in the first few; where the nearest is the window's last, the whole path is
-searched."""
+projection lies in the first few, and a path that comes back near the actor later (around a
+block: 7 of the default town's paths) is still projected near its start. A path whose nearest
+segment is the window's last (one starting farther behind) is searched whole."""
 
 
 class GoalFrame(NamedTuple):
@@ -59,8 +60,13 @@ def goal_frame(paths: Tensor) -> GoalFrame:
 
     arc = torch.nn.functional.pad(torch.cumsum(length, dim=-1), (1, 0))
     along, offset, nearest = _projection(paths, delta, length, usable, arc, START_SEGMENTS)
-    if length.shape[-1] > START_SEGMENTS and bool((nearest == START_SEGMENTS - 1).any()):
-        along, offset, _ = _projection(paths, delta, length, usable, arc, length.shape[-1])
+    at_edge = nearest == START_SEGMENTS - 1
+    if length.shape[-1] > START_SEGMENTS and bool(at_edge.any()):
+        whole_along, whole_offset, _ = _projection(
+            paths, delta, length, usable, arc, length.shape[-1]
+        )
+        along = torch.where(at_edge, whole_along, along)
+        offset = torch.where(at_edge, whole_offset, offset)
     return GoalFrame(normals, arc - along, offset.squeeze(-1))
 
 
