@@ -63,11 +63,13 @@ def all_finite(*tensors: torch.Tensor) -> bool:
 
 
 def expected_straight(v0: float, profile: list[float], dt: float) -> tuple[list, list]:
-    """Positions and speeds (float64 reference) of a straight run at sim step dt."""
+    """Positions and speeds (float64 reference) of a straight run at sim step dt: each step
+    moves at the mean of its start and end speed."""
     x, v, xs, vs = 0.0, v0, [], []
     for a in profile:
-        x += v * dt
-        v = max(v + a * dt, 0.0)
+        new_v = max(v + a * dt, 0.0)
+        x += 0.5 * (v + new_v) * dt
+        v = new_v
         xs.append(x)
         vs.append(v)
     return xs, vs

@@ -178,6 +178,7 @@ def law(substeps: int, max_centripetal: float):
         sim_dt=0.1,
         curvature_limit=0.295,
         max_centripetal=max_centripetal,
+        half_step_gain=0.5 * 7.95 * 0.1,
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,

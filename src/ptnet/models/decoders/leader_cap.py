@@ -10,18 +10,19 @@ or, when it is braking, brakes to a standstill:
     leader(t) = gap + v_L t                                    (a_L >= 0)
     leader(t) = gap + v_L t_s + a_L t_s^2 / 2, t_s = min(t, v_L / |a_L|)   (a_L < 0)
 
-Per step k (the decoder's Euler update, ``s += v dt`` then ``v += a dt``): the room left at
-``t_{k+1}`` is ``leader(t_{k+1}) - standoff - s_{k+1}``, the largest speed from which braking at
-``braking`` m/s^2 stops within it (Euler steps included) is
-``v_cap = sqrt((b dt / 2)^2 + 2 b room) - b dt / 2``, and the command becomes
-``min(a_k, (v_cap - v_k) / dt)``, clamped to ``accel_bounds``. A profile that keeps its distance
-is unchanged (up to the decoder's own clamp to its bounds); one that would close in brakes at
-``braking`` as late as it can. Where the actor is already too close to stop at ``braking``, the
-command is the lower bound (full braking) and the rollout may still come nearer than
-``standoff``. The speeds simulated here are the decoder's for ``dt == sim_dt`` (the default)
-on a straight path; in a turn the decoder executes ``cos(v sim_dt kappa / 2)`` of each command,
-a little less braking, and the stop may end a little nearer (7 mm at 8 m/s in the
-T-junction's 10 m turn; tested to 5 cm).
+Per step k (the decoder's update, ``v_{k+1} = v_k + a_k dt``, ``s_{k+1} = s_k + (v_k + v_{k+1})
+dt / 2``): braking at ``b = braking`` m/s^2 from ``v`` in such steps stops within ``v^2 / (2 b)
++ b dt^2 / 8`` (the last, partial step's excess at most ``b dt^2 / 8``), so with ``room =
+leader(t_{k+1}) - standoff - s_k - v_k dt / 2 - b dt^2 / 8`` the largest speed ``v_{k+1}`` from
+which the actor still stops behind the leader is ``v_cap = sqrt((b dt / 2)^2 + 2 b room) - b dt
+/ 2``, and the command becomes ``min(a_k, (v_cap - v_k) / dt)``, clamped to ``accel_bounds``. A
+profile that keeps its distance is unchanged (up to the decoder's own clamp to its bounds); one
+that would close in brakes at ``braking`` as late as it can. Where the actor is already too
+close to stop at ``braking``, the command is the lower bound (full braking) and the rollout may
+still come nearer than ``standoff``. The speeds simulated here are the decoder's for ``dt ==
+sim_dt`` (the default) on a straight path; in a turn the decoder executes a ``cos`` factor of
+each command (module ``pure_pursuit``), a little less braking, and the stop may end a little
+nearer (tested to 5 cm in the T-junction's 10 m turn).
 
 Feasibility is kept: the capped command stays within ``accel_bounds``, and Pure Pursuit
 executes it as it executes any profile (the decoder's guarantees hold unchanged). The cap
@@ -129,14 +130,16 @@ class LeaderCap:
         speed = initial_speed[:, None, None].expand(rows)[present]
         travelled = torch.zeros_like(speed)
         half_step = 0.5 * braking * dt
+        last_step_excess = 0.125 * braking * dt * dt
         capped = []
         for k in range(steps):
-            travelled = travelled + speed * dt
-            room = (limit_at[:, k] - travelled).clamp(min=0.0)
+            room = (limit_at[:, k] - travelled - 0.5 * speed * dt - last_step_excess).clamp(min=0.0)
             speed_cap = torch.sqrt(half_step**2 + 2.0 * braking * room) - half_step
             command = torch.minimum(commands[:, k], (speed_cap - speed) / dt).clamp(low, high)
             capped.append(command)
-            speed = (speed + command * dt).clamp(min=0.0)
+            new_speed = (speed + command * dt).clamp(min=0.0)
+            travelled = travelled + 0.5 * (speed + new_speed) * dt
+            speed = new_speed
         return accelerations.masked_scatter(present[..., None], torch.stack(capped, dim=-1))
 
 

@@ -35,9 +35,11 @@ centripetal acceleration 10 m/s^2), with ``max_curvature <= 0.3`` and ``accel_bo
    ``ulp(max |position|) / sim_dt**2 < accel_margin / 2`` (at ``sim_dt = 0.1`` and the default
    margins: positions within 2 km of the actor); float64 has no such condition.
 2. With ``max_centripetal_accel`` given, at most 9 m/s^2, ``output_dt == sim_dt`` and the default
-   ``sim_dt`` and ``accel_bounds``, the "centripetal_accel" column is False as well: the
-   metric's value of one sim step is at most ``2 sqrt(v0 v1) sin(d / 2) / dt <=
-   min(K v0^2, a_c) sqrt(v1 / v0)``, below 9.63 m/s^2 for ``a_c = 9`` (worst at v0 = 5.5 m/s).
+   ``sim_dt`` and ``accel_bounds``, the "centripetal_accel" column is False as well: with
+   ``s0, s1`` two consecutive steps' mean speeds (each at most its bound ``v_hat``, below) and
+   ``d`` the turn between them, the metric's value is at most ``2 sqrt(s0 s1) sin(d / 2) / dt
+   <= min(K v_hat^2, a_c) sqrt(1 + a_max dt / v_hat)``, below 9.63 m/s^2 for ``a_c = 9`` (worst
+   at v_hat = 5.5 m/s).
 3. With ``output_dt = m * sim_dt``, ``m > 1``, and the default ``sim_dt``, ``accel_bounds`` and
    margins, the "curvature" column stays False whenever ``v_max * output_dt * K <= 2.5``, with
    ``v_max`` the largest speed reached (``initial_speed`` included) and
@@ -54,17 +56,28 @@ centripetal acceleration 10 m/s^2), with ``max_curvature <= 0.3`` and ``accel_bo
 
 How the guarantees are kept (the known traps):
 
+- The step: sim step j moves from speed ``v_j`` to ``v_{j+1} = max(v_j + e_j dt, 0)`` and
+  travels ``t_j = (v_j + v_{j+1}) dt / 2``, at the mean of its two speeds (trapezoidal; a step
+  at its starting speed lags an accelerating actor by ``a t dt / 2``: executing the ground
+  truth's profile along its labelled path left 0.059 m of along-track error at 1 s that way,
+  README, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded before the
+  step's acceleration is known: ``t_j <= t_hat_j = v_hat_j dt`` with ``v_hat_j = v_j +
+  half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``.
 - Curvature: ``kappa = K * tanh(kappa_raw / K)`` never exceeds ``K``, and the metric's chord
-  curvature ``2 sin(|v dt kappa| / 2) / (v dt)`` of one sim step is at most ``|kappa|``.
+  curvature ``2 sin(|t_j kappa_j| / 2) / t_j`` of one sim step is at most ``|kappa_j|``.
   ``curvature_margin`` keeps float32 rounding of headings and positions off the threshold.
-- Traversal acceleration: with consecutive sim-step speeds v0, v1 and heading change
-  ``d = v0 dt kappa`` between them, the metric's second difference projected on the central
-  velocity is ``(v1^2 - v0^2) / (dt |v0 u0 + v1 u1|)``, up to ``1 / cos(d / 2)`` times
-  ``(v1 - v0) / dt``. The executed acceleration is therefore the commanded one clamped to
-  ``accel_bounds`` shrunk by ``accel_margin`` and then scaled by ``cos(d / 2)``.
-- ``d`` is capped at :data:`MAX_HEADING_STEP` per sim step (through the same saturation), which
-  keeps ``cos(d / 2) >= cos(pi / 4)`` and the metric's central velocity well defined. The cap is
-  inactive below ``MAX_HEADING_STEP / (sim_dt K)`` (53 m/s at the defaults).
+- Traversal acceleration: between steps j and j + 1 (directions ``u_j``, ``u_{j+1}``, the turn
+  ``d_j`` apart) the metric's second difference projected on the central velocity is
+  ``(t_{j+1}^2 - t_j^2) / (dt^2 |t_j u_j + t_{j+1} u_{j+1}|)``, up to ``1 / cos(d_j / 2)`` times
+  ``(t_{j+1} - t_j) / dt^2 = (e_j + e_{j+1}) / 2``. Each step's executed acceleration is
+  therefore the commanded one clamped to ``accel_bounds`` shrunk by ``accel_margin`` and then
+  scaled by ``cos(d_{j-1} / 2)`` (the turn before it) and by ``cos(t_hat_j kappa_j / 2)`` (a
+  bound of the turn after it, which depends on the step's end speed).
+- ``d`` is capped at :data:`MAX_HEADING_STEP` per sim step (through the same saturation, with
+  the limit ``MAX_HEADING_STEP / t_hat_j``), which keeps ``cos(d / 2) >= cos(pi / 4)`` and the
+  metric's central velocity well defined. The cap is inactive below ``MAX_HEADING_STEP /
+  (sim_dt K) - half_step_gain`` (53 m/s at the defaults). The centripetal limit, where given,
+  is ``max_centripetal_accel / v_hat_j^2``.
 
 Stops: the speed is clamped at zero (a vehicle brakes to a standstill, it does not reverse),
 and the clamp's gradient passes straight through (``d new_speed / d(speed + a dt) = 1`` also
@@ -364,13 +377,16 @@ def pure_pursuit_rollout(
        paths (no ray) steer to the origin; outputs and gradients stay finite for them.
     2. Curvature ``kappa_raw = 2 y_g / L^2`` (y_g the target's lateral coordinate in the
        vehicle frame), saturated as ``kappa = K_t tanh(kappa_raw / K_t)`` with
-       ``K_t = min(max_curvature - curvature_margin, max_centripetal_accel / v^2,
-       MAX_HEADING_STEP / (v sim_dt))`` (the centripetal term only when given: "ptnet_plus").
+       ``K_t = min(max_curvature - curvature_margin, max_centripetal_accel / v_hat^2,
+       MAX_HEADING_STEP / (v_hat sim_dt))`` (the centripetal term only when given:
+       "ptnet_plus"), ``v_hat = v + (accel_bounds[1] - accel_margin) sim_dt / 2`` the most
+       the step's mean speed can be.
     3. Executed acceleration: the commanded one clamped to ``accel_bounds`` shrunk by
-       ``accel_margin``, times ``cos(v sim_dt kappa / 2)``.
-    4. Euler update from the state at the start of the step: ``x += cos(h) v dt``,
-       ``y += sin(h) v dt``, ``h += v dt kappa``, ``v = max(v + a dt, 0)`` (vehicles stop and
-       never reverse).
+       ``accel_margin``, times ``cos(v_hat sim_dt kappa / 2)`` and ``cos(d_prev / 2)``, with
+       ``d_prev`` the previous step's turn (0 at the first step).
+    4. Trapezoidal update from the state at the start of the step: ``v' = max(v + a dt, 0)``
+       (vehicles stop and never reverse), travel ``t = (v + v') dt / 2``, ``x += cos(h) t``,
+       ``y += sin(h) t``, ``h += t kappa``.
 
     Guarantees: see the module docstring (zero curvature and traversal-acceleration violations
     for ``output_dt == sim_dt``, zero centripetal violations as well with
@@ -434,6 +450,7 @@ def pure_pursuit_rollout(
         batch,
     )
     curvature_limit = max_curvature - curvature_margin
+    half_step_gain = 0.5 * (high - accel_margin) * sim_dt
     lookaheads = lane_lookaheads(speed, lookahead, lookahead_time, min_lookahead)
     fused = _fused_for(implementation, paths.device)
     if fused is not None:
@@ -444,6 +461,7 @@ def pure_pursuit_rollout(
             sim_dt,
             curvature_limit,
             max_centripetal_accel,
+            half_step_gain,
         )
         columns = fused.fused_rollout(
             flat_paths.double(), commands.double(), speed.double(), rows, lookaheads, law
@@ -459,6 +477,7 @@ def pure_pursuit_rollout(
             lookahead=lookaheads,
             curvature_limit=curvature_limit,
             max_centripetal_accel=max_centripetal_accel,
+            half_step_gain=half_step_gain,
             search_window=search_window,
         )
     num_steps = accelerations.shape[-1]
@@ -532,6 +551,7 @@ def _fused_law(
     sim_dt: float,
     curvature_limit: float,
     max_centripetal_accel: float | None,
+    half_step_gain: float,
 ) -> tuple:
     """The fused kernels' :class:`~ptnet.models.decoders.pure_pursuit_fused.Law` of this
     configuration (seconds, metres, 1/m, m/s^2; see :func:`pure_pursuit_rollout`)."""
@@ -541,6 +561,7 @@ def _fused_law(
         sim_dt=float(sim_dt),
         curvature_limit=float(curvature_limit),
         max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
+        half_step_gain=float(half_step_gain),
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,
@@ -559,12 +580,14 @@ def _reference_columns(
     lookahead: Tensor,
     curvature_limit: float,
     max_centripetal_accel: float | None,
+    half_step_gain: float,
     search_window: int,
 ) -> tuple[Tensor, ...]:
     """The rollout in torch operations (autograd differentiates it): lane ``r`` of ``R``
     executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
-    (``[M, P, 2]``) with lookahead ``lookahead[r]`` (metres). Returns x, y, heading, speed,
-    executed acceleration and curvature, each ``[R, T]``."""
+    (``[M, P, 2]``) with lookahead ``lookahead[r]`` (metres); ``half_step_gain`` (m/s) is half
+    the speed a sim step can add. Returns x, y, heading, speed, executed acceleration and
+    curvature, each ``[R, T]``."""
     num_segments = flat_paths.shape[1] - 1
     table = _segment_table(flat_paths)
     row = rows * num_segments
@@ -573,6 +596,7 @@ def _reference_columns(
     x = torch.zeros(size, dtype=speed.dtype, device=speed.device)
     y = torch.zeros_like(x)
     heading = torch.zeros_like(x)
+    previous_turn = torch.zeros_like(x)
     segment = torch.zeros(size, dtype=torch.long, device=speed.device)
     full_offsets = torch.arange(num_segments, device=speed.device)
     window_offsets = full_offsets[:search_window]
@@ -588,21 +612,27 @@ def _reference_columns(
         )
         cos_h, sin_h = torch.cos(heading), torch.sin(heading)
         lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
-        travel = speed * sim_dt
-        limit = (MAX_HEADING_STEP / travel.clamp(min=_SPEED_EPS)).clamp(max=curvature_limit)
+        speed_bound = speed + half_step_gain
+        travel_bound = speed_bound * sim_dt
+        limit = (MAX_HEADING_STEP / travel_bound.clamp(min=_SPEED_EPS)).clamp(max=curvature_limit)
         if max_centripetal_accel is not None:
             limit = torch.minimum(
-                limit, max_centripetal_accel / (speed * speed).clamp(min=_SPEED_EPS)
+                limit, max_centripetal_accel / (speed_bound * speed_bound).clamp(min=_SPEED_EPS)
             )
         curvature = limit * torch.tanh(2 * lateral / (sq_lookahead * limit))
-        turn = travel * curvature
-        accel = step_commands[step // substeps] * torch.cos(0.5 * turn)
+        accel = (
+            step_commands[step // substeps]
+            * torch.cos(0.5 * travel_bound * curvature)
+            * torch.cos(0.5 * previous_turn)
+        )
+        raw_speed = speed + accel * sim_dt  # the clamp's gradient passes straight through
+        new_speed = raw_speed + (raw_speed.clamp(min=0) - raw_speed).detach()
+        travel = 0.5 * (speed + new_speed) * sim_dt
+        previous_turn = travel * curvature
 
         x = x + cos_h * travel
         y = y + sin_h * travel
-        heading = heading + turn
-        raw_speed = speed + accel * sim_dt  # the clamp's gradient passes straight through
-        new_speed = raw_speed + (raw_speed.clamp(min=0) - raw_speed).detach()
+        heading = heading + previous_turn
         accel_sum = accel_sum + (new_speed - speed) / sim_dt
         curvature_sum = curvature_sum + curvature
         speed = new_speed

@@ -4,11 +4,11 @@ The same sim-step law as the reference
 :func:`ptnet.models.decoders.pure_pursuit.pure_pursuit_rollout` (see there for the law, the units
 and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
 small tensor operations per step. The forward pass saves only what the backward pass needs: the
-state at the start of every sim step (x, y, the heading's cosine and sine, speed) and the chosen
-target segment (with whether the lookahead circle was left on it). Each lane has its own
-lookahead (``sq_lookaheads``, squared, metres^2: data, not differentiated). The backward pass
-recomputes each step from that state and runs the step's adjoint in reverse order. Both compute
-in float64 whatever the input dtype.
+state at the start of every sim step (x, y, the heading's cosine and sine, speed, the previous
+step's turn) and the chosen target segment (with whether the lookahead circle was left on it).
+Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
+differentiated). The backward pass recomputes each step from that state and runs the step's
+adjoint in reverse order. Both compute in float64 whatever the input dtype.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
 same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
@@ -56,6 +56,7 @@ class Law(NamedTuple):
     sim_dt: float  # s
     curvature_limit: float  # 1/m, max_curvature - curvature_margin
     max_centripetal: float  # m/s^2, 0 for no centripetal limit
+    half_step_gain: float  # m/s, half the most speed a sim step adds (its speed bound's excess)
     min_segment_sq: float  # m^2, shorter segments never hold the target
     tangency: float  # relative discriminant below which the circle only grazes a segment
     max_heading_step: float  # rad per sim step
@@ -133,27 +134,41 @@ def _target(paths, m, j, found, x, y, sq_lookahead):
 @njit(cache=True, inline="always", error_model="numpy")
 def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
     """The sim step's steering toward the target from the state at its start (position,
-    cosine and sine of the heading, speed):
-    ``(cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
-    curvature, turn)``; ``limit = K_t`` is ``min(heading_limit, curvature_limit,
-    centripetal_limit)`` (the last +inf without a centripetal limit) and the curvature is
-    ``limit tanh(u)`` with ``u = 2 lateral / (L^2 limit)``."""
+    cosine and sine of the heading, speed): ``(lateral, speed_bound, travel_bound,
+    heading_limit, centripetal_limit, limit, u, tanh_u, curvature, turn_bound)``. The step's
+    speed and travel are at most ``speed_bound = speed + half_step_gain`` and ``travel_bound =
+    speed_bound sim_dt``; ``limit = K_t`` is ``min(heading_limit, curvature_limit,
+    centripetal_limit)`` (the last +inf without a centripetal limit) from those bounds, the
+    curvature is ``limit tanh(u)`` with ``u = 2 lateral / (L^2 limit)`` and ``turn_bound =
+    travel_bound curvature``."""
     lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
-    travel = speed * law.sim_dt
-    heading_limit = law.max_heading_step / max(travel, law.speed_eps)
+    speed_bound = speed + law.half_step_gain
+    travel_bound = speed_bound * law.sim_dt
+    heading_limit = law.max_heading_step / max(travel_bound, law.speed_eps)
     limit = min(heading_limit, law.curvature_limit)
     centripetal_limit = inf
     if law.max_centripetal > 0.0:
-        centripetal_limit = law.max_centripetal / max(speed * speed, law.speed_eps)
+        centripetal_limit = law.max_centripetal / max(speed_bound * speed_bound, law.speed_eps)
         limit = min(limit, centripetal_limit)
     u = 2.0 * lateral / (sq_lookahead * limit)
     tanh_u = tanh(u)
     curvature = limit * tanh_u
-    turn = travel * curvature
+    turn_bound = travel_bound * curvature
     return (
-        cos_h, sin_h, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
-        curvature, turn,
+        lateral, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
+        curvature, turn_bound,
     )  # fmt: skip
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance(command, speed, curvature, turn_bound, previous_turn, law):
+    """The step's speed and motion: ``accel = command cos(turn_bound / 2) cos(previous_turn /
+    2)``, ``new_speed = max(speed + accel dt, 0)``, ``travel = (speed + new_speed) dt / 2`` and
+    ``turn = travel curvature``; returns ``(new_speed, travel, turn)``."""
+    accel = command * cos(0.5 * turn_bound) * cos(0.5 * previous_turn)
+    new_speed = max(speed + accel * law.sim_dt, 0.0)
+    travel = 0.5 * (speed + new_speed) * law.sim_dt
+    return new_speed, travel, travel * curvature
 
 
 @njit(cache=True, error_model="numpy")
@@ -166,6 +181,7 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
     x = 0.0
     y = 0.0
     heading = 0.0
+    turn = 0.0
     segment = 0
     accel_sum = 0.0
     curvature_sum = 0.0
@@ -176,23 +192,24 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         start_y = paths[m, segment, 1]
         target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
         target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
-        steering = _steer(
-            target_x, target_y, x, y, cos(heading), sin(heading), speed, sq_lookahead, law
-        )
-        cos_h, sin_h, travel = steering[0], steering[1], steering[3]
-        curvature, turn = steering[9], steering[10]
+        cos_h = cos(heading)
+        sin_h = sin(heading)
+        steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)
+        curvature, turn_bound = steering[8], steering[9]
         if save:
             state[r, step, 0] = x
             state[r, step, 1] = y
             state[r, step, 2] = cos_h
             state[r, step, 3] = sin_h
             state[r, step, 4] = speed
+            state[r, step, 5] = turn
             segments[r, step] = segment if found else -1 - segment
-        accel = commands[r, step // law.substeps] * cos(0.5 * turn)
+        new_speed, travel, turn = _advance(
+            commands[r, step // law.substeps], speed, curvature, turn_bound, turn, law
+        )
         x = x + cos_h * travel
         y = y + sin_h * travel
         heading = heading + turn
-        new_speed = max(speed + accel * law.sim_dt, 0.0)
         accel_sum = accel_sum + (new_speed - speed) / law.sim_dt
         curvature_sum = curvature_sum + curvature
         speed = new_speed
@@ -225,20 +242,6 @@ def _forward_kernel(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _speed_adjoint(adj_speed, adj_accel_sum, adj_heading, command, turn, cos_half, dt):
-    """Adjoint of ``accel = command cos(turn / 2)``, ``new_speed = max(speed + accel dt, 0)``
-    (the clamp's gradient passed straight through) and the output's sum of
-    ``(new_speed - speed) / dt``: returns the adjoints of the step's starting speed, of the
-    command and of the turn (the heading's adjoint included, ``heading += turn``)."""
-    adj_raw = adj_speed + adj_accel_sum / dt
-    adj_speed = adj_raw - adj_accel_sum / dt
-    adj_accel = adj_raw * dt
-    adj_command = adj_accel * cos_half
-    adj_turn = adj_heading - 0.5 * adj_accel * command * sin(0.5 * turn)
-    return adj_speed, adj_command, adj_turn
-
-
-@njit(cache=True, inline="always", error_model="numpy")
 def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature):
     """Adjoint of ``x += cos_h travel``, ``y += sin_h travel``, ``turn = travel curvature``:
     the adjoints of ``cos_h``, ``sin_h``, ``travel`` and the curvature (its output term
@@ -248,6 +251,24 @@ def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel,
     adj_travel = adj_x * cos_h + adj_y * sin_h + adj_turn * curvature
     adj_curvature += adj_turn * travel
     return adj_cos, adj_sin, adj_travel, adj_curvature
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _speed_adjoint(
+    adj_new_speed, adj_accel_sum, adj_travel, command, turn_bound, previous_turn, dt
+):  # fmt: skip
+    """Adjoint of :func:`_advance`'s speed (the clamp's gradient passed straight through) and
+    travel, and of the output's sum of ``(new_speed - speed) / dt``: returns the adjoints of
+    the step's starting speed, of the command, of ``turn_bound`` and of ``previous_turn``."""
+    adj_raw = adj_new_speed + adj_accel_sum / dt + 0.5 * dt * adj_travel
+    adj_speed = adj_raw - adj_accel_sum / dt + 0.5 * dt * adj_travel
+    adj_accel = adj_raw * dt
+    cos_bound = cos(0.5 * turn_bound)
+    cos_previous = cos(0.5 * previous_turn)
+    adj_command = adj_accel * cos_bound * cos_previous
+    adj_turn_bound = -0.5 * adj_accel * command * sin(0.5 * turn_bound) * cos_previous
+    adj_previous_turn = -0.5 * adj_accel * command * cos_bound * sin(0.5 * previous_turn)
+    return adj_speed, adj_command, adj_turn_bound, adj_previous_turn
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -360,6 +381,7 @@ def _lane_backward(
     adj_y = 0.0
     adj_heading = 0.0
     adj_speed = 0.0
+    adj_previous_turn = 0.0
     for step in range(commands.shape[1] * substeps - 1, -1, -1):
         k = step // substeps
         if (step + 1) % substeps == 0:
@@ -376,31 +398,37 @@ def _lane_backward(
         cos_h = state[r, step, 2]
         sin_h = state[r, step, 3]
         speed = state[r, step, 4]
+        previous_turn = state[r, step, 5]
         code = segments[r, step]
         found = code >= 0
         j = code if found else -1 - code
         target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, sq_lookahead)
         (
-            _, _, lateral, travel, heading_limit, centripetal_limit, limit, u, tanh_u,
-            curvature, turn,
+            _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
+            curvature, turn_bound,
         ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)  # fmt: skip
+        travel = _advance(commands[r, k], speed, curvature, turn_bound, previous_turn, law)[1]
 
-        adj_speed, adj_command, adj_turn = _speed_adjoint(
-            adj_speed, adj_accel_sum, adj_heading, commands[r, k], turn, cos(0.5 * turn), dt
-        )
-        grad_commands[r, k] += adj_command
+        # heading += turn, and the next step's cosine factor of this turn.
+        adj_turn = adj_heading + adj_previous_turn
         adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
             adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
         )
-        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, sq_lookahead)
-        adj_speed, adj_travel = _limit_adjoint(
-            adj_limit, adj_speed, adj_travel, speed, travel, heading_limit, centripetal_limit, law
+        adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
+            adj_speed, adj_accel_sum, adj_travel, commands[r, k], turn_bound, previous_turn, dt
         )
+        grad_commands[r, k] += adj_command
+        adj_curvature += adj_turn_bound * travel_bound
+        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, sq_lookahead)
+        adj_speed_bound, adj_travel_bound = _limit_adjoint(
+            adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
+            centripetal_limit, law,
+        )  # fmt: skip
+        adj_speed += adj_speed_bound + adj_travel_bound * dt
         adj_target_x, adj_target_y, adj_x, adj_y, adj_heading = _lateral_adjoint(
             adj_lateral, adj_cos, adj_sin, adj_x, adj_y, adj_heading, target_x, target_y, x, y,
             cos_h, sin_h,
         )  # fmt: skip
-        adj_speed += adj_travel * dt
         adj_x, adj_y = _target_adjoint(
             m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y,
             sq_lookahead, grad_paths,
@@ -440,13 +468,14 @@ def _float64(tensor: Tensor) -> np.ndarray:
 def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
     """The forward kernel on numpy inputs (``sq_lookaheads [R]``, each lane's squared
     lookahead): ``[6, R, T]`` outputs, the saved state
-    ``[R, steps, 5]`` (x, y, cosine and sine of the heading, speed) and segment codes
+    ``[R, steps, 6]`` (x, y, cosine and sine of the heading, speed, the previous step's turn)
+    and segment codes
     ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
     ``save``) and the lane grouping."""
     lanes, num_steps = commands.shape
     saved = lanes if save else 0
     outputs = np.empty((len(COLUMNS), lanes, num_steps))
-    state = np.empty((saved, num_steps * law.substeps, 5))
+    state = np.empty((saved, num_steps * law.substeps, 6))
     segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
     lane_order, group_starts = _lane_groups(rows)
     _forward_kernel(
@@ -529,7 +558,7 @@ def warm_up() -> float:
     """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
     law values: the kernels' types do not depend on them); returns the seconds it took."""
     start = time.perf_counter()
-    law = Law(1, 4, 0.1, 0.295, 9.0, 1e-6, 1e-6, 1.5, 1e-6)
+    law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 1e-6, 1e-6, 1.5, 1e-6)
     path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
     commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
     speed = torch.ones(1, dtype=torch.float64)
