@@ -3,7 +3,7 @@ executes the ground truth's own acceleration profile along the ground truth's la
 
 No predicted profile can do better along a labelled path than the best profile, and the ground
 truth's own profile is the natural one to try: the floor is the error left by the tracker (the
-lookahead cutting corners, the curvature limit, Euler integration) and by the labels (a path
+lookahead cutting corners, the curvature limit, its discrete steps) and by the labels (a path
 that only roughly follows the future), not by the net.
 
 Profile convention: ``a_t = (v_t - v_{t-1}) / dt`` for ``t = 1 .. T``, with ``v_0`` the current
