@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.decoders.pure_pursuit import (
     DEFAULT_CURVATURE_MARGIN,
+    POSITION_STEPS,
     PurePursuitDecoder,
     RolloutResult,
     lane_lookaheads,
@@ -62,13 +63,16 @@ def all_finite(*tensors: torch.Tensor) -> bool:
     return all(bool(torch.isfinite(t).all()) for t in tensors)
 
 
-def expected_straight(v0: float, profile: list[float], dt: float) -> tuple[list, list]:
+def expected_straight(
+    v0: float, profile: list[float], dt: float, position_step: str
+) -> tuple[list, list]:
     """Positions and speeds (float64 reference) of a straight run at sim step dt: each step
-    moves at the mean of its start and end speed."""
+    moves at the mean of its start and end speed (``trapezoid``) or at its start speed
+    (``euler``)."""
     x, v, xs, vs = 0.0, v0, [], []
     for a in profile:
         new_v = max(v + a * dt, 0.0)
-        x += 0.5 * (v + new_v) * dt
+        x += (0.5 * (v + new_v) if position_step == "trapezoid" else v) * dt
         v = new_v
         xs.append(x)
         vs.append(v)
@@ -76,9 +80,10 @@ def expected_straight(v0: float, profile: list[float], dt: float) -> tuple[list,
 
 
 @BOTH
+@pytest.mark.parametrize("position_step", POSITION_STEPS)
 @pytest.mark.parametrize("back", [5.0, 30.0])
 @pytest.mark.parametrize("substeps", [1, 3])
-def test_straight_path_follows_the_profile(back, substeps, implementation):
+def test_straight_path_follows_the_profile(back, substeps, position_step, implementation):
     profile = [2.0] * 10 + [-6.0] * 15 + [1.0] * 5
     dt = 0.1
     result = pure_pursuit_rollout(
@@ -89,8 +94,11 @@ def test_straight_path_follows_the_profile(back, substeps, implementation):
         output_dt=dt * substeps,
         sim_dt=dt,
         accel_margin=0.0,
+        position_step=position_step,
     )
-    xs, vs = expected_straight(5.0, [a for a in profile for _ in range(substeps)], dt)
+    xs, vs = expected_straight(
+        5.0, [a for a in profile for _ in range(substeps)], dt, position_step
+    )
     assert torch.equal(result.positions[:, 1], torch.zeros(len(profile)))
     assert torch.equal(result.headings, torch.zeros(len(profile)))
     assert torch.equal(result.curvatures, torch.zeros(len(profile)))
@@ -343,6 +351,7 @@ def test_decoder_broadcasts_over_goals_and_modes():
         ({"output_dt": 0.1, "accel_bounds": (1.0, 8.0)}, "accel_bounds"),
         ({"output_dt": 0.1, "search_window": 1}, "search_window"),
         ({"output_dt": 0.1, "implementation": "cuda"}, "implementation"),
+        ({"output_dt": 0.1, "position_step": "rk4"}, "position_step"),
     ],
 )
 def test_bad_configuration_raises(kwargs, message):
@@ -407,8 +416,8 @@ def scenes(draw):
 
 @BOTH
 @settings(max_examples=120, deadline=None)
-@given(scene=scenes())
-def test_property_finite_and_feasible(implementation, scene):
+@given(scene=scenes(), position_step=st.sampled_from(POSITION_STEPS))
+def test_property_finite_and_feasible(implementation, scene, position_step):
     path, profile, speed, lookahead = scene
     for max_centripetal in (None, 9.0):
         inputs = [t.clone().requires_grad_() for t in (path, profile, speed)]
@@ -418,6 +427,7 @@ def test_property_finite_and_feasible(implementation, scene):
             **lookahead,
             max_centripetal_accel=max_centripetal,
             implementation=implementation,
+            position_step=position_step,
         )
         assert all_finite(*result)
         sum(t.sum() for t in result).backward()

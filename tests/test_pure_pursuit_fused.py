@@ -17,6 +17,7 @@ from ptnet.models.decoders import pure_pursuit_fused
 from ptnet.models.decoders.pure_pursuit import (
     MAX_HEADING_STEP,
     MIN_SEGMENT_LENGTH,
+    POSITION_STEPS,
     TANGENCY_TOLERANCE,
     _fused_for,
     pure_pursuit_rollout,
@@ -150,19 +151,22 @@ def goal_scenes(draw):
     lookahead=lookaheads,
     max_centripetal_accel=st.sampled_from([None, 9.0]),
     search_window=st.sampled_from([16, 2]),
+    position_step=st.sampled_from(POSITION_STEPS),
 )
 def test_property_fused_equals_the_reference(
-    scene, substeps, lookahead, max_centripetal_accel, search_window
+    scene, substeps, lookahead, max_centripetal_accel, search_window, position_step
 ):
     """Forward to 1e-10 (float64) and gradients with respect to paths, accelerations and speed
-    to 1e-8 relative, for ptnet (no centripetal limit) and ptnet_plus; on ill-conditioned
-    lanes to within the reference's own rounding sensitivity (:func:`conditioning`)."""
+    to 1e-8 relative, for ptnet (no centripetal limit) and ptnet_plus, with either position
+    step; on ill-conditioned lanes to within the reference's own rounding sensitivity
+    (:func:`conditioning`)."""
     paths, accelerations, speed = scene
     kwargs = {
         "output_dt": 0.1 * substeps,
         **lookahead,
         "max_centripetal_accel": max_centripetal_accel,
         "search_window": search_window,
+        "position_step": position_step,
     }
     results = rollouts(paths, accelerations, speed, **kwargs)
     try:
@@ -171,14 +175,15 @@ def test_property_fused_equals_the_reference(
         assert_same(results, paths, conditioning(paths, accelerations, speed, **kwargs))
 
 
-def law(substeps: int, max_centripetal: float):
+def law(substeps: int, max_centripetal: float, trapezoid: bool):
     return pure_pursuit_fused.Law(
         substeps=substeps,
         window=16,
         sim_dt=0.1,
         curvature_limit=0.295,
         max_centripetal=max_centripetal,
-        half_step_gain=0.5 * 7.95 * 0.1,
+        half_step_gain=0.5 * 7.95 * 0.1 if trapezoid else 0.0,
+        end_speed_weight=0.5 if trapezoid else 0.0,
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,
@@ -186,8 +191,9 @@ def law(substeps: int, max_centripetal: float):
     )
 
 
+@pytest.mark.parametrize("trapezoid", [True, False])
 @pytest.mark.parametrize("max_centripetal", [0.0, 9.0])
-def test_gradcheck_of_the_function(max_centripetal):
+def test_gradcheck_of_the_function(max_centripetal, trapezoid):
     """Two paths shared by three lanes (lanes 0 and 2 on path 0, with their own lookaheads),
     2 sim steps per output."""
     curvature = torch.tensor([[0.02], [-0.25]], dtype=torch.float64).expand(2, 40)
@@ -202,7 +208,7 @@ def test_gradcheck_of_the_function(max_centripetal):
 
     def rollout(p, a, v):
         return pure_pursuit_fused.FusedRollout.apply(
-            p, a, v, rows, lookaheads, law(2, max_centripetal)
+            p, a, v, rows, lookaheads, law(2, max_centripetal, trapezoid)
         )
 
     assert torch.autograd.gradcheck(rollout, (paths, commands, speed))

@@ -23,6 +23,7 @@ decoder:
   max_centripetal_accel: null
   accel_bounds: [-8.0, 8.0]
   implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU
+  position_step: trapezoid  # each 0.1 s step at the mean of its start and end speed (beyond the paper); euler: at its start speed (the paper's)
 leader_cap:            # src/ptnet/models/decoders/leader_cap.py (beyond the paper)
   enabled: false       # true: every mode can stop behind the actor ahead on its path; needs data.samples.interaction=true
   standoff: 6.0        # m, centre to centre; the town's followers stand >= 6.2 m behind a standing leader (p1)

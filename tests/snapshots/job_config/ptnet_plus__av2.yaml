@@ -160,6 +160,7 @@ model:
     - -8.0
     - 8.0
     implementation: auto
+    position_step: trapezoid
   leader_cap:
     enabled: false
     standoff: 6.0

@@ -62,7 +62,10 @@ How the guarantees are kept (the known traps):
   truth's profile along its labelled path left 0.059 m of along-track error at 1 s that way,
   README, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded before the
   step's acceleration is known: ``t_j <= t_hat_j = v_hat_j dt`` with ``v_hat_j = v_j +
-  half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``.
+  half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``. With
+  ``position_step="euler"`` (the paper's update) the step travels ``t_j = v_j dt``, so
+  ``half_step_gain = 0``, ``t_hat_j = t_j`` and the metric's acceleration between steps j and
+  j + 1 is ``e_j`` alone: the previous turn's factor below is dropped.
 - Curvature: ``kappa = K * tanh(kappa_raw / K)`` never exceeds ``K``, and the metric's chord
   curvature ``2 sin(|t_j kappa_j| / 2) / t_j`` of one sim step is at most ``|kappa_j|``.
   ``curvature_margin`` keeps float32 rounding of headings and positions off the threshold.
@@ -123,6 +126,10 @@ step at 40 m/s."""
 
 _SPEED_EPS = 1e-6
 _DT_TOLERANCE = 1e-6
+
+POSITION_STEPS = ("trapezoid", "euler")
+"""How a sim step moves the actor: ``trapezoid`` at the mean of the step's start and end speed
+(the default), ``euler`` at its start speed (the paper's update equations)."""
 
 IMPLEMENTATIONS = ("auto", "fused", "reference")
 """Rollout implementations: ``fused`` (numba loops with a hand-written adjoint, CPU tensors;
@@ -206,7 +213,12 @@ def _check_config(
     accel_margin: float,
     search_window: int,
     implementation: str = "auto",
+    position_step: str = "trapezoid",
 ) -> None:
+    if position_step not in POSITION_STEPS:
+        raise ValueError(
+            f"position_step must be one of {', '.join(POSITION_STEPS)}, got {position_step!r}"
+        )
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(
             f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
@@ -356,6 +368,7 @@ def pure_pursuit_rollout(
     accel_margin: float = DEFAULT_ACCEL_MARGIN,
     search_window: int = DEFAULT_SEARCH_WINDOW,
     implementation: str = "auto",
+    position_step: str = "trapezoid",
 ) -> RolloutResult:
     """Execute acceleration profiles along goal paths with a differentiable Pure Pursuit tracker.
 
@@ -413,6 +426,9 @@ def pure_pursuit_rollout(
         search_window: segments searched for the target per sim step after the first.
         implementation: one of :data:`IMPLEMENTATIONS`; ``fused`` and ``reference`` give the
             same outputs and gradients (to float64 rounding; tested).
+        position_step: one of :data:`POSITION_STEPS`: ``trapezoid`` (step 4 above) or
+            ``euler``, the paper's ``x += cos(h) v dt``, ``h += v dt kappa``, with the speed
+            bound ``v_hat = v`` and no ``cos(d_prev / 2)`` factor.
 
     The leading dimensions of the three inputs are broadcast together (to ``[...]``); paths
     shared by several rows (e.g. over temporal modes) are not copied.
@@ -437,6 +453,7 @@ def pure_pursuit_rollout(
         accel_margin,
         search_window,
         implementation,
+        position_step,
     )
     batch = _check_inputs(paths, accelerations, initial_speed)
     dtype = torch.promote_types(
@@ -450,7 +467,9 @@ def pure_pursuit_rollout(
         batch,
     )
     curvature_limit = max_curvature - curvature_margin
-    half_step_gain = 0.5 * (high - accel_margin) * sim_dt
+    trapezoid = position_step == "trapezoid"
+    half_step_gain = 0.5 * (high - accel_margin) * sim_dt if trapezoid else 0.0
+    end_speed_weight = 0.5 if trapezoid else 0.0
     lookaheads = lane_lookaheads(speed, lookahead, lookahead_time, min_lookahead)
     fused = _fused_for(implementation, paths.device)
     if fused is not None:
@@ -462,6 +481,7 @@ def pure_pursuit_rollout(
             curvature_limit,
             max_centripetal_accel,
             half_step_gain,
+            end_speed_weight,
         )
         columns = fused.fused_rollout(
             flat_paths.double(), commands.double(), speed.double(), rows, lookaheads, law
@@ -478,6 +498,7 @@ def pure_pursuit_rollout(
             curvature_limit=curvature_limit,
             max_centripetal_accel=max_centripetal_accel,
             half_step_gain=half_step_gain,
+            end_speed_weight=end_speed_weight,
             search_window=search_window,
         )
     num_steps = accelerations.shape[-1]
@@ -552,6 +573,7 @@ def _fused_law(
     curvature_limit: float,
     max_centripetal_accel: float | None,
     half_step_gain: float,
+    end_speed_weight: float,
 ) -> tuple:
     """The fused kernels' :class:`~ptnet.models.decoders.pure_pursuit_fused.Law` of this
     configuration (seconds, metres, 1/m, m/s^2; see :func:`pure_pursuit_rollout`)."""
@@ -562,6 +584,7 @@ def _fused_law(
         curvature_limit=float(curvature_limit),
         max_centripetal=0.0 if max_centripetal_accel is None else float(max_centripetal_accel),
         half_step_gain=float(half_step_gain),
+        end_speed_weight=float(end_speed_weight),
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,
@@ -581,12 +604,14 @@ def _reference_columns(
     curvature_limit: float,
     max_centripetal_accel: float | None,
     half_step_gain: float,
+    end_speed_weight: float,
     search_window: int,
 ) -> tuple[Tensor, ...]:
     """The rollout in torch operations (autograd differentiates it): lane ``r`` of ``R``
     executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
     (``[M, P, 2]``) with lookahead ``lookahead[r]`` (metres); ``half_step_gain`` (m/s) is half
-    the speed a sim step can add. Returns x, y, heading, speed, executed acceleration and
+    the speed a sim step can add and ``end_speed_weight`` the end speed's share in its travel
+    (both 0 for the Euler step). Returns x, y, heading, speed, executed acceleration and
     curvature, each ``[R, T]``."""
     num_segments = flat_paths.shape[1] - 1
     table = _segment_table(flat_paths)
@@ -620,14 +645,12 @@ def _reference_columns(
                 limit, max_centripetal_accel / (speed_bound * speed_bound).clamp(min=_SPEED_EPS)
             )
         curvature = limit * torch.tanh(2 * lateral / (sq_lookahead * limit))
-        accel = (
-            step_commands[step // substeps]
-            * torch.cos(0.5 * travel_bound * curvature)
-            * torch.cos(0.5 * previous_turn)
-        )
+        accel = step_commands[step // substeps] * torch.cos(0.5 * travel_bound * curvature)
+        if end_speed_weight > 0:
+            accel = accel * torch.cos(0.5 * previous_turn)
         raw_speed = speed + accel * sim_dt  # the clamp's gradient passes straight through
         new_speed = raw_speed + (raw_speed.clamp(min=0) - raw_speed).detach()
-        travel = 0.5 * (speed + new_speed) * sim_dt
+        travel = (speed + end_speed_weight * (new_speed - speed)) * sim_dt
         previous_turn = travel * curvature
 
         x = x + cos_h * travel
@@ -664,6 +687,7 @@ class PurePursuitDecoder(nn.Module):
         accel_margin: float = DEFAULT_ACCEL_MARGIN,
         search_window: int = DEFAULT_SEARCH_WINDOW,
         implementation: str = "auto",
+        position_step: str = "trapezoid",
     ) -> None:
         super().__init__()
         _substeps(output_dt, sim_dt)
@@ -678,6 +702,7 @@ class PurePursuitDecoder(nn.Module):
             accel_margin,
             search_window,
             implementation,
+            position_step,
         )
         self.output_dt = output_dt
         self.sim_dt = sim_dt
@@ -691,6 +716,7 @@ class PurePursuitDecoder(nn.Module):
         self.accel_margin = accel_margin
         self.search_window = search_window
         self.implementation = implementation
+        self.position_step = position_step
 
     def forward(self, paths: Tensor, accelerations: Tensor, initial_speed: Tensor) -> RolloutResult:
         """Roll out every temporal mode of every goal path.
@@ -737,4 +763,5 @@ class PurePursuitDecoder(nn.Module):
             accel_margin=self.accel_margin,
             search_window=self.search_window,
             implementation=self.implementation,
+            position_step=self.position_step,
         )

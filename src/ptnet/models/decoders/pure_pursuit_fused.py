@@ -56,7 +56,8 @@ class Law(NamedTuple):
     sim_dt: float  # s
     curvature_limit: float  # 1/m, max_curvature - curvature_margin
     max_centripetal: float  # m/s^2, 0 for no centripetal limit
-    half_step_gain: float  # m/s, half the most speed a sim step adds (its speed bound's excess)
+    half_step_gain: float  # m/s, half the most speed a sim step adds (0 with the Euler step)
+    end_speed_weight: float  # share of the end speed in a step's travel: 0.5 trapezoidal, 0 Euler
     min_segment_sq: float  # m^2, shorter segments never hold the target
     tangency: float  # relative discriminant below which the circle only grazes a segment
     max_heading_step: float  # rad per sim step
@@ -161,13 +162,21 @@ def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _previous_turn_factor(previous_turn, law):
+    """``cos(previous_turn / 2)`` with the trapezoidal step, 1 with the Euler step."""
+    return cos(0.5 * previous_turn) if law.end_speed_weight > 0.0 else 1.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _advance(command, speed, curvature, turn_bound, previous_turn, law):
-    """The step's speed and motion: ``accel = command cos(turn_bound / 2) cos(previous_turn /
-    2)``, ``new_speed = max(speed + accel dt, 0)``, ``travel = (speed + new_speed) dt / 2`` and
-    ``turn = travel curvature``; returns ``(new_speed, travel, turn)``."""
-    accel = command * cos(0.5 * turn_bound) * cos(0.5 * previous_turn)
+    """The step's speed and motion: ``accel = command cos(turn_bound / 2)`` (times
+    ``cos(previous_turn / 2)`` with the trapezoidal step), ``new_speed = max(speed + accel dt,
+    0)``, ``travel = (speed + w (new_speed - speed)) dt`` with ``w = end_speed_weight`` (0.5: the
+    mean speed; 0: the start speed) and ``turn = travel curvature``; returns ``(new_speed,
+    travel, turn)``."""
+    accel = command * cos(0.5 * turn_bound) * _previous_turn_factor(previous_turn, law)
     new_speed = max(speed + accel * law.sim_dt, 0.0)
-    travel = 0.5 * (speed + new_speed) * law.sim_dt
+    travel = (speed + law.end_speed_weight * (new_speed - speed)) * law.sim_dt
     return new_speed, travel, travel * curvature
 
 
@@ -255,19 +264,23 @@ def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel,
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _speed_adjoint(
-    adj_new_speed, adj_accel_sum, adj_travel, command, turn_bound, previous_turn, dt
+    adj_new_speed, adj_accel_sum, adj_travel, command, turn_bound, previous_turn, law
 ):  # fmt: skip
     """Adjoint of :func:`_advance`'s speed (the clamp's gradient passed straight through) and
     travel, and of the output's sum of ``(new_speed - speed) / dt``: returns the adjoints of
     the step's starting speed, of the command, of ``turn_bound`` and of ``previous_turn``."""
-    adj_raw = adj_new_speed + adj_accel_sum / dt + 0.5 * dt * adj_travel
-    adj_speed = adj_raw - adj_accel_sum / dt + 0.5 * dt * adj_travel
+    dt = law.sim_dt
+    weight = law.end_speed_weight
+    adj_raw = adj_new_speed + adj_accel_sum / dt + weight * dt * adj_travel
+    adj_speed = adj_raw - adj_accel_sum / dt + (1.0 - weight) * dt * adj_travel
     adj_accel = adj_raw * dt
     cos_bound = cos(0.5 * turn_bound)
-    cos_previous = cos(0.5 * previous_turn)
+    cos_previous = _previous_turn_factor(previous_turn, law)
     adj_command = adj_accel * cos_bound * cos_previous
     adj_turn_bound = -0.5 * adj_accel * command * sin(0.5 * turn_bound) * cos_previous
-    adj_previous_turn = -0.5 * adj_accel * command * cos_bound * sin(0.5 * previous_turn)
+    adj_previous_turn = 0.0
+    if weight > 0.0:
+        adj_previous_turn = -0.5 * adj_accel * command * cos_bound * sin(0.5 * previous_turn)
     return adj_speed, adj_command, adj_turn_bound, adj_previous_turn
 
 
@@ -415,7 +428,7 @@ def _lane_backward(
             adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
         )
         adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
-            adj_speed, adj_accel_sum, adj_travel, commands[r, k], turn_bound, previous_turn, dt
+            adj_speed, adj_accel_sum, adj_travel, commands[r, k], turn_bound, previous_turn, law
         )
         grad_commands[r, k] += adj_command
         adj_curvature += adj_turn_bound * travel_bound
@@ -558,7 +571,7 @@ def warm_up() -> float:
     """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
     law values: the kernels' types do not depend on them); returns the seconds it took."""
     start = time.perf_counter()
-    law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 1e-6, 1e-6, 1.5, 1e-6)
+    law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 0.5, 1e-6, 1e-6, 1.5, 1e-6)
     path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
     commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
     speed = torch.ones(1, dtype=torch.float64)
