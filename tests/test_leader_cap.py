@@ -22,7 +22,11 @@ from ptnet.models.decoders.leader_cap import (
     leader_state,
     leader_travel,
 )
-from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder, pure_pursuit_rollout
+from ptnet.models.decoders.pure_pursuit import (
+    POSITION_STEPS,
+    PurePursuitDecoder,
+    pure_pursuit_rollout,
+)
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
 from ptnet.models.nets.ptnet import PTNet
@@ -39,7 +43,9 @@ def _leader(gap, speed=0.0, accel=0.0, present=True) -> LeaderState:
     return LeaderState(row(gap), row(speed), row(accel), torch.tensor([[present]]))
 
 
-def _straight_rollout(commands: torch.Tensor, speed: float, implementation: str):
+def _straight_rollout(
+    commands: torch.Tensor, speed: float, implementation: str, position_step: str = "trapezoid"
+):
     """Pure Pursuit of ``commands [1, 1, N, T]`` along the actor frame's x axis."""
     path = torch.stack([torch.linspace(0, 200, 201), torch.zeros(201)], -1).double()
     return pure_pursuit_rollout(
@@ -48,9 +54,11 @@ def _straight_rollout(commands: torch.Tensor, speed: float, implementation: str)
         torch.tensor([[[speed]]], dtype=torch.float64),
         output_dt=DT,
         implementation=implementation,
+        position_step=position_step,
     )
 
 
+@pytest.mark.parametrize("position_step", POSITION_STEPS)
 @pytest.mark.parametrize("implementation", ["reference", "fused"])
 @pytest.mark.parametrize(
     "speed, leader, stop_at",
@@ -61,15 +69,16 @@ def _straight_rollout(commands: torch.Tensor, speed: float, implementation: str)
     ],
 )
 def test_every_mode_stops_behind_the_leader_and_stays_feasible(
-    implementation, speed, leader, stop_at
+    implementation, position_step, speed, leader, stop_at
 ):
     """Profiles that would drive on (accelerating, holding, mildly braking) stop at least
-    ``standoff`` behind where the leader stops; the rollout's traversal acceleration stays
-    within the feasibility limits and the curvature too."""
+    ``standoff`` behind where the leader stops, with either decoder step; the rollout's
+    traversal acceleration stays within the feasibility limits and the curvature too."""
     commands = torch.tensor([2.0, 0.0, -0.5], dtype=torch.float64)[None, None, :, None]
     commands = commands.expand(1, 1, 3, STEPS)
-    capped = CAP(commands, torch.tensor([speed], dtype=torch.float64), leader)
-    rollout = _straight_rollout(capped, speed, implementation)
+    cap = LeaderCap(STANDOFF, BRAKING, DT, (-8.0, 8.0), position_step=position_step)
+    capped = cap(commands, torch.tensor([speed], dtype=torch.float64), leader)
+    rollout = _straight_rollout(capped, speed, implementation, position_step)
     travelled = rollout.positions[..., 0]
     assert torch.all(travelled[..., -1] <= stop_at - STANDOFF + 0.05), travelled[..., -1]
     assert torch.all(rollout.speeds[..., -1] < 1e-6)
@@ -132,6 +141,8 @@ def test_bad_settings_are_refused_by_name():
         leader_cap(True, True, -1.0, BRAKING, DT, (-8.0, 8.0))
     with pytest.raises(ValueError, match="positive command step dt"):
         LeaderCap(STANDOFF, BRAKING, 0.0, (-8.0, 8.0))
+    with pytest.raises(ValueError, match="model.decoder.position_step"):
+        leader_cap(True, True, STANDOFF, BRAKING, DT, (-8.0, 8.0), position_step="midpoint")
     assert leader_cap(False, False, STANDOFF, BRAKING, DT, (-8.0, 8.0)) is None
 
 

@@ -122,6 +122,7 @@ model:
         braking: ${model.leader_cap.braking}
         dt: ${model.decoder.output_dt}
         accel_bounds: ${model.decoder.accel_bounds}
+        position_step: ${model.decoder.position_step}
       lateral_offset:
         _target_: ptnet.models.decoders.lateral_offset.lateral_offset
         enabled: ${model.lateral_offset.enabled}

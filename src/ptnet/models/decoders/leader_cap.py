@@ -15,7 +15,10 @@ dt / 2``): braking at ``b = braking`` m/s^2 from ``v`` in such steps stops withi
 + b dt^2 / 8`` (the last, partial step's excess at most ``b dt^2 / 8``), so with ``room =
 leader(t_{k+1}) - standoff - s_k - v_k dt / 2 - b dt^2 / 8`` the largest speed ``v_{k+1}`` from
 which the actor still stops behind the leader is ``v_cap = sqrt((b dt / 2)^2 + 2 b room) - b dt
-/ 2``, and the command becomes ``min(a_k, (v_cap - v_k) / dt)``, clamped to ``accel_bounds``. A
+/ 2``, and the command becomes ``min(a_k, (v_cap - v_k) / dt)``, clamped to ``accel_bounds``.
+With the decoder's Euler step (``position_step="euler"``, ``s_{k+1} = s_k + v_k dt``) the
+stop from ``v`` takes ``v^2 / (2 b) + v dt / 2 + b dt^2 / 8`` at most and ``room =
+leader(t_{k+1}) - standoff - s_{k+1} - b dt^2 / 8``, with the same ``v_cap``. A
 profile that keeps its distance is unchanged (up to the decoder's own clamp to its bounds); one
 that would close in brakes at ``braking`` as late as it can. Where the actor is already too
 close to stop at ``braking``, the command is the lower bound (full braking) and the rollout may
@@ -44,7 +47,7 @@ from torch import Tensor
 
 from ptnet.config_checks import require_at_least
 from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
-from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN
+from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN, POSITION_STEPS
 
 
 class LeaderState(NamedTuple):
@@ -81,7 +84,7 @@ class LeaderCap:
     """Caps ``[B, G, N, T]`` commanded accelerations behind each goal path's leader (module
     docstring). ``standoff`` metres centre to centre, ``braking`` m/s^2 (> 0), ``dt`` seconds per
     command, ``accel_bounds`` the decoder's (min, max) m/s^2, shrunk by ``accel_margin`` as the
-    decoder shrinks them."""
+    decoder shrinks them, ``position_step`` the decoder's (:data:`POSITION_STEPS`)."""
 
     def __init__(
         self,
@@ -90,8 +93,14 @@ class LeaderCap:
         dt: float,
         accel_bounds: tuple[float, float],
         accel_margin: float = DEFAULT_ACCEL_MARGIN,
+        position_step: str = "trapezoid",
     ) -> None:
         require_at_least("model.leader_cap.standoff", standoff, 0.0)
+        if position_step not in POSITION_STEPS:
+            raise ValueError(
+                f"model.decoder.position_step must be one of {', '.join(POSITION_STEPS)}, got "
+                f"{position_step!r}"
+            )
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"model.leader_cap needs a positive command step dt, got {dt}")
         low, high = float(accel_bounds[0]) + accel_margin, float(accel_bounds[1]) - accel_margin
@@ -104,6 +113,7 @@ class LeaderCap:
         self.braking = float(braking)
         self.dt = float(dt)
         self.accel_bounds = (low, high)
+        self.end_speed_weight = 0.5 if position_step == "trapezoid" else 0.0
 
     def __call__(self, accelerations: Tensor, initial_speed: Tensor, leader: LeaderState) -> Tensor:
         """``accelerations [B, G, N, T]`` (m/s^2), ``initial_speed [B]`` (m/s), ``leader``
@@ -130,15 +140,17 @@ class LeaderCap:
         speed = initial_speed[:, None, None].expand(rows)[present]
         travelled = torch.zeros_like(speed)
         half_step = 0.5 * braking * dt
+        weight = self.end_speed_weight  # the end speed's share in a step's travel
         last_step_excess = 0.125 * braking * dt * dt
         capped = []
         for k in range(steps):
-            room = (limit_at[:, k] - travelled - 0.5 * speed * dt - last_step_excess).clamp(min=0.0)
+            before_command = travelled + (1.0 - weight) * speed * dt + last_step_excess
+            room = (limit_at[:, k] - before_command).clamp(min=0.0)
             speed_cap = torch.sqrt(half_step**2 + 2.0 * braking * room) - half_step
             command = torch.minimum(commands[:, k], (speed_cap - speed) / dt).clamp(low, high)
             capped.append(command)
             new_speed = (speed + command * dt).clamp(min=0.0)
-            travelled = travelled + 0.5 * (speed + new_speed) * dt
+            travelled = travelled + (speed + weight * (new_speed - speed)) * dt
             speed = new_speed
         return accelerations.masked_scatter(present[..., None], torch.stack(capped, dim=-1))
 
@@ -150,6 +162,7 @@ def leader_cap(
     braking: float,
     dt: float,
     accel_bounds: tuple[float, float],
+    position_step: str = "trapezoid",
 ) -> LeaderCap | None:
     """The cap of ``model.leader_cap`` (None while not ``enabled``); it needs the leader columns,
     so ``interaction`` (``data.samples.interaction``) must be on."""
@@ -160,4 +173,4 @@ def leader_cap(
             "model.leader_cap.enabled=true reads the leader columns of the goal features: "
             "set data.samples.interaction=true as well"
         )
-    return LeaderCap(standoff, braking, dt, accel_bounds)
+    return LeaderCap(standoff, braking, dt, accel_bounds, position_step=position_step)
