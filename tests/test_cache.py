@@ -11,6 +11,8 @@ import socket
 import subprocess
 import sys
 import time
+from concurrent import futures
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import pytest
@@ -333,6 +335,26 @@ def test_a_worker_that_dies_or_cannot_start_fails_the_build(tmp_path, source):
     with pytest.raises(RuntimeError, match="a preprocessing worker could not start or died"):
         build_cache(source, builder(), tmp_path, records_per_shard=1, workers=2, progress=False)
     assert time.perf_counter() - started < 120
+    assert not list((tmp_path / "claims").iterdir())
+
+
+def test_a_pool_that_breaks_between_two_shards_fails_the_build_by_name(tmp_path, monkeypatch):
+    """A worker that dies while this process hands out the next shard breaks the pool at
+    ``submit``, not at a result: the same error, naming that shard, and no claim left."""
+    submitted = []
+
+    def submit_then_break(executor, function, *args):
+        if submitted:
+            raise BrokenProcessPool("A child process terminated abruptly")
+        submitted.append(args)
+        return original_submit(executor, function, *args)
+
+    original_submit = futures.ProcessPoolExecutor.submit
+    monkeypatch.setattr(futures.ProcessPoolExecutor, "submit", submit_then_break)
+    with pytest.raises(RuntimeError, match="could not start or died while building shard 1"):
+        build_cache(
+            ListSource(TURNS), builder(), tmp_path, records_per_shard=1, workers=2, progress=False
+        )
     assert not list((tmp_path / "claims").iterdir())
 
 

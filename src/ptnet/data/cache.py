@@ -551,7 +551,10 @@ def _build_missing(
                 if executor is None:
                     finish(index, _build_shard(shards[index]), time.perf_counter())
                 else:
-                    future = executor.submit(_build_shard, shards[index])
+                    try:  # the pool breaks when a worker dies, also between two results
+                        future = executor.submit(_build_shard, shards[index])
+                    except BrokenProcessPool as error:
+                        raise _worker_failure(directory, shards, index, error) from error
                     running[future] = (index, time.perf_counter())
             if not running:
                 missing = _missing_shards(directory, len(shards))
@@ -567,11 +570,7 @@ def _build_missing(
                 try:
                     shard = future.result()
                 except BrokenProcessPool as error:
-                    raise RuntimeError(
-                        f"a preprocessing worker could not start or died while building shard "
-                        f"{index} (records {shards[index][0]} .. {shards[index][-1]}) of "
-                        f"{directory}: {error}; its traceback, if any, is in the log above"
-                    ) from error
+                    raise _worker_failure(directory, shards, index, error) from error
                 finish(index, shard, started)
     except BaseException:
         if executor is not None:  # workers still building must not outlive the build
@@ -582,6 +581,18 @@ def _build_missing(
         bar.close()
         if executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_failure(
+    directory: Path, shards: list[list[str]], index: int, error: BaseException
+) -> RuntimeError:
+    """The build's error for a worker pool that broke while shard ``index`` was being built or
+    handed out."""
+    return RuntimeError(
+        f"a preprocessing worker could not start or died while building shard {index} (records "
+        f"{shards[index][0]} .. {shards[index][-1]}) of {directory}: {error}; its traceback, if "
+        f"any, is in the log above"
+    )
 
 
 def _write_built(
