@@ -340,7 +340,8 @@ def test_a_worker_that_dies_or_cannot_start_fails_the_build(tmp_path, source):
 
 def test_a_pool_that_breaks_between_two_shards_fails_the_build_by_name(tmp_path, monkeypatch):
     """A worker that dies while this process hands out the next shard breaks the pool at
-    ``submit``, not at a result: the same error, naming that shard, and no claim left."""
+    ``submit``, not at a result: the same error, naming the shard the workers were building
+    (0, not the one being handed out), and no claim left."""
     submitted = []
 
     def submit_then_break(executor, function, *args):
@@ -351,7 +352,7 @@ def test_a_pool_that_breaks_between_two_shards_fails_the_build_by_name(tmp_path,
 
     original_submit = futures.ProcessPoolExecutor.submit
     monkeypatch.setattr(futures.ProcessPoolExecutor, "submit", submit_then_break)
-    with pytest.raises(RuntimeError, match="could not start or died while building shard 1"):
+    with pytest.raises(RuntimeError, match="could not start or died while building shard 0 "):
         build_cache(
             ListSource(TURNS), builder(), tmp_path, records_per_shard=1, workers=2, progress=False
         )

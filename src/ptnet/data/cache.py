@@ -554,7 +554,8 @@ def _build_missing(
                     try:  # the pool breaks when a worker dies, also between two results
                         future = executor.submit(_build_shard, shards[index])
                     except BrokenProcessPool as error:
-                        raise _worker_failure(directory, shards, index, error) from error
+                        building = sorted(i for i, _ in running.values()) or [index]
+                        raise _worker_failure(directory, shards, building, error) from error
                     running[future] = (index, time.perf_counter())
             if not running:
                 missing = _missing_shards(directory, len(shards))
@@ -570,7 +571,7 @@ def _build_missing(
                 try:
                     shard = future.result()
                 except BrokenProcessPool as error:
-                    raise _worker_failure(directory, shards, index, error) from error
+                    raise _worker_failure(directory, shards, [index], error) from error
                 finish(index, shard, started)
     except BaseException:
         if executor is not None:  # workers still building must not outlive the build
@@ -584,14 +585,16 @@ def _build_missing(
 
 
 def _worker_failure(
-    directory: Path, shards: list[list[str]], index: int, error: BaseException
+    directory: Path, shards: list[list[str]], building: list[int], error: BaseException
 ) -> RuntimeError:
-    """The build's error for a worker pool that broke while shard ``index`` was being built or
-    handed out."""
+    """The build's error for a worker pool that broke while the shards ``building`` were in
+    its workers (found at a result, or when the next shard was handed out)."""
+    named = ", ".join(
+        f"shard {index} (records {shards[index][0]} .. {shards[index][-1]})" for index in building
+    )
     return RuntimeError(
-        f"a preprocessing worker could not start or died while building shard {index} (records "
-        f"{shards[index][0]} .. {shards[index][-1]}) of {directory}: {error}; its traceback, if "
-        f"any, is in the log above"
+        f"a preprocessing worker could not start or died while building {named} of "
+        f"{directory}: {error}; its traceback, if any, is in the log above"
     )
 
 

@@ -47,7 +47,7 @@ from torch import Tensor
 
 from ptnet.config_checks import require_at_least
 from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
-from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN, POSITION_STEPS
+from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN, end_speed_weight
 
 
 class LeaderState(NamedTuple):
@@ -84,7 +84,7 @@ class LeaderCap:
     """Caps ``[B, G, N, T]`` commanded accelerations behind each goal path's leader (module
     docstring). ``standoff`` metres centre to centre, ``braking`` m/s^2 (> 0), ``dt`` seconds per
     command, ``accel_bounds`` the decoder's (min, max) m/s^2, shrunk by ``accel_margin`` as the
-    decoder shrinks them, ``position_step`` the decoder's (:data:`POSITION_STEPS`)."""
+    decoder shrinks them, ``position_step`` the decoder's (``trapezoid`` or ``euler``)."""
 
     def __init__(
         self,
@@ -96,11 +96,6 @@ class LeaderCap:
         position_step: str = "trapezoid",
     ) -> None:
         require_at_least("model.leader_cap.standoff", standoff, 0.0)
-        if position_step not in POSITION_STEPS:
-            raise ValueError(
-                f"model.decoder.position_step must be one of {', '.join(POSITION_STEPS)}, got "
-                f"{position_step!r}"
-            )
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"model.leader_cap needs a positive command step dt, got {dt}")
         low, high = float(accel_bounds[0]) + accel_margin, float(accel_bounds[1]) - accel_margin
@@ -113,7 +108,7 @@ class LeaderCap:
         self.braking = float(braking)
         self.dt = float(dt)
         self.accel_bounds = (low, high)
-        self.end_speed_weight = 0.5 if position_step == "trapezoid" else 0.0
+        self.end_speed_weight = end_speed_weight(position_step)
 
     def __call__(self, accelerations: Tensor, initial_speed: Tensor, leader: LeaderState) -> Tensor:
         """``accelerations [B, G, N, T]`` (m/s^2), ``initial_speed [B]`` (m/s), ``leader``

@@ -132,6 +132,23 @@ POSITION_STEPS = ("trapezoid", "euler")
 (the default), ``euler`` at its start speed (the paper's update equations)."""
 
 IMPLEMENTATIONS = ("auto", "fused", "reference")
+
+
+def end_speed_weight(position_step: str) -> float:
+    """The end speed's share in a sim step's travel, ``t = (v + w (v' - v)) dt``: 0.5 for
+    ``trapezoid`` (the mean speed), 0 for ``euler`` (the start speed).
+
+    Raises:
+        ValueError: ``position_step`` is not one of :data:`POSITION_STEPS`.
+    """
+    if position_step not in POSITION_STEPS:
+        raise ValueError(
+            f"model.decoder.position_step must be one of {', '.join(POSITION_STEPS)}, got "
+            f"{position_step!r}"
+        )
+    return 0.5 if position_step == "trapezoid" else 0.0
+
+
 """Rollout implementations: ``fused`` (numba loops with a hand-written adjoint, CPU tensors;
 :mod:`ptnet.models.decoders.pure_pursuit_fused`), ``reference`` (the torch operations below,
 any device, autograd), ``auto`` (fused on the CPU where numba imports, else reference)."""
@@ -215,10 +232,7 @@ def _check_config(
     implementation: str = "auto",
     position_step: str = "trapezoid",
 ) -> None:
-    if position_step not in POSITION_STEPS:
-        raise ValueError(
-            f"position_step must be one of {', '.join(POSITION_STEPS)}, got {position_step!r}"
-        )
+    end_speed_weight(position_step)
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(
             f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
@@ -467,9 +481,8 @@ def pure_pursuit_rollout(
         batch,
     )
     curvature_limit = max_curvature - curvature_margin
-    trapezoid = position_step == "trapezoid"
-    half_step_gain = 0.5 * (high - accel_margin) * sim_dt if trapezoid else 0.0
-    end_speed_weight = 0.5 if trapezoid else 0.0
+    weight = end_speed_weight(position_step)
+    half_step_gain = weight * (high - accel_margin) * sim_dt  # the step's speed bound, less v
     lookaheads = lane_lookaheads(speed, lookahead, lookahead_time, min_lookahead)
     fused = _fused_for(implementation, paths.device)
     if fused is not None:
@@ -481,7 +494,7 @@ def pure_pursuit_rollout(
             curvature_limit,
             max_centripetal_accel,
             half_step_gain,
-            end_speed_weight,
+            weight,
         )
         columns = fused.fused_rollout(
             flat_paths.double(), commands.double(), speed.double(), rows, lookaheads, law
@@ -498,7 +511,7 @@ def pure_pursuit_rollout(
             curvature_limit=curvature_limit,
             max_centripetal_accel=max_centripetal_accel,
             half_step_gain=half_step_gain,
-            end_speed_weight=end_speed_weight,
+            end_speed_weight=weight,
             search_window=search_window,
         )
     num_steps = accelerations.shape[-1]

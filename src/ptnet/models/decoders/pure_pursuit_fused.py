@@ -183,8 +183,8 @@ def _advance(command, speed, curvature, turn_bound, previous_turn, law):
 @njit(cache=True, error_model="numpy")
 def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, state, segments, save):
     """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``;
-    writes ``outputs[:, r]`` and, with
-    ``save``, the per-sim-step ``state[r]`` and ``segments[r]``."""
+    writes ``outputs[:, r]`` and, with ``save``, the per-sim-step ``state[r]`` and
+    ``segments[r]``."""
     num_segments = paths.shape[1] - 1
     ray = _ray_segment(paths, m, law)
     x = 0.0
