@@ -1,15 +1,8 @@
-"""Predict with a trained checkpoint: ``python predict.py ckpt_path=<file> [data=...]``."""
+"""Predict with a trained checkpoint: ``python predict.py ckpt_path=<file> [data=...]``
+(:func:`ptnet.tasks.predict.run` on ``conf/predict.yaml``)."""
 
-import hydra
-from omegaconf import DictConfig
-
-from ptnet.tasks.predict import predict
-
-
-@hydra.main(version_base="1.3", config_path="conf", config_name="predict")
-def main(cfg: DictConfig) -> None:
-    predict(cfg)
-
+from ptnet.runtime import hydra_entry
+from ptnet.tasks.predict import run
 
 if __name__ == "__main__":
-    main()
+    hydra_entry("predict", run)

@@ -1,15 +1,8 @@
-"""Train and test a trajectory-prediction model: ``python train.py [overrides]``."""
+"""Train and test a trajectory-prediction model: ``python train.py [overrides]``
+(:func:`ptnet.tasks.train.run` on ``conf/train.yaml``)."""
 
-import hydra
-from omegaconf import DictConfig
-
-from ptnet.tasks.train import train
-
-
-@hydra.main(version_base="1.3", config_path="conf", config_name="train")
-def main(cfg: DictConfig) -> None:
-    train(cfg)
-
+from ptnet.runtime import hydra_entry
+from ptnet.tasks.train import run
 
 if __name__ == "__main__":
-    main()
+    hydra_entry("train", run)

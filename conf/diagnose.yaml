@@ -1,4 +1,4 @@
-# Decoder floor: `python -m ptnet.diagnose [split=test] [data=...] [model.decoder.<key>=...]`
+# Decoder floor: `python -m ptnet.tasks.diagnose [split=test] [data=...] [model.decoder.<key>=...]`
 # (src/ptnet/diagnose.py). Composes the same data and model groups as train.yaml.
 defaults:
   - _self_

@@ -1,4 +1,4 @@
-# Build the sample cache and exit: `python -m ptnet.preprocess data=<option> [data.key=value]`
+# Build the sample cache and exit: `python -m ptnet.tasks.preprocess data=<option> [data.key=value]`
 # (src/ptnet/tasks/preprocess.py). The same data group as train.yaml, so training then finds
 # the cache. Builders started together split the shards; a stopped one is taken over.
 defaults:

@@ -1,7 +1,7 @@
 """The benchmark's report line never fails on a figure: a zero or missing reference prints
 "n/a" and the verdict follows the target's direction."""
 
-from ptnet.bench import report
+from ptnet.tools.bench import report
 
 
 def test_a_zero_or_missing_reference_prints_n_a_and_goes_on(capsys):

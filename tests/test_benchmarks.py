@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import torch
 
-from ptnet.metrics.benchmarks import Av2Suite, NuScenesSuite
-from ptnet.metrics.torch_metrics import OffRoadRate, TrajectoryErrorMetrics
+from ptnet.metrics.accumulators import OffRoadRate, TrajectoryErrorMetrics
+from ptnet.metrics.leaderboards import Av2Suite, NuScenesSuite
 from ptnet.metrics.trajectory import rank_modes
 
 TOLERANCE = 1e-9

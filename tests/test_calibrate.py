@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ptnet import calibrate
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.tasks import calibrate
 
 SAMPLES = Path(
     os.environ.get(

@@ -1,4 +1,5 @@
-"""Learning curves per manoeuvre class (ptnet.class_curves) on a sweep of briefly trained runs."""
+"""Learning curves per manoeuvre class (ptnet.tasks.class_curves) on a sweep of briefly trained
+runs."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from ptnet.class_curves import best_checkpoint, class_curves, main, markdown
-from ptnet.metrics.manoeuvres import MANOEUVRES
+from ptnet.tasks.class_curves import best_checkpoint, class_curves, main, markdown
+from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES
 from tests.test_predict import fit_briefly
 
 

@@ -1,5 +1,6 @@
-"""Decoder floor (ptnet.metrics.decoder_floor), manoeuvre classes (ptnet.metrics.manoeuvres)
-and the diagnostic command (ptnet.diagnose)."""
+"""Decoder floor (ptnet.tools.diagnosis.decoder_floor), manoeuvre classes
+(ptnet.tools.diagnosis.manoeuvres) and the diagnostic command
+(ptnet.tools.diagnosis.floor_report)."""
 
 from __future__ import annotations
 
@@ -16,15 +17,21 @@ from omegaconf import DictConfig, open_dict
 from ptnet.data.batch import Batch
 from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.labels import LABEL_KINDS
-from ptnet.diagnose import FLOOR_FIELDS, LABEL_GROUPS, label_groups, run, summarise
-from ptnet.metrics.decoder_floor import (
+from ptnet.models.decoders.lateral_offset import OffsetProfile
+from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
+from ptnet.tasks.diagnose import run
+from ptnet.tools.diagnosis.decoder_floor import (
     decoder_floor,
     fitted_offset_floor,
     ground_truth_accelerations,
 )
-from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
-from ptnet.models.decoders.lateral_offset import OffsetProfile
-from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
+from ptnet.tools.diagnosis.floor_report import (
+    FLOOR_FIELDS,
+    LABEL_GROUPS,
+    floor_rows,
+    label_groups,
+)
+from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
 from tests.conftest import CONF_DIR
 
 DT = 0.1
@@ -234,7 +241,7 @@ def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
         "label_kind": torch.full((3,), LABEL_KINDS.index("no_future")),
         **{name: torch.full((3,), torch.nan) for name in FLOOR_FIELDS},
     }
-    rows = summarise(actors)
+    rows = floor_rows(actors)
     assert rows["all"]["labelled"] == 0 and rows["all"]["ade_mean"] is None
     assert rows["straight"]["share"] == pytest.approx(2 / 3)
     assert rows["all"]["label_share"]["none"] == 1.0

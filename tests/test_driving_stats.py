@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ptnet.data.driving_stats import (
+from ptnet.data.scenario import Lane
+from ptnet.tools.calibration.driving_stats import (
     LaneMatcher,
     count_lane_changes,
     driving_statistics,
     measure_drive,
     smooth_motion,
 )
-from ptnet.data.scenario import Lane
 
 DT = 0.1
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from ptnet.metrics.torch_metrics import JERK_COMFORT_LIMIT, GoalMetrics, JerkMetrics
+from ptnet.metrics.accumulators import JERK_COMFORT_LIMIT, GoalMetrics, JerkMetrics
 from ptnet.metrics.trajectory import longitudinal_jerk, nearest_goal
 
 F64 = torch.float64

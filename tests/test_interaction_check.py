@@ -1,4 +1,4 @@
-"""python -m ptnet.interaction_check: the standing-car scenes and the leader-hidden comparison
+"""python -m ptnet.tasks.interaction_check: the standing-car scenes and the leader-hidden comparison
 of a checkpoint trained with the interaction features."""
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import open_dict
 
-from ptnet.interaction_check import BRANCHES, PLACEMENTS, run_check
+from ptnet.tasks.interaction_check import run as run_check
+from ptnet.tools.interaction_check import BRANCHES, PLACEMENTS
 from tests.conftest import CONF_DIR, TINY_DATA
 from tests.test_predict import fit_briefly
 

@@ -13,7 +13,6 @@ from ptnet.data.features import feature_dims
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.interaction_check import progress
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.decoders.leader_cap import (
     LeaderCap,
@@ -30,6 +29,7 @@ from ptnet.models.decoders.pure_pursuit import (
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
 from ptnet.models.nets.ptnet import PTNet
+from ptnet.tools.interaction_check import progress
 
 DT, STEPS = 0.1, 60
 STANDOFF, BRAKING = 6.0, 4.0

@@ -19,9 +19,9 @@ from ptnet.data.sources.synthetic.export_av2 import export_town
 from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.nets.constant_velocity import ConstantVelocity
-from ptnet.tasks.predict import predict
+from ptnet.tasks.predict import run as predict
 from ptnet.tasks.submission import score_av2_submission, score_nuscenes_submission
-from ptnet.tasks.train import train
+from ptnet.tasks.train import run as train
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
 from tests.test_export_av2 import SMALL_TOWN

@@ -16,14 +16,14 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ptnet.metrics.benchmarks import Av2Suite, NuScenesSuite
+from ptnet.metrics.accumulators import FeasibilityMetrics, TrajectoryErrorMetrics
 from ptnet.metrics.feasibility import (
     VIOLATION_KEYS,
     FeasibilityLimits,
     feasibility_profile,
     feasibility_violations,
 )
-from ptnet.metrics.torch_metrics import FeasibilityMetrics, TrajectoryErrorMetrics
+from ptnet.metrics.leaderboards import Av2Suite, NuScenesSuite
 from ptnet.metrics.trajectory import (
     along_cross_track,
     along_cross_track_errors,

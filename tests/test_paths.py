@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import to_frame
+from ptnet.data.goal_paths import LaneIndex, PathConfig, generate_goal_paths
 from ptnet.data.handbuilt import t_junction_lanes
-from ptnet.data.paths import LaneIndex, PathConfig, generate_goal_paths
 from ptnet.data.scenario import Scenario
 
 CONFIG = PathConfig()

@@ -15,15 +15,11 @@ from omegaconf import open_dict
 
 from ptnet.checkpoint import CONFIG_KEY, load_checkpoint
 from ptnet.data.batch import Batch
+from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame
-from ptnet.tasks.predict import (
-    COLUMNS,
-    PredictionWriter,
-    predict,
-    predict_scenarios,
-    prediction_loader,
-)
-from ptnet.tasks.train import train
+from ptnet.tasks.predict import COLUMNS, PredictionWriter, predict_scenarios
+from ptnet.tasks.predict import run as predict
+from ptnet.tasks.train import run as train
 from tests.lane_graphs import t_junction_scenario
 
 TRAINED_WITH = ("model.temporal_modes=2", "data.samples.goal_feature_stride=10")
@@ -96,7 +92,7 @@ def test_the_writer_collects_trainer_batches_into_rows_of_the_right_samples(trai
     for batch_size in (7, len(samples)):
         writer = PredictionWriter(samples)
         trainer = L.Trainer(accelerator="cpu", logger=False, callbacks=[writer])
-        trainer.predict(module, dataloaders=prediction_loader(samples, batch_size))
+        trainer.predict(module, dataloaders=ordered_loader(samples, batch_size))
         tables.append(writer.table.to_pydict())
     # batch boundaries change nothing but float32 rounding (BLAS kernels block by batch size)
     floats = ("probability", "x", "y", "heading", "speed")
@@ -125,7 +121,7 @@ def test_checkpoints_store_the_resolved_model_and_sample_config(trained):
     assert "${" not in repr(stored)
     model = stored["model"]
     assert model["name"] == "ptnet" and model["temporal_modes"] == 2
-    assert model["module"]["metrics"]["_target_"] == "ptnet.metrics.benchmarks.Av2Suite"
+    assert model["module"]["metrics"]["_target_"] == "ptnet.metrics.leaderboards.Av2Suite"
     assert model["module"]["net"]["head"]["future_steps"] == 60
     assert model["module"]["scheduler"]["T_max"] == 1
     assert stored["data"]["samples"]["goal_feature_stride"] == 10

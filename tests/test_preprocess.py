@@ -1,4 +1,4 @@
-"""``python -m ptnet.preprocess``: builders started together split the shards, a killed one is
+"""``python -m ptnet.tasks.preprocess``: builders started together split the shards, a killed one is
 taken over and the cache equals an uninterrupted build, and the submitit array build (local
 executor) equals the single-process build."""
 
@@ -32,7 +32,7 @@ def _start(cache_dir: Path, log: Path, *overrides: str) -> subprocess.Popen:
         [
             sys.executable,
             "-m",
-            "ptnet.preprocess",
+            "ptnet.tasks.preprocess",
             *TOWN,
             f"paths.cache_dir={cache_dir}",
             f"hydra.run.dir={log.parent / log.stem}",

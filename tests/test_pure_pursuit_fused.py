@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import Tensor
 
-from ptnet.bench import first_calls_in_fresh_processes
 from ptnet.models.decoders import pure_pursuit_fused
 from ptnet.models.decoders.pure_pursuit import (
     MAX_HEADING_STEP,
@@ -22,6 +21,7 @@ from ptnet.models.decoders.pure_pursuit import (
     _fused_for,
     pure_pursuit_rollout,
 )
+from ptnet.tools.bench import first_calls_in_fresh_processes
 from tests.test_pure_pursuit import lookaheads, polyline
 
 FORWARD_TOLERANCE = 1e-10
@@ -257,7 +257,7 @@ def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_pa
 
 @pytest.mark.parametrize(
     "set_one_thread",
-    ["from ptnet.threads import set_threads; set_threads(1)", "torch.set_num_threads(1)"],
+    ["from ptnet.runtime import set_threads; set_threads(1)", "torch.set_num_threads(1)"],
 )
 def test_the_fused_rollout_keeps_torchs_thread_count(set_one_thread):
     """Starting numba's OpenMP thread pool resets OpenMP's thread count to NUMBA_NUM_THREADS

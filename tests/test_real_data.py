@@ -13,7 +13,7 @@ from hydra.utils import instantiate
 from ptnet.lit_module import off_road_modes
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.prediction import Prediction
-from ptnet.tasks.train import train
+from ptnet.tasks.train import run as train
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
 
@@ -155,8 +155,8 @@ def test_off_road_modes_place_the_actor_frames_on_the_map(make_config, nuscenes_
     assert len(batch) and (batch.yaw == 0).all()  # they head east: turn their frames by 90 deg
     quarter = torch.tensor([[0.0, 1.0], [-1.0, 0.0]])  # frame x = world y, frame y = world -x
     batch = dataclasses.replace(batch, yaw=batch.yaw + math.pi / 2, future=batch.future @ quarter.T)
-    scene_ids = [datamodule.sample_set.scene_ids[i] for i in batch.scene.tolist()]
-    area = datamodule.source.drivable_area()
+    scene_ids = [datamodule.scene_ids[i] for i in batch.scene.tolist()]
+    area = datamodule.drivable_area()
     left = batch.future + torch.tensor([12.0, 0.0])  # 12 m north of each car: off the road
     prediction = Prediction(
         torch.stack([left, batch.future], 1),

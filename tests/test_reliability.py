@@ -17,7 +17,7 @@ from hydra.errors import HydraException
 from hydra.utils import instantiate
 
 from ptnet.data.datamodule import EpochSeededBatchSampler
-from ptnet.tasks.train import train
+from ptnet.tasks.train import run as train
 from tests.conftest import CONF_DIR, TINY_DATA
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from ptnet.report import collect_runs, matching_fraction, write_report
 from ptnet.tasks.sweep import main as sweep_main
 from ptnet.tasks.sweep import wandb_destination
-from ptnet.tasks.train import train
+from ptnet.tasks.sweep_report import collect_runs, matching_fraction, write_report
+from ptnet.tasks.train import run as train
 
 
 def fake_run(

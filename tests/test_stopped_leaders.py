@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ptnet.data.driving_stats import LaneMatcher
 from ptnet.data.scenario import Lane
-from ptnet.data.stopped_leaders import (
+from ptnet.tools.calibration.driving_stats import LaneMatcher
+from ptnet.tools.calibration.stopped_leaders import (
     LanePaths,
     VehicleTracks,
     measure_record,

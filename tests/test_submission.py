@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from ptnet.metrics.benchmarks import Av2Suite, NuScenesSuite
+from ptnet.metrics.leaderboards import Av2Suite, NuScenesSuite
 from ptnet.metrics.trajectory import rank_modes
 from ptnet.tasks.submission import NEEDED, write_av2_submission, write_nuscenes_submission
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from ptnet.tasks.train import train
+from ptnet.tasks.train import run as train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 REQUIRED_KEYS = [

@@ -1,8 +1,8 @@
-# Top-k metrics by the Argoverse 2 motion-forecasting leaderboard's rules (ptnet.metrics.benchmarks):
+# Top-k metrics by the Argoverse 2 motion-forecasting leaderboard's rules (ptnet.metrics.leaderboards):
 # minFDE over the k most probable modes; minADE is the ADE of that min-FDE mode; a miss is a
 # min-FDE above 2 m; brier-minFDE adds (1 - p)^2, p the min-FDE mode's probability normalised over
 # the k modes. Chosen by data=av2, av2_sensor and the town; `metrics=<suite>` overrides it.
-_target_: ptnet.metrics.benchmarks.Av2Suite
+_target_: ptnet.metrics.leaderboards.Av2Suite
 top_k: [1, 6]
 miss_threshold: 2.0    # m
 monitor: brier_min_fde_k6   # the key (val/<key>) checkpoints are selected on, lower is better;

@@ -2,7 +2,7 @@
 # MissRateTopK, OffRoadRate): minADE and minFDE each minimised on its own over the k most probable
 # modes; a miss is a top k whose every mode strays >= 2 m at some step; the off-road rate needs a
 # drivable-area map (data=nuscenes). Chosen by data=nuscenes; `metrics=<suite>` overrides it.
-_target_: ptnet.metrics.benchmarks.NuScenesSuite
+_target_: ptnet.metrics.leaderboards.NuScenesSuite
 top_k: [1, 5, 10]
 miss_threshold: 2.0    # m
 monitor: min_ade_k1    # the key (val/<key>) checkpoints are selected on, lower is better:

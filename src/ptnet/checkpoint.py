@@ -13,24 +13,36 @@ prediction builds its samples the way the model was trained.
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Mapping
 from pathlib import Path
 
 import lightning as L
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from ptnet.lit_module import TrajectoryModule
+
+log = logging.getLogger(__name__)
 
 CONFIG_KEY = "config"
 SAMPLE_KEYS = ("samples", "history_steps", "future_steps", "dt")
 """The ``data`` keys the features (and the horizon) depend on."""
+GRID_KEYS = SAMPLE_KEYS[1:]
+"""The time grid among them, which prediction data must share with the checkpoint."""
+MOVED_MODULES = {
+    "ptnet.data.paths.": "ptnet.data.goal_paths.",
+    "ptnet.metrics.benchmarks.": "ptnet.metrics.leaderboards.",
+}
+"""Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
+target lives now, so that older checkpoints keep loading."""
 
 
 def checkpoint_config(cfg: DictConfig) -> dict:
     """The resolved ``cfg.model`` and the :data:`SAMPLE_KEYS` of ``cfg.data`` (plain dicts)."""
     data = {"samples": OmegaConf.to_container(cfg.data.samples, resolve=True)}
-    data |= {key: cfg.data[key] for key in SAMPLE_KEYS[1:]}
+    data |= {key: cfg.data[key] for key in GRID_KEYS}
     return {"model": OmegaConf.to_container(cfg.model, resolve=True), "data": data}
 
 
@@ -69,6 +81,7 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
             f"data.{', data.'.join(SAMPLE_KEYS)}), which checkpoints hold since they describe "
             f"themselves: retrain it to predict from it"
         )
+    config = _with_moved_targets(config)
     module = instantiate(config["model"]["module"])
     state, own = checkpoint["state_dict"], module.state_dict()
     for key, value in state.items():
@@ -84,3 +97,51 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
             f"columns); retrain it: {error}"
         ) from error
     return module.eval(), config
+
+
+def _with_moved_targets(node):
+    """``node`` (a stored config: dicts, lists, values) with every ``_target_`` under a
+    :data:`MOVED_MODULES` prefix renamed to its module's present name."""
+    if isinstance(node, list):
+        return [_with_moved_targets(item) for item in node]
+    if not isinstance(node, dict):
+        return node
+    moved = {key: _with_moved_targets(value) for key, value in node.items()}
+    target = moved.get("_target_")
+    for old, new in MOVED_MODULES.items():
+        if isinstance(target, str) and target.startswith(old):
+            moved["_target_"] = new + target[len(old) :]
+    return moved
+
+
+def _differences(ours, theirs, key: str) -> list[str]:
+    """The leaf keys (dotted, below ``key``) where two plain configs differ."""
+    if isinstance(ours, dict) and isinstance(theirs, dict):
+        return [
+            difference
+            for name in sorted(ours.keys() | theirs.keys())
+            for difference in _differences(ours.get(name), theirs.get(name), f"{key}.{name}")
+        ]
+    return [] if ours == theirs else [key]
+
+
+def use_checkpoint_samples(data: DictConfig, stored: Mapping) -> None:
+    """Set ``data.samples`` to the checkpoint's (``stored``: the ``"data"`` entry of its
+    config), logging the settings that differ from the data config's.
+
+    Raises:
+        ValueError: the data's time grid (``history_steps``, ``future_steps``, ``dt``) is not
+            the checkpoint's: the features and the horizon depend on it.
+    """
+    grid = [f"data.{key}={data[key]} (checkpoint: {stored[key]})" for key in GRID_KEYS]
+    if any(data[key] != stored[key] for key in GRID_KEYS):
+        raise ValueError(
+            f"the data's time grid is not the checkpoint's: {', '.join(grid)}; predict on "
+            f"data with the grid the model was trained on"
+        )
+    own = OmegaConf.to_container(data.samples, resolve=True)
+    changed = _differences(own, stored["samples"], "data.samples")
+    if changed:
+        log.warning("the checkpoint's sample settings replace the data config's: %s", changed)
+    with open_dict(data):
+        data.samples = stored["samples"]

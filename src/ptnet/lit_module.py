@@ -12,14 +12,14 @@ from torchmetrics import MinMetric
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
 from ptnet.data.samples.population import PRIMARY, primary_and_secondary
-from ptnet.metrics.benchmarks import Av2Suite, BenchmarkSuite
-from ptnet.metrics.torch_metrics import (
+from ptnet.metrics.accumulators import (
     FeasibilityMetrics,
     GoalMetrics,
     JerkMetrics,
     OffRoadRate,
     TrajectoryErrorMetrics,
 )
+from ptnet.metrics.leaderboards import Av2Suite, BenchmarkSuite
 from ptnet.metrics.trajectory import nearest_goal, rank_modes
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.prediction import Prediction
@@ -66,7 +66,7 @@ class TrajectoryModule(L.LightningModule):
         dt: seconds between future steps.
         future_steps: T.
         metrics: the benchmark suite of the top-k keys (the ``metrics=`` config group); None
-            is :class:`~ptnet.metrics.benchmarks.Av2Suite`, the README's choice for the town.
+            is :class:`~ptnet.metrics.leaderboards.Av2Suite`, the README's choice for the town.
             Checkpoints are selected on its ``monitor`` key.
         population: the data's evaluation population (``data.samples.population``): the
             ``test/`` keys score its primary actors, and for ``"focal"`` the suite's keys of
@@ -98,16 +98,21 @@ class TrajectoryModule(L.LightningModule):
         self.fallbacks = Fallbacks(fallback, dt, future_steps)
         self.secondary = primary_and_secondary(population)[1]
         self.val_errors = TrajectoryErrorMetrics(dt, future_steps, self.suite)
-        self.test_errors = TrajectoryErrorMetrics(dt, future_steps, self.suite)
-        self.test_errors_secondary = TrajectoryErrorMetrics(dt, future_steps, self.suite)
-        self.test_feasibility = FeasibilityMetrics(dt=dt)
-        self.gt_feasibility = FeasibilityMetrics(dt=dt)
-        self.test_off_road = OffRoadRate()
-        self.test_goals = GoalMetrics()
-        self.test_jerk = JerkMetrics(dt=dt)
-        self.gt_jerk = JerkMetrics(dt=dt)
+        self.test_metrics = nn.ModuleDict(
+            {
+                "errors": TrajectoryErrorMetrics(dt, future_steps, self.suite),
+                "feasibility": FeasibilityMetrics(dt=dt),
+                "goals": GoalMetrics(),
+                "jerk": JerkMetrics(dt=dt),
+                "gt_feasibility": FeasibilityMetrics(dt=dt),
+                "gt_jerk": JerkMetrics(dt=dt),
+                "off_road": OffRoadRate(),
+                "errors_secondary": TrajectoryErrorMetrics(dt, future_steps, self.suite),
+            }
+        )
         self.val_best = MinMetric()
         self.drivable_area = None
+        self.scene_ids: list[str] = []
 
     def setup(self, stage: str) -> None:
         """Let a net derive data-dependent constants (anchors, trajectory sets) from the
@@ -117,15 +122,19 @@ class TrajectoryModule(L.LightningModule):
         fit_to_data = getattr(self.net, "fit_to_data", None)
         if stage == "fit" and fit_to_data is not None and datamodule is not None:
             fit_to_data(datamodule)
-        if self.suite.off_road and stage in ("fit", "test"):
-            source = getattr(datamodule, "source", None)
-            if not hasattr(source, "drivable_area"):
-                raise ValueError(
-                    f"metrics.off_road=true scores the off-road rate on a drivable-area map, "
-                    f"which the data source {getattr(source, 'name', source)!r} has none of "
-                    f"(data=nuscenes has one): set metrics.off_road=false"
-                )
-            self.drivable_area = source.drivable_area()
+        if self.suite.off_road and stage in ("fit", "test") and self.drivable_area is None:
+            raise ValueError(
+                "metrics.off_road=true scores the off-road rate on a drivable-area map, and none "
+                "was handed in: call module.use_drivable_area(datamodule.drivable_area(), "
+                "datamodule.scene_ids) before fitting or testing (ptnet.tasks.train does)"
+            )
+
+    def use_drivable_area(self, drivable_area, scene_ids: list[str]) -> None:
+        """Score the off-road rate of ``metrics.off_road`` in test on ``drivable_area`` (has
+        ``off_road(scene_ids, world [B, M, T, 2], evaluated [B, M])``, e.g.
+        :class:`ptnet.data.sources.nuscenes.NuScenesDrivableArea`), with ``scene_ids[i]`` the
+        scenario id of the actors whose ``batch.scene`` is ``i``."""
+        self.drivable_area, self.scene_ids = drivable_area, list(scene_ids)
 
     @property
     def trainable(self) -> bool:
@@ -226,21 +235,22 @@ class TrajectoryModule(L.LightningModule):
 
     def test_step(self, batch: Batch, batch_idx: int) -> dict[str, Prediction]:
         everyone, served = self.evaluation_step("test", batch)
+        metrics = self.test_metrics
         if self.secondary:
-            self._update_errors(self.test_errors_secondary, everyone, batch)
+            self._update_errors(metrics["errors_secondary"], everyone, batch)
         primary = batch.population == PRIMARY
         if not bool(primary.any()):
             return {"prediction": everyone}
         prediction, batch, served = everyone.select(primary), batch.select(primary), served[primary]
-        self._update_errors(self.test_errors, prediction, batch)
-        self.test_feasibility.update(
+        self._update_errors(metrics["errors"], prediction, batch)
+        metrics["feasibility"].update(
             prediction.trajectories,
             prediction.headings,
             prediction.mode_mask,
             batch.start_position,
             batch.start_heading,
         )
-        self.gt_feasibility.update(
+        metrics["gt_feasibility"].update(
             batch.future[:, None],
             batch.future_heading[:, None],
             torch.ones_like(prediction.mode_mask[:, :1]),
@@ -249,14 +259,14 @@ class TrajectoryModule(L.LightningModule):
         )
         if bool(served.any()):
             self._update_goals(prediction.select(served), batch.select(served))
-        self.test_jerk.update(
+        metrics["jerk"].update(
             prediction.trajectories,
             prediction.log_probs,
             prediction.mode_mask,
             batch.start_position,
         )
         single = torch.ones_like(prediction.mode_mask[:, :1])
-        self.gt_jerk.update(
+        metrics["gt_jerk"].update(
             batch.future[:, None],
             torch.zeros_like(single, dtype=batch.future.dtype),
             single,
@@ -272,7 +282,7 @@ class TrajectoryModule(L.LightningModule):
             mode_goal = nearest_goal(
                 prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask
             )
-        self.test_goals.update(
+        self.test_metrics["goals"].update(
             prediction.trajectories,
             prediction.log_probs,
             prediction.mode_mask,
@@ -305,39 +315,29 @@ class TrajectoryModule(L.LightningModule):
         return {name: None if value is None else value.cpu() for name, value in outputs.items()}
 
     def _update_off_road(self, prediction: Prediction, batch: Batch) -> None:
-        scene_ids = self.trainer.datamodule.sample_set.scene_ids
         off_road, evaluated = off_road_modes(
             self.drivable_area,
-            [scene_ids[i] for i in batch.scene.tolist()],
+            [self.scene_ids[i] for i in batch.scene.tolist()],
             prediction,
             batch,
             self.suite.off_road_modes,
         )
-        self.test_off_road.update(off_road, evaluated)
+        self.test_metrics["off_road"].update(off_road, evaluated)
+
+    def _test_prefix(self, name: str) -> str | None:
+        """The key prefix of test metric ``name``'s values, or None where it is not scored."""
+        if name == "errors_secondary":
+            return f"test/{self.secondary}/" if self.secondary else None
+        if name == "off_road":
+            return "test/" if self.drivable_area is not None else None
+        return "gt/" if name.startswith("gt_") else "test/"
 
     def on_test_epoch_end(self) -> None:
-        values = {f"test/{k}": v for k, v in self.test_errors.compute().items()}
-        values |= {f"test/{k}": v for k, v in self.test_feasibility.compute().items()}
-        values |= {f"test/{k}": v for k, v in self.test_goals.compute().items()}
-        values |= {f"test/{k}": v for k, v in self.test_jerk.compute().items()}
-        values |= {f"gt/{k}": v for k, v in self.gt_feasibility.compute().items()}
-        values |= {f"gt/{k}": v for k, v in self.gt_jerk.compute().items()}
-        if self.drivable_area is not None:
-            values |= {f"test/{k}": v for k, v in self.test_off_road.compute().items()}
-        if self.secondary:
-            secondary = self.test_errors_secondary.compute()
-            values |= {f"test/{self.secondary}/{k}": v for k, v in secondary.items()}
-        metrics = (
-            self.test_errors,
-            self.test_errors_secondary,
-            self.test_feasibility,
-            self.gt_feasibility,
-            self.test_off_road,
-            self.test_goals,
-            self.test_jerk,
-            self.gt_jerk,
-        )
-        for metric in metrics:
+        values = {}
+        for name, metric in self.test_metrics.items():
+            prefix = self._test_prefix(name)
+            if prefix is not None:
+                values |= {f"{prefix}{k}": v for k, v in metric.compute().items()}
             metric.reset()
         self.log_dict(values)
 

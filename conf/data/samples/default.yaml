@@ -8,7 +8,7 @@ max_step_speed: 70.0   # m/s between two steps of the window; faster is a telepo
 # to predict: nuScenes), focal (AV2: the focal track, and focal + scored as a second population)
 population: training
 stationary_speed: 0.5  # m/s; slower now and within min_motion over the history: standing
-# Labels (rule in src/ptnet/data/samples/labels.py; thresholds from `python -m ptnet.calibrate`):
+# Labels (rule in src/ptnet/data/samples/labels.py; thresholds from `python -m ptnet.tasks.calibrate`):
 match_allowance: 0.75  # m; lane corridor (largest distance of a future from a fitting own-lane
                        # path) = the path's lane width / 2 + this: 2.5 m on a 3.5 m lane
 match_heading: 0.6     # rad, largest heading difference from a fitting path
@@ -30,7 +30,7 @@ leader_lateral: 1.5    # m, largest distance of that actor from the path
 conflict_horizon: 3.0  # s of constant-velocity motion within which an actor entering the area counts
 conflict_radius: 2.0   # m from the path's centerline within the area that count as in it
 paths:
-  _target_: ptnet.data.paths.PathConfig
+  _target_: ptnet.data.goal_paths.PathConfig
   search_radius: 2.0   # m, the paper's r
   max_heading_difference: 0.8
   behind: 5.0

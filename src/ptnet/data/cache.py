@@ -5,9 +5,9 @@ A source lists its records (files, logs, scenes: units that load independently).
 are cut into shards of ``records_per_shard``. A builder claims a shard (an exclusive-create
 claim file, kept fresh by a heartbeat), builds it in a worker process and writes it as a folder
 that appears by one rename; so builders started together (sweep jobs, DDP ranks, array tasks,
-``python -m ptnet.preprocess``) split the shards, an interrupted build resumes with the missing
-ones, and the claim of a builder that stopped (its process is gone, or its heartbeat is older
-than :data:`STALE_SECONDS`) is taken over. Correctness never rests on the claims: shards are
+``python -m ptnet.tasks.preprocess``) split the shards, an interrupted build resumes with the
+missing ones, and the claim of a builder that stopped (its process is gone, or its heartbeat is
+older than :data:`STALE_SECONDS`) is taken over. Correctness never rests on the claims: shards are
 deterministic and written atomically, so a shard built twice (a lost race) is only work
 repeated. When every shard exists, one builder (holding the ``merge`` claim) concatenates them
 into one ``.npy`` file per field, float64 fields in float32 except
@@ -488,6 +488,26 @@ def _claim_next(directory: Path, count: int, claims: _Claims, skip: set[int]) ->
     return None
 
 
+def _worker_pool(
+    source: ScenarioSource, builder: SampleBuilder, capacity: int
+) -> tuple[futures.ProcessPoolExecutor | None, int]:
+    """``capacity`` spawned workers that build shards and their number, or (None, 1) where this
+    process builds them itself (one shard at a time, or no pool can start here: logged)."""
+    no_pool = _why_no_worker_pool() if capacity > 1 else None
+    if no_pool:
+        log.info("building the samples in this process, not in %d workers: %s", capacity, no_pool)
+    if capacity > 1 and not no_pool:
+        pool = futures.ProcessPoolExecutor(
+            capacity,
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(source, builder),
+        )
+        return pool, capacity
+    _init_worker(source, builder)
+    return None, 1
+
+
 def _build_missing(
     source: ScenarioSource,
     builder: SampleBuilder,
@@ -511,21 +531,7 @@ def _build_missing(
     done_records = total - sum(len(shards[i]) for i in missing)
     if done_records:
         log.info("resuming the cache in %s: %d of %d records built", directory, done_records, total)
-    capacity = min(workers, len(missing))
-    no_pool = _why_no_worker_pool() if capacity > 1 else None
-    if no_pool:
-        log.info("building the samples in this process, not in %d workers: %s", workers, no_pool)
-    executor = None
-    if capacity > 1 and not no_pool:
-        executor = futures.ProcessPoolExecutor(
-            capacity,
-            mp_context=mp.get_context("spawn"),
-            initializer=_init_worker,
-            initargs=(source, builder),
-        )
-    else:
-        capacity = 1
-        _init_worker(source, builder)
+    executor, capacity = _worker_pool(source, builder, min(workers, len(missing)))
     bar = tqdm(
         total=total,
         initial=done_records,

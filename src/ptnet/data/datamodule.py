@@ -140,6 +140,12 @@ class EpochSeededBatchSampler(Sampler[list[int]]):
         return math.ceil(len(self._positions()) / self.batch_size)
 
 
+def ordered_loader(samples: SampleSet, batch_size: int) -> DataLoader:
+    """Batches of ``batch_size`` samples of ``samples``, in their order."""
+    dataset = SampleDataset(samples.tensors, torch.arange(len(samples)))
+    return sample_loader(dataset, EpochSeededBatchSampler(len(samples), batch_size, shuffle=False))
+
+
 def split_logs(
     log_ids: list[str], val_fraction: float, test_fraction: float, seed: int
 ) -> dict[str, list[str]]:
@@ -385,7 +391,11 @@ class TrajectoryDataModule(L.LightningDataModule):
     def split_samples(self, split: str | None, rows: str = "evaluated") -> SampleSet:
         """The samples of one split (None: every split), ``rows`` ``"evaluated"`` (the
         evaluated population, recorded future or not: what ``predict.py`` predicts) or
-        ``"training"`` (the actors the training filter keeps, with their labels)."""
+        ``"training"`` (the actors the training filter keeps, with their labels).
+
+        Raises:
+            ValueError: an unknown ``split`` or ``rows``, or no such sample.
+        """
         self.setup()
         indices = {"evaluated": self.evaluated_indices, "training": self.training_indices}
         if rows not in indices:
@@ -393,10 +403,37 @@ class TrajectoryDataModule(L.LightningDataModule):
         if split is not None and split not in SPLITS:
             raise ValueError(f"split must be one of {list(SPLITS)} or null, got {split!r}")
         if split is not None:
-            return self.sample_set.subset(indices[rows][split])
-        tensors = self.sample_set.tensors
-        every = tensors["trainable"] if rows == "training" else tensors["population"] > 0
-        return self.sample_set.subset(torch.from_numpy(np.flatnonzero(every.numpy())))
+            samples = self.sample_set.subset(indices[rows][split])
+        else:
+            tensors = self.sample_set.tensors
+            every = tensors["trainable"] if rows == "training" else tensors["population"] > 0
+            samples = self.sample_set.subset(torch.from_numpy(np.flatnonzero(every.numpy())))
+        if len(samples) == 0:
+            where = f"the {split} split of " if split else ""
+            raise ValueError(
+                f"no actor sample in {where}the data ({self.cache_path}) among the {rows} actors"
+            )
+        return samples
+
+    @property
+    def scene_ids(self) -> list[str]:
+        """The scenario id of each scene index (``Batch.scene``) of the samples."""
+        self.setup()
+        return self.sample_set.scene_ids
+
+    def drivable_area(self):
+        """The source's drivable-area map, which ``metrics.off_road`` scores on.
+
+        Raises:
+            ValueError: the source has none (only ``data=nuscenes`` has one).
+        """
+        if not hasattr(self.source, "drivable_area"):
+            raise ValueError(
+                f"metrics.off_road=true scores the off-road rate on a drivable-area map, "
+                f"which the data source {self.source.name!r} has none of (data=nuscenes has "
+                f"one): set metrics.off_road=false"
+            )
+        return self.source.drivable_area()
 
     def population_counts(self, split: str) -> dict[str, int]:
         """Who the ``split``'s metrics score: scenarios, actors of the primary (and secondary)

@@ -1,5 +1,5 @@
 """Hand-built lane graphs and scenes: the T-junction of the tests and of
-:mod:`ptnet.interaction_check` (metres, seconds, radians; x east, y north)."""
+:mod:`ptnet.tools.interaction_check` (metres, seconds, radians; x east, y north)."""
 
 from __future__ import annotations
 

@@ -35,19 +35,19 @@ import numpy as np
 import torch
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import BasePredictionWriter
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
-from ptnet.checkpoint import load_checkpoint
-from ptnet.data.datamodule import EpochSeededBatchSampler, SampleDataset, sample_loader
+from ptnet.checkpoint import load_checkpoint, use_checkpoint_samples
+from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame, to_frame
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.population import CATEGORIES, FALLBACK_REASONS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.scenario import Scenario
 from ptnet.lit_module import TrajectoryModule
+from ptnet.runtime import hydra_entry, open_task
 from ptnet.tasks.submission import write_av2_submission, write_nuscenes_submission
-from ptnet.threads import set_threads
 from ptnet.viz.plots import ActorPrediction, plot_scenes
 
 log = logging.getLogger(__name__)
@@ -70,18 +70,11 @@ COLUMNS = (
     "category",
     "fallback",
 )
-GRID_KEYS = ("history_steps", "future_steps", "dt")
 SUBMISSIONS = {
     "av2": ("submission_av2.parquet", write_av2_submission),
     "nuscenes": ("submission_nuscenes.json", write_nuscenes_submission),
 }
 """``predict.submission`` -> the file written beside the predictions and its writer."""
-
-
-def prediction_loader(samples: SampleSet, batch_size: int) -> DataLoader:
-    """Batches of ``batch_size`` samples of ``samples``, in their order."""
-    dataset = SampleDataset(samples.tensors, torch.arange(len(samples)))
-    return sample_loader(dataset, EpochSeededBatchSampler(len(samples), batch_size, shuffle=False))
 
 
 def run_prediction(trainer: L.Trainer, module: TrajectoryModule, loader: DataLoader) -> None:
@@ -101,7 +94,7 @@ class PredictionWriter(BasePredictionWriter):
 
     Args:
         samples: what the predict loader yields, in its order: its ``i``-th sample is row
-            ``i`` of ``samples`` (see :func:`prediction_loader`).
+            ``i`` of ``samples`` (see :func:`ordered_loader`).
     """
 
     def __init__(
@@ -225,7 +218,7 @@ def predict_scenarios(
         enable_progress_bar=False,
         enable_model_summary=False,
     )
-    loader = prediction_loader(samples, batch_size)
+    loader = ordered_loader(samples, batch_size)
     run_prediction(trainer, module, loader)
     return writer.table
 
@@ -267,40 +260,7 @@ def scene_figures(
     return paths
 
 
-def _differences(ours, theirs, key: str) -> list[str]:
-    """The leaf keys (dotted, below ``key``) where two plain configs differ."""
-    if isinstance(ours, dict) and isinstance(theirs, dict):
-        return [
-            difference
-            for name in sorted(ours.keys() | theirs.keys())
-            for difference in _differences(ours.get(name), theirs.get(name), f"{key}.{name}")
-        ]
-    return [] if ours == theirs else [key]
-
-
-def use_checkpoint_samples(data: DictConfig, stored: Mapping) -> None:
-    """Set ``data.samples`` to the checkpoint's (``stored``: the ``"data"`` entry of its
-    config), logging the settings that differ from the data config's.
-
-    Raises:
-        ValueError: the data's time grid (``history_steps``, ``future_steps``, ``dt``) is not
-            the checkpoint's: the features and the horizon depend on it.
-    """
-    grid = [f"data.{key}={data[key]} (checkpoint: {stored[key]})" for key in GRID_KEYS]
-    if any(data[key] != stored[key] for key in GRID_KEYS):
-        raise ValueError(
-            f"the data's time grid is not the checkpoint's: {', '.join(grid)}; predict on "
-            f"data with the grid the model was trained on"
-        )
-    own = OmegaConf.to_container(data.samples, resolve=True)
-    changed = _differences(own, stored["samples"], "data.samples")
-    if changed:
-        log.warning("the checkpoint's sample settings replace the data config's: %s", changed)
-    with open_dict(data):
-        data.samples = stored["samples"]
-
-
-def predict(cfg: DictConfig) -> Path:
+def run(cfg: DictConfig) -> Path:
     """Predictions of the evaluated actors of every split (or ``cfg.predict.split``) of
     ``cfg.data`` by the checkpoint ``cfg.ckpt_path``, with the checkpoint's model and sample
     settings; with ``cfg.predict.submission`` (``av2`` or ``nuscenes``) also the benchmark's
@@ -319,23 +279,22 @@ def predict(cfg: DictConfig) -> Path:
         raise ValueError(
             f"predict.submission must be one of {list(SUBMISSIONS)} or null, got {submission!r}"
         )
-    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
+    open_task(cfg)
     module, config = load_checkpoint(cfg.ckpt_path)
     use_checkpoint_samples(cfg.data, config["data"])
     datamodule = instantiate(cfg.data)
     samples = datamodule.split_samples(cfg.predict.split)
-    if len(samples) == 0:
-        raise ValueError(
-            f"no evaluated actor in {cfg.predict.split or 'any'} split of the data "
-            f"({datamodule.cache_path}): nothing to predict"
-        )
     output_dir = Path(cfg.paths.output_dir)
     writer = PredictionWriter(samples, output_dir, cfg.predict.max_figures)
     trainer = instantiate(cfg.trainer, callbacks=[writer], logger=False)
-    loader = prediction_loader(samples, cfg.data.eval_batch_size)
+    loader = ordered_loader(samples, cfg.data.eval_batch_size)
     run_prediction(trainer, module, loader)
     path = output_dir / "predictions.parquet"
     if submission is not None:
         name, write = SUBMISSIONS[submission]
         log.info("submission written to %s", write(path, output_dir / name, dt=cfg.data.dt))
     return path
+
+
+if __name__ == "__main__":
+    hydra_entry("predict", run)

@@ -1,7 +1,7 @@
-"""Build the sample cache of a data config and exit: ``run(cfg)``, the body of
-``python -m ptnet.preprocess``.
+"""Build the sample cache of a data config and exit: ``python -m ptnet.tasks.preprocess
+data=<option> [...]`` (``conf/preprocess.yaml``).
 
-Builders started together (several ``python -m ptnet.preprocess``, sweep jobs, DDP ranks)
+Builders started together (several ``python -m ptnet.tasks.preprocess``, sweep jobs, DDP ranks)
 split the shards through the cache's claims (:mod:`ptnet.data.cache`). With
 ``array.tasks=N`` the shard builds run as an array of N jobs through submitit (Slurm, or local
 subprocesses with ``array.cluster=local``): every task claims shards until none is left, the
@@ -18,7 +18,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.cache import is_complete
-from ptnet.threads import set_threads
+from ptnet.runtime import hydra_entry, open_task
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +92,7 @@ def run(cfg: DictConfig) -> Path:
         RuntimeError: a worker or an array task failed (named).
     """
     check_array(cfg.array)
-    set_threads(cfg.get("threads"))
+    open_task(cfg)
     tasks = cfg.array.tasks
     started = time.perf_counter()
     datamodule = instantiate(cfg.data)
@@ -105,3 +105,7 @@ def run(cfg: DictConfig) -> Path:
         time.perf_counter() - started,
     )
     return datamodule.cache_path
+
+
+if __name__ == "__main__":
+    hydra_entry("preprocess", run)

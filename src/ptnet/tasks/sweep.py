@@ -12,13 +12,13 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from ptnet.report import write_report
+from ptnet.runtime import config_dir
+from ptnet.tasks.sweep_report import write_report
 from ptnet.tasks.wandb_run import log_report
 
 log = logging.getLogger(__name__)
 
-PROJECT_ROOT = Path(__file__).resolve().parents[3]
-SWEEPS = sorted(p.stem for p in (PROJECT_ROOT / "conf" / "sweep").glob("*.yaml"))
+SWEEPS = sorted(p.stem for p in (config_dir() / "sweep").glob("*.yaml"))
 
 
 def wandb_destination(sweep_dir: Path) -> tuple[str, str] | None:
@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.report_only:
         command = [
             sys.executable,
-            str(PROJECT_ROOT / "train.py"),
+            "-m",
+            "ptnet.tasks.train",
             f"sweep={args.sweep}",
             *args.overrides,
         ]

@@ -1,4 +1,5 @@
-"""The training pipeline: ``train(cfg)`` reads as a straight line; ``train.py`` is its shell."""
+"""The training pipeline: ``run(cfg)`` reads as a straight line; ``python train.py [overrides]``
+(or ``python -m ptnet.tasks.train``) runs it on ``conf/train.yaml``."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.checkpoint import StoreConfig, checkpoint_config
+from ptnet.runtime import hydra_entry, open_task
 from ptnet.tasks.wandb_run import WANDB_LOGGER, run_id
-from ptnet.threads import set_threads
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,7 @@ def _loggers(cfg: DictConfig) -> list:
     return loggers
 
 
-def train(cfg: DictConfig) -> dict[str, float | str]:
+def run(cfg: DictConfig) -> dict[str, float | str]:
     """Seed, build data, model, callbacks, loggers and trainer; fit (every checkpoint stores
     the run config, :mod:`ptnet.checkpoint`); test on the best checkpoint; write
     ``<output_dir>/test_metrics.json`` and return its content: the ``test/`` and ``gt/``
@@ -55,8 +56,7 @@ def train(cfg: DictConfig) -> dict[str, float | str]:
         return json.loads(finished.read_text())
     L.seed_everything(cfg.seed, workers=True)
     output_dir.mkdir(parents=True, exist_ok=True)
-    threads = cfg.get("threads")
-    log.info("intra-op threads: %d (threads=%s)", set_threads(threads), threads)
+    open_task(cfg)
 
     datamodule = instantiate(cfg.data)
     module = instantiate(cfg.model.module)
@@ -67,6 +67,8 @@ def train(cfg: DictConfig) -> dict[str, float | str]:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
 
     datamodule.setup()  # builds or loads the sample cache; Lightning's own call is then a no-op
+    if module.suite.off_road:
+        module.use_drivable_area(datamodule.drivable_area(), datamodule.scene_ids)
     test_ckpt = cfg.get("ckpt_path")
     if module.trainable and cfg.get("fit", True):
         if "val" in datamodule.predict_only:
@@ -110,3 +112,7 @@ def train(cfg: DictConfig) -> dict[str, float | str]:
         if isinstance(logger, WandbLogger):
             logger.experiment.finish()  # the process's next run (a sweep's) opens its own
     return metrics
+
+
+if __name__ == "__main__":
+    hydra_entry("train", run)

@@ -28,7 +28,7 @@ data:
     conflict_horizon: 3.0
     conflict_radius: 2.0
     paths:
-      _target_: ptnet.data.paths.PathConfig
+      _target_: ptnet.data.goal_paths.PathConfig
       search_radius: 2.0
       max_heading_difference: 0.8
       behind: 5.0
@@ -86,7 +86,7 @@ data:
       future_steps: ${data.future_steps}
       dt: ${data.dt}
 metrics:
-  _target_: ptnet.metrics.benchmarks.Av2Suite
+  _target_: ptnet.metrics.leaderboards.Av2Suite
   top_k:
   - 1
   - 6

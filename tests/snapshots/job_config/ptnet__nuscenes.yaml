@@ -28,7 +28,7 @@ data:
     conflict_horizon: 3.0
     conflict_radius: 2.0
     paths:
-      _target_: ptnet.data.paths.PathConfig
+      _target_: ptnet.data.goal_paths.PathConfig
       search_radius: 2.0
       max_heading_difference: 0.8
       behind: 5.0
@@ -79,7 +79,7 @@ data:
     - STOP_SIGN
     - TRAFFIC_LIGHT
 metrics:
-  _target_: ptnet.metrics.benchmarks.NuScenesSuite
+  _target_: ptnet.metrics.leaderboards.NuScenesSuite
   top_k:
   - 1
   - 5

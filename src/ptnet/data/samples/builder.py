@@ -17,7 +17,7 @@ import torch
 
 from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_features
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
-from ptnet.data.paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
+from ptnet.data.goal_paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.interaction import (
@@ -454,7 +454,7 @@ class SampleBuilder:
     def _lane_width(self, index: LaneIndex, goal: GoalPath, reach: float) -> float:
         """The width (metres) of a map path's lanes over its first stretch ahead of the actor:
         from the actor's projection onto the path's first lane (for a lane-change path, onto
-        the lane it changes into) to ``reach`` (:func:`~ptnet.data.paths.actor_reach`, metres)
+        the lane it changes into) to ``reach`` (:func:`~ptnet.data.goal_paths.actor_reach`, metres)
         along its lane sequence, each lane weighted by its length there;
         ``default_lane_width`` stands in for a lane the map gives no width, counted in the
         summary (``paths_without_lane_width``)."""

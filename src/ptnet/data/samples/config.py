@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ptnet.data.paths import PathConfig
+from ptnet.data.goal_paths import PathConfig
 
 POPULATIONS = ("training", "predict", "focal")
 """Evaluation populations (:attr:`SampleConfig.population`)."""

@@ -1,8 +1,8 @@
 """Goal labels: which goal paths a ground-truth future follows.
 
 Labels (the paper takes GoalNet's labelling; this rule deviates from a plain lateral threshold
-so that it fits how real drivers keep their lanes, see ``python -m ptnet.calibrate``): a lane path
-*fits* the future when
+so that it fits how real drivers keep their lanes, see ``python -m ptnet.tasks.calibrate``): a
+lane path *fits* the future when
 
 * the future heading agrees with the path's direction within ``match_heading`` at every step,
 * and, for a path of the actor's own lanes, every future point stays within the path's lane
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ptnet.data.paths import LaneIndex
+from ptnet.data.goal_paths import LaneIndex
 from ptnet.data.samples.config import SampleConfig
 
 LABEL_KINDS = ("lane", "lane_change", "off_map", "no_lane", "heading", "lateral", "no_future")

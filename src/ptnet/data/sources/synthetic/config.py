@@ -85,7 +85,7 @@ class SyntheticTownConfig:
     corner_cut_left: Range = (0.4, 1.0)
     corner_cut_right: Range = (0.15, 0.55)
     """Per-driver offset (metres) towards the inside of left / right turns at full cut; from
-    ``python -m ptnet.calibrate``: real offsets in left / right turns lie +0.63 / -0.31 m from
+    ``python -m ptnet.tasks.calibrate``: real offsets in left / right turns lie +0.63 / -0.31 m from
     the straight-lane mean (+0.35 m); the town reaches about 0.85 of the drawn amount (the
     15 m curvature average is below full at the ends of a turn)."""
     corner_cut_curvature: float = 0.05
@@ -93,7 +93,7 @@ class SyntheticTownConfig:
     proportion); the town's turns have |k| of 0.055 to 0.17."""
     lane_drift_std: Range = (0.15, 0.45)
     """Per-driver standard deviation of the slow lateral drift within the lane, metres; from
-    ``python -m ptnet.calibrate``: real within-vehicle offset std 0.25 m (p10 0.04, p90 0.53,
+    ``python -m ptnet.tasks.calibrate``: real within-vehicle offset std 0.25 m (p10 0.04, p90 0.53,
     tracker noise included), measured within runs on one lane."""
     lane_drift_time: Range = (2.0, 6.0)
     """Per-driver time constant of the drift, seconds: real runs on one lane last 2 to 5 s
@@ -118,7 +118,7 @@ class SyntheticTownConfig:
     halt_probability: float = 0.0
     """Chance that a driven vehicle halts in its lane during the log (double-parked, loading,
     waiting) and stands there for ``halt_duration`` while the traffic behind it queues; 0 keeps
-    the town as it was. ``python -m ptnet.calibrate`` measures what real recordings show."""
+    the town as it was. ``python -m ptnet.tasks.calibrate`` measures what real recordings show."""
     halt_after: Range = (0.0, 150.0)
     """Metres driven on the route before the halt (moved past junctions and stop lines)."""
     halt_duration: Range = (10.0, 60.0)

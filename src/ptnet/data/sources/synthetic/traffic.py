@@ -26,7 +26,7 @@ different logs never interact; pairwise terms are ``[L, N, N]``):
   driver's behaviour: a corner cut towards the inside of left and right turns (a per-driver
   amount times the path curvature averaged over 15 m, full at ``corner_cut_curvature``) plus a
   smooth Ornstein-Uhlenbeck lane drift (per-driver std and time constant), together within
-  ``max_lane_offset``; these ranges come from ``python -m ptnet.calibrate`` on real AV2
+  ``max_lane_offset``; these ranges come from ``python -m ptnet.tasks.calibrate`` on real AV2
   recordings. The steering angle and rate are limited, the angle also by the grip limit
   ``max_lateral_acceleration / v^2``;
 * dynamics: the kinematic bicycle model about the rear axle; speed never negative and the

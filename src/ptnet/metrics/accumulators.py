@@ -12,13 +12,13 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from ptnet.metrics.benchmarks import BenchmarkSuite
 from ptnet.metrics.feasibility import (
     DEFAULT_LIMITS,
     VIOLATION_KEYS,
     FeasibilityLimits,
     feasibility_violations,
 )
+from ptnet.metrics.leaderboards import BenchmarkSuite
 from ptnet.metrics.trajectory import (
     along_cross_track_errors,
     best_mode,
@@ -62,7 +62,7 @@ class TrajectoryErrorMetrics(Metric):
     * at every whole second s of the horizon (step t with ``(t + 1) dt = s``): ``de_{s}s``,
       ``ate_{s}s``, ``cte_{s}s`` of the most-probable mode and ``best_de_{s}s``,
       ``best_ate_{s}s``, ``best_cte_{s}s`` of the best-matching mode;
-    * the keys of ``suite`` (:mod:`ptnet.metrics.benchmarks`), e.g. ``min_ade_k6`` by the
+    * the keys of ``suite`` (:mod:`ptnet.metrics.leaderboards`), e.g. ``min_ade_k6`` by the
       Argoverse 2 rules.
 
     Errors are in metres; ``mode_mask`` False marks invalid modes, which are never chosen.

@@ -145,7 +145,7 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
 
 
 @dataclass(frozen=True)
-class Summary:
+class SeedSpread:
     """Mean and sample standard deviation (0 for one run) of a metric over ``count`` runs."""
 
     mean: float
@@ -158,12 +158,12 @@ class Summary:
         return f"{self.mean:.3f} ± {self.std:.3f}" if self.count > 1 else f"{self.mean:.3f}"
 
 
-def summarise(values: Iterable[float]) -> Summary:
+def seed_spread(values: Iterable[float]) -> SeedSpread:
     values = np.asarray([v for v in values if v is not None and not math.isnan(v)], float)
     if len(values) == 0:
-        return Summary(math.nan, math.nan, 0)
+        return SeedSpread(math.nan, math.nan, 0)
     std = float(values.std(ddof=1)) if len(values) > 1 else 0.0
-    return Summary(float(values.mean()), std, len(values))
+    return SeedSpread(float(values.mean()), std, len(values))
 
 
 def group_runs(records: list[RunRecord], key) -> dict:
@@ -206,7 +206,7 @@ def table1(records: list[RunRecord]) -> Table:
         paper = PAPER_TABLE1_NUSCENES.get(variant)
         rows.append(
             [variant, str(len(runs))]
-            + [str(summarise(r.metrics.get(key) for r in runs)) for _, key in TABLE1_METRICS]
+            + [str(seed_spread(r.metrics.get(key) for r in runs)) for _, key in TABLE1_METRICS]
             + ([f"{v:.2f}" for v in paper] if paper else ["—"] * 3)
         )
     header = (
@@ -233,7 +233,7 @@ def table2(records: list[RunRecord]) -> Table:
 def _violation_row(variant: str, runs: list[RunRecord], prefix: str) -> list[str]:
     cells = []
     for _, key in VIOLATION_METRICS:
-        summary = summarise(
+        summary = seed_spread(
             100 * r.metrics[prefix + key] for r in runs if prefix + key in r.metrics
         )
         cells.append(str(summary))
@@ -247,7 +247,7 @@ def diagnostics_table(records: list[RunRecord]) -> Table:
     full = [r for r in records if r.train_fraction == 1.0] or records
     rows = [
         [variant, str(len(runs))]
-        + [str(summarise(r.metrics.get(key) for r in runs)) for _, key in DIAGNOSTIC_METRICS]
+        + [str(seed_spread(r.metrics.get(key) for r in runs)) for _, key in DIAGNOSTIC_METRICS]
         for variant, runs in group_runs(full, lambda r: r.variant).items()
     ]
     return Table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)
@@ -278,7 +278,7 @@ def horizon_table(
     if ours not in groups or reference not in groups or not seconds:
         return None, ""
     stats = {
-        (variant, error, s): summarise(r.metrics.get(f"test/best_{error}_{s}s") for r in runs)
+        (variant, error, s): seed_spread(r.metrics.get(f"test/best_{error}_{s}s") for r in runs)
         for variant, runs in groups.items()
         for error in ("ate", "cte")
         for s in seconds
@@ -317,7 +317,7 @@ def horizon_figure(
     for ax, error in zip(axes, ("ate", "cte"), strict=True):
         for variant, runs in group_runs(full, lambda r: r.variant).items():
             stats = [
-                summarise(r.metrics.get(f"test/best_{error}_{s}s") for r in runs) for s in seconds
+                seed_spread(r.metrics.get(f"test/best_{error}_{s}s") for r in runs) for s in seconds
             ]
             mean = np.array([s.mean for s in stats])
             std = np.array([s.std for s in stats])
@@ -364,7 +364,7 @@ def sample_efficiency(
         by_fraction = group_runs(runs, lambda r: r.train_fraction)
         fractions = np.array(sorted(by_fraction))
         stats = [
-            summarise(r.metrics.get("test/min_ade") for r in by_fraction[f]) for f in fractions
+            seed_spread(r.metrics.get("test/min_ade") for r in by_fraction[f]) for f in fractions
         ]
         mean = np.array([s.mean for s in stats])
         std = np.array([s.std for s in stats])
@@ -413,7 +413,7 @@ def interaction_table(records: list[RunRecord]) -> tuple[Table | None, str]:
     for variant, runs in groups.items():
         rows.append(
             [variant, str(len(runs))]
-            + [str(summarise(f * _metric(r, k) for r in runs)) for _, k, f in INTERACTION_METRICS]
+            + [str(seed_spread(f * _metric(r, k) for r in runs)) for _, k, f in INTERACTION_METRICS]
         )
     for variant, runs in groups.items():
         for suffix, what in ((INTERACTION_SUFFIX, "the features"), (LEADER_CAP_SUFFIX, "the cap")):
@@ -432,7 +432,7 @@ def _paired_gains(runs: list[RunRecord], added: list[RunRecord]) -> str:
     by_seed = {r.seed: r for r in added}
     pairs = [(r, by_seed[r.seed]) for r in runs if r.seed in by_seed]
     gains = [
-        f"{name.split(' [')[0]} {summarise(_metric(a, k) - _metric(b, k) for a, b in pairs)} m"
+        f"{name.split(' [')[0]} {seed_spread(_metric(a, k) - _metric(b, k) for a, b in pairs)} m"
         for name, k, factor in INTERACTION_METRICS
         if factor == 1.0
     ]

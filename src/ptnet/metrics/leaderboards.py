@@ -18,7 +18,7 @@ what they compute over those modes:
   ``MinADEK``, ``MinFDEK``, ``MissRateTopK`` and ``OffRoadRate``): ``min_ade_k{k}`` and
   ``min_fde_k{k}`` are minimised each on its own over the top k; ``miss_rate_k{k}`` counts
   actors whose every top-k mode has a *maximum pointwise* error ``>= miss_threshold``;
-  ``off_road_rate`` (:class:`~ptnet.metrics.torch_metrics.OffRoadRate`) is the fraction of an
+  ``off_road_rate`` (:class:`~ptnet.metrics.accumulators.OffRoadRate`) is the fraction of an
   actor's evaluated modes not entirely inside the map's drivable area, averaged over actors.
 
 All keys are means over actors, in metres except the rates. Numbers from different suites are

@@ -1,14 +1,15 @@
 """Stopped vehicles and their followers, measured on whole records of one map.
 
-The measurements :mod:`ptnet.calibrate` compares between real recordings and the town:
+The measurements :mod:`ptnet.tools.calibration.calibrate` compares between real recordings and the
+town:
 
 * **stationary vehicles**: tracks (not the recording vehicle's) with at least
   :data:`MIN_OBSERVED` seconds of known speed, all of it below :data:`STOPPED_SPEED`; such a
   vehicle stands **in a lane** when its median position is within :data:`IN_LANE_DISTANCE` of a
   lane centreline (a parked one stands at the kerb);
 * **followers of stopped leaders**: every step of a vehicle faster than :data:`MOVING_SPEED`
-  matched to a lane (:class:`~ptnet.data.driving_stats.LaneMatcher`) has as leader the nearest
-  vehicle ahead on its lane path (:class:`LanePaths`): within :data:`PATH_HALF_WIDTH` of the
+  matched to a lane (:class:`~ptnet.tools.calibration.driving_stats.LaneMatcher`) has as leader the
+  nearest vehicle ahead on its lane path (:class:`LanePaths`): within :data:`PATH_HALF_WIDTH` of the
   path, at most :data:`LEADER_RANGE` ahead along it, its box heading within
   :data:`LEADER_HEADING` of the path's direction. The gap is the arc length between the two
   (position to position). An event is such a step whose leader is slower than
@@ -17,9 +18,10 @@ The measurements :mod:`ptnet.calibrate` compares between real recordings and the
   within each of :data:`MOVE_OFF_WINDOWS` after the event's step; censored (NaN) where the
   record ends first without it moving. A leader that drops out of view counts as not moving.
 
-Speeds come from :func:`~ptnet.data.driving_stats.smooth_motion` on every valid run of at least
-:data:`~ptnet.data.driving_stats.SMOOTHING_WINDOW` steps and from the recorded velocity on
-shorter runs (no acceleration or direction of motion there, so such steps follow no one).
+Speeds come from :func:`~ptnet.tools.calibration.driving_stats.smooth_motion` on every valid run of
+at least :data:`~ptnet.tools.calibration.driving_stats.SMOOTHING_WINDOW` steps and from the
+recorded velocity on shorter runs (no acceleration or direction of motion there, so such steps
+follow no one).
 
 All lengths are metres, times seconds, speeds m/s, angles radians.
 """
@@ -30,15 +32,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ptnet.data.driving_stats import (
+from ptnet.data.geometry import arc_length, project_onto_polylines, wrap_angle
+from ptnet.data.scenario import MIN_DISTINCT_POINT_SPACING, Lane, Track
+from ptnet.tools.calibration.driving_stats import (
     MATCH_DISTANCE,
     MIN_SPEED,
     SMOOTHING_WINDOW,
     LaneMatcher,
     smooth_motion,
 )
-from ptnet.data.geometry import arc_length, project_onto_polylines, wrap_angle
-from ptnet.data.scenario import MIN_DISTINCT_POINT_SPACING, Lane, Track
 
 VEHICLE_TYPES = frozenset(
     {
@@ -162,8 +164,8 @@ def stationary_candidates(
     vehicles: VehicleTracks, kinematics: Kinematics, matcher: LaneMatcher
 ) -> tuple[np.ndarray, np.ndarray]:
     """Highest speed (m/s) and distance of the median position to the nearest lane centreline
-    point (metres; points every :data:`~ptnet.data.driving_stats.LANE_SPACING`), each ``[M]``,
-    of the M non-ego vehicles with >= :data:`MIN_OBSERVED` s of known speed."""
+    point (metres; points every :data:`~ptnet.tools.calibration.driving_stats.LANE_SPACING`), each
+    ``[M]``, of the M non-ego vehicles with >= :data:`MIN_OBSERVED` s of known speed."""
     known = vehicles.valid & np.isfinite(kinematics.speed)
     candidates = np.flatnonzero(~vehicles.ego & (known.sum(1) * vehicles.dt >= MIN_OBSERVED))
     top_speed = np.array([kinematics.speed[n, known[n]].max() for n in candidates])
@@ -382,7 +384,8 @@ def spread(values: np.ndarray) -> Spread:
 
 
 def stopped_statistics(records: list[RecordMeasures]) -> dict[str, Rate | Spread]:
-    """The stopped-vehicle table of :mod:`ptnet.calibrate` over ``records``, by row name.
+    """The stopped-vehicle table of :mod:`ptnet.tools.calibration.calibrate` over ``records``, by
+    row name.
 
     Distinct leaders are counted per record (a leader is one vehicle of one record).
     """

@@ -1,10 +1,10 @@
-"""Decoder-floor diagnostic: ``python -m ptnet.diagnose [split=test] [data=...] [model...=...]``.
+"""The decoder-floor diagnostic that ``python -m ptnet.tasks.diagnose`` runs.
 
 Executes every actor's ground-truth acceleration profile with the model's Pure Pursuit decoder
-along each of its labelled goal paths (:mod:`ptnet.metrics.decoder_floor`) and reports, per
-ground-truth manoeuvre class (:mod:`ptnet.metrics.manoeuvres`), the share of actors, the share
-of each label kind (:data:`LABEL_GROUPS`; the JSON also by the finer sample ``label_kind``) and
-the floor ADE / FDE (mean and 90th percentile, metres, over the labelled actors of the class)
+along each of its labelled goal paths (:mod:`ptnet.tools.diagnosis.decoder_floor`) and reports, per
+ground-truth manoeuvre class (:mod:`ptnet.tools.diagnosis.manoeuvres`), the share of actors, the
+share of each label kind (:data:`LABEL_GROUPS`; the JSON also by the finer sample ``label_kind``)
+and the floor ADE / FDE (mean and 90th percentile, metres, over the labelled actors of the class)
 and its cross-track share, then the same floor with fitted lateral offsets (the profile of
 ``model.lateral_offset`` fitted to the ground truth per labelled path; skipped for a model
 without lateral offsets), plus an ``all`` row and a ``lane_labelled`` row (actors with a lane
@@ -17,26 +17,19 @@ the run's output dir.
 
 from __future__ import annotations
 
-import json
 import logging
-import math
 from pathlib import Path
 
-import hydra
 import torch
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.batch import Batch
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.samples.summary import lane_label_share_on_map
-from ptnet.metrics import manoeuvres
-from ptnet.metrics.decoder_floor import DecoderFloor, decoder_floor, fitted_offset_floor
-from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
-from ptnet.threads import set_threads
+from ptnet.tools.diagnosis.decoder_floor import DecoderFloor, decoder_floor, fitted_offset_floor
+from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.viz.plots import LabelledSample, plot_label_audit
 
 log = logging.getLogger(__name__)
@@ -64,7 +57,8 @@ THRESHOLDS = (
     "STOP_SPEED",
     "MOVING_SPEED",
 )
-"""Names of the manoeuvre thresholds of :mod:`ptnet.metrics.manoeuvres`, reported in the JSON."""
+"""Names of the manoeuvre thresholds of :mod:`ptnet.tools.diagnosis.manoeuvres`, reported in the
+JSON."""
 
 
 FLOOR_FIELDS = DecoderFloor._fields
@@ -156,7 +150,7 @@ def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
     return row
 
 
-def summarise(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
+def floor_rows(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
     """Report rows: one per manoeuvre class, then ``all`` and ``lane_labelled``."""
     classes = actors["manoeuvre"]
     rows = {name: summary_row(actors, classes == i) for i, name in enumerate(MANOEUVRES)}
@@ -255,94 +249,3 @@ def format_log_shares(per_log: dict[str, dict], limit: int = 20) -> str:
     if len(per_log) > limit:
         lines.append(f"... and {len(per_log) - limit} more logs (all in diagnose.json)")
     return "\n".join(lines)
-
-
-def _samples(cfg: DictConfig) -> SampleSet:
-    """The labelled (training) samples of ``cfg.data``, all of them or those of the split
-    ``cfg.split``."""
-    split = cfg.get("split")
-    if split is not None and split not in SPLITS:
-        raise ValueError(f"split must be one of {', '.join(SPLITS)} or null, got {split!r}")
-    datamodule = instantiate(cfg.data)
-    samples = datamodule.split_samples(split, rows="training")
-    if len(samples) == 0:
-        raise ValueError(
-            f"no actor sample in {'the ' + split + ' split of ' if split else ''}the data "
-            f"({datamodule.cache_path}): nothing to diagnose"
-        )
-    return samples
-
-
-def _decoder(cfg: DictConfig) -> PurePursuitDecoder:
-    if cfg.model.get("decoder") is None:
-        raise ValueError(
-            f"model={cfg.model.get('name')} has no model.decoder: the decoder floor needs a "
-            "Pure Pursuit model (model=ptnet or model=ptnet_plus)"
-        )
-    decoder = instantiate(cfg.model.decoder).eval()
-    if not math.isclose(decoder.output_dt, cfg.data.dt):
-        raise ValueError(
-            f"model.decoder.output_dt ({decoder.output_dt} s) must equal data.dt "
-            f"({cfg.data.dt} s): the ground-truth profile is taken per data step"
-        )
-    return decoder
-
-
-def _offset_profile(cfg: DictConfig) -> OffsetProfile | None:
-    """The offset profile of ``model.lateral_offset`` to fit, or None for a model without
-    lateral offsets (or with them disabled)."""
-    settings = cfg.model.get("lateral_offset")
-    if settings is None or not settings.enabled:
-        return None
-    return OffsetProfile(tuple(settings.stations), settings.allowance)
-
-
-def run(cfg: DictConfig) -> dict:
-    """Build the samples, measure the decoder floor per manoeuvre class, print the table and
-    write ``diagnose.json`` / ``diagnose.txt`` into ``cfg.paths.output_dir``; returns the JSON
-    content."""
-    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
-    decoder = _decoder(cfg)
-    samples = _samples(cfg)
-    offsets = _offset_profile(cfg)
-    actors = actor_diagnostics(decoder, samples, cfg.data.eval_batch_size, offsets)
-    rows = summarise(actors)
-    if rows["all"]["labelled"] == 0:
-        log.warning(
-            "none of the %d actors has a labelled goal path (goal_match & goal_mask): the "
-            "decoder floor is undefined; check data.samples (match_allowance, match_heading)",
-            len(samples),
-        )
-    output_dir = Path(cfg.paths.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    per_log = log_label_shares(samples)
-    audit = audit_figure(samples, cfg.audit_samples, cfg.seed, output_dir / "label_audit.png")
-    log.info("label audit figure of %d samples: %s", cfg.audit_samples, audit)
-    report = {
-        "split": cfg.get("split"),
-        "profile": "a_t = (v_t - v_{t-1}) / dt, v_0 = current speed",
-        "decoder": OmegaConf.to_container(cfg.model.decoder, resolve=True),
-        "lateral_offset": (
-            None
-            if offsets is None
-            else OmegaConf.to_container(cfg.model.lateral_offset, resolve=True)
-        ),
-        "thresholds": {name: getattr(manoeuvres, name) for name in THRESHOLDS},
-        "rows": rows,
-        "logs": per_log,
-    }
-    table = format_table(rows) + "\n\n" + format_log_shares(per_log)
-    print(table)
-    (output_dir / "diagnose.json").write_text(json.dumps(report, indent=2))
-    (output_dir / "diagnose.txt").write_text(table + "\n")
-    log.info("decoder floor written to %s", output_dir / "diagnose.json")
-    return report
-
-
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="diagnose")
-def main(cfg: DictConfig) -> None:
-    run(cfg)
-
-
-if __name__ == "__main__":
-    main()

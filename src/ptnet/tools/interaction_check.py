@@ -1,5 +1,5 @@
-"""Does a trained goal net use the interaction features? ``python -m ptnet.interaction_check
-ckpt_path=<file> [data=...] [check.split=test]``.
+"""Does a trained goal net use the interaction features? The checks that ``python -m
+ptnet.tasks.interaction_check ckpt_path=<file> [data=...] [check.split=test]`` runs.
 
 Two checks of a PTNet or GoalNet checkpoint trained with ``data.samples.interaction=true``:
 
@@ -26,27 +26,22 @@ same leader columns: hiding them hides the leader from the cap as well.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from pathlib import Path
 
-import hydra
 import matplotlib
 import numpy as np
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig
 
-from ptnet.checkpoint import load_checkpoint
 from ptnet.data.batch import Batch
+from ptnet.data.datamodule import ordered_loader
 from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.store import SampleSet
 from ptnet.models.decoders.leader_cap import leader_state
 from ptnet.models.prediction import Prediction
-from ptnet.tasks.predict import prediction_loader, use_checkpoint_samples
-from ptnet.threads import set_threads
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -136,7 +131,7 @@ def hidden_leader_check(
     start = -INTERACTION_FEATURES
     leader_columns = slice(start, start + LEADER_FEATURES)
     found = {"gap": [], "truth": [], "built": [], "hidden": []}
-    for batch in prediction_loader(samples, batch_size):
+    for batch in ordered_loader(samples, batch_size):
         batch = batch.trim_goals()
         label = torch.where(batch.goal_match, torch.arange(batch.goal_match.shape[1]), 10**9)
         label = label.min(-1).values
@@ -173,7 +168,7 @@ def hidden_leader_check(
     return result
 
 
-def _plot_profiles(profiles: dict, speed: float, dt: float, path: Path) -> Path:
+def plot_profiles(profiles: dict, speed: float, dt: float, path: Path) -> Path:
     """Speed profiles of the standing-car scenes at ``speed``: one panel per branch."""
     fig, axes = plt.subplots(1, len(BRANCHES), figsize=(10, 3.8), sharey=True)
     styles = {"none": ":", "left": "-", "right": "--"}
@@ -194,7 +189,7 @@ def _plot_profiles(profiles: dict, speed: float, dt: float, path: Path) -> Path:
     return path
 
 
-def _table(rows: list[dict]) -> str:
+def format_table(rows: list[dict]) -> str:
     lines = [
         "speed  car    branch  progress [m]  v(2 s)  v(end)  a(0-2 s)  stops short  P(stop short)"
     ]
@@ -205,56 +200,3 @@ def _table(rows: list[dict]) -> str:
             f"  {'yes' if r['stops_short'] else 'no ':11s}  {r['stop_share']:13.2f}"
         )
     return "\n".join(lines)
-
-
-def run_check(cfg: DictConfig) -> dict:
-    """Both checks of ``cfg.ckpt_path`` (module docstring); returns what the JSON holds."""
-    log.info("intra-op threads: %d", set_threads(cfg.get("threads")))
-    module, config = load_checkpoint(cfg.ckpt_path)
-    data = config["data"]
-    if not data["samples"].get("interaction"):
-        raise ValueError(
-            f"{cfg.ckpt_path} was trained without the interaction features "
-            "(data.samples.interaction=false): there is nothing to check"
-        )
-    check = cfg.check
-    rows, profiles = standing_car_check(
-        module, data, list(check.speeds), check.past_accel, check.gap, data["dt"]
-    )
-    use_checkpoint_samples(cfg.data, data)
-    samples = instantiate(cfg.data).split_samples(check.split, rows="training")
-    hidden = hidden_leader_check(
-        module,
-        samples,
-        cfg.data.eval_batch_size,
-        check.slow_leader,
-        check.near_leader,
-        data["samples"]["leader_reach"],
-    )
-    output_dir = Path(cfg.paths.output_dir)
-    figure = _plot_profiles(
-        profiles, max(check.speeds), data["dt"], output_dir / "standing_car.png"
-    )
-    capped = getattr(module.net, "leader_cap", None) is not None
-    result = {
-        "checkpoint": str(cfg.ckpt_path),
-        "leader_cap": capped,
-        "standing_car": rows,
-        "leader_hidden": hidden,
-    }
-    (output_dir / "interaction_check.json").write_text(json.dumps(result, indent=1))
-    cap = "with the leader cap" if capped else "without a leader cap"
-    print(f"standing car {check.gap:g} m ahead (most probable mode per branch; {cap}):")
-    print(_table(rows))
-    print(f"\nleader hidden, {check.split or 'all'} split: {json.dumps(hidden, indent=1)}")
-    print(f"\nfigure: {figure}")
-    return result
-
-
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="interaction_check")
-def main(cfg: DictConfig) -> None:
-    run_check(cfg)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,4 +1,4 @@
-"""Compare the synthetic town's driving with real recordings: ``python -m ptnet.calibrate``.
+"""Compare the synthetic town's driving with real recordings (``python -m ptnet.tasks.calibrate``).
 
 Measures on
 
@@ -9,13 +9,13 @@ Measures on
 
 two tables side by side (optionally also as JSON):
 
-* the driving statistics of :mod:`ptnet.data.driving_stats`, using vehicles only (type
+* the driving statistics of :mod:`ptnet.tools.calibration.driving_stats`, using vehicles only (type
   ``"vehicle"``), every contiguous valid run of at least
-  :data:`~ptnet.data.driving_stats.SMOOTHING_WINDOW` steps that travels at least
+  :data:`~ptnet.tools.calibration.driving_stats.SMOOTHING_WINDOW` steps that travels at least
   :data:`MIN_TRAVEL` metres; real: all AV2 samples together;
-* stopped vehicles and their followers (:mod:`ptnet.data.stopped_leaders`), every vehicle type,
-  whole tracks, the recording vehicle a follower and a leader too; for the real sensor logs,
-  the real motion scenario and the town apart.
+* stopped vehicles and their followers (:mod:`ptnet.tools.calibration.stopped_leaders`), every
+  vehicle type, whole tracks, the recording vehicle a follower and a leader too; for the real
+  sensor logs, the real motion scenario and the town apart.
 
 The town records rear axles, AV2 box centres: town positions (and the AV2 sensor logs' ego
 poses, also at the rear axle) are moved :data:`CENTRE_AHEAD` metres forward along the heading
@@ -24,10 +24,6 @@ first, so all measure the same point of the vehicle.
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import time
 from dataclasses import dataclass, fields, replace
 from difflib import get_close_matches
 from pathlib import Path
@@ -35,19 +31,17 @@ from typing import Any, get_type_hints
 
 import numpy as np
 
-from ptnet.data.driving_stats import (
-    SMOOTHING_WINDOW,
-    DriveSamples,
-    LaneMatcher,
-    Summary,
-    as_dict,
-    driving_statistics,
-    measure_drive,
-)
 from ptnet.data.scenario import VEHICLE, Lane, Track
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig, parse_value
 from ptnet.data.sources.synthetic.generate import simulate_town_logs
-from ptnet.data.stopped_leaders import (
+from ptnet.tools.calibration.driving_stats import (
+    SMOOTHING_WINDOW,
+    Distribution,
+    DriveSamples,
+    LaneMatcher,
+    measure_drive,
+)
+from ptnet.tools.calibration.stopped_leaders import (
     LanePaths,
     Rate,
     RecordMeasures,
@@ -55,9 +49,7 @@ from ptnet.data.stopped_leaders import (
     VehicleTracks,
     contiguous_runs,
     measure_record,
-    stopped_statistics,
 )
-from ptnet.data.stopped_leaders import as_dict as stopped_as_dict
 
 MIN_TRAVEL = 5.0
 """A run counts as moving when some step is this far (metres) from its first one."""
@@ -214,7 +206,7 @@ def _cell(value: float, digits: int = 3) -> str:
     return "-" if not np.isfinite(value) else f"{value:.{digits}f}"
 
 
-def format_table(columns: dict[str, dict[str, Summary]]) -> str:
+def format_table(columns: dict[str, dict[str, Distribution]]) -> str:
     """Markdown table: one row per statistic, mean / std / p10 / p90 / n for each column."""
     names = list(next(iter(columns.values())))
     header = "| statistic |" + "".join(f" {c} mean | std | p10 | p90 | n |" for c in columns)
@@ -251,51 +243,3 @@ def format_stopped_table(columns: dict[str, dict[str, Rate | Spread]]) -> str:
         cells = [_stopped_cell(stats[name]) for stats in columns.values()]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--av2",
-        type=Path,
-        default=Path(os.environ.get("PTNET_AV2_SAMPLES", "../shared/data/av2")),
-        help="the AV2 samples folder (holding sensor/ and motion_forecasting/)",
-    )
-    parser.add_argument("--town-logs", type=int, default=SyntheticTownConfig.num_logs)
-    parser.add_argument(
-        "--town",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a SyntheticTownConfig field of the town (repeatable; ranges as 10,60)",
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the town")
-    parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
-    args = parser.parse_args(argv)
-    try:
-        config = town_config(args.town, args.town_logs)
-    except ValueError as error:
-        parser.error(str(error))
-    start = time.perf_counter()
-    real_drives, real_measures = measure_real(args.av2)
-    real_seconds = time.perf_counter() - start
-    town_drives, town_measures = measure_town(config, args.seed)
-    real, town = driving_statistics(real_drives), driving_statistics(town_drives)
-    stopped = {source: stopped_statistics(m) for source, m in real_measures.items()}
-    stopped["town"] = stopped_statistics(town_measures)
-    print(format_table({"real": real, "town": town}))
-    print("\n" + format_stopped_table(stopped))
-    overrides = f", overrides {' '.join(args.town)}" if args.town else ""
-    print(
-        f"\nreal: AV2 samples in {args.av2} ({real_seconds:.0f} s); town: {config.num_logs} logs, "
-        f"seed {args.seed}{overrides} ({time.perf_counter() - start - real_seconds:.0f} s). "
-        f"Smoothing: Savitzky-Golay, cubic, {SMOOTHING_WINDOW} steps, on both."
-    )
-    if args.json:
-        numbers = {"real": as_dict(real), "town": as_dict(town)}
-        numbers["stopped"] = {source: stopped_as_dict(s) for source, s in stopped.items()}
-        args.json.write_text(json.dumps(numbers, indent=1))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,8 @@
 """Driving statistics of recorded tracks: lane offsets, accelerations, jerk, lane changes.
 
 The same measurements are taken on any dataset converted to :class:`~ptnet.data.scenario.Scenario`
-tracks (see :mod:`ptnet.calibrate`, which compares the synthetic town with real recordings):
+tracks (see :mod:`ptnet.tools.calibration.calibrate`, which compares the synthetic town with real
+recordings):
 
 * **smoothing**: every contiguous valid run of a track is smoothed with one Savitzky-Golay
   least-squares fit (cubic, :data:`SMOOTHING_WINDOW` steps, centred; fitted to the ends of the
@@ -69,7 +70,7 @@ SPEED_BINS = (0.0, 0.02, 0.05, 0.1, np.inf)
 
 
 @dataclass(frozen=True)
-class Summary:
+class Distribution:
     """Mean, standard deviation, 10th / 90th percentiles and number of values."""
 
     mean: float
@@ -79,13 +80,15 @@ class Summary:
     count: int
 
 
-def summarise(values: np.ndarray) -> Summary:
-    """:class:`Summary` of ``values`` ``[N]`` (NaN statistics when empty)."""
+def distribution(values: np.ndarray) -> Distribution:
+    """:class:`Distribution` of ``values`` ``[N]`` (NaN statistics when empty)."""
     values = np.asarray(values, dtype=np.float64).ravel()
     if len(values) == 0:
-        return Summary(np.nan, np.nan, np.nan, np.nan, 0)
+        return Distribution(np.nan, np.nan, np.nan, np.nan, 0)
     p10, p90 = np.percentile(values, [10, 90])
-    return Summary(float(values.mean()), float(values.std()), float(p10), float(p90), len(values))
+    return Distribution(
+        float(values.mean()), float(values.std()), float(p10), float(p90), len(values)
+    )
 
 
 @dataclass(frozen=True)
@@ -257,8 +260,8 @@ def _lane_run_deviations(drive: DriveSamples) -> tuple[float, float] | None:
     return float(joined.mean()), float(np.sqrt(np.mean(residual**2)))
 
 
-def driving_statistics(drives: list[DriveSamples]) -> dict[str, Summary]:
-    """Every statistic of :mod:`ptnet.calibrate` over ``drives``, by name.
+def driving_statistics(drives: list[DriveSamples]) -> dict[str, Distribution]:
+    """Every statistic of :mod:`ptnet.tools.calibration.calibrate` over ``drives``, by name.
 
     Offsets are split by lane class (``straight``: |k| < :data:`TURN_CURVATURE`, ``left``,
     ``right``); ``vehicle mean offset`` summarises one mean per drive on straight lanes
@@ -283,35 +286,35 @@ def driving_statistics(drives: list[DriveSamples]) -> dict[str, Summary]:
         "left": lane_curvature >= TURN_CURVATURE,
         "right": lane_curvature <= -TURN_CURVATURE,
     }
-    stats: dict[str, Summary] = {}
+    stats: dict[str, Distribution] = {}
     for name, where in classes.items():
-        stats[f"offset {name} (+left)"] = summarise(offset[matched & where])
+        stats[f"offset {name} (+left)"] = distribution(offset[matched & where])
     for name, where in classes.items():
-        stats[f"|offset| {name}"] = summarise(np.abs(offset[matched & where]))
+        stats[f"|offset| {name}"] = distribution(np.abs(offset[matched & where]))
     means, stds = [], []
     for d in drives:
         deviations = _lane_run_deviations(d)
         if deviations is not None:
             means.append(deviations[0])
             stds.append(deviations[1])
-    stats["vehicle mean offset"] = summarise(np.array(means))
-    stats["vehicle offset std"] = summarise(np.array(stds))
+    stats["vehicle mean offset"] = distribution(np.array(means))
+    stats["vehicle offset std"] = distribution(np.array(stds))
     turning = (speed > TURN_MIN_SPEED) & (np.abs(joined("curvature")) > TURN_CURVATURE)
-    stats["|lateral accel| in turns"] = summarise(np.abs(joined("lateral_accel")[turning]))
-    stats["longitudinal accel"] = summarise(joined("accel")[moving])
-    stats["jerk"] = summarise(joined("jerk")[moving])
+    stats["|lateral accel| in turns"] = distribution(np.abs(joined("lateral_accel")[turning]))
+    stats["longitudinal accel"] = distribution(joined("accel")[moving])
+    stats["jerk"] = distribution(joined("jerk")[moving])
     for low, high in zip(SPEED_BINS[:-1], SPEED_BINS[1:], strict=True):
         where = matched & (np.abs(lane_curvature) >= low) & (np.abs(lane_curvature) < high)
-        stats[f"speed, |k| in [{low:g}, {high:g})"] = summarise(speed[where])
+        stats[f"speed, |k| in [{low:g}, {high:g})"] = distribution(speed[where])
     changes = sum(d.lane_changes for d in drives)
     kilometres = sum(d.distance for d in drives) / 1000.0
-    stats["lane changes per km"] = Summary(
+    stats["lane changes per km"] = Distribution(
         changes / max(kilometres, 1e-9), np.nan, np.nan, np.nan, changes
     )
-    stats["km driven"] = Summary(kilometres, np.nan, np.nan, np.nan, len(drives))
+    stats["km driven"] = Distribution(kilometres, np.nan, np.nan, np.nan, len(drives))
     return stats
 
 
-def as_dict(stats: dict[str, Summary]) -> dict[str, dict[str, float]]:
+def as_dict(stats: dict[str, Distribution]) -> dict[str, dict[str, float]]:
     """``stats`` as plain dicts (for JSON)."""
     return {name: asdict(summary) for name, summary in stats.items()}

@@ -1,11 +1,11 @@
-"""Learning curves per manoeuvre class: ``python -m ptnet.class_curves <sweep dir>``.
+"""Learning curves per manoeuvre class: ``python -m ptnet.tasks.class_curves <sweep dir>``.
 
 For every finished run of a sweep (e.g. ``multirun/sample_efficiency``), loads its best
 checkpoint (the one in ``checkpoints/`` that is not ``last.ckpt``), predicts the test split of
 the run's own data config and measures, per ground-truth manoeuvre class
-(:mod:`ptnet.metrics.manoeuvres`, the classes of ``python -m ptnet.diagnose``), the actors'
-best-matching ADE (the lowest over the valid modes) and most-probable ADE, in metres. Then, per
-model variant and training fraction, the mean and sample std over seeds, and the ratio of two
+(:mod:`ptnet.tools.diagnosis.manoeuvres`, the classes of ``python -m ptnet.tasks.diagnose``), the
+actors' best-matching ADE (the lowest over the valid modes) and most-probable ADE, in metres. Then,
+per model variant and training fraction, the mean and sample std over seeds, and the ratio of two
 variants' best-matching ADE at each fraction (``--ratio``, PTNet-1T over GoalNet-1T by
 default). Writes ``class_curves.md`` and ``class_curves.json`` into ``<sweep dir>/report/`` and
 prints the tables.
@@ -25,10 +25,10 @@ from omegaconf import OmegaConf
 
 from ptnet.checkpoint import load_checkpoint
 from ptnet.data.batch import Batch
-from ptnet.diagnose import LABEL_GROUPS, label_groups
-from ptnet.metrics.manoeuvres import MANOEUVRES, classify_manoeuvres
-from ptnet.report import collect_runs, summarise
-from ptnet.threads import set_threads
+from ptnet.runtime import set_threads
+from ptnet.tasks.sweep_report import collect_runs, seed_spread
+from ptnet.tools.diagnosis.floor_report import LABEL_GROUPS, label_groups
+from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ def markdown(curves: dict, ratio: tuple[str, str] | None = None) -> str:
         lines += _header(title, ["class", "actors", *_percent(fractions)])
         for name in MANOEUVRES:
             actors = curves[variant][fractions[0]][name]["actors"][0]
-            cells = [str(summarise(curves[variant][f][name]["min_ade"])) for f in fractions]
+            cells = [str(seed_spread(curves[variant][f][name]["min_ade"])) for f in fractions]
             lines.append(f"| {name} | {actors} | " + " | ".join(cells) + " |")
         lines.append("")
     if ratio is not None:
