@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ptnet.data.sources.synthetic import SyntheticTownConfig, traffic
+from ptnet.data.sources.synthetic import SyntheticTownConfig, simulation
+from ptnet.data.sources.synthetic.drivers import sample_drivers, sample_lane_keeping
+from ptnet.data.sources.synthetic.longitudinal import Plan
+from ptnet.data.sources.synthetic.reference_paths import resample_paths
+from ptnet.data.sources.synthetic.routes import Route
 
 CONFIG = SyntheticTownConfig(
     num_logs=1, vehicles_per_log=1, parked_per_log=0, log_duration=40.0, warmup=0.0
@@ -23,7 +27,7 @@ def _steady_offset(radius: float, cut: float) -> float:
             radius * np.stack([np.sin(angle), 1.0 - np.cos(angle)], 1),
         ]
     )
-    route = traffic.Route(
+    route = Route(
         points=points,
         speed_limit=np.full(len(points), 8.0),
         stop_arcs=np.zeros(0),
@@ -32,9 +36,9 @@ def _steady_offset(radius: float, cut: float) -> float:
         off_map=None,
         lane_changes=0,
     )
-    drivers = traffic.sample_drivers(np.random.default_rng(0), 1, CONFIG)
-    paths = traffic._resample_paths([route], drivers, np.array([[cut, cut]]), CONFIG)
-    plan = traffic._Plan(
+    drivers = sample_drivers(np.random.default_rng(0), 1, CONFIG)
+    paths = resample_paths([route], drivers, np.array([[cut, cut]]), CONFIG)
+    plan = Plan(
         stops=np.full((1, 1), np.inf),
         waits=np.zeros((1, 1)),
         span_id=np.zeros((1, 1), dtype=int),
@@ -44,7 +48,7 @@ def _steady_offset(radius: float, cut: float) -> float:
         initial_speed=np.ones(1),
     )
     drift = np.zeros((1, CONFIG.sim_steps))
-    x, y, _, _ = (a[0] for a in traffic._run(paths, drivers, plan, drift, 1, CONFIG))
+    x, y, _, _ = (a[0] for a in simulation._run(paths, drivers, plan, drift, 1, CONFIG))
     around = np.arctan2(x, radius - y)
     steady = (around > np.pi / 4) & (around < 3 * np.pi / 4) & (x > 0.0)
     assert steady.sum() > 10
@@ -63,7 +67,7 @@ def test_corner_cut_moves_the_rear_axle_inside_by_the_drawn_amount():
 
 def test_lane_drift_has_the_drawn_spread_and_is_smooth():
     config = SyntheticTownConfig(lane_drift_std=(0.3, 0.3), lane_drift_time=(3.0, 3.0))
-    _, drift = traffic.sample_lane_keeping(np.random.default_rng(1), 400, 3000, config)
+    _, drift = sample_lane_keeping(np.random.default_rng(1), 400, 3000, config)
     assert drift.std() == pytest.approx(0.3, rel=0.1)
     lateral_speed = np.diff(drift, axis=1) / config.sim_dt
     assert np.percentile(np.abs(lateral_speed), 99) < 0.5

@@ -11,8 +11,8 @@ from ptnet.data.sources.synthetic.generate import (
     moving_vehicle_samples,
     simulate_town_logs,
 )
+from ptnet.data.sources.synthetic.simulation import SimulatedLogs
 from ptnet.data.sources.synthetic.town import Town, build_town
-from ptnet.data.sources.synthetic.traffic import SimulatedLogs
 
 __all__ = [
     "SimulatedLogs",

@@ -2,7 +2,7 @@
 
 Every log is one town (log ``l`` uses town ``l % towns``) driven by ``vehicles_per_log`` simulated
 vehicles plus ``parked_per_log`` parked ones, simulated once over ``warmup + log_duration``
-seconds (the logs generated together at once, see :mod:`ptnet.data.sources.synthetic.traffic`).
+seconds (the logs generated together at once, see :mod:`ptnet.data.sources.synthetic.simulation`).
 Windows of ``history_steps + 1 + future_steps`` recording steps are cut every ``window_stride``
 seconds; in each window the history steps (before ``current_index``) carry correlated tracker
 noise while the current step and the future are the true motion. The output is a deterministic
@@ -18,8 +18,8 @@ import numpy as np
 
 from ptnet.data.scenario import VEHICLE, Scenario, Track
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.simulation import SimulatedLogs, simulate_logs
 from ptnet.data.sources.synthetic.town import Town, build_town, readonly
-from ptnet.data.sources.synthetic.traffic import SimulatedLogs, simulate_logs
 
 
 def _seed_sequences(seed: int) -> tuple[np.random.SeedSequence, ...]:
