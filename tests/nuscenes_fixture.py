@@ -37,7 +37,7 @@ from pathlib import Path
 
 from PIL import Image
 
-from ptnet.data.sources.nuscenes import TABLES
+from ptnet.data.sources.nuscenes.devkit import TABLES
 
 SCENES = (
     ("train", "scene-0301", "boston-seaport"),

@@ -19,15 +19,10 @@ from ptnet.data.geometry import project_onto_polylines, wrap_angle
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario
-from ptnet.data.sources.av2 import (
-    Av2MotionSource,
-    Av2SensorSource,
-    boundary_width,
-    import_av2,
-    lanes_from_map,
-    sensor_type,
-    smoothed_velocity,
-)
+from ptnet.data.sources.av2.common import import_av2
+from ptnet.data.sources.av2.lane_graph import boundary_width, lanes_from_map
+from ptnet.data.sources.av2.motion import Av2MotionSource
+from ptnet.data.sources.av2.sensor import Av2SensorSource, sensor_type, smoothed_velocity
 from ptnet.data.sources.base import install_hint
 from ptnet.metrics.feasibility import VIOLATION_KEYS, feasibility_violations
 

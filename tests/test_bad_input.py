@@ -27,7 +27,8 @@ import pytest
 from ptnet.data.cache import build_cache, load_cache
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.sources.av2 import Av2MotionSource, Av2SensorSource
+from ptnet.data.sources.av2.motion import Av2MotionSource
+from ptnet.data.sources.av2.sensor import Av2SensorSource
 from ptnet.data.sources.base import ScenarioSource
 from tests.test_av2 import (  # noqa: F401  (samples_root is a fixture)
     ALL_VAL,
@@ -129,7 +130,7 @@ def sensor(samples_root, tmp_path) -> Dataset:  # noqa: F811
 @pytest.fixture
 def nuscenes(tmp_path) -> Dataset:
     pytest.importorskip("nuscenes")
-    from ptnet.data.sources.nuscenes import NuScenesSource
+    from ptnet.data.sources.nuscenes.source import NuScenesSource
     from tests.nuscenes_fixture import write_nuscenes_fixture
 
     info = write_nuscenes_fixture(tmp_path / "nuscenes")

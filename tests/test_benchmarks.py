@@ -257,7 +257,7 @@ def test_off_road_rate_equals_the_devkit_on_the_fixture_maps(tmp_path, monkeypat
     from nuscenes.nuscenes import NuScenes
     from nuscenes.prediction import PredictHelper
 
-    from ptnet.data.sources.nuscenes import NuScenesDrivableArea
+    from ptnet.data.sources.nuscenes.drivable_area import NuScenesDrivableArea
     from tests.nuscenes_fixture import write_nuscenes_fixture
 
     dataset = write_nuscenes_fixture(tmp_path / "nuscenes")

@@ -19,7 +19,7 @@ from av2.datasets.motion_forecasting.scenario_serialization import (  # noqa: E4
 from av2.map.map_api import ArgoverseStaticMap  # noqa: E402
 
 from ptnet.data.scenario import Scenario  # noqa: E402
-from ptnet.data.sources.av2 import Av2MotionSource  # noqa: E402
+from ptnet.data.sources.av2.motion import Av2MotionSource  # noqa: E402
 from ptnet.data.sources.synthetic import SyntheticTownConfig, generate_scenarios  # noqa: E402
 from ptnet.data.sources.synthetic.export_av2 import (  # noqa: E402
     LANE_ID_BASE,

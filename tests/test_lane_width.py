@@ -95,7 +95,7 @@ def test_every_town_lane_is_lane_width_wide():
 
 def test_the_town_exported_as_av2_reads_back_3_5_m_wide(tmp_path):
     pytest.importorskip("av2.datasets.motion_forecasting.scenario_serialization")
-    from ptnet.data.sources.av2 import Av2MotionSource
+    from ptnet.data.sources.av2.motion import Av2MotionSource
     from ptnet.data.sources.synthetic.export_av2 import export_town
     from tests.test_export_av2 import SMALL_TOWN
 

@@ -17,8 +17,10 @@ from ptnet.data.geometry import from_frame, wrap_angle  # noqa: E402
 from ptnet.data.samples.builder import SampleBuilder  # noqa: E402
 from ptnet.data.samples.config import SampleConfig  # noqa: E402
 from ptnet.data.scenario import STOP_LINE, STOP_SIGN, Scenario  # noqa: E402
-from ptnet.data.sources import nuscenes as converter  # noqa: E402
-from ptnet.data.sources.nuscenes import NuScenesSource  # noqa: E402
+from ptnet.data.sources.nuscenes.challenge import challenge_index  # noqa: E402
+from ptnet.data.sources.nuscenes.devkit import open_dataset  # noqa: E402
+from ptnet.data.sources.nuscenes.map_graph import load_map_graph  # noqa: E402
+from ptnet.data.sources.nuscenes.source import NuScenesSource  # noqa: E402
 from tests.nuscenes_fixture import (  # noqa: E402
     AGENTS,
     CHALLENGE_AGENTS,
@@ -394,10 +396,10 @@ def test_the_source_pickles_small_and_reopens_the_devkit_lazily(source, dataset)
     before = [s.id for s in source.load(VAL)]
     data = pickle.dumps(source)
     assert len(data) < 2000 and b"NuScenesMap" not in data and b"PredictHelper" not in data
-    for cached in (converter._open_dataset, converter._challenge_index, converter._map_graph):
+    for cached in (open_dataset, challenge_index, load_map_graph):
         cached.cache_clear()  # as in a fresh worker process
     clone = pickle.loads(data)
     assert clone.cache_key() == source.cache_key()
     after = list(clone.load(VAL))
     assert [s.id for s in after] == before
-    assert converter._open_dataset.cache_info().currsize == 1
+    assert open_dataset.cache_info().currsize == 1

@@ -366,7 +366,8 @@ def bench_data(repeats: int, cache_dir: Path) -> None:
 
 def bench_av2(repeats: int, root: Path) -> None:
     from ptnet.data.samples.builder import SampleBuilder
-    from ptnet.data.sources.av2 import Av2MotionSource, import_av2
+    from ptnet.data.sources.av2.common import import_av2
+    from ptnet.data.sources.av2.motion import Av2MotionSource
 
     folder = root / "motion_forecasting"
     if not folder.is_dir():
@@ -458,7 +459,8 @@ def bench_scale(root: Path, scenarios: int) -> None:
     ``scenarios`` records of ``root``'s train folder through our converter and sample builder
     (data=av2's grid) against av2's bare load of the same files, each file once."""
     from ptnet.data.samples.builder import SampleBuilder
-    from ptnet.data.sources.av2 import Av2MotionSource, import_av2
+    from ptnet.data.sources.av2.common import import_av2
+    from ptnet.data.sources.av2.motion import Av2MotionSource
 
     serialization = import_av2("datasets.motion_forecasting.scenario_serialization")
     map_api = import_av2("map.map_api")

@@ -118,7 +118,8 @@ class Recording:
 
 def real_recordings(root: Path) -> dict[str, list[Recording]]:
     """The AV2 sensor logs and motion scenarios under ``root``, by source name."""
-    from ptnet.data.sources.av2 import SENSOR_EGO_ID, Av2MotionSource, Av2SensorSource
+    from ptnet.data.sources.av2.motion import Av2MotionSource
+    from ptnet.data.sources.av2.sensor import SENSOR_EGO_ID, Av2SensorSource
 
     sensor = Av2SensorSource(root / "sensor", 20, 60, AV2_DT, splits=ALL_VAL)
     sensor_logs = []

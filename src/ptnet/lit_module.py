@@ -32,7 +32,7 @@ def off_road_modes(
 
     Args:
         drivable_area: has ``off_road(scene_ids, world [B, M, T, 2], evaluated [B, M])``, e.g.
-            :class:`ptnet.data.sources.nuscenes.NuScenesDrivableArea`.
+            :class:`ptnet.data.sources.nuscenes.drivable_area.NuScenesDrivableArea`.
         scene_ids: the scenario id of each of the ``B`` actors.
         prediction: trajectories in the actor frames.
         batch: the actors (``origin``, ``yaw`` place their frames in the map).

@@ -258,7 +258,8 @@ class OffRoadRate(Metric):
     drivable area, averaged over actors (``compute()`` returns ``off_road_rate``).
 
     Which points are off road is the map's business
-    (:meth:`ptnet.data.sources.nuscenes.NuScenesDrivableArea.off_road`); this class only averages.
+    (:meth:`ptnet.data.sources.nuscenes.drivable_area.NuScenesDrivableArea.off_road`); this
+    class only averages.
     """
 
     full_state_update = False

@@ -43,9 +43,9 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import torch
 
-from ptnet.data.sources.av2 import import_av2
+from ptnet.data.sources.av2.common import import_av2
 from ptnet.data.sources.base import install_hint
-from ptnet.data.sources.nuscenes import KEYFRAME_DT
+from ptnet.data.sources.nuscenes.source import KEYFRAME_DT
 from ptnet.metrics.trajectory import rank_modes
 
 log = logging.getLogger(__name__)
@@ -245,10 +245,10 @@ def write_nuscenes_submission(
     probabilities normalised over them.
 
     Scenario ids are ``"<scene name>-<sample token>"`` and track ids instance tokens
-    (:mod:`ptnet.data.sources.nuscenes`). ``population``: ``"scored"``, the actors of category
-    ``"focal"`` or ``"scored"`` (the challenge's instances: nuScenes names no focal track);
-    ``"all"``, every actor of the table. ``dt``: the table's step in seconds, checked when
-    given (the table does not record it).
+    (:mod:`ptnet.data.sources.nuscenes.source`). ``population``: ``"scored"``, the actors of
+    category ``"focal"`` or ``"scored"`` (the challenge's instances: nuScenes names no focal
+    track); ``"all"``, every actor of the table. ``dt``: the table's step in seconds, checked
+    when given (the table does not record it).
 
     Raises:
         ValueError: ``max_modes`` is not in 1..25; ``population`` is unknown; the futures are not

@@ -18,7 +18,7 @@ Layout (``out`` must be new or empty):
 * ``<out>/{train,val,test}/<scenario_id>/scenario_<scenario_id>.parquet`` (the bytes av2's
   ``serialize_argoverse_scenario_parquet`` writes, see :func:`scenario_frame`) and
   ``log_map_archive_<scenario_id>.json`` (the AV2 map schema), readable by
-  :class:`~ptnet.data.sources.av2.Av2MotionSource` (``data=av2``);
+  :class:`~ptnet.data.sources.av2.motion.Av2MotionSource` (``data=av2``);
 * with ``withhold_test_futures=true`` (default) the test parquets hold the 50 observed steps
   only (like the AV2 test download) and ``<out>/test_full/`` holds the same scenarios with all
   110 steps in the same layout (a split folder a scorer can read); with ``false`` ``test/``
@@ -91,7 +91,8 @@ from typing import Any, get_type_hints
 import numpy as np
 
 from ptnet.data.scenario import VEHICLE, Lane, Scenario
-from ptnet.data.sources.av2 import AV2_DT, MOTION_CURRENT_INDEX, import_av2
+from ptnet.data.sources.av2.common import AV2_DT, import_av2
+from ptnet.data.sources.av2.motion import MOTION_CURRENT_INDEX
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig, parse_value
 from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.data.sources.synthetic.town import polyline_normals

@@ -1,0 +1,188 @@
+"""The lane graph of an AV2 vector map (``log_map_archive_*.json``, shipped by both AV2 datasets).
+
+* Lanes are the lane segments whose ``lane_type`` is in ``lane_types`` (default vehicle and bus
+  lanes; bike lanes would offer cars goal paths along the kerb). The centerline is the xy part of
+  ``ArgoverseStaticMap.get_lane_segment_centerline`` (the midpoint ladder of the left and right
+  boundaries, 10 points), so both datasets get the same centerlines. Segments whose centerline
+  has fewer than 2 distinct points (or a non-finite one, or none) are dropped.
+* The lane width (:attr:`~ptnet.data.scenario.Lane.width`) is :func:`boundary_width`: the mean
+  distance between the left and right boundaries, measured perpendicular to the opposite
+  boundary from :data:`WIDTH_SAMPLES` points spread evenly along each boundary (both ways,
+  averaged). A segment whose boundaries give none (a boundary of fewer than 2 distinct points,
+  as at a cul-de-sac, or a non-finite one) keeps ``width`` None, reported as a repair.
+* Successors and predecessors come from the map. AV2 local maps reference lanes outside the
+  archive; such ids (and ids of dropped segments) are removed, since the lane contract allows
+  known ids only. Dropped segments and removed ids are reported as repairs
+  (:class:`~ptnet.data.scenario.Repair`) naming the archive and the segments, which the
+  preprocessing summary counts and names (links to segments of other lane types are left out
+  silently: they are known, only not wanted).
+* AV2 neighbours may run in the opposite direction (across the centre line); the contract's
+  neighbours are same-direction lanes, so a neighbour is kept only where its start-to-end chord
+  points the same way (positive dot product) as the lane's.
+* AV2 maps carry no speed limits (``speed_limit`` is None) and no stop signs or stop lines
+  (``traffic_controls`` is empty).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline
+from ptnet.data.scenario import (
+    DEGENERATE_LANE,
+    MIN_DISTINCT_POINT_SPACING,
+    UNKNOWN_LANE_LINK,
+    UNKNOWN_LANE_WIDTH,
+    Lane,
+    Repair,
+    listed,
+)
+
+WIDTH_SAMPLES = 10
+"""Points per boundary at which :func:`boundary_width` measures the lane width."""
+
+
+def boundary_width(left: np.ndarray, right: np.ndarray) -> float | None:
+    """Mean width (metres) of a lane between its ``left`` and ``right`` boundaries ``[N, 2+]``
+    (xy first): the distance of :data:`WIDTH_SAMPLES` points spread evenly along each boundary
+    (ends excluded) from the other boundary polyline (its end segments extended as rays), the
+    two directions averaged. None for a boundary of fewer than 2 distinct points or with a
+    non-finite point, and for a width that is not positive."""
+    sides = [np.asarray(line, float) for line in (left, right)]
+    if any(side.ndim != 2 or len(side) < 2 or side.shape[1] < 2 for side in sides):
+        return None
+    sides = [side[:, :2] for side in sides]
+    if any(not np.all(np.isfinite(side)) for side in sides):
+        return None
+    if any(arc_length(side)[-1] <= MIN_DISTINCT_POINT_SPACING for side in sides):
+        return None
+    distances = []
+    for side, other in (sides, sides[::-1]):
+        total = arc_length(side)[-1]
+        stations = total * (np.arange(WIDTH_SAMPLES) + 0.5) / WIDTH_SAMPLES
+        _, cross, _ = project_onto_polylines(resample_polyline(side, stations), other)
+        distances.append(np.abs(cross).mean())
+    width = float(np.mean(distances))
+    return width if np.isfinite(width) and width > 0 else None
+
+
+def lanes_from_map(
+    static_map: Any, lane_types: tuple[str, ...], map_file: str | Path = "map"
+) -> tuple[dict[str, Lane], tuple[Repair, ...]]:
+    """The lane graph of an ``av2.map.map_api.ArgoverseStaticMap`` (rules in the module doc).
+
+    Args:
+        static_map: the map.
+        lane_types: AV2 lane types that become lanes.
+        map_file: the archive the map was read from, named in the repairs.
+
+    Returns:
+        lane id (the segment id as a string) -> :class:`Lane`, centerlines ``[10, 2]`` metres in
+        the map's city frame; and the repairs: dropped degenerate segments, removed links to ids
+        that are no segment of the archive or a dropped one, segments without a width (at most
+        one repair of each kind).
+    """
+    all_segments = static_map.vector_lane_segments
+    segments = {sid: seg for sid, seg in all_segments.items() if seg.lane_type.value in lane_types}
+    centerlines, degenerate = _segment_centerlines(static_map, segments)
+    chords = {sid: c[-1] - c[0] for sid, c in centerlines.items()}
+    widths = {
+        sid: boundary_width(
+            segments[sid].left_lane_boundary.xyz, segments[sid].right_lane_boundary.xyz
+        )
+        for sid in centerlines
+    }
+    unknown: list[str] = []
+
+    def known(sid: int, name: str, others: list[int | None]) -> list[int]:
+        """``others`` that are kept lanes; ids of no segment or of dropped ones are noted."""
+        for other in others:
+            if other is not None and (other not in all_segments or other in degenerate):
+                unknown.append(f"{sid}.{name} -> {other}")
+        return [other for other in others if other in centerlines]
+
+    def same_direction(sid: int, name: str, other: int | None) -> tuple[str, ...]:
+        if known(sid, name, [other]) and float(chords[sid] @ chords[other]) > 0:
+            return (str(other),)
+        return ()
+
+    lanes = {
+        str(sid): Lane(
+            id=str(sid),
+            centerline=centerline,
+            successors=tuple(str(s) for s in known(sid, "successors", segments[sid].successors)),
+            predecessors=tuple(
+                str(p) for p in known(sid, "predecessors", segments[sid].predecessors)
+            ),
+            left_neighbours=same_direction(sid, "left_neighbor_id", segments[sid].left_neighbor_id),
+            right_neighbours=same_direction(
+                sid, "right_neighbor_id", segments[sid].right_neighbor_id
+            ),
+            in_intersection=bool(segments[sid].is_intersection),
+            width=widths[sid],
+        )
+        for sid, centerline in centerlines.items()
+    }
+    no_width = sorted(str(sid) for sid, width in widths.items() if width is None)
+    return lanes, _map_repairs(map_file, degenerate, unknown, no_width)
+
+
+def _segment_centerlines(
+    static_map: Any, segments: dict[int, Any]
+) -> tuple[dict[int, np.ndarray], set[int]]:
+    """The xy centerline ``[10, 2]`` (metres) of each of ``segments`` that has at least 2
+    distinct finite points, and the ids of the other (degenerate) segments."""
+    centerlines: dict[int, np.ndarray] = {}
+    degenerate: set[int] = set()
+    for sid in segments:
+        try:
+            centerline = np.asarray(static_map.get_lane_segment_centerline(sid), float)[:, :2]
+        except (ValueError, IndexError):  # av2 fails on a boundary without points
+            centerline = np.zeros((0, 2))
+        steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
+        if np.all(np.isfinite(centerline)) and np.any(steps > MIN_DISTINCT_POINT_SPACING):
+            centerlines[sid] = centerline
+        else:
+            degenerate.add(sid)
+    return centerlines, degenerate
+
+
+def _map_repairs(
+    map_file: str | Path, degenerate: set[int], unknown: list[str], no_width: list[str]
+) -> tuple[Repair, ...]:
+    """One repair of each kind that occurred: the ``degenerate`` segments dropped, the
+    ``unknown`` links (``"<id>.<field> -> <other>"``) removed, the segments with ``no_width``."""
+    repairs = []
+    if degenerate:
+        repairs.append(
+            Repair(
+                DEGENERATE_LANE,
+                len(degenerate),
+                f"{map_file}: lane_segments [{listed([str(d) for d in sorted(degenerate)])}]: "
+                "fields left_lane_boundary/right_lane_boundary give a centerline of fewer than "
+                "2 distinct points; segments dropped",
+            )
+        )
+    if unknown:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_LINK,
+                len(unknown),
+                f"{map_file}: lane_segments: {len(unknown)} link(s) to no lane segment of the "
+                f"archive (or a dropped one), removed: {listed(unknown)}",
+            )
+        )
+    if no_width:
+        repairs.append(
+            Repair(
+                UNKNOWN_LANE_WIDTH,
+                len(no_width),
+                f"{map_file}: lane_segments [{listed(no_width)}]: fields "
+                "left_lane_boundary/right_lane_boundary give no lane width (a boundary of fewer "
+                "than 2 distinct points, or a non-finite one); width left unknown",
+            )
+        )
+    return tuple(repairs)
