@@ -8,9 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import InstantiationException
+from omegaconf import DictConfig, open_dict
 
-from ptnet.data.sources.synthetic.config import SyntheticTownConfig
+from ptnet.data.sources.synthetic.config import parse_value
 from ptnet.tasks import calibrate
+from ptnet.tools.calibration.calibrate import valid_runs
+from tests.conftest import CONF_DIR
 
 SAMPLES = Path(
     os.environ.get(
@@ -19,9 +25,19 @@ SAMPLES = Path(
 )
 
 
+def calibrate_config(tmp_path: Path, *overrides: str) -> DictConfig:
+    """``conf/calibrate.yaml`` with ``overrides``, its outputs under ``tmp_path``."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose("calibrate", overrides=list(overrides))
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(tmp_path / "run")
+    return cfg
+
+
 def test_valid_runs_keep_only_long_contiguous_runs():
     valid = np.array([True] * 12 + [False] + [True] * 5 + [False] * 2 + [True] * 11)
-    assert calibrate.valid_runs(valid) == [slice(0, 12), slice(20, 31)]
+    assert valid_runs(valid) == [slice(0, 12), slice(20, 31)]
 
 
 def test_command_prints_real_and_town_side_by_side(tmp_path, capsys):
@@ -29,7 +45,9 @@ def test_command_prints_real_and_town_side_by_side(tmp_path, capsys):
         pytest.skip(f"AV2 sample folder {SAMPLES} is absent (set PTNET_AV2_SAMPLES)")
     pytest.importorskip("av2")
     out = tmp_path / "stats.json"
-    calibrate.main(["--av2", str(SAMPLES), "--town-logs", "1", "--json", str(out)])
+    calibrate.run(
+        calibrate_config(tmp_path, f"av2={SAMPLES}", "data.source.config.num_logs=1", f"json={out}")
+    )
     table = capsys.readouterr().out
     assert "| offset straight (+left) |" in table
     numbers = json.loads(out.read_text())
@@ -48,45 +66,26 @@ def test_command_prints_real_and_town_side_by_side(tmp_path, capsys):
     assert stopped["real motion"]["leader moving again within 3 s"]["leaders"] > 0
 
 
-def test_town_overrides_parse_with_each_field_type():
-    config = calibrate.town_config(
-        ["block_size=10,60", "grid_x=3", "two_lane_probability=0.5", "num_logs=2"], 48
-    )
-    assert config.block_size == (10.0, 60.0)
-    assert config.grid_x == 3 and isinstance(config.grid_x, int)
-    assert config.two_lane_probability == 0.5
-    assert config.num_logs == 2
-    assert calibrate.town_config([], 5) == SyntheticTownConfig(num_logs=5)
-
-
 def test_parse_value_reads_bools_optionals_and_open_tuples():
-    assert calibrate.parse_value("yes", bool) is True
-    assert calibrate.parse_value("False", bool) is False
-    assert calibrate.parse_value("none", float | None) is None
-    assert calibrate.parse_value("2.5", float | None) == 2.5
-    assert calibrate.parse_value("1,2,3", tuple[int, ...]) == (1, 2, 3)
+    assert parse_value("yes", bool) is True
+    assert parse_value("False", bool) is False
+    assert parse_value("none", float | None) is None
+    assert parse_value("2.5", float | None) == 2.5
+    assert parse_value("1,2,3", tuple[int, ...]) == (1, 2, 3)
     with pytest.raises(ValueError, match="expected true or false"):
-        calibrate.parse_value("maybe", bool)
+        parse_value("maybe", bool)
 
 
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("no_such_knob=1", "no field 'no_such_knob'"),
-        ("grid_xx=3", "did you mean grid_x"),
-        ("grid_x=3.5", r"grid_x=3.5: field grid_x \(int\): expected int"),
-        ("block_size=10", "block_size=10: field block_size .*expected 2 comma-separated"),
-        ("block_size=60,10", "block_size: low 60.0 > high 10.0"),
-        ("grid_x", "expected KEY=VALUE"),
+        ("lane_width=wide", "lane_width: expected float, got 'wide'"),
+        ("grid_x=3.5", "grid_x: expected int, got 3.5"),
+        ("block_size=[60,10]", "block_size: low 60.0 > high 10.0"),
+        ("halt_probability=1.5", r"halt_probability must be in \[0, 1\]"),
     ],
 )
-def test_bad_town_override_names_the_field(override, message):
-    with pytest.raises(ValueError, match=message):
-        calibrate.town_config([override], 48)
-
-
-def test_command_rejects_a_bad_town_override_before_measuring(capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        calibrate.main(["--av2", "/nonexistent", "--town", "lane_width=wide"])
-    assert exit_info.value.code == 2
-    assert "lane_width=wide: field lane_width (float): expected float" in capsys.readouterr().err
+def test_a_bad_town_field_is_refused_by_name_before_measuring(tmp_path, override, message):
+    cfg = calibrate_config(tmp_path, "av2=/nonexistent", f"++data.source.config.{override}")
+    with pytest.raises(InstantiationException, match=message):
+        calibrate.run(cfg)

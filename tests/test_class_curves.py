@@ -12,7 +12,8 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from ptnet.tasks.class_curves import best_checkpoint, class_curves, main, markdown
+from ptnet.tasks.class_curves import run
+from ptnet.tools.class_curves import best_checkpoint, class_curves, markdown
 from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES
 from tests.test_predict import fit_briefly
 
@@ -54,7 +55,7 @@ def test_class_curves_of_a_sweep(make_config, tmp_path):
             assert math.isnan(cell["min_ade"][0])
     table = markdown(curves)
     assert all(name in table for name in MANOEUVRES)
-    main([str(sweep)])
+    run(OmegaConf.create({"sweep_dir": str(sweep), "ratio": ["a", "b"], "threads": 1}))
     assert (sweep / "report" / "class_curves.md").read_text() == table
 
 
@@ -66,5 +67,5 @@ def test_a_run_without_its_best_checkpoint_is_named(tmp_path):
 
 
 def test_an_empty_sweep_stops_with_a_message(tmp_path):
-    with pytest.raises(SystemExit, match="no finished run"):
-        main([str(tmp_path)])
+    with pytest.raises(FileNotFoundError, match="no finished run"):
+        run(OmegaConf.create({"sweep_dir": str(tmp_path), "ratio": ["a", "b"], "threads": 1}))

@@ -7,8 +7,8 @@ from omegaconf import OmegaConf
 
 from ptnet.tasks.sweep import main as sweep_main
 from ptnet.tasks.sweep import wandb_destination
-from ptnet.tasks.sweep_report import collect_runs, matching_fraction, write_report
 from ptnet.tasks.train import run as train
+from ptnet.tools.sweep_report import collect_runs, matching_fraction, write_report
 
 
 def fake_run(

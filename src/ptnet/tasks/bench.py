@@ -1,20 +1,18 @@
-"""Speed benchmarks that print ratios: ``python -m ptnet.tasks.bench [--figures 1,6] [...]``
-(the figures: :mod:`ptnet.tools.bench`)."""
+"""Speed benchmarks that print ratios: ``python -m ptnet.tasks.bench [figures=[1,6]] [...]``
+(``conf/bench.yaml``; the figures: :mod:`ptnet.tools.bench`)."""
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import time
 from pathlib import Path
 
 import torch
+from omegaconf import DictConfig
 
-from ptnet.runtime import set_threads
-from ptnet.tools import bench
+from ptnet.runtime import hydra_entry, set_threads
 from ptnet.tools.bench import (
-    DEFAULT_AV2_SAMPLES,
     bench_av2,
     bench_cache,
     bench_config,
@@ -25,70 +23,39 @@ from ptnet.tools.bench import (
     bench_trainer,
 )
 
+FIGURES = tuple(range(1, 10))
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=bench.__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument(
-        "--av2",
-        type=Path,
-        default=Path(os.environ.get("PTNET_AV2_SAMPLES", DEFAULT_AV2_SAMPLES)),
-        help="the AV2 samples folder (holding motion_forecasting/)",
-    )
-    parser.add_argument("--cache-dir", type=Path, default=Path(".cache/ptnet-bench"))
-    parser.add_argument(
-        "--threads", default="1,2", help="comma-separated intra-op thread counts for figures 1-3"
-    )
-    parser.add_argument(
-        "--trainer-batches", type=int, default=80, help="timed batches per trainer run (6)"
-    )
-    parser.add_argument(
-        "--trainer-cache-dir",
-        type=Path,
-        default=None,
-        help="sample cache of the default config for figure 6 (default: the config's own)",
-    )
-    parser.add_argument("--skip-trainer", action="store_true", help="skip figures 6 and 8")
-    parser.add_argument(
-        "--figures",
-        default="1,2,3,4,5,6,7,8,9",
-        help="comma-separated figures to run (1-3 run together); 9 needs --scale-root",
-    )
-    parser.add_argument(
-        "--scale-root",
-        type=Path,
-        default=None,
-        help="an AV2-format dataset (e.g. the exported town) for figure 9",
-    )
-    parser.add_argument(
-        "--scale-scenarios", type=int, default=100, help="scenarios timed in figure 9"
-    )
-    args = parser.parse_args(argv)
+
+def run(cfg: DictConfig) -> None:
+    """Time the figures ``cfg.figures`` and print each with its reference and ratio."""
+    figures = set(cfg.figures)
+    if not figures <= set(FIGURES):
+        raise ValueError(f"figures must be among {list(FIGURES)}, got {sorted(figures)}")
     for name in ("lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {args.repeats}")
+    print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {cfg.repeats}")
     start = time.perf_counter()
-    figures = {int(figure) for figure in args.figures.split(",")}
-    trainer = not args.skip_trainer
+    optional = lambda path: None if path is None else Path(path)  # noqa: E731
+    trainer_cache = optional(cfg.trainer_cache_dir)
     if figures & {1, 2, 3}:
-        for position, threads in enumerate(int(t) for t in args.threads.split(",")):
+        for position, threads in enumerate(cfg.figure_threads):
             print(f"--- {set_threads(threads)} intra-op threads", flush=True)
-            bench_models(args.repeats, memory=position == 0)
+            bench_models(cfg.repeats, memory=position == 0)
     set_threads(bench_config().threads)
     if 4 in figures:
-        bench_data(args.repeats, args.cache_dir)
+        bench_data(cfg.repeats, Path(cfg.cache_dir))
     if 5 in figures:
-        bench_av2(args.repeats, args.av2)
-    if 6 in figures and trainer:
-        bench_trainer(args.trainer_batches, args.trainer_cache_dir)
+        bench_av2(cfg.repeats, Path(cfg.av2))
+    if 6 in figures:
+        bench_trainer(cfg.trainer_batches, trainer_cache)
     if 7 in figures:
         bench_jit()
-    if 8 in figures and trainer:
-        bench_cache(args.trainer_batches, args.trainer_cache_dir)
-    if 9 in figures and args.scale_root is not None:
-        bench_scale(args.scale_root, args.scale_scenarios)
+    if 8 in figures:
+        bench_cache(cfg.trainer_batches, trainer_cache)
+    if 9 in figures and cfg.scale_root is not None:
+        bench_scale(Path(cfg.scale_root), cfg.scale_scenarios)
     print(f"benchmark done in {time.perf_counter() - start:.0f} s")
 
 
 if __name__ == "__main__":
-    main()
+    hydra_entry("bench", run)

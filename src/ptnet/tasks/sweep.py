@@ -13,8 +13,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from ptnet.runtime import config_dir
-from ptnet.tasks.sweep_report import write_report
 from ptnet.tasks.wandb_run import log_report
+from ptnet.tools.sweep_report import write_report
 
 log = logging.getLogger(__name__)
 

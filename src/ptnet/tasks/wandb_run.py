@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ptnet.tasks.sweep_report import Report
+    from ptnet.tools.sweep_report import Report
 
 log = logging.getLogger(__name__)
 

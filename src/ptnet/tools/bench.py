@@ -1,5 +1,5 @@
-"""Benchmarks with ratios, run by ``python -m ptnet.tasks.bench [--repeats N] [--av2 PATH]
-[--scale-root DIR]``.
+"""Benchmarks with ratios, run by ``python -m ptnet.tasks.bench [figures=[...]] [repeats=N]
+[av2=PATH] [scale_root=DIR]`` (``conf/bench.yaml``).
 
 Every figure is the median over ``repeats`` timed runs (after warm-up runs), printed next to its
 reference measured in the same process, as a ratio; a figure and its reference run in turns
@@ -25,11 +25,11 @@ targets are the issue's. What is timed:
    then the load from that cache by a second process;
 8. the sample cache: trainer iterations per second with the memory-mapped cache vs the same
    cache read into RAM (default config, PTNet), and its bytes per sample on disk;
-9. with ``--scale-root DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
+9. with ``scale_root=DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
    per scenario, our converter and sample builder vs av2's bare load of the same files, and
    scenarios per second per core;
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
-Figures 1-3 are measured at each of ``--threads`` (torch's and numba's intra-op threads).
+Figures 1-3 are measured at each of ``figure_threads`` (torch's and numba's intra-op threads).
 Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
 the peak resident memory of training steps above the memory before them, each model in a
 fresh process.
@@ -52,6 +52,7 @@ from pathlib import Path
 import lightning as L
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
 from ptnet.data.batch import GOAL_FIELDS, Batch
@@ -62,8 +63,6 @@ from ptnet.data.sources.synthetic.generate import generate_scenarios, moving_veh
 from ptnet.runtime import config_dir, set_threads
 
 ACTORS, GOALS, MODES = 64, 6, 3
-DEFAULT_AV2_SAMPLES = Path("../shared/data/av2")
-"""The shared AV2 samples beside the project (from its root), unless ``PTNET_AV2_SAMPLES``."""
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -127,7 +126,10 @@ def report(
 
 
 def bench_config(*overrides: str):
-    """The training config with ``overrides`` (no outputs are written)."""
+    """The training config with ``overrides`` (no outputs are written), composed inside the
+    running Hydra application (``python -m ptnet.tasks.bench``) or on its own."""
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name="train", overrides=list(overrides))
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return compose(config_name="train", overrides=list(overrides))
 

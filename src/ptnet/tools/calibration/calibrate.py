@@ -2,10 +2,10 @@
 
 Measures on
 
-* the AV2 samples (``--av2``: both sensor logs and the motion scenario under
+* the AV2 samples (``av2=``: both sensor logs and the motion scenario under
   ``sensor/val`` and ``motion_forecasting/val``, read with the project's converters), and
-* the synthetic town (:class:`SyntheticTownConfig` defaults with any ``--town KEY=VALUE``
-  overrides, seed 0; ``--town-logs`` fewer logs for speed), its true motion over whole logs,
+* the synthetic town of the data config (``data.source.config``, set as for training, e.g.
+  ``data.source.config.num_logs=8`` for speed), its true motion over whole logs,
 
 two tables side by side (optionally also as JSON):
 
@@ -24,15 +24,13 @@ first, so all measure the same point of the vehicle.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
-from difflib import get_close_matches
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, get_type_hints
 
 import numpy as np
 
 from ptnet.data.scenario import VEHICLE, Lane, Track
-from ptnet.data.sources.synthetic.config import SyntheticTownConfig, parse_value
+from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import simulate_town_logs
 from ptnet.tools.calibration.driving_stats import (
     SMOOTHING_WINDOW,
@@ -172,35 +170,6 @@ def measure_town(
         )
         measures.append(measure_record(vehicles, matcher, paths))
     return drives, measures
-
-
-def town_config(overrides: list[str], num_logs: int) -> SyntheticTownConfig:
-    """The default :class:`SyntheticTownConfig` with ``num_logs`` logs and every ``KEY=VALUE``
-    of ``overrides`` applied (each parsed with its field's type; later ones win).
-
-    Raises:
-        ValueError: naming the field that is unknown or whose value does not parse or fit.
-    """
-    types = {item.name: item.type for item in fields(SyntheticTownConfig)}
-    hints = get_type_hints(SyntheticTownConfig)
-    values: dict[str, Any] = {"num_logs": num_logs}
-    for override in overrides:
-        key, equals, text = override.partition("=")
-        key = key.strip()
-        if not equals:
-            raise ValueError(f"--town {override!r}: expected KEY=VALUE")
-        if key not in types:
-            close = get_close_matches(key, list(types), n=3)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ValueError(f"--town {key}: SyntheticTownConfig has no field {key!r}{hint}")
-        try:
-            values[key] = parse_value(text, hints[key])
-        except ValueError as error:
-            raise ValueError(f"--town {key}={text}: field {key} ({types[key]}): {error}") from None
-    try:
-        return SyntheticTownConfig(**values)
-    except ValueError as error:
-        raise ValueError(f"--town: {error}") from None
 
 
 def _cell(value: float, digits: int = 3) -> str:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from types import UnionType
-from typing import Any, Union, get_args, get_origin
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
@@ -134,8 +134,10 @@ class SyntheticTownConfig:
     """Parked vehicles get this fraction of the noise."""
 
     def __post_init__(self) -> None:
+        hints = get_type_hints(type(self))
         for item in fields(self):
             value = getattr(self, item.name)
+            check_scalar_type(item.name, value, hints[item.name])
             if item.type == "Range":
                 low, high = (float(v) for v in value)
                 if not low <= high:
@@ -176,6 +178,27 @@ class SyntheticTownConfig:
         """``[W]`` first recording step of each window."""
         stride = int(round(self.window_stride / self.dt))
         return np.arange(0, self.recorded_steps - self.window_steps + 1, max(stride, 1))
+
+
+def check_scalar_type(name: str, value: Any, kind: Any) -> None:
+    """Check that a field ``name`` typed ``kind`` (bool, int, float, str, or an optional one;
+    other types pass) holds such a value: an int for a float, never a bool for a number.
+
+    Raises:
+        ValueError: naming the field, its type and the value.
+    """
+    options = get_args(kind) if get_origin(kind) in (Union, UnionType) else (kind,)
+    scalars = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
+    if not all(option in scalars or option is type(None) for option in options):
+        return
+    if value is None and type(None) in options:
+        return
+    for option in (o for o in options if o in scalars):
+        numeric = option in (int, float)
+        if isinstance(value, scalars[option]) and not (numeric and isinstance(value, bool)):
+            return
+    expected = kind.__name__ if isinstance(kind, type) else str(kind)
+    raise ValueError(f"{name}: expected {expected}, got {value!r}")
 
 
 def parse_value(text: str, kind: Any) -> Any:

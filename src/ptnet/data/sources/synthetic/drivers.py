@@ -4,7 +4,7 @@
 vehicle size (:class:`Drivers`); :func:`sample_lane_keeping` draws each driver's corner cutting
 (a per-driver amount for left and right turns) and smooth Ornstein-Uhlenbeck lane drift
 (per-driver std and time constant). All ranges come from the config; the lane-keeping ones from
-``python -m ptnet.calibrate`` on real AV2 recordings.
+``python -m ptnet.tasks.calibrate`` on real AV2 recordings.
 """
 
 from __future__ import annotations

@@ -1,0 +1,17 @@
+# Speed benchmarks that print ratios: `python -m ptnet.tasks.bench [figures=[1,6]] [repeats=7]`
+# (the figures: src/ptnet/tools/bench.py). Timed on the default training config.
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+
+task_name: bench
+figures: [1, 2, 3, 4, 5, 6, 7, 8, 9]   # 1-3 run together; 9 needs scale_root
+repeats: 7                   # timed runs per figure (the median is printed)
+figure_threads: [1, 2]       # intra-op thread counts of figures 1-3
+av2: ${oc.env:PTNET_AV2_SAMPLES,../shared/data/av2}   # AV2 samples (motion_forecasting/) of figure 5
+cache_dir: .cache/ptnet-bench   # the data figure's sample cache (4)
+trainer_batches: 80          # timed batches per trainer run (6, 8)
+trainer_cache_dir: null      # sample cache of the default config for 6 and 8 (null: the config's own)
+scale_root: null             # an AV2-format dataset (e.g. the exported town) for figure 9
+scale_scenarios: 100         # scenarios timed in figure 9
