@@ -13,11 +13,13 @@ from ptnet.data.features import (
     CONFLICT_FEATURES,
     FEATURE_SCALE,
     INTERACTION_FEATURES,
+    LEADER_FEATURES,
     feature_dims,
 )
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene, track
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.interaction import LeaderState
 from ptnet.data.scenario import Scenario
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
@@ -52,24 +54,52 @@ def _conflict_columns(samples, actor: int = 0) -> np.ndarray:
     return goal * np.array([FEATURE_SCALE, 1.0, 1.0, 1.0])
 
 
-def _leader_columns(samples, actor: int = 0) -> np.ndarray:
-    """``[G, 4]`` the interaction columns (gap m, speed m/s, accel m/s^2, has) of one actor."""
-    goal = samples.tensors["goal_features"][actor, :, -INTERACTION_FEATURES:-CONFLICT_FEATURES]
-    goal = goal.numpy()
-    return goal * np.array([FEATURE_SCALE, FEATURE_SCALE, 1.0, 1.0])
+LEADER_FIELDS = ("leader_gap", "leader_speed", "leader_accel", "leader_present")
+
+
+def _leaders(samples, actor: int = 0) -> LeaderState:
+    """``[G]`` each: the leader fields (gap m, speed m/s, accel m/s^2, present) of one actor."""
+    return LeaderState(*(samples.tensors[name][actor].numpy() for name in LEADER_FIELDS))
 
 
 def test_a_stopped_car_on_one_branch_is_the_leader_of_that_branch_only():
     samples = build_samples([stopped_car_scene("right")], CONFIG, HISTORY, FUTURE, DT)
-    leaders = _leader_columns(samples)
+    leaders = _leaders(samples)
     right, left = branch_goals(samples)["right"], branch_goals(samples)["left"]
-    assert leaders[right, 3] == 1.0
-    assert abs(leaders[right, 0] - 15.0) < 0.5  # 5 m of stem + 10 m of the arc
-    assert abs(leaders[right, 1]) < 1e-6 and abs(leaders[right, 2]) < 1e-6
-    assert leaders[left, 3] == 0.0 and leaders[left, 0] == CONFIG.leader_reach
+    assert leaders.present[right]
+    assert abs(leaders.gap[right] - 15.0) < 0.5  # 5 m of stem + 10 m of the arc
+    assert abs(leaders.speed[right]) < 1e-6 and abs(leaders.accel[right]) < 1e-6
+    assert not leaders.present[left] and leaders.gap[left] == CONFIG.leader_reach
     mirrored = build_samples([stopped_car_scene("left")], CONFIG, HISTORY, FUTURE, DT)
-    assert _leader_columns(mirrored)[branch_goals(mirrored)["left"], 3] == 1.0
-    assert _leader_columns(mirrored)[branch_goals(mirrored)["right"], 3] == 0.0
+    assert _leaders(mirrored).present[branch_goals(mirrored)["left"]]
+    assert not _leaders(mirrored).present[branch_goals(mirrored)["right"]]
+
+
+def test_the_goal_features_carry_the_leader_fields_scaled():
+    """The leader columns of the goal features are the leader fields in the features' scales;
+    padded slots have zero features and no leader."""
+    scenes = [stopped_car_scene("right"), _crossing_car_scene()]
+    samples = build_samples(scenes, CONFIG, HISTORY, FUTURE, DT)
+    columns = samples.tensors["goal_features"][..., -INTERACTION_FEATURES:-CONFLICT_FEATURES]
+    fields = torch.stack([samples.tensors[name].float() for name in LEADER_FIELDS], -1)
+    mask = samples.tensors["goal_mask"]
+    assert len(LEADER_FIELDS) == LEADER_FEATURES and samples.tensors["leader_present"].any()
+    scale = torch.tensor([1 / FEATURE_SCALE, 1 / FEATURE_SCALE, 1.0, 1.0])
+    torch.testing.assert_close(columns[mask], fields[mask] * scale)
+    assert not columns[~mask].any() and not samples.tensors["leader_present"][~mask].any()
+    assert torch.all(samples.tensors["leader_gap"][~mask] == CONFIG.leader_reach)
+
+
+def test_without_the_features_no_goal_path_has_a_leader():
+    samples = build_samples([stopped_car_scene("right")], SampleConfig(), HISTORY, FUTURE, DT)
+    tensors = samples.tensors
+    assert tensors["leader_gap"].shape == tensors["goal_mask"].shape
+    assert tensors["leader_gap"].dtype == torch.float32 and tensors["leader_present"].dtype == (
+        torch.bool
+    )
+    assert torch.all(tensors["leader_gap"] == SampleConfig().leader_reach)
+    assert not tensors["leader_speed"].any() and not tensors["leader_accel"].any()
+    assert not tensors["leader_present"].any()
 
 
 def test_a_car_crossing_towards_the_junction_conflicts_with_the_branch_it_reaches_in_time():
@@ -91,7 +121,7 @@ def test_an_actor_standing_on_the_path_is_its_leader_not_a_conflict():
     scene = stopped_car_scene("right", marks_intersection=True)
     samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
     right = branch_goals(samples)["right"]
-    assert _leader_columns(samples)[right, 3] == 1.0
+    assert _leaders(samples).present[right]
     assert _conflict_columns(samples)[right, 1] == 1.0
     assert not _conflict_columns(samples)[:, 3].any()
 
@@ -148,8 +178,8 @@ def test_no_future_information_leaks_into_the_features_or_the_predictions():
         return dataclasses.replace(stopped, tracks=[*stopped.tracks, crossing])
 
     built = [build_samples([scene(shift)], CONFIG, HISTORY, FUTURE, DT) for shift in (0.0, 7.0)]
-    assert _conflict_columns(built[0])[:, 3].any() and _leader_columns(built[0])[:, 3].any()
-    for key in ("goal_features", "actor_features", "edge_features", "goal_paths"):
+    assert _conflict_columns(built[0])[:, 3].any() and _leaders(built[0]).present.any()
+    for key in ("goal_features", "actor_features", "edge_features", "goal_paths", *LEADER_FIELDS):
         torch.testing.assert_close(built[0].tensors[key], built[1].tensors[key], rtol=0, atol=0)
     net = _tiny_ptnet(CONFIG)
     with torch.no_grad():
@@ -173,5 +203,5 @@ def test_the_standing_car_scene_has_the_requested_speed_past_braking_and_gap():
     assert abs(speed[-1] - 6.0) < 0.1 and abs(speed[c - 20] - 9.0) < 0.1  # 2 s earlier
     samples = build_samples([scene], CONFIG, HISTORY, FUTURE, DT)
     left = branch_goals(samples)["left"]
-    assert abs(_leader_columns(samples)[left, 0] - 30.0) < 0.5
+    assert abs(_leaders(samples).gap[left] - 30.0) < 0.5
     assert np.all(parked.velocity == 0.0)

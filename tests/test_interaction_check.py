@@ -6,11 +6,16 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import open_dict
 
-from ptnet.interaction_check import BRANCHES, PLACEMENTS, run_check
+from ptnet.data.batch import Batch
+from ptnet.data.handbuilt import stopped_car_scene
+from ptnet.data.samples.builder import build_samples
+from ptnet.data.samples.config import SampleConfig
+from ptnet.interaction_check import BRANCHES, PLACEMENTS, hide_leaders, run_check
 from tests.conftest import CONF_DIR, TINY_DATA
 from tests.test_predict import fit_briefly
 
@@ -27,6 +32,26 @@ def _check_config(tmp_path, checkpoint, *overrides):
         cfg.paths.cache_dir = str(tmp_path / "cache")
     (tmp_path / "check").mkdir(exist_ok=True)
     return cfg
+
+
+def test_hiding_the_leader_gives_the_goal_features_and_leader_of_the_scene_without_it():
+    """The car standing on the left branch, hidden: the net's goal features (of the real goal
+    paths) and the leader fields the cap reads are those of the scene without the car."""
+    config = SampleConfig(interaction=True)
+    with_car, without_car = (
+        Batch.from_tensors(
+            build_samples([stopped_car_scene(car)], config, 20, 60, 0.1).tensors, slice(0, 1)
+        )
+        for car in ("left", None)
+    )
+    hidden = hide_leaders(with_car, config.leader_reach)
+    real = with_car.goal_mask
+    assert with_car.leader_present.any()
+    assert not torch.equal(with_car.goal_features[real], without_car.goal_features[real])
+    assert torch.equal(hidden.goal_features[real], without_car.goal_features[real])
+    for name in ("leader_gap", "leader_speed", "leader_accel", "leader_present"):
+        assert torch.equal(getattr(hidden, name), getattr(without_car, name)), name
+    assert with_car.leader_present.any()  # the batch itself is left as it was
 
 
 def test_the_check_reports_every_scene_and_branch_and_the_hidden_leader(make_config, tmp_path):

@@ -13,15 +13,10 @@ from ptnet.data.features import feature_dims
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.interaction import LeaderState
 from ptnet.interaction_check import progress
 from ptnet.metrics.feasibility import feasibility_violations
-from ptnet.models.decoders.leader_cap import (
-    LeaderCap,
-    LeaderState,
-    leader_cap,
-    leader_state,
-    leader_travel,
-)
+from ptnet.models.decoders.leader_cap import LeaderCap, leader_cap, leader_travel
 from ptnet.models.decoders.pure_pursuit import (
     POSITION_STEPS,
     PurePursuitDecoder,
@@ -164,7 +159,7 @@ def test_ptnet_with_the_cap_stops_short_of_the_standing_car_on_that_branch_only(
     samples = build_samples([stopped_car_scene("left", 8.0)], config, 20, STEPS, DT)
     batch = Batch.from_tensors(samples.tensors, slice(0, 1)).trim_goals()
     goals = branch_goals(samples)
-    leader = leader_state(batch.goal_features)
+    leader = batch.leader
     assert leader.present[0, goals["left"]] and not leader.present[0, goals["right"]]
     with torch.no_grad():
         capped = _tiny_ptnet(config, CAP)(batch)

@@ -14,13 +14,14 @@ Two checks of a PTNet or GoalNet checkpoint trained with ``data.samples.interact
 * **the leader hidden**: on the samples of ``check.split``, the actors whose labelled goal
   path has a leader slower than ``check.slow_leader`` within ``check.near_leader`` metres: the
   predicted progress over the horizon (most probable mode on the labelled goal) with the
-  leader columns as built and with them set to "no leader", against the ground truth's; its
-  mean absolute error and the share that travels past the leader's current position.
+  leader as built and with it set to "no leader" (:func:`hide_leaders`), against the ground
+  truth's; its mean absolute error and the share that travels past the leader's current
+  position.
 
 Prints the tables and writes ``interaction_check.json`` and ``standing_car.png`` (speed
 profiles of the standing-car scenes at the highest speed) into the run's output dir. For a PTNet
 trained with ``model.leader_cap.enabled=true`` both checks run with its cap, which reads the
-same leader columns: hiding them hides the leader from the cap as well.
+batch's leader fields: hiding the leader hides it from the features and the cap alike.
 """
 
 from __future__ import annotations
@@ -39,11 +40,10 @@ from omegaconf import DictConfig
 
 from ptnet.checkpoint import load_checkpoint
 from ptnet.data.batch import Batch
-from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
+from ptnet.data.features import hide_leader_features
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.store import SampleSet
-from ptnet.models.decoders.leader_cap import leader_state
 from ptnet.models.prediction import Prediction
 from ptnet.tasks.predict import prediction_loader, use_checkpoint_samples
 from ptnet.threads import set_threads
@@ -127,14 +127,24 @@ def standing_car_check(
     return rows, profiles
 
 
+def hide_leaders(batch: Batch, reach: float) -> Batch:
+    """``batch`` with no leader on any goal path (gap ``reach`` metres, speed and acceleration
+    0, not present), in the goal features the net reads and in the leader fields its cap
+    reads."""
+    return dataclasses.replace(
+        batch,
+        goal_features=hide_leader_features(batch.goal_features, reach),
+        leader_gap=torch.full_like(batch.leader_gap, reach),
+        leader_speed=torch.zeros_like(batch.leader_speed),
+        leader_accel=torch.zeros_like(batch.leader_accel),
+        leader_present=torch.zeros_like(batch.leader_present),
+    )
+
+
 def hidden_leader_check(
     module, samples: SampleSet, batch_size: int, slow: float, near: float, reach: float
 ) -> dict:
     """The leader-hidden comparison (module docstring) over ``samples``."""
-    scale = torch.as_tensor(INTERACTION_SCALE[:LEADER_FEATURES], dtype=torch.float32)
-    hidden = torch.tensor([reach, 0.0, 0.0, 0.0]) * scale
-    start = -INTERACTION_FEATURES
-    leader_columns = slice(start, start + LEADER_FEATURES)
     found = {"gap": [], "truth": [], "built": [], "hidden": []}
     for batch in prediction_loader(samples, batch_size):
         batch = batch.trim_goals()
@@ -143,18 +153,11 @@ def hidden_leader_check(
         labelled = label < 10**9
         goal = label.clamp(max=batch.goal_match.shape[1] - 1)
         rows = torch.arange(len(batch))
-        gap, speed, _, present = (
-            column[rows, goal] for column in leader_state(batch.goal_features)
-        )
+        gap, speed, _, present = (values[rows, goal] for values in batch.leader)
         chosen = labelled & present & (gap < near) & (speed.abs() < slow)
         if not chosen.any():
             continue
-        features = batch.goal_features.clone()
-        features[..., leader_columns] = hidden
-        for name, inputs in (
-            ("built", batch),
-            ("hidden", dataclasses.replace(batch, goal_features=features)),
-        ):
+        for name, inputs in (("built", batch), ("hidden", hide_leaders(batch, reach))):
             with torch.no_grad():
                 prediction = module.net(inputs)
             mode = best_mode_on_goal(prediction, goal)

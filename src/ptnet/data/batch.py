@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from ptnet.data.samples.goal_frame import GoalFrame
+from ptnet.data.samples.interaction import LeaderState
 
 GOAL_FIELDS = (
     "goal_paths",
@@ -19,6 +20,10 @@ GOAL_FIELDS = (
     "goal_normals",
     "goal_stations",
     "goal_start_offset",
+    "leader_gap",
+    "leader_speed",
+    "leader_accel",
+    "leader_present",
     "edge_features",
 )
 """The :class:`Batch` fields with one entry per goal slot (``[B, G, ...]``)."""
@@ -55,6 +60,14 @@ class Batch:
             padded), goal_stations: ``[B, G, P]`` their arc length from the actor's projection
             (metres), goal_start_offset: ``[B, G]`` the actor's signed offset from each path
             (metres, left +): the paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame`.
+        leader_gap / leader_speed / leader_accel / leader_present: ``[B, G]`` the nearest other
+            actor ahead on each goal path at the current step
+            (:func:`ptnet.data.samples.interaction.leaders_on_paths`): the gap along the path
+            (float32 metres), its speed and acceleration along the path (float32 m/s, m/s^2),
+            present (bool); the :class:`~ptnet.data.samples.interaction.LeaderState`
+            :attr:`leader`. Where there is none (padding too, and every path without
+            ``data.samples.interaction``): gap ``data.samples.leader_reach``, speed and
+            acceleration 0, not present.
         edge_features: ``[B, G, T, 2]`` zero-jerk rollout in each path's frame (along, cross).
         origin: ``[B, 2]`` actor position in the world frame (float64).
         yaw: ``[B]`` actor heading in the world frame (float64).
@@ -83,6 +96,10 @@ class Batch:
     goal_normals: Tensor
     goal_stations: Tensor
     goal_start_offset: Tensor
+    leader_gap: Tensor
+    leader_speed: Tensor
+    leader_accel: Tensor
+    leader_present: Tensor
     edge_features: Tensor
     origin: Tensor
     yaw: Tensor
@@ -118,6 +135,13 @@ class Batch:
     def goal_frame(self) -> GoalFrame:
         """The goal paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame` (``[B, G, ...]``)."""
         return GoalFrame(self.goal_normals, self.goal_stations, self.goal_start_offset)
+
+    @property
+    def leader(self) -> LeaderState:
+        """The goal paths' leaders (``[B, G]`` each; the ``leader_*`` fields)."""
+        return LeaderState(
+            self.leader_gap, self.leader_speed, self.leader_accel, self.leader_present
+        )
 
     @property
     def start_position(self) -> Tensor:

@@ -6,9 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+from torch import Tensor
 
 from ptnet.data.geometry import polyline_curvature
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.interaction import LeaderState
 
 NO_STOP_DISTANCE = -1.0
 """Stop distance (metres) of a path with no stop control ahead (its ``has_stop`` flag is 0)."""
@@ -30,6 +33,25 @@ INTERACTION_SCALE = np.array(
     [1 / FEATURE_SCALE, 1 / FEATURE_SCALE, 1.0, 1.0, 1 / FEATURE_SCALE, 1.0, 1.0, 1.0]
 )
 """Scales of those eight: metres and m/s in units of 10; m/s^2, seconds and flags as they are."""
+
+
+def interaction_columns(leaders: LeaderState, conflicts: np.ndarray) -> np.ndarray:
+    """``[..., G, 8]`` the unscaled interaction columns of ``goal_node_features`` from the
+    ``[..., G]`` leaders and the ``[..., G, 4]`` conflict columns
+    (:func:`ptnet.data.samples.interaction.conflicts_on_paths`)."""
+    leader = np.stack([leaders.gap, leaders.speed, leaders.accel, leaders.present], axis=-1)
+    return np.concatenate([leader, conflicts], axis=-1)
+
+
+def hide_leader_features(goal_features: Tensor, reach: float) -> Tensor:
+    """A copy of ``goal_features [..., F_g]`` built with ``data.samples.interaction`` whose
+    leader columns say "no leader" (gap ``reach`` metres, speed and acceleration 0), scaled as
+    :func:`goal_node_features` scales them."""
+    no_leader = np.array([reach, 0.0, 0.0, 0.0]) * INTERACTION_SCALE[:LEADER_FEATURES]
+    start = goal_features.shape[-1] - INTERACTION_FEATURES
+    hidden = goal_features.clone()
+    hidden[..., start : start + LEADER_FEATURES] = torch.as_tensor(no_leader, dtype=hidden.dtype)
+    return hidden
 
 
 def goal_node_features(

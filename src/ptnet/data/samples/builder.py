@@ -15,14 +15,21 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ptnet.data.features import FEATURE_SCALE, NO_STOP_DISTANCE, goal_node_features
+from ptnet.data.features import (
+    FEATURE_SCALE,
+    NO_STOP_DISTANCE,
+    goal_node_features,
+    interaction_columns,
+)
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
 from ptnet.data.paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.interaction import (
+    LeaderState,
     conflicts_on_paths,
     leaders_on_paths,
+    no_leaders,
     project_onto_paths,
 )
 from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
@@ -358,9 +365,7 @@ class SampleBuilder:
             "future_heading": future_heading,
             "future_speed": np.where(has_future[:, None], speeds[:, h + 1 :], 0.0),
             "goal_paths": goals.paths,
-            "goal_features": self._goal_features(
-                goals, self._interaction(scenario, actors, origin, yaw, goals)
-            ),
+            **self._goal_features(scenario, actors, origin, yaw, goals),
             "goal_mask": goals.mask,
             "goal_match": match,
             "goal_is_map_free": goals.map_free,
@@ -568,14 +573,12 @@ class SampleBuilder:
 
     def _interaction(
         self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
-    ) -> np.ndarray | None:
-        """``[A, G, 8]`` the nearest other actor ahead on every goal path
-        (:func:`leaders_on_paths`) and the actors about to enter its junction conflict area
-        (:func:`conflicts_on_paths`), from the tracks observed at the current step; None
-        without ``config.interaction``. Counted in the summary."""
+    ) -> tuple[LeaderState, np.ndarray]:
+        """The nearest other actor ahead on every goal path (:func:`leaders_on_paths`, ``[A, G]``
+        each) and ``[A, G, 4]`` the actors about to enter its junction conflict area
+        (:func:`conflicts_on_paths`), from the tracks observed at the current step. Counted in
+        the summary."""
         cfg = self.config
-        if not cfg.interaction:
-            return None
         c, k = scenario.current_index, self.derivative_steps
         observed = [t for t in scenario.tracks if t.valid[c]]
         position = np.array([t.position[c] for t in observed]).reshape(-1, 2)
@@ -584,49 +587,62 @@ class SampleBuilder:
             [t.velocity[c - k] if t.valid[c - k] else (np.nan, np.nan) for t in observed]
         ).reshape(-1, 2)
         zero = np.zeros(2)
-        features = []
+        leaders, conflicts = [], []
         for i, actor in enumerate(actors):
             others = np.array([t is not actor for t in observed], bool)
             local_position = to_frame(position[others], origin[i], yaw[i])
             local_velocity = to_frame(velocity[others], zero, yaw[i])
             on_paths = project_onto_paths(goals.paths[i], local_position)
-            leaders = leaders_on_paths(
-                goals.paths[i],
-                goals.mask[i],
-                on_paths,
-                local_velocity,
-                to_frame(past[others], zero, yaw[i]),
-                cfg.paths.behind,
-                cfg.leader_reach,
-                cfg.leader_lateral,
-                k * self.dt,
+            leaders.append(
+                leaders_on_paths(
+                    goals.paths[i],
+                    goals.mask[i],
+                    on_paths,
+                    local_velocity,
+                    to_frame(past[others], zero, yaw[i]),
+                    cfg.paths.behind,
+                    cfg.leader_reach,
+                    cfg.leader_lateral,
+                    k * self.dt,
+                )
             )
-            conflicts = conflicts_on_paths(
-                goals.paths[i],
-                goals.conflict_area[i],
-                on_paths,
-                local_position,
-                local_velocity,
-                cfg.paths.behind,
-                cfg.leader_reach,
-                cfg.leader_lateral,
-                cfg.conflict_horizon,
-                cfg.conflict_radius,
+            conflicts.append(
+                conflicts_on_paths(
+                    goals.paths[i],
+                    goals.conflict_area[i],
+                    on_paths,
+                    local_position,
+                    local_velocity,
+                    cfg.paths.behind,
+                    cfg.leader_reach,
+                    cfg.leader_lateral,
+                    cfg.conflict_horizon,
+                    cfg.conflict_radius,
+                )
             )
-            features.append(np.concatenate([leaders, conflicts], axis=-1))
-        features = np.stack(features)
+        leaders = LeaderState(*(np.stack(values) for values in zip(*leaders, strict=True)))
+        conflicts = np.stack(conflicts)
         summary = self.summary
         summary.interaction_paths += int(goals.mask.sum())
-        summary.paths_with_leader += int((features[..., 3] > 0).sum())
-        summary.paths_with_conflict_area += int((features[..., 5] > 0).sum())
-        summary.paths_with_conflict += int((features[..., 7] > 0).sum())
+        summary.paths_with_leader += int(leaders.present.sum())
+        summary.paths_with_conflict_area += int((conflicts[..., 1] > 0).sum())
+        summary.paths_with_conflict += int((conflicts[..., 3] > 0).sum())
         if not any(lane.in_intersection is not None for lane in scenario.lanes.values()):
             summary.scenarios_without_intersections += 1
-        return features
+        return leaders, conflicts
 
-    def _goal_features(self, goals: _Goals, interaction: np.ndarray | None) -> np.ndarray:
-        """Goal node features ``[A, G, F_g]`` (:func:`goal_node_features`; with
-        ``interaction [A, G, 8]`` its columns), zero for padding."""
+    def _goal_features(
+        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
+    ) -> dict[str, np.ndarray]:
+        """``goal_features [A, G, F_g]`` (:func:`goal_node_features`, zero for padding; with
+        ``config.interaction`` the interaction columns of :meth:`_interaction`) and the leader
+        fields ``leader_gap``, ``leader_speed``, ``leader_accel``, ``leader_present [A, G]``
+        in physical units (no leader on any path without ``config.interaction``)."""
+        if self.config.interaction:
+            leaders, conflicts = self._interaction(scenario, actors, origin, yaw, goals)
+            interaction = interaction_columns(leaders, conflicts)
+        else:
+            leaders, interaction = no_leaders(goals.mask.shape, self.config.leader_reach), None
         features = [
             goal_node_features(
                 goals.paths[i],
@@ -639,7 +655,13 @@ class SampleBuilder:
             )
             for i in range(len(goals.mask))
         ]
-        return np.stack(features) * goals.mask[..., None]
+        return {
+            "goal_features": np.stack(features) * goals.mask[..., None],
+            "leader_gap": leaders.gap,
+            "leader_speed": leaders.speed,
+            "leader_accel": leaders.accel,
+            "leader_present": leaders.present,
+        }
 
 
 def _build_item(builder: SampleBuilder, item: Scenario | tuple[str, str]):

@@ -3,10 +3,11 @@
 The paper's inputs hold the actor, its past and the map; no other actor. These features add,
 per goal path:
 
-* the leader (:func:`leaders_on_paths`): the tracked actor nearest ahead along the path, its gap
-  (metres along the path from the actor), its speed and acceleration along the path, and
-  whether there is one. An actor is on a path when its current position lies within
-  ``leader_lateral`` of it, ahead of the actor and within ``leader_reach`` along it.
+* the leader (:func:`leaders_on_paths`, a :class:`LeaderState`): the tracked actor nearest
+  ahead along the path, its gap (metres along the path from the actor), its speed and
+  acceleration along the path, and whether there is one. An actor is on a path when its current
+  position lies within ``leader_lateral`` of it, ahead of the actor and within ``leader_reach``
+  along it.
 * the junction conflict (:func:`conflicts_on_paths`): where the map marks intersection lanes
   (:attr:`ptnet.data.scenario.Lane.in_intersection`), the path's conflict area is its first
   stretch over them ahead of the actor. The features are the distance to it, whether there is
@@ -20,11 +21,33 @@ so a sample built from a scenario whose future is unknown gets the same features
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from ptnet.data.geometry import project_onto_polylines
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+
+class LeaderState(NamedTuple):
+    """The nearest other actor ahead on each goal path at the current step (``[..., G]`` each;
+    numpy arrays in the builder, tensors in a :class:`~ptnet.data.batch.Batch`): gap along the
+    path from the actor (metres), its speed and acceleration along the path (m/s, m/s^2),
+    present (bool). Without a leader (:func:`no_leaders`): gap ``leader_reach``, speed and
+    acceleration 0, not present."""
+
+    gap: np.ndarray | Tensor
+    speed: np.ndarray | Tensor
+    accel: np.ndarray | Tensor
+    present: np.ndarray | Tensor
+
+
+def no_leaders(shape: tuple[int, ...], reach: float) -> LeaderState:
+    """``shape`` goal paths without a leader: gap ``reach`` metres, speed and acceleration 0."""
+    zeros = np.zeros(shape)
+    return LeaderState(np.full(shape, reach), zeros, zeros.copy(), np.zeros(shape, bool))
 
 
 class OnPaths(NamedTuple):
@@ -60,8 +83,8 @@ def leaders_on_paths(
     reach: float,
     lateral: float,
     accel_dt: float,
-) -> np.ndarray:
-    """The nearest actor ahead on each of one actor's goal paths.
+) -> LeaderState:
+    """The nearest actor ahead on each of one actor's goal paths, ``[G]`` each.
 
     Args:
         paths: ``[G, P, 2]`` goal paths in the actor frame, metres, starting ``behind`` metres
@@ -73,16 +96,10 @@ def leaders_on_paths(
             observed: acceleration 0).
         behind / reach / lateral: metres (module docstring).
         accel_dt: seconds.
-
-    Returns:
-        ``[G, 4]``: gap along the path (metres; ``reach`` without a leader), the leader's speed
-        along the path (m/s) and its acceleration (m/s^2; both 0 without one), has-leader.
     """
-    features = np.zeros((len(paths), 4))
-    features[:, 0] = reach
+    leaders = no_leaders((len(paths),), reach)
     if len(velocity) == 0 or not mask.any():
-        return features
-    goals = len(paths)
+        return leaders
     along, cross, tangent = on_paths
     gap = along - behind
     length = np.linalg.norm(np.diff(paths, axis=1), axis=-1).sum(-1)
@@ -96,14 +113,18 @@ def leaders_on_paths(
     speed = np.einsum("gnk,nk->gn", tangent, velocity)
     past = np.einsum("gnk,nk->gn", tangent, past_velocity)
     accel = np.where(np.isfinite(past), (speed - past) / accel_dt, 0.0)
-    nearest = np.where(on_path, gap, np.inf).argmin(-1)
+    nearest = np.where(on_path, gap, np.inf).argmin(-1)[:, None]
     has = on_path.any(-1)
-    rows = np.arange(goals)
-    features[has, 0] = gap[rows, nearest][has]
-    features[has, 1] = speed[rows, nearest][has]
-    features[has, 2] = accel[rows, nearest][has]
-    features[:, 3] = has
-    return features
+
+    def of_nearest(values: np.ndarray, without: np.ndarray) -> np.ndarray:
+        return np.where(has, np.take_along_axis(values, nearest, -1)[:, 0], without)
+
+    return LeaderState(
+        of_nearest(gap, leaders.gap),
+        of_nearest(speed, leaders.speed),
+        of_nearest(accel, leaders.accel),
+        has,
+    )
 
 
 CONFLICT_TIME_STEP = 0.25

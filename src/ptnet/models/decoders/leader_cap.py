@@ -1,9 +1,10 @@
 """No mode drives into the leader: PTNet's commanded accelerations capped behind the actor ahead.
 
 With ``data.samples.interaction=true`` every goal path knows the nearest actor ahead on it at
-the current step (:func:`ptnet.data.samples.interaction.leaders_on_paths`: gap along the path,
-its speed and acceleration along the path). ``model.leader_cap.enabled=true`` caps each
-commanded profile, before Pure Pursuit executes it, so that the actor can always stop
+the current step (:attr:`ptnet.data.batch.Batch.leader`, from
+:func:`ptnet.data.samples.interaction.leaders_on_paths`: gap along the path in metres, its
+speed and acceleration along the path in m/s and m/s^2). ``model.leader_cap.enabled=true``
+caps each commanded profile, before Pure Pursuit executes it, so that the actor can always stop
 ``standoff`` metres (centre to centre) behind where the leader will be if it holds its speed,
 or, when it is braking, brakes to a standstill:
 
@@ -29,7 +30,7 @@ nearer (tested to 5 cm in the T-junction's 10 m turn).
 
 Feasibility is kept: the capped command stays within ``accel_bounds``, and Pure Pursuit
 executes it as it executes any profile (the decoder's guarantees hold unchanged). The cap
-reads the current-step features only, so it adds no future information. Gradients pass
+reads the leader at the current step only, so it adds no future information. Gradients pass
 through ``min`` to the command where the cap does not bind and, where it binds, to the
 earlier commands through the speed and distance they set.
 
@@ -40,34 +41,13 @@ queues; README, Interaction features) is predicted to stay, so the follower wait
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
 from ptnet.config_checks import require_at_least
-from ptnet.data.features import INTERACTION_FEATURES, INTERACTION_SCALE, LEADER_FEATURES
+from ptnet.data.samples.interaction import LeaderState
 from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN, end_speed_weight
-
-
-class LeaderState(NamedTuple):
-    """The actor ahead on each goal path at the current step (``[B, G]`` each): gap along the
-    path (metres), speed and acceleration along the path (m/s, m/s^2), present (bool)."""
-
-    gap: Tensor
-    speed: Tensor
-    accel: Tensor
-    present: Tensor
-
-
-def leader_state(goal_features: Tensor) -> LeaderState:
-    """The leader columns of ``goal_features [B, G, F_g]`` built with
-    ``data.samples.interaction=true`` (:data:`ptnet.data.features.INTERACTION_FEATURES`
-    columns at the end, the leader's first), in physical units."""
-    start = goal_features.shape[-1] - INTERACTION_FEATURES
-    scale = goal_features.new_tensor(INTERACTION_SCALE[:LEADER_FEATURES])
-    columns = goal_features[..., start : start + LEADER_FEATURES] / scale
-    return LeaderState(columns[..., 0], columns[..., 1], columns[..., 2], columns[..., 3] > 0.5)
 
 
 def leader_travel(speed: Tensor, accel: Tensor, time: Tensor) -> Tensor:
@@ -159,13 +139,13 @@ def leader_cap(
     accel_bounds: tuple[float, float],
     position_step: str = "trapezoid",
 ) -> LeaderCap | None:
-    """The cap of ``model.leader_cap`` (None while not ``enabled``); it needs the leader columns,
-    so ``interaction`` (``data.samples.interaction``) must be on."""
+    """The cap of ``model.leader_cap`` (None while not ``enabled``); the samples' leaders are
+    found only with ``interaction`` (``data.samples.interaction``), so it must be on."""
     if not enabled:
         return None
     if not interaction:
         raise ValueError(
-            "model.leader_cap.enabled=true reads the leader columns of the goal features: "
-            "set data.samples.interaction=true as well"
+            "model.leader_cap.enabled=true caps behind the goal paths' leaders, which only "
+            "data.samples.interaction=true finds: set it as well"
         )
     return LeaderCap(standoff, braking, dt, accel_bounds, position_step=position_step)

@@ -6,7 +6,7 @@ from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
 from ptnet.models.decoders.lateral_offset import LateralOffset
-from ptnet.models.decoders.leader_cap import LeaderCap, leader_state
+from ptnet.models.decoders.leader_cap import LeaderCap
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
@@ -20,9 +20,10 @@ class PTNet(nn.Module):
     Modes are ordered goal-major: mode ``g * N + n`` is temporal mode n of goal g. Mode
     probabilities are a softmax over all valid (goal, temporal mode) pairs of an actor.
     With a ``leader_cap`` (:mod:`ptnet.models.decoders.leader_cap`) the profiles are capped
-    behind each path's leader before Pure Pursuit executes them. With a ``lateral_offset``
-    (:mod:`ptnet.models.decoders.lateral_offset`) every mode also predicts where in its lane it
-    drives, and Pure Pursuit tracks the mode's offset path instead of the goal path.
+    behind each path's leader (``batch.leader``) before Pure Pursuit executes them. With a
+    ``lateral_offset`` (:mod:`ptnet.models.decoders.lateral_offset`) every mode also predicts
+    where in its lane it drives, and Pure Pursuit tracks the mode's offset path instead of the
+    goal path.
     """
 
     def __init__(
@@ -48,8 +49,7 @@ class PTNet(nn.Module):
         ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
         accelerations, logits = self.head(actor, edges, goals)
         if self.leader_cap is not None:
-            leader = leader_state(batch.goal_features)
-            accelerations = self.leader_cap(accelerations, batch.current_speed, leader)
+            accelerations = self.leader_cap(accelerations, batch.current_speed, batch.leader)
         paths = batch.goal_paths
         if self.lateral_offset is not None:
             paths = self.lateral_offset(
