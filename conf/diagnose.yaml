@@ -1,5 +1,5 @@
 # Decoder floor: `python -m ptnet.tasks.diagnose [split=test] [data=...] [model.decoder.<key>=...]`
-# (src/ptnet/diagnose.py). Composes the same data and model groups as train.yaml.
+# (src/ptnet/tasks/diagnose.py). Composes the same data and model groups as train.yaml.
 defaults:
   - _self_
   - data: synthetic

@@ -1,5 +1,5 @@
 # Does a checkpoint trained with data.samples.interaction=true use the features?
-# `python -m ptnet.tasks.interaction_check ckpt_path=<file> [data=...]` (src/ptnet/interaction_check.py).
+# `python -m ptnet.tasks.interaction_check ckpt_path=<file> [data=...]` (src/ptnet/tasks/interaction_check.py).
 # The model and the sample settings come from the checkpoint; `data=` picks the samples of the
 # leader-hidden check.
 defaults:

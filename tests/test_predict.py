@@ -175,6 +175,23 @@ def test_a_checkpoint_whose_weights_no_longer_fit_its_net_says_so(trained, tmp_p
         load_checkpoint(tmp_path / "stale.ckpt")
 
 
+def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tmp_path):
+    """Its config names the goal-path config and the leaderboard suite by their old modules."""
+    make_config, checkpoint = trained
+    old = torch.load(checkpoint, weights_only=False)
+    module_config = old[CONFIG_KEY]["model"]["module"]
+    assert module_config["metrics"]["_target_"] == "ptnet.metrics.leaderboards.Av2Suite"
+    module_config["metrics"]["_target_"] = "ptnet.metrics.benchmarks.Av2Suite"
+    paths = old[CONFIG_KEY]["data"]["samples"]["paths"]
+    assert paths["_target_"] == "ptnet.data.goal_paths.PathConfig"
+    paths["_target_"] = "ptnet.data.paths.PathConfig"
+    torch.save(old, tmp_path / "moved.ckpt")
+    module, config = load_checkpoint(tmp_path / "moved.ckpt")
+    assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
+    assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
+    assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()
+
+
 def test_data_derived_buffers_load_from_the_checkpoint(make_config, tmp_path):
     checkpoint = fit_briefly(make_config, tmp_path, "model=covernet", "model.max_set_size=64")
     module, _ = load_checkpoint(checkpoint)

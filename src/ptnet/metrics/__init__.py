@@ -1,1 +1,2 @@
-"""Trajectory-error and physical-feasibility metrics."""
+"""Evaluation: trajectory errors, feasibility, the leaderboard suites and their epoch
+accumulators."""

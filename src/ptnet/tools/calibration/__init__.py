@@ -1,0 +1,1 @@
+"""The town against real recordings: driving statistics and stopped leaders."""
