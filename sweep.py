@@ -1,4 +1,5 @@
-"""Run a sweep and write its report: ``python sweep.py [name] [--report-only] [overrides]``."""
+"""Run a sweep and write its report:
+``python sweep.py <name> [--quick] [--report-only] [overrides]``."""
 
 import sys
 

@@ -1,7 +1,8 @@
 """The composed job configs (what ``python train.py --cfg job`` prints) match their snapshots.
 
-Snapshots: ``tests/snapshots/job_config/<name>.yaml``, one per model x data option, experiment
-and sweep. After an intended config change, regenerate them and review the diff:
+Snapshots: ``tests/snapshots/job_config/<name>.yaml``, one per model x data option, experiment,
+sweep and its quick variant (``sweep.py <name> --quick``). After an intended config change,
+regenerate them and review the diff:
 ``PTNET_UPDATE_SNAPSHOTS=1 pytest tests/test_config_composition.py``.
 
 A config matches its snapshot when the parsed values are equal and ``instantiate`` builds the
@@ -24,6 +25,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.tasks.sweep import sweep_name, sweep_overrides
 from tests.conftest import CONF_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +52,11 @@ COMBINATIONS = {
         for data in _options("data")
     },
     **{f"experiment__{name}": [f"experiment={name}"] for name in _options("experiment")},
-    **{f"sweep__{name}": [f"sweep={name}"] for name in _options("sweep")},
+    **{
+        f"sweep__{sweep_name(name, quick)}": sweep_overrides(name, quick)
+        for name in _options("sweep")
+        for quick in (False, True)
+    },
 }
 
 

@@ -1,4 +1,5 @@
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -6,8 +7,8 @@ import pytest
 from omegaconf import OmegaConf
 
 from ptnet.report import collect_runs, matching_fraction, write_report
+from ptnet.tasks.sweep import SWEEPS, sweep_name, sweep_overrides, wandb_destination
 from ptnet.tasks.sweep import main as sweep_main
-from ptnet.tasks.sweep import wandb_destination
 from ptnet.tasks.train import train
 
 
@@ -116,11 +117,50 @@ def test_a_finished_run_is_skipped(make_config):
     assert train(cfg) == {"test/ade": 1.25}
 
 
-def test_every_sweep_config_composes_with_its_parameters(make_config):
-    for sweep in sorted(p.stem for p in (Path(__file__).parents[1] / "conf/sweep").glob("*")):
-        cfg = make_config(f"sweep={sweep}", tiny=False)
-        assert cfg.sweep_name == sweep and cfg.skip_finished
-        assert cfg.logger.wandb.group == sweep
+def test_every_sweep_config_and_its_quick_variant_compose_with_their_parameters(make_config):
+    for sweep in SWEEPS:
+        for quick in (False, True):
+            cfg = make_config(*sweep_overrides(sweep, quick), tiny=False)
+            name = sweep_name(sweep, quick)
+            assert cfg.sweep_name == name and cfg.skip_finished
+            assert cfg.logger.wandb.group == name
+
+
+def test_the_quick_variant_runs_the_quick_town_with_the_sweeps_quick_seeds_apart():
+    from hydra import compose, initialize_config_dir
+
+    from tests.conftest import CONF_DIR
+
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(
+            config_name="train",
+            overrides=sweep_overrides("sample_efficiency", quick=True),
+            return_hydra_config=True,
+        )
+    assert cfg.trainer.max_epochs == 8 and cfg.data.source.config.num_logs == 16
+    assert cfg.hydra.sweeper.params.seed == cfg.sweep_quick_seeds == "0,1"
+    assert cfg.hydra.sweeper.params["data.train_fraction"] == "0.1,0.25,0.5,1.0"
+    assert cfg.hydra.sweep.dir.endswith("multirun/sample_efficiency_quick")
+
+
+def test_sweep_runs_train_py_with_the_sweeps_overrides_then_the_command_lines(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("PTNET_ROOT", str(tmp_path))
+    commands = []
+
+    def run(command, cwd):
+        commands.append(command)
+        return subprocess.CompletedProcess(command, 0)
+
+    monkeypatch.setattr(subprocess, "run", run)
+    assert sweep_main(["baselines", "--quick", "seed=0"]) == 1  # no finished run: no report
+    assert commands[0][2:] == [
+        "sweep=baselines",
+        "+sweep/variant=quick",
+        "sweep_name=baselines_quick",
+        "seed=0",
+    ]
 
 
 def test_the_slurm_launcher_composes_with_a_sweep():
@@ -203,7 +243,7 @@ def test_sweep_logs_the_reports_tables_and_figures_to_the_sweeps_wandb_group(tmp
         config.sweep_name = "baselines_quick"
         config.logger = {"wandb": {"project": "ptnet", "group": "${sweep_name}"}}
         OmegaConf.save(config, config_path)
-    assert sweep_main(["baselines_quick", "--report-only"]) == 0
+    assert sweep_main(["baselines", "--quick", "--report-only"]) == 0
     report_dir = sweep_dir / "report"
     assert (report_dir / "report.md").exists()
     run_id = (report_dir / "wandb_id.txt").read_text().strip()

@@ -1,4 +1,9 @@
-# wandb (offline, under the run dir) and a CSV log.
+# wandb (offline, under the run dir) and the CSV log of logger=csv, in that order: Lightning's
+# trainer.logger is the first.
+defaults:
+  - _self_
+  - csv
+
 wandb:
   _target_: lightning.pytorch.loggers.WandbLogger
   save_dir: ${paths.output_dir}
@@ -10,7 +15,3 @@ wandb:
   log_model: false
   id: null         # null: the run dir's (kept in <run dir>/wandb_id.txt), so a rerun continues it
   resume: allow
-csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
-  save_dir: ${paths.output_dir}
-  name: csv

@@ -2,9 +2,10 @@
 # Baselines (the paper's Table 1): PTNet-1T, GoalNet-1T, MTP, MultiPath, CoverNet and
 # constant velocity.
 defaults:
-  - sample_efficiency
+  - base/multirun
 
 sweep_name: baselines
+sweep_quick_seeds: 0   # the seeds of `sweep.py baselines --quick`
 hydra:
   sweeper:
     params:

@@ -3,9 +3,10 @@
 # rate calibrated on the real sensor logs (halt_probability 0.35; README, Town calibration):
 # PTNet-1T with the interaction features, without and with the cap, 3 seeds, full training data.
 defaults:
-  - interaction
+  - base/multirun
 
 sweep_name: interaction_halts
+sweep_quick_seeds: 0   # the seeds of `sweep.py interaction_halts --quick`
 data:
   source:
     config:
@@ -15,6 +16,6 @@ hydra:
     params:
       model: ptnet
       data.train_fraction: 1.0
+      seed: 0,1,2
       data.samples.interaction: true
       model.leader_cap.enabled: false,true
-      seed: 0,1,2

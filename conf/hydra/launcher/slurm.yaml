@@ -8,7 +8,8 @@ defaults:
 timeout_min: 240
 cpus_per_task: 8
 # Lightning's DDP runs one process per device and takes its rank from Slurm: one task per
-# device (trainer=ddp sets trainer.devices), on each of `nodes` (set trainer.num_nodes too).
+# device (trainer=ddp sets trainer.devices), on each of `nodes` (add +trainer.num_nodes=<nodes>:
+# the trainer config has no such key).
 tasks_per_node: ${trainer.devices}
 nodes: 1
 # Per node: the peak resident memory of a training process times the tasks, with room; the

@@ -33,13 +33,32 @@ def wandb_destination(sweep_dir: Path) -> tuple[str, str] | None:
     return str(wandb.project), str(wandb.get("group") or sweep_dir.name)
 
 
+def sweep_name(sweep: str, quick: bool) -> str:
+    """The name of ``sweep``'s runs (its folder under multirun/, its wandb group), ``<sweep>_quick``
+    for its quick variant."""
+    return f"{sweep}_quick" if quick else sweep
+
+
+def sweep_overrides(sweep: str, quick: bool) -> list[str]:
+    """The train.py overrides that select ``sweep`` or, with ``quick``, its quick variant
+    (conf/sweep/variant/quick.yaml) under its own name."""
+    if not quick:
+        return [f"sweep={sweep}"]
+    return [f"sweep={sweep}", "+sweep/variant=quick", f"sweep_name={sweep_name(sweep, quick)}"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description="Run a sweep (conf/sweep/<name>.yaml) as a Hydra multirun of train.py, "
         "skipping runs that already finished, then write <sweep dir>/report/report.md and log "
         "its tables and figures to the sweep's wandb group (offline, <sweep dir>/report/wandb).",
     )
-    parser.add_argument("sweep", nargs="?", default="sample_efficiency_quick", choices=SWEEPS)
+    parser.add_argument("sweep", choices=SWEEPS)
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="its quick variant (the quick town, 8 epochs, fewer seeds) in multirun/<name>_quick",
+    )
     parser.add_argument(
         "--report-only",
         action="store_true",
@@ -48,16 +67,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "overrides", nargs="*", help="extra Hydra overrides, e.g. hydra/launcher=slurm"
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_intermixed_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][sweep] %(message)s")
     root = Path(os.environ.get("PTNET_ROOT", os.getcwd()))
-    sweep_dir = root / "multirun" / args.sweep
+    sweep_dir = root / "multirun" / sweep_name(args.sweep, args.quick)
     status = 0
     if not args.report_only:
         command = [
             sys.executable,
             str(PROJECT_ROOT / "train.py"),
-            f"sweep={args.sweep}",
+            *sweep_overrides(args.sweep, args.quick),
             *args.overrides,
         ]
         log.info("running %s", " ".join(command))

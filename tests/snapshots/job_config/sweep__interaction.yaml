@@ -236,3 +236,4 @@ paths:
   cache_dir: ${paths.root_dir}/.cache/ptnet
   output_dir: ${hydra:runtime.output_dir}
 sweep_name: interaction
+sweep_quick_seeds: 0

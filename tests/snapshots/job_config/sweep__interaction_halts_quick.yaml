@@ -1,9 +1,9 @@
-task_name: train
+task_name: ${sweep_name}
 seed: 0
 threads: 1
 ckpt_path: null
 fit: true
-skip_finished: false
+skip_finished: true
 data:
   samples:
     _target_: ptnet.data.samples.config.SampleConfig
@@ -70,7 +70,7 @@ data:
     seed: 0
     config:
       _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
-      num_logs: 48
+      num_logs: 16
       log_duration: 30.0
       warmup: 5.0
       vehicles_per_log: 24
@@ -81,7 +81,7 @@ data:
       two_lane_probability: 0.4
       stop_sign_probability: 0.35
       off_map_probability: 0.15
-      halt_probability: 0.0
+      halt_probability: 0.35
       history_steps: ${data.history_steps}
       future_steps: ${data.future_steps}
       dt: ${data.dt}
@@ -104,18 +104,36 @@ model:
           future_steps: ${data.future_steps}
         hidden_dim: ${model.hidden_dim}
         num_layers: 2
-      _target_: ptnet.models.nets.goalnet.GoalNet
+      _target_: ptnet.models.nets.ptnet.PTNet
       head:
-        _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
+        _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
         hidden_dim: ${model.hidden_dim}
         future_steps: ${data.future_steps}
         temporal_modes: ${model.temporal_modes}
+        max_accel: ${model.max_accel}
+        knots: ${model.profile_knots}
         separate_mode_network: ${model.separate_mode_network}
-      dt: ${data.dt}
+      decoder: ${model.decoder}
+      leader_cap:
+        _target_: ptnet.models.decoders.leader_cap.leader_cap
+        enabled: ${model.leader_cap.enabled}
+        interaction: ${data.samples.interaction}
+        standoff: ${model.leader_cap.standoff}
+        braking: ${model.leader_cap.braking}
+        dt: ${model.decoder.output_dt}
+        accel_bounds: ${model.decoder.accel_bounds}
+        position_step: ${model.decoder.position_step}
+      lateral_offset:
+        _target_: ptnet.models.decoders.lateral_offset.lateral_offset
+        enabled: ${model.lateral_offset.enabled}
+        hidden_dim: ${model.hidden_dim}
+        temporal_modes: ${model.temporal_modes}
+        stations: ${model.lateral_offset.stations}
+        allowance: ${model.lateral_offset.allowance}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
       regression_weight: 1.0
-      heading_weight: 1.0
+      speed_weight: 1.0
     optimizer:
       _target_: torch.optim.AdamW
       _partial_: true
@@ -136,17 +154,47 @@ model:
       teleport: constant_velocity
       stationary: stationary
       no_lane: model
-  name: goalnet
-  temporal_modes: 3
+  name: ptnet
+  temporal_modes: 1
   hidden_dim: 128
+  max_accel: 8.0
+  profile_knots: 13
   lr: 0.001
   separate_mode_network: true
+  decoder:
+    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
+    output_dt: ${data.dt}
+    sim_dt: 0.1
+    lookahead: 10.0
+    lookahead_time: 1.0
+    min_lookahead: 5.0
+    max_curvature: 0.3
+    max_centripetal_accel: null
+    accel_bounds:
+    - -8.0
+    - 8.0
+    implementation: auto
+    position_step: trapezoid
+  leader_cap:
+    enabled: false
+    standoff: 6.0
+    braking: 4.0
+  lateral_offset:
+    enabled: true
+    stations:
+    - 0.0
+    - 10.0
+    - 20.0
+    - 35.0
+    - 55.0
+    - 80.0
+    allowance: ${data.samples.match_allowance}
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}
   accelerator: auto
   devices: 1
-  max_epochs: 15
+  max_epochs: 8
   gradient_clip_val: 1.0
   log_every_n_steps: 10
   num_sanity_val_steps: 0
@@ -158,7 +206,7 @@ logger:
     offline: true
     project: ptnet
     name: ${task_name}
-    group: null
+    group: ${sweep_name}
     tags: []
     log_model: false
     id: null
@@ -187,3 +235,5 @@ paths:
   root_dir: ${oc.env:PTNET_ROOT,.}
   cache_dir: ${paths.root_dir}/.cache/ptnet
   output_dir: ${hydra:runtime.output_dir}
+sweep_name: interaction_halts_quick
+sweep_quick_seeds: 0

@@ -1,9 +1,9 @@
-task_name: train
+task_name: ${sweep_name}
 seed: 0
 threads: 1
 ckpt_path: null
 fit: true
-skip_finished: false
+skip_finished: true
 data:
   samples:
     _target_: ptnet.data.samples.config.SampleConfig
@@ -70,7 +70,7 @@ data:
     seed: 0
     config:
       _target_: ptnet.data.sources.synthetic.config.SyntheticTownConfig
-      num_logs: 48
+      num_logs: 16
       log_duration: 30.0
       warmup: 5.0
       vehicles_per_log: 24
@@ -194,7 +194,7 @@ trainer:
   default_root_dir: ${paths.output_dir}
   accelerator: auto
   devices: 1
-  max_epochs: 15
+  max_epochs: 8
   gradient_clip_val: 1.0
   log_every_n_steps: 10
   num_sanity_val_steps: 0
@@ -206,7 +206,7 @@ logger:
     offline: true
     project: ptnet
     name: ${task_name}
-    group: null
+    group: ${sweep_name}
     tags: []
     log_model: false
     id: null
@@ -235,3 +235,5 @@ paths:
   root_dir: ${oc.env:PTNET_ROOT,.}
   cache_dir: ${paths.root_dir}/.cache/ptnet
   output_dir: ${hydra:runtime.output_dir}
+sweep_name: interaction_quick
+sweep_quick_seeds: 0

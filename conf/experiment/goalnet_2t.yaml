@@ -1,7 +1,0 @@
-# @package _global_
-# The paper's GoalNet-2T: 2 trajectory mode(s) per goal path, regressed in the path frame.
-defaults:
-  - override /model: goalnet
-
-model:
-  temporal_modes: 2
