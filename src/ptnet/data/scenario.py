@@ -84,6 +84,11 @@ class Repair:
     detail: str
 
 
+def repairs_made(*repairs: Repair) -> tuple[Repair, ...]:
+    """The ``repairs`` that happened (a count above zero), in their order."""
+    return tuple(repair for repair in repairs if repair.count)
+
+
 def listed(items: list[str], limit: int = 10) -> str:
     """``items`` joined by commas, cut after ``limit`` with how many more there are."""
     more = f", ... ({len(items) - limit} more)" if len(items) > limit else ""

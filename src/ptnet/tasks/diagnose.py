@@ -16,16 +16,7 @@ from ptnet.data.samples.store import SampleSet
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.runtime import hydra_entry, open_task
-from ptnet.tools.diagnosis import manoeuvres
-from ptnet.tools.diagnosis.floor_report import (
-    THRESHOLDS,
-    actor_diagnostics,
-    audit_figure,
-    floor_rows,
-    format_log_shares,
-    format_table,
-    log_label_shares,
-)
+from ptnet.tools.diagnosis import floor_report, manoeuvres
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +59,8 @@ def run(cfg: DictConfig) -> dict:
     decoder = _decoder(cfg)
     samples = _samples(cfg)
     offsets = _offset_profile(cfg)
-    actors = actor_diagnostics(decoder, samples, cfg.data.eval_batch_size, offsets)
-    rows = floor_rows(actors)
+    actors = floor_report.actor_diagnostics(decoder, samples, cfg.data.eval_batch_size, offsets)
+    rows = floor_report.floor_rows(actors)
     if rows["all"]["labelled"] == 0:
         log.warning(
             "none of the %d actors has a labelled goal path (goal_match & goal_mask): the "
@@ -78,8 +69,10 @@ def run(cfg: DictConfig) -> dict:
         )
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    per_log = log_label_shares(samples)
-    audit = audit_figure(samples, cfg.audit_samples, cfg.seed, output_dir / "label_audit.png")
+    per_log = floor_report.log_label_shares(samples)
+    audit = floor_report.audit_figure(
+        samples, cfg.audit_samples, cfg.seed, output_dir / "label_audit.png"
+    )
     log.info("label audit figure of %d samples: %s", cfg.audit_samples, audit)
     report = {
         "split": cfg.get("split"),
@@ -90,11 +83,11 @@ def run(cfg: DictConfig) -> dict:
             if offsets is None
             else OmegaConf.to_container(cfg.model.lateral_offset, resolve=True)
         ),
-        "thresholds": {name: getattr(manoeuvres, name) for name in THRESHOLDS},
+        "thresholds": {name: getattr(manoeuvres, name) for name in floor_report.THRESHOLDS},
         "rows": rows,
         "logs": per_log,
     }
-    table = format_table(rows) + "\n\n" + format_log_shares(per_log)
+    table = floor_report.format_table(rows) + "\n\n" + floor_report.format_log_shares(per_log)
     print(table)
     (output_dir / "diagnose.json").write_text(json.dumps(report, indent=2))
     (output_dir / "diagnose.txt").write_text(table + "\n")

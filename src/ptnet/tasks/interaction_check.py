@@ -13,18 +13,14 @@ from omegaconf import DictConfig
 
 from ptnet.checkpoint import load_checkpoint, use_checkpoint_samples
 from ptnet.runtime import hydra_entry, open_task
-from ptnet.tools.interaction_check import (
-    format_table,
-    hidden_leader_check,
-    plot_profiles,
-    standing_car_check,
-)
+from ptnet.tools import interaction_check as checks
 
 log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig) -> dict:
-    """Both checks of ``cfg.ckpt_path`` (module docstring); returns what the JSON holds."""
+    """Both checks (:mod:`ptnet.tools.interaction_check`) of ``cfg.ckpt_path``; returns what
+    the JSON holds."""
     open_task(cfg)
     module, config = load_checkpoint(cfg.ckpt_path)
     data = config["data"]
@@ -34,12 +30,12 @@ def run(cfg: DictConfig) -> dict:
             "(data.samples.interaction=false): there is nothing to check"
         )
     check = cfg.check
-    rows, profiles = standing_car_check(
+    rows, profiles = checks.standing_car_check(
         module, data, list(check.speeds), check.past_accel, check.gap, data["dt"]
     )
     use_checkpoint_samples(cfg.data, data)
     samples = instantiate(cfg.data).split_samples(check.split, rows="training")
-    hidden = hidden_leader_check(
+    hidden = checks.hidden_leader_check(
         module,
         samples,
         cfg.data.eval_batch_size,
@@ -48,7 +44,9 @@ def run(cfg: DictConfig) -> dict:
         data["samples"]["leader_reach"],
     )
     output_dir = Path(cfg.paths.output_dir)
-    figure = plot_profiles(profiles, max(check.speeds), data["dt"], output_dir / "standing_car.png")
+    figure = checks.plot_profiles(
+        profiles, max(check.speeds), data["dt"], output_dir / "standing_car.png"
+    )
     capped = getattr(module.net, "leader_cap", None) is not None
     result = {
         "checkpoint": str(cfg.ckpt_path),
@@ -59,7 +57,7 @@ def run(cfg: DictConfig) -> dict:
     (output_dir / "interaction_check.json").write_text(json.dumps(result, indent=1))
     cap = "with the leader cap" if capped else "without a leader cap"
     print(f"standing car {check.gap:g} m ahead (most probable mode per branch; {cap}):")
-    print(format_table(rows))
+    print(checks.format_table(rows))
     print(f"\nleader hidden, {check.split or 'all'} split: {json.dumps(hidden, indent=1)}")
     print(f"\nfigure: {figure}")
     return result

@@ -34,8 +34,6 @@ from ptnet.viz.plots import LabelledSample, plot_label_audit
 
 log = logging.getLogger(__name__)
 
-SPLITS = ("train", "val", "test")
-
 LABEL_GROUPS = ("lane", "lane_change", "map_free", "none")
 """The report's label columns: a lane path of the actor's own lanes, a lane-change path, the
 map-free path (for any of its reasons in :data:`~ptnet.data.samples.labels.LABEL_KINDS`), no label

@@ -39,6 +39,7 @@ from ptnet.data.scenario import (
     Lane,
     Repair,
     listed,
+    repairs_made,
 )
 
 WIDTH_SAMPLES = 10
@@ -155,34 +156,25 @@ def _map_repairs(
 ) -> tuple[Repair, ...]:
     """One repair of each kind that occurred: the ``degenerate`` segments dropped, the
     ``unknown`` links (``"<id>.<field> -> <other>"``) removed, the segments with ``no_width``."""
-    repairs = []
-    if degenerate:
-        repairs.append(
-            Repair(
-                DEGENERATE_LANE,
-                len(degenerate),
-                f"{map_file}: lane_segments [{listed([str(d) for d in sorted(degenerate)])}]: "
-                "fields left_lane_boundary/right_lane_boundary give a centerline of fewer than "
-                "2 distinct points; segments dropped",
-            )
-        )
-    if unknown:
-        repairs.append(
-            Repair(
-                UNKNOWN_LANE_LINK,
-                len(unknown),
-                f"{map_file}: lane_segments: {len(unknown)} link(s) to no lane segment of the "
-                f"archive (or a dropped one), removed: {listed(unknown)}",
-            )
-        )
-    if no_width:
-        repairs.append(
-            Repair(
-                UNKNOWN_LANE_WIDTH,
-                len(no_width),
-                f"{map_file}: lane_segments [{listed(no_width)}]: fields "
-                "left_lane_boundary/right_lane_boundary give no lane width (a boundary of fewer "
-                "than 2 distinct points, or a non-finite one); width left unknown",
-            )
-        )
-    return tuple(repairs)
+    return repairs_made(
+        Repair(
+            DEGENERATE_LANE,
+            len(degenerate),
+            f"{map_file}: lane_segments [{listed([str(d) for d in sorted(degenerate)])}]: "
+            "fields left_lane_boundary/right_lane_boundary give a centerline of fewer than "
+            "2 distinct points; segments dropped",
+        ),
+        Repair(
+            UNKNOWN_LANE_LINK,
+            len(unknown),
+            f"{map_file}: lane_segments: {len(unknown)} link(s) to no lane segment of the "
+            f"archive (or a dropped one), removed: {listed(unknown)}",
+        ),
+        Repair(
+            UNKNOWN_LANE_WIDTH,
+            len(no_width),
+            f"{map_file}: lane_segments [{listed(no_width)}]: fields "
+            "left_lane_boundary/right_lane_boundary give no lane width (a boundary of fewer "
+            "than 2 distinct points, or a non-finite one); width left unknown",
+        ),
+    )

@@ -23,6 +23,7 @@ from ptnet.data.scenario import (
     Repair,
     TrafficControl,
     listed,
+    repairs_made,
 )
 from ptnet.data.sources.nuscenes.devkit import MAP_FOLDER, import_devkit, reading
 
@@ -225,32 +226,23 @@ def _map_repairs(
 ) -> tuple[Repair, ...]:
     """One repair of each kind that occurred: the ``degenerate`` lanes dropped, the ``unknown``
     links (``"<token>.<outgoing|incoming> -> <other>"``) removed, the lanes with ``no_width``."""
-    repairs = []
-    if degenerate:
-        repairs.append(
-            Repair(
-                DEGENERATE_LANE,
-                len(degenerate),
-                f"{map_file}: lane/lane_connector [{listed(degenerate)}]: field arcline_path_3 "
-                "gives no centerline of 2 distinct points; lanes dropped",
-            )
-        )
-    if unknown:
-        repairs.append(
-            Repair(
-                UNKNOWN_LANE_LINK,
-                len(unknown),
-                f"{map_file}: connectivity: {len(unknown)} link(s) to no usable lane, removed: "
-                + listed(unknown),
-            )
-        )
-    if no_width:
-        repairs.append(
-            Repair(
-                UNKNOWN_LANE_WIDTH,
-                len(no_width),
-                f"{map_file}: lane/lane_connector [{listed(no_width)}]: field polygon_token "
-                "gives no valid polygon of positive area; width left unknown",
-            )
-        )
-    return tuple(repairs)
+    return repairs_made(
+        Repair(
+            DEGENERATE_LANE,
+            len(degenerate),
+            f"{map_file}: lane/lane_connector [{listed(degenerate)}]: field arcline_path_3 "
+            "gives no centerline of 2 distinct points; lanes dropped",
+        ),
+        Repair(
+            UNKNOWN_LANE_LINK,
+            len(unknown),
+            f"{map_file}: connectivity: {len(unknown)} link(s) to no usable lane, removed: "
+            + listed(unknown),
+        ),
+        Repair(
+            UNKNOWN_LANE_WIDTH,
+            len(no_width),
+            f"{map_file}: lane/lane_connector [{listed(no_width)}]: field polygon_token "
+            "gives no valid polygon of positive area; width left unknown",
+        ),
+    )
