@@ -25,6 +25,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.runtime import config_dir
 from ptnet.tasks.sweep import sweep_name, sweep_overrides
 from tests.conftest import CONF_DIR
 
@@ -151,3 +152,16 @@ def test_a_bad_nested_value_names_its_parameter_and_hydra_its_full_key(override,
         instantiate(job_config([override]).data)
     lines = str(error.value).splitlines()
     assert f"ValueError('{message}')" in lines and lines[-1] == f"full_key: {full_key}"
+
+
+@pytest.mark.parametrize(
+    ("config", "overrides"),
+    [("train", []), ("train", ["sweep=baselines"]), ("diagnose", []), ("bench", [])],
+)
+def test_every_entry_point_logs_to_its_entry_configs_name(config, overrides):
+    """The tasks all start in ``ptnet.runtime.hydra_entry``, so Hydra's job name (the log
+    file's, ``train.log``) comes from the entry config, not from the calling file."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config, overrides=overrides, return_hydra_config=True)
+    assert cfg.hydra.job.name == config

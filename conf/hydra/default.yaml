@@ -4,5 +4,5 @@ sweep:
   dir: ${paths.root_dir}/multirun/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
   subdir: ${hydra.job.num}
 job:
-  name: ${task_name}   # names the log file (<task_name>.log)
+  name: ${.config_name}   # the log file: <entry config>.log (train.log), as the entry points all start in ptnet.runtime
   chdir: false

@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_intermixed_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][sweep] %(message)s")
     root = Path(os.environ.get("PTNET_ROOT", os.getcwd()))
+    root.mkdir(parents=True, exist_ok=True)  # the runs and the report go below it
     sweep_dir = root / "multirun" / sweep_name(args.sweep, args.quick)
     status = 0
     if not args.report_only:
