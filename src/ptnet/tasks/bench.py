@@ -35,8 +35,7 @@ def run(cfg: DictConfig) -> None:
         logging.getLogger(name).setLevel(logging.WARNING)
     print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {cfg.repeats}")
     start = time.perf_counter()
-    optional = lambda path: None if path is None else Path(path)  # noqa: E731
-    trainer_cache = optional(cfg.trainer_cache_dir)
+    trainer_cache = None if cfg.trainer_cache_dir is None else Path(cfg.trainer_cache_dir)
     if figures & {1, 2, 3}:
         for position, threads in enumerate(cfg.figure_threads):
             print(f"--- {set_threads(threads)} intra-op threads", flush=True)

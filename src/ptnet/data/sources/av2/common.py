@@ -18,7 +18,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TypeVar
 
-from ptnet.data.sources.base import RecordError, install_hint
+from ptnet.data.sources.base import CONVERTER_VERSION, RecordError, install_hint
 
 SPLIT_NAMES = ("train", "val", "test")
 DEFAULT_SPLITS = {"train": "train", "val": "val", "test": "test"}
@@ -105,3 +105,42 @@ def split_log_ids(root: Path, splits: dict[str, str]) -> dict[str, list[str]]:
         split: sorted(e.name for e in (root / folder).iterdir() if e.is_dir())
         for split, folder in splits.items()
     }
+
+
+class SplitFolderSource:
+    """What both AV2 sources share: a dataset ``root`` with one folder per split, one record per
+    sub-folder of those (``"<split folder>/<id>"``: a scenario's or a log's), and the lane types
+    that become lanes. A source adds its ``name``, the files of a record (``_files``) and its
+    own settings to :meth:`folder_key`.
+
+    Raises:
+        ValueError: a missing ``root`` or split folder, or an unknown lane type (by name).
+    """
+
+    name: str
+
+    def __init__(self, root: str | Path, splits: Mapping[str, str], lane_types: Sequence[str]):
+        self.root = check_root(root)
+        self.split_folders = check_splits(self.root, splits)
+        self.lane_types = check_lane_types(lane_types)
+
+    def _files(self, record: str) -> Sequence[Path]:
+        raise NotImplementedError
+
+    def folder_key(self) -> str:
+        """The cache key of the folders and lane types (a source appends its own settings)."""
+        return (
+            f"{self.name}|converter={CONVERTER_VERSION}|root={self.root}"
+            f"|splits={sorted(self.split_folders.items())}|lane_types={list(self.lane_types)}"
+        )
+
+    def records(self) -> list[str]:
+        """Sorted ``"<split folder>/<id>"`` of every record folder."""
+        return sub_folders(self.root, list(self.split_folders.values()))
+
+    def files(self) -> list[Path]:
+        return [path for record in self.records() for path in self._files(record)]
+
+    def splits(self) -> dict[str, list[str]]:
+        """Record ids (= log ids) per split, from the split folders."""
+        return split_log_ids(self.root, self.split_folders)

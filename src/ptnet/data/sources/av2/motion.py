@@ -13,16 +13,12 @@ from ptnet.data.sources.av2.common import (
     AV2_DT,
     DEFAULT_LANE_TYPES,
     DEFAULT_SPLITS,
-    check_lane_types,
-    check_root,
-    check_splits,
+    SplitFolderSource,
     import_av2,
     read_file,
-    split_log_ids,
-    sub_folders,
 )
 from ptnet.data.sources.av2.lane_graph import lanes_from_map
-from ptnet.data.sources.base import CONVERTER_VERSION, RecordError
+from ptnet.data.sources.base import RecordError
 
 MOTION_CURRENT_INDEX = 49
 """AV2 motion: 50 observed steps, the last observed one is "now"."""
@@ -35,7 +31,7 @@ MOTION_MODULES = (
 """The av2 modules the motion converter uses, imported by its constructor to fail early."""
 
 
-class Av2MotionSource:
+class Av2MotionSource(SplitFolderSource):
     """The Argoverse 2 motion-forecasting dataset (``data=av2``).
 
     Layout: ``<root>/<split folder>/<scenario_id>/scenario_<scenario_id>.parquet`` and
@@ -66,9 +62,7 @@ class Av2MotionSource:
     ):
         for module in MOTION_MODULES:
             import_av2(module)
-        self.root = check_root(root)
-        self.split_folders = check_splits(self.root, splits)
-        self.lane_types = check_lane_types(lane_types)
+        super().__init__(root, splits, lane_types)
 
     def _files(self, record: str) -> tuple[Path, Path]:
         """The scenario parquet and the map archive of ``record``."""
@@ -79,22 +73,8 @@ class Av2MotionSource:
             folder / f"log_map_archive_{scenario_id}.json",
         )
 
-    def records(self) -> list[str]:
-        """Sorted ``"<split folder>/<scenario_id>"`` of every scenario folder."""
-        return sub_folders(self.root, list(self.split_folders.values()))
-
     def cache_key(self) -> str:
-        return (
-            f"{self.name}|converter={CONVERTER_VERSION}|root={self.root}"
-            f"|splits={sorted(self.split_folders.items())}|lane_types={list(self.lane_types)}"
-        )
-
-    def files(self) -> list[Path]:
-        return [path for record in self.records() for path in self._files(record)]
-
-    def splits(self) -> dict[str, list[str]]:
-        """Scenario ids (= log ids) per split, from the split folders."""
-        return split_log_ids(self.root, self.split_folders)
+        return self.folder_key()
 
     def load(self, record: str) -> Iterator[Scenario | tuple[str, str]]:
         """The one scenario of ``record``, or ``(record, reason)`` if it cannot be read."""

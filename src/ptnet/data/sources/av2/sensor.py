@@ -14,16 +14,12 @@ from ptnet.data.sources.av2.common import (
     AV2_DT,
     DEFAULT_LANE_TYPES,
     DEFAULT_SPLITS,
-    check_lane_types,
-    check_root,
-    check_splits,
+    SplitFolderSource,
     import_av2,
     read_file,
-    split_log_ids,
-    sub_folders,
 )
 from ptnet.data.sources.av2.lane_graph import lanes_from_map
-from ptnet.data.sources.base import CONVERTER_VERSION, RecordError
+from ptnet.data.sources.base import RecordError
 
 SENSOR_EGO_ID = "ego"
 """Track id of the recording vehicle of a sensor log (:meth:`Av2SensorSource.ego_track`)."""
@@ -89,7 +85,7 @@ def sensor_type(category: str) -> str:
     return "vehicle" if category == "REGULAR_VEHICLE" else category.lower()
 
 
-class Av2SensorSource:
+class Av2SensorSource(SplitFolderSource):
     """Logs of the Argoverse 2 sensor dataset cut into windows (``data=av2_sensor``).
 
     Layout: ``<root>/<split folder>/<log_id>/annotations.feather`` (3D cuboid tracks, each in
@@ -152,14 +148,12 @@ class Av2SensorSource:
             raise ValueError(
                 f"smoothing_window must be an odd integer >= 3, got {smoothing_window}"
             )
-        self.root = check_root(root)
         self.history_steps = int(history_steps)
         self.future_steps = int(future_steps)
         self.dt = float(dt)
         self.stride_steps = int(round(stride_steps))
         self.smoothing_window = int(smoothing_window)
-        self.split_folders = check_splits(self.root, splits)
-        self.lane_types = check_lane_types(lane_types)
+        super().__init__(root, splits, lane_types)
 
     @property
     def window_steps(self) -> int:
@@ -169,10 +163,6 @@ class Av2SensorSource:
     def num_windows(self, num_steps: int) -> int:
         """Windows cut from a log of ``num_steps`` steps."""
         return max(0, (num_steps - self.window_steps) // self.stride_steps + 1)
-
-    def records(self) -> list[str]:
-        """Sorted ``"<split folder>/<log_id>"`` of every log folder."""
-        return sub_folders(self.root, list(self.split_folders.values()))
 
     def _files(self, record: str) -> list[Path]:
         """The files of ``record`` the conversion reads."""
@@ -184,19 +174,10 @@ class Av2SensorSource:
         ]
 
     def cache_key(self) -> str:
-        return (
-            f"{self.name}|converter={CONVERTER_VERSION}|root={self.root}"
-            f"|splits={sorted(self.split_folders.items())}|lane_types={list(self.lane_types)}"
+        return self.folder_key() + (
             f"|history={self.history_steps}|future={self.future_steps}|dt={self.dt}"
             f"|stride_steps={self.stride_steps}|smoothing={self.smoothing_window}"
         )
-
-    def files(self) -> list[Path]:
-        return [path for record in self.records() for path in self._files(record)]
-
-    def splits(self) -> dict[str, list[str]]:
-        """Log ids per split, from the split folders."""
-        return split_log_ids(self.root, self.split_folders)
 
     def load(self, record: str) -> Iterator[Scenario | tuple[str, str]]:
         """The window scenarios of one log; ``(name, reason)`` for a log (or a window) that

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from numbers import Integral, Real
 from types import UnionType
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
@@ -182,13 +183,14 @@ class SyntheticTownConfig:
 
 def check_scalar_type(name: str, value: Any, kind: Any) -> None:
     """Check that a field ``name`` typed ``kind`` (bool, int, float, str, or an optional one;
-    other types pass) holds such a value: an int for a float, never a bool for a number.
+    other types pass) holds such a value: any integer for an int (numpy's too), any real number
+    for a float, never a bool for a number.
 
     Raises:
         ValueError: naming the field, its type and the value.
     """
     options = get_args(kind) if get_origin(kind) in (Union, UnionType) else (kind,)
-    scalars = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
+    scalars = {bool: (bool, np.bool_), int: (Integral,), float: (Real,), str: (str,)}
     if not all(option in scalars or option is type(None) for option in options):
         return
     if value is None and type(None) in options:
