@@ -8,7 +8,7 @@ import sys
 
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from torch import Tensor
 
@@ -99,6 +99,13 @@ def assert_same(results, paths: Tensor, conditioned: tuple[float, float] = (0.0,
         )
 
 
+OVERFLOW_GRADIENT = 1e300
+"""Gradients this large are the overflow of an exponentially unstable lane (more than its
+lookahead travelled per sim step, as a 1.5 m lookahead at 33 m/s: README, tests/test_fast_actors),
+where the two implementations' last-bit differences end in a NaN on one side and 1e308 on the
+other; nothing is left to compare there."""
+
+
 @st.composite
 def goal_scenes(draw):
     """G goal paths with N temporal modes each (``[G, 1, P, 2]`` paths, ``[G, N, T]``
@@ -159,7 +166,8 @@ def test_property_fused_equals_the_reference(
     """Forward to 1e-10 (float64) and gradients with respect to paths, accelerations and speed
     to 1e-8 relative, for ptnet (no centripetal limit) and ptnet_plus, with either position
     step; on ill-conditioned lanes to within the reference's own rounding sensitivity
-    (:func:`conditioning`)."""
+    (:func:`conditioning`). Not compared: scenes whose reference gradients reach float64's
+    overflow range (:data:`OVERFLOW_GRADIENT`)."""
     paths, accelerations, speed = scene
     kwargs = {
         "output_dt": 0.1 * substeps,
@@ -169,6 +177,7 @@ def test_property_fused_equals_the_reference(
         "position_step": position_step,
     }
     results = rollouts(paths, accelerations, speed, **kwargs)
+    assume(all(float(g.abs().max()) < OVERFLOW_GRADIENT for g in results["reference"][1]))
     try:
         assert_same(results, paths)
     except AssertionError:
