@@ -560,8 +560,14 @@ NUSCENES_HAND_MADE_EXPECTED = {
     "suite, suite_expected",
     [
         (None, {}),
-        (Av2Suite(top_k=(1, 2, 5), monitor="min_ade_k5"), AV2_HAND_MADE_EXPECTED),
-        (NuScenesSuite(top_k=(1, 2, 5), monitor="min_ade_k5"), NUSCENES_HAND_MADE_EXPECTED),
+        (
+            Av2Suite(top_k=(1, 2, 5), monitor="min_ade_k5"),
+            AV2_HAND_MADE_EXPECTED | {"modes_below_k5": 1.0},  # 2 and 3 valid modes
+        ),
+        (
+            NuScenesSuite(top_k=(1, 2, 5), monitor="min_ade_k5"),
+            NUSCENES_HAND_MADE_EXPECTED | {"modes_below_k5": 1.0},
+        ),
     ],
     ids=["ours", "av2", "nuscenes"],
 )

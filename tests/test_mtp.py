@@ -191,6 +191,6 @@ def test_overfitting_a_constant_straight_future_cuts_the_loss_by_over_90_percent
 def test_the_model_config_builds_the_net(make_config):
     cfg = make_config("model=mtp", tiny=False)
     module = instantiate(cfg.model.module)
-    assert module.net.num_modes == 3
+    assert module.net.num_modes == 6  # the suite's K (metrics.modes)
     assert module.net.future_steps == cfg.data.future_steps
     assert isinstance(module.loss, MTPLoss) and module.loss.angle_threshold == 5.0

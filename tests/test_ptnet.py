@@ -70,11 +70,95 @@ def test_targets_split_over_matching_goals_and_pick_the_closest_temporal_mode():
     prediction = Prediction(
         trajectories, torch.log(torch.full((1, 6), 1 / 6)), torch.ones(1, 6, dtype=torch.bool)
     )
-    target = goal_mode_targets(prediction, batch)
+    target, weights = goal_mode_targets(prediction, batch)
     torch.testing.assert_close(target, torch.tensor([[0.0, 0.5, 0.5, 0.0, 0.0, 0.0]]))
+    torch.testing.assert_close(weights, target)
     losses = GoalModeLoss()(prediction, batch)
     assert torch.isclose(losses["classification"], torch.log(torch.tensor(6.0)))
     assert torch.isclose(losses["regression"], torch.tensor(0.0))
+
+
+def test_reserve_profiles_train_beside_the_temporal_mode_and_share_the_probability_target():
+    """One temporal mode and two reserve profiles per goal: half the probability goes to the
+    temporal mode, half to the closest of all three; the regression to the temporal mode and to
+    the closest reserve profile."""
+    gt = torch.zeros(1, 4, 2)
+    gt[..., 0] = torch.arange(1.0, 5.0)
+    near, mid, far = gt[0], gt[0] + 1.0, gt[0] + 3.0
+    # goal 0: temporal far, reserves near / far; goal 1: temporal mid, reserves far / mid
+    trajectories = torch.stack([far, near, far, mid, far, mid])[None]
+    batch = type("B", (), {})()
+    batch.future = gt
+    batch.goal_mask = torch.tensor([[True, True]])
+    batch.goal_match = torch.tensor([[True, True]])
+    prediction = Prediction(
+        trajectories, torch.log(torch.full((1, 6), 1 / 6)), torch.ones(1, 6, dtype=torch.bool)
+    )
+    target, weights = goal_mode_targets(prediction, batch, temporal_modes=1)
+    torch.testing.assert_close(target, torch.tensor([[0.25, 0.25, 0.0, 0.5, 0.0, 0.0]]))
+    only_closest = goal_mode_targets(prediction, batch, temporal_modes=1, temporal_share=0.0)
+    torch.testing.assert_close(only_closest[0], torch.tensor([[0.0, 0.5, 0.0, 0.5, 0.0, 0.0]]))
+    torch.testing.assert_close(weights, torch.tensor([[0.5, 0.5, 0.0, 0.5, 0.0, 0.5]]))
+    with pytest.raises(ValueError, match="temporal_modes=4 must be between 1 and the 3"):
+        goal_mode_targets(prediction, batch, temporal_modes=4)
+
+
+@pytest.mark.parametrize("lateral", [False, True])
+def test_reserve_profiles_leave_the_paper_nets_loss_gradients_as_they_are(lateral):
+    """PTNet-1T with reserve profiles up to 6 and without: the same weights of the paper's net
+    get the same loss gradients (the reserves read the embeddings detached and the gate
+    factors out of the paper's classification)."""
+    batch = junction_batch()
+    nets = {}
+    for fill in (None, 6):
+        torch.manual_seed(0)
+        nets[fill] = PTNet(
+            GoalGraphEncoder(feature_dims(CONFIG, 20, 60), hidden_dim=32),
+            TemporalProfileHead(32, 60, temporal_modes=1, fill_modes=fill),
+            PurePursuitDecoder(output_dt=0.1, implementation="reference"),
+            lateral_offset=LateralOffset(32, 1, reserve_modes=0 if fill is None else 5)
+            if lateral
+            else None,
+        )
+    paper, filled = nets[None], nets[6]
+    filled.load_state_dict(paper.state_dict(), strict=False)
+    gradients = {}
+    for fill, net in nets.items():
+        with torch.no_grad():  # train the reserves' last layers away from their start
+            for module in (net.head.reserve_mlp, getattr(net.lateral_offset, "reserve_mlp", None)):
+                if module is not None:
+                    module[-1].weight.normal_(0, 0.1)
+        loss = GoalModeLoss(temporal_modes=1, speed_weight=1.0)(net(batch), batch)["loss"]
+        net.zero_grad()
+        loss.backward()
+        gradients[fill] = {n: p.grad for n, p in net.named_parameters() if "reserve" not in n}
+    assert gradients[None].keys() == gradients[6].keys()
+    for name, gradient in gradients[None].items():
+        torch.testing.assert_close(gradients[6][name], gradient, rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_reserve_profiles_fill_k_distinct_modes_for_an_actor_with_one_path():
+    """An untrained PTNet-1T with ``fill_modes=6``: every goal has the temporal mode and five
+    reserve profiles starting from distinct constant accelerations, so after merging modes
+    closer than 1 m at the end a moving actor with a single path still has 6 modes."""
+    batch = batch_of([stem_scenario(8.0, 0.0)])
+    batch.goal_mask[:, 1:] = False  # the first goal path alone
+    torch.manual_seed(0)
+    net = PTNet(
+        GoalGraphEncoder(feature_dims(CONFIG, 20, 60), hidden_dim=64),
+        TemporalProfileHead(64, 60, temporal_modes=1, fill_modes=6),
+        PurePursuitDecoder(output_dt=0.1),
+        lateral_offset=LateralOffset(64, 1, reserve_modes=5),
+    )
+    prediction = net(batch)
+    assert prediction.trajectories.shape[1] == 6 * batch.goal_mask.shape[1]
+    merged = prediction.merge_near_duplicates(1.0)
+    assert int(merged.mode_mask.sum()) == 6
+    torch.testing.assert_close(merged.probabilities().sum(-1), torch.ones(1))
+    accelerations = prediction.accelerations[0, :6, 0]
+    torch.testing.assert_close(
+        accelerations, torch.tensor([0.0, 0.5, -0.5, 1.0, -1.0, 1.5]), atol=1e-5, rtol=0
+    )
 
 
 def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
@@ -94,7 +178,7 @@ def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
         optimizer.step()
     prediction = net(batch)
     final = loss_fn(prediction, batch)
-    target = goal_mode_targets(prediction, batch)
+    target = goal_mode_targets(prediction, batch)[0]
     entropy = -(target * target.clamp_min(1e-12).log()).sum(-1).mean()  # the floor of the CE
     assert final["regression"].item() < 0.01, final
     assert final["classification"].item() - entropy.item() < 0.02, final
@@ -120,7 +204,7 @@ def test_lateral_offsets_learn_where_in_the_lane_the_futures_drive():
             optimizer.step()
         with torch.no_grad():
             prediction = net(batch)
-        best = goal_mode_targets(prediction, batch).argmax(-1)
+        best = goal_mode_targets(prediction, batch)[0].argmax(-1)
         chosen = prediction.trajectories[torch.arange(len(best)), best]
         errors[lateral] = float((chosen - batch.future).norm(dim=-1).mean())
     assert errors[True] < 0.5 * errors[False], errors
@@ -160,6 +244,11 @@ def test_model_configs_build_the_nets(make_config):
         cfg = make_config(f"model={model}", tiny=False)
         module = instantiate(cfg.model.module)
         assert module.net.head.temporal_modes == modes
+        assert module.net.head.modes == 6  # the av2 suite's K: reserve profiles fill it
+        assert module.net.lateral_offset.reserve_mlp is not None
+        assert module.loss.temporal_modes == modes
+    paper_modes = make_config("model=ptnet", "model.fill_modes=null", tiny=False)
+    assert instantiate(paper_modes.model.module).net.head.modes == 1
     plus = instantiate(make_config("model=ptnet_plus", tiny=False).model.module)
     assert plus.net.decoder.max_centripetal_accel == 9.0
     assert plus.net.decoder.implementation == "auto"

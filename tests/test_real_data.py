@@ -100,6 +100,15 @@ def test_training_on_real_av2_data_runs_end_to_end(make_config, samples_root, na
     # the suite's min_fde_k1 and the most probable mode's fde, summed over actors by two
     # metrics in their own order: equal to float64 rounding
     assert metrics["test/min_fde_k1"] == pytest.approx(metrics["test/fde"], rel=1e-12)
+    # every split reads val/: the protocol says the test split selected the checkpoint
+    assert metrics["protocol/split/test"].endswith("/val")
+    assert metrics["protocol/split/train"] == metrics["protocol/split/test"]
+    assert metrics["protocol/checkpoint_selected_on"] == "val"
+    assert metrics["protocol/test_is_selection_split"] == 1.0
+    assert metrics["protocol/test_logs_in_selection_split"] == metrics["protocol/test_logs"]
+    assert metrics["protocol/modes"] == 6.0 and metrics["test/modes_below_k6"] == 0.0
+    summary = (Path(cfg.paths.output_dir) / "summary.txt").read_text()
+    assert "protocol/test_is_selection_split: 1" in summary
 
 
 @pytest.mark.slow

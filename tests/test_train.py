@@ -51,8 +51,16 @@ def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
     missing = [k for k in REQUIRED_KEYS if k not in metrics]
     assert not missing, f"missing keys: {missing}"
     assert metrics.pop("metric_suite") == "av2"
+    protocol = {k: metrics.pop(k) for k in list(metrics) if k.startswith("protocol/")}
     assert all(v == v for v in metrics.values()), "NaN in test metrics"
     assert (Path(cfg.paths.output_dir) / "test_scenes.png").exists()
+    assert protocol["protocol/split/test"].startswith("seeded log split")
+    assert protocol["protocol/test_is_selection_split"] == 0.0
+    assert (protocol["protocol/history_steps"], protocol["protocol/future_steps"]) == (20, 60)
+    assert protocol["protocol/modes"] == 6.0 and protocol["protocol/top_k"] == "1,6"
+    assert metrics["test/modes_below_k6"] == 0.0
+    summary = (Path(cfg.paths.output_dir) / "summary.txt").read_text()
+    assert "protocol/population: training" in summary
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)

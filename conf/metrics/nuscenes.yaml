@@ -5,6 +5,8 @@
 _target_: ptnet.metrics.leaderboards.NuScenesSuite
 top_k: [1, 5, 10]
 miss_threshold: 2.0    # m
+modes: 10              # K: the ranked modes every model gives every actor (>= the largest top_k)
+mode_separation: 1.0   # m: modes whose final positions are closer are merged into the more probable
 monitor: min_ade_k1    # the key (val/<key>) checkpoints are selected on, lower is better:
 # the most probable mode's ADE, so the classification counts (min_ade_k5 ignores it)
 off_road: true         # test/off_road_rate; false for data without a drivable-area map

@@ -9,6 +9,7 @@ module:
     _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
     future_steps: ${data.future_steps}
     dt: ${data.dt}
+    modes: ${metrics.modes}   # the held speed first, then constant accelerations around it
   loss: null
   optimizer: null
   scheduler: null

@@ -7,7 +7,7 @@ defaults:
   - module: default
 
 name: mtp
-num_modes: 3           # M
+num_modes: ${metrics.modes}   # M: the benchmark's K (3 in the paper's comparison: model.num_modes=3)
 hidden_dim: 128
 lr: 1.0e-3
 module:

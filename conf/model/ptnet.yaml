@@ -7,6 +7,7 @@ defaults:
 
 name: ptnet
 temporal_modes: 1      # N: 1, 2, 3 give the paper's PTNet-1T/2T/3T
+fill_modes: ${metrics.modes}   # K: reserve profiles per goal up to max(N, K), so one goal path fills the benchmark's K (src/ptnet/models/heads/mlps.py); null: the paper's N only
 hidden_dim: 128
 max_accel: 8.0         # m/s^2, bound of the scaled tanh on the profiles
 profile_knots: 13      # profile values per mode over the horizon (every 0.5 s at 6 s)
@@ -43,6 +44,7 @@ module:
       max_accel: ${model.max_accel}
       knots: ${model.profile_knots}
       separate_mode_network: ${model.separate_mode_network}
+      fill_modes: ${model.fill_modes}
     decoder: ${model.decoder}
     leader_cap:
       _target_: ptnet.models.decoders.leader_cap.leader_cap
@@ -60,7 +62,10 @@ module:
       temporal_modes: ${model.temporal_modes}
       stations: ${model.lateral_offset.stations}
       allowance: ${model.lateral_offset.allowance}
+      fill_modes: ${model.fill_modes}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
+    temporal_modes: ${model.temporal_modes}
+    temporal_share: 0.5   # of a matched goal's probability target on its temporal mode, the rest on its closest mode
     regression_weight: 1.0
     speed_weight: 1.0     # m/s error per step: keeps the late profile knots where the ground truth drives

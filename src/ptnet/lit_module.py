@@ -7,7 +7,7 @@ from collections.abc import Callable
 import lightning as L
 import torch
 from torch import nn
-from torchmetrics import MinMetric
+from torchmetrics import MeanMetric, MinMetric
 
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
@@ -21,7 +21,7 @@ from ptnet.metrics.accumulators import (
 )
 from ptnet.metrics.leaderboards import Av2Suite, BenchmarkSuite
 from ptnet.metrics.trajectory import nearest_goal, rank_modes
-from ptnet.models.fallback import Fallbacks
+from ptnet.models.fallback import Fallbacks, fill_to_k
 from ptnet.models.prediction import Prediction
 
 
@@ -95,7 +95,7 @@ class TrajectoryModule(L.LightningModule):
         self.net = net
         self.loss = loss
         self.suite = metrics if metrics is not None else Av2Suite()
-        self.fallbacks = Fallbacks(fallback, dt, future_steps)
+        self.fallbacks = Fallbacks(fallback, dt, future_steps, self.suite.modes)
         self.secondary = primary_and_secondary(population)[1]
         self.val_errors = TrajectoryErrorMetrics(dt, future_steps, self.suite)
         self.test_metrics = nn.ModuleDict(
@@ -108,6 +108,7 @@ class TrajectoryModule(L.LightningModule):
                 "gt_jerk": JerkMetrics(dt=dt),
                 "off_road": OffRoadRate(),
                 "errors_secondary": TrajectoryErrorMetrics(dt, future_steps, self.suite),
+                "filled": MeanMetric(),
             }
         )
         self.val_best = MinMetric()
@@ -142,8 +143,26 @@ class TrajectoryModule(L.LightningModule):
         return self.loss is not None and any(p.requires_grad for p in self.net.parameters())
 
     def forward(self, batch: Batch) -> Prediction:
-        """The net's predictions, those of fallback actors replaced (``fallback``)."""
-        return self.fallbacks(self.net(batch), batch)
+        """The net's predictions as evaluated: those of fallback actors replaced
+        (``fallback``), near-duplicate modes merged (the suite's ``mode_separation``)."""
+        return self.evaluated(self.net(batch), batch)[0]
+
+    def evaluated(self, prediction: Prediction, batch: Batch) -> tuple[Prediction, torch.Tensor]:
+        """``prediction`` (the net's) as scored and written: fallbacks applied, modes whose
+        final positions lie within the suite's ``mode_separation`` of a more probable mode
+        dropped (:meth:`Prediction.merge_near_duplicates`), and an actor still short of the
+        suite's K ``modes`` filled (:func:`~ptnet.models.fallback.fill_to_k`). Also returns
+        ``[B]`` bool: the actors that needed filler modes."""
+        prediction = self.fallbacks(prediction, batch)
+        prediction = prediction.merge_near_duplicates(self.suite.mode_separation)
+        return fill_to_k(
+            prediction,
+            batch.current_speed,
+            self.suite.modes,
+            self.suite.mode_separation,
+            self.hparams.dt,
+            self.hparams.future_steps,
+        )
 
     def model_step(self, batch: Batch) -> tuple[Prediction, dict[str, torch.Tensor]]:
         """The training step: predict, then score the loss."""
@@ -152,8 +171,8 @@ class TrajectoryModule(L.LightningModule):
         return prediction, losses
 
     def evaluation_step(self, stage: str, batch: Batch) -> tuple[Prediction, torch.Tensor]:
-        """Validation and test: the net's predictions with the fallbacks applied, and which
-        actors ``[B]`` the model serves; their loss is logged."""
+        """Validation and test: the net's predictions as evaluated (:meth:`evaluated`), and
+        which actors ``[B]`` the model serves; their loss is logged."""
         prediction = self.net(batch)
         served = ~self.fallbacks.used(batch)
         if self.loss is not None and bool(served.any()):
@@ -161,7 +180,10 @@ class TrajectoryModule(L.LightningModule):
             self._log_losses(
                 stage, self.loss(prediction.select(served), served_batch), served_batch
             )
-        return self.fallbacks(prediction, batch), served
+        evaluated, filled = self.evaluated(prediction, batch)
+        if stage == "test":
+            self.test_metrics["filled"].update(filled[batch.population == PRIMARY].double())
+        return evaluated, served
 
     def _log_losses(self, stage: str, losses: dict[str, torch.Tensor], batch: Batch) -> None:
         on_step = stage == "train"
@@ -277,11 +299,12 @@ class TrajectoryModule(L.LightningModule):
         return {"prediction": everyone}
 
     def _update_goals(self, prediction: Prediction, batch: Batch) -> None:
+        nearest = nearest_goal(prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask)
         mode_goal = prediction.goal_index
-        if mode_goal is None:
-            mode_goal = nearest_goal(
-                prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask
-            )
+        # a net without goals, or a filler mode of fill_to_k: the goal nearest its end
+        mode_goal = (
+            nearest if mode_goal is None else torch.where(mode_goal >= 0, mode_goal, nearest)
+        )
         self.test_metrics["goals"].update(
             prediction.trajectories,
             prediction.log_probs,
@@ -336,7 +359,10 @@ class TrajectoryModule(L.LightningModule):
         values = {}
         for name, metric in self.test_metrics.items():
             prefix = self._test_prefix(name)
-            if prefix is not None:
+            if name == "filled":
+                # the share of actors short of K distinct modes that got filler modes
+                values[f"test/modes_filled_k{self.suite.modes}"] = metric.compute()
+            elif prefix is not None:
                 values |= {f"{prefix}{k}": v for k, v in metric.compute().items()}
             metric.reset()
         self.log_dict(values)

@@ -11,29 +11,67 @@ from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.prediction import Prediction
 
 
-def goal_mode_targets(prediction: Prediction, batch: Batch) -> Tensor:
-    """Target mode probabilities ``[B, M]``: ``1/|G*|`` for each goal the future matches, times
-    one-hot on that goal's temporal mode closest to the ground truth (mean L2 over steps).
+def _closest_one_hot(distance: Tensor, first: int, last: int) -> Tensor:
+    """``[B, G, P]``: one-hot on the mode in ``first:last`` of each goal closest to the ground
+    truth (``distance [B, G, P]``), zero elsewhere and where the range is empty."""
+    one_hot = torch.zeros_like(distance)
+    if last > first:
+        best = distance[..., first:last].argmin(-1, keepdim=True) + first
+        one_hot.scatter_(-1, best, 1.0)
+    return one_hot
 
-    Modes must be goal-major (mode ``g * N + n``), as :class:`ptnet.models.nets.ptnet.PTNet` orders
-    them.
+
+def goal_mode_targets(
+    prediction: Prediction,
+    batch: Batch,
+    temporal_modes: int | None = None,
+    temporal_share: float = 0.5,
+) -> tuple[Tensor, Tensor]:
+    """Target mode probabilities and regression weights, both ``[B, M]``.
+
+    Each goal the future matches gets ``1/|G*|``. Of its P modes, the first ``temporal_modes``
+    N are the paper's temporal modes and the others reserve profiles
+    (:mod:`ptnet.models.heads.mlps`; None: all P are temporal modes). The probability target
+    puts ``temporal_share`` of a goal's share on its temporal mode closest to the ground truth
+    (mean L2 over steps), the paper's target, and the rest on its closest mode among all P: the
+    temporal modes stay the most probable modes of their goals (the most probable mode
+    remains the paper's), and a reserve profile is as probable as it is often the best. The
+    regression weights put the goal's share on the closest temporal mode and again on the
+    closest reserve profile, so the temporal modes train as in the paper and the reserve
+    profiles, winner takes all, on the alternatives. Without reserve profiles both are the
+    paper's target.
+
+    Modes must be goal-major (mode ``g * P + n``), as :class:`ptnet.models.nets.ptnet.PTNet`
+    orders them.
     """
     b, m, t, _ = prediction.trajectories.shape
     g = batch.goal_mask.shape[1]
     if m % g:
         raise ValueError(f"{m} modes do not split into {g} goals: modes must be goal-major")
-    distance = mean_displacement(prediction.trajectories, batch.future)
-    best = distance.detach().reshape(b, g, m // g).argmin(-1)
-    temporal = F.one_hot(best, m // g).to(distance.dtype)
+    per_goal = m // g
+    temporal = per_goal if temporal_modes is None else temporal_modes
+    if not 1 <= temporal <= per_goal:
+        raise ValueError(
+            f"temporal_modes={temporal_modes} must be between 1 and the {per_goal} modes per goal"
+        )
+    distance = mean_displacement(prediction.trajectories, batch.future).detach()
+    distance = distance.reshape(b, g, per_goal)
     match = (batch.goal_match & batch.goal_mask).to(distance.dtype)
-    spatial = match / match.sum(-1, keepdim=True).clamp_min(1.0)
-    return (spatial[:, :, None] * temporal).reshape(b, m)
+    spatial = (match / match.sum(-1, keepdim=True).clamp_min(1.0))[:, :, None]
+    closest_temporal = _closest_one_hot(distance, 0, temporal)
+    probability = spatial * (
+        temporal_share * closest_temporal
+        + (1.0 - temporal_share) * _closest_one_hot(distance, 0, per_goal)
+    )
+    weights = spatial * (closest_temporal + _closest_one_hot(distance, temporal, per_goal))
+    return probability.reshape(b, m), weights.reshape(b, m)
 
 
 class GoalModeLoss(nn.Module):
-    """Mode classification (cross-entropy to :func:`goal_mode_targets`) plus the
-    target-weighted smooth-L1 error of every mode's trajectory, averaged over actors: the
-    paper's loss.
+    """Mode classification (cross-entropy to the probability target of
+    :func:`goal_mode_targets`) plus the smooth-L1 error of every mode's trajectory weighted by
+    its regression weights, averaged over actors: the paper's loss, with reserve profiles
+    trained beside the temporal modes.
 
     Nets that predict headings independently of their positions (GoalNet) also need a heading
     target: ``heading_weight > 0`` adds the target-weighted smooth-L1 of the wrapped heading
@@ -46,15 +84,28 @@ class GoalModeLoss(nn.Module):
     ground truth drives.
 
     Args:
+        temporal_modes: N, the paper's modes per goal (the others are reserve profiles); None:
+            every mode per goal is a temporal mode.
+        temporal_share: of a matched goal's probability target, the share on its closest
+            temporal mode, the rest on its closest mode (:func:`goal_mode_targets`).
         regression_weight: weight of the trajectory term.
         heading_weight: weight of the heading term.
         speed_weight: weight of the speed term.
     """
 
     def __init__(
-        self, regression_weight: float = 1.0, heading_weight: float = 0.0, speed_weight: float = 0.0
+        self,
+        temporal_modes: int | None = None,
+        regression_weight: float = 1.0,
+        heading_weight: float = 0.0,
+        speed_weight: float = 0.0,
+        temporal_share: float = 0.5,
     ):
         super().__init__()
+        if not 0.0 <= temporal_share <= 1.0:
+            raise ValueError(f"temporal_share must be in [0, 1], got {temporal_share}")
+        self.temporal_modes = temporal_modes
+        self.temporal_share = temporal_share
         for name, value in (
             ("regression_weight", regression_weight),
             ("heading_weight", heading_weight),
@@ -67,7 +118,9 @@ class GoalModeLoss(nn.Module):
         self.speed_weight = speed_weight
 
     def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
-        target = goal_mode_targets(prediction, batch)
+        target, weights = goal_mode_targets(
+            prediction, batch, self.temporal_modes, self.temporal_share
+        )
         log_probs = prediction.log_probs.masked_fill(~prediction.mode_mask, 0.0)
         classification = -(target * log_probs).sum(-1).mean()
         error = (
@@ -79,7 +132,7 @@ class GoalModeLoss(nn.Module):
             .sum(-1)
             .mean(-1)
         )
-        regression = (target * error).sum(-1).mean()
+        regression = (weights * error).sum(-1).mean()
         loss = classification + self.regression_weight * regression
         losses = {"classification": classification, "regression": regression}
         if self.heading_weight > 0:
@@ -88,7 +141,7 @@ class GoalModeLoss(nn.Module):
             heading_error = F.smooth_l1_loss(
                 wrapped, torch.zeros_like(wrapped), reduction="none"
             ).mean(-1)
-            losses["heading"] = (target * heading_error).sum(-1).mean()
+            losses["heading"] = (weights * heading_error).sum(-1).mean()
             loss = loss + self.heading_weight * losses["heading"]
         if self.speed_weight > 0:
             if prediction.speeds is None:
@@ -101,6 +154,6 @@ class GoalModeLoss(nn.Module):
                 batch.future_speed[:, None].expand_as(prediction.speeds),
                 reduction="none",
             ).mean(-1)
-            losses["speed"] = (target * speed_error).sum(-1).mean()
+            losses["speed"] = (weights * speed_error).sum(-1).mean()
             loss = loss + self.speed_weight * losses["speed"]
         return {"loss": loss, **losses}

@@ -63,7 +63,9 @@ class TrajectoryErrorMetrics(Metric):
       ``ate_{s}s``, ``cte_{s}s`` of the most-probable mode and ``best_de_{s}s``,
       ``best_ate_{s}s``, ``best_cte_{s}s`` of the best-matching mode;
     * the keys of ``suite`` (:mod:`ptnet.metrics.leaderboards`), e.g. ``min_ade_k6`` by the
-      Argoverse 2 rules.
+      Argoverse 2 rules, and ``modes_below_k{K}``: the share of actors with fewer than the
+      suite's ``modes`` K valid modes (K = 6 on AV2; the top-k keys are then over fewer
+      guesses than the benchmark asks for).
 
     Errors are in metres; ``mode_mask`` False marks invalid modes, which are never chosen.
     """
@@ -103,7 +105,8 @@ class TrajectoryErrorMetrics(Metric):
         for prefix in ("", "best_"):
             for s in self.horizons:
                 keys += [f"{prefix}{name}_{s}s" for name in ("ate", "cte", "de")]
-        keys += list(suite.keys if suite is not None else ())
+        if suite is not None:
+            keys += [*suite.keys, f"modes_below_k{suite.modes}"]
         self.result_keys: tuple[str, ...] = tuple(keys)
         _add_sum_state(self, "actors")
         for key in self.result_keys:
@@ -171,6 +174,8 @@ class TrajectoryErrorMetrics(Metric):
         values["min_fde"] = torch.where(mode_mask, fde, torch.inf).amin(-1)
         if self.suite is not None:
             values |= self.suite.values(de, log_probs, mode_mask, order)
+            short = mode_mask.sum(-1) < self.suite.modes
+            values[f"modes_below_k{self.suite.modes}"] = short.to(de.dtype)
         for key, value in values.items():
             name = f"sum_{key}"
             setattr(self, name, getattr(self, name) + value.to(torch.float64).sum())

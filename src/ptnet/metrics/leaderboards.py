@@ -23,6 +23,11 @@ what they compute over those modes:
 
 All keys are means over actors, in metres except the rates. Numbers from different suites are
 not comparable, even where their keys are equal.
+
+A suite also fixes what every model must give each actor: ``modes`` ranked modes (at least the
+largest k), whose final positions lie at least ``mode_separation`` metres apart
+(:meth:`~ptnet.models.prediction.Prediction.merge_near_duplicates` merges closer ones into the
+more probable, so a duplicate never takes a top-k slot).
 """
 
 from __future__ import annotations
@@ -49,6 +54,9 @@ class BenchmarkSuite(ABC):
         top_k: mode counts k, each >= 1.
         miss_threshold: metres.
         monitor: the key (without ``val/``) that checkpoints are selected on, lower is better.
+        modes: K, the ranked modes every actor is given (the goal nets' reserve profiles and the
+            fallbacks fill it); None is the largest k.
+        mode_separation: metres; modes whose final positions are closer count as one.
     """
 
     name: str = ""
@@ -57,7 +65,14 @@ class BenchmarkSuite(ABC):
     each actor's top ``off_road_modes`` modes (test only)."""
     off_road_modes: int = 0
 
-    def __init__(self, top_k: Sequence[int], miss_threshold: float, monitor: str):
+    def __init__(
+        self,
+        top_k: Sequence[int],
+        miss_threshold: float,
+        monitor: str,
+        modes: int | None = None,
+        mode_separation: float = 1.0,
+    ):
         if not top_k or any(isinstance(k, bool) or int(k) != k or k < 1 for k in top_k):
             raise ValueError(f"top_k must be mode counts >= 1, got {list(top_k)}")
         self.top_k = tuple(int(k) for k in top_k)
@@ -70,6 +85,15 @@ class BenchmarkSuite(ABC):
                 f"choose one of {list(self.keys)}"
             )
         self.monitor = monitor
+        self.modes = max(self.top_k) if modes is None else int(modes)
+        if isinstance(modes, bool) or self.modes < max(self.top_k):
+            raise ValueError(
+                f"modes (the ranked modes every actor is given) must be a count >= the largest "
+                f"top_k {max(self.top_k)}, got {modes}"
+            )
+        if not mode_separation >= 0:
+            raise ValueError(f"mode_separation must be >= 0 metres, got {mode_separation}")
+        self.mode_separation = float(mode_separation)
 
     @property
     @abstractmethod
@@ -88,7 +112,10 @@ class BenchmarkSuite(ABC):
         """
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(top_k={self.top_k}, miss_threshold={self.miss_threshold})"
+        return (
+            f"{type(self).__name__}(top_k={self.top_k}, miss_threshold={self.miss_threshold}, "
+            f"modes={self.modes}, mode_separation={self.mode_separation})"
+        )
 
 
 class Av2Suite(BenchmarkSuite):
@@ -101,8 +128,10 @@ class Av2Suite(BenchmarkSuite):
         top_k: Sequence[int] = (1, 6),
         miss_threshold: float = 2.0,
         monitor: str = "brier_min_fde_k6",
+        modes: int | None = None,
+        mode_separation: float = 1.0,
     ):
-        super().__init__(top_k, miss_threshold, monitor)
+        super().__init__(top_k, miss_threshold, monitor, modes, mode_separation)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -146,8 +175,10 @@ class NuScenesSuite(BenchmarkSuite):
         monitor: str = "min_ade_k1",
         off_road: bool = True,
         off_road_modes: int = 10,
+        modes: int | None = None,
+        mode_separation: float = 1.0,
     ):
-        super().__init__(top_k, miss_threshold, monitor)
+        super().__init__(top_k, miss_threshold, monitor, modes, mode_separation)
         self.off_road = bool(off_road)
         require_at_least("off_road_modes", off_road_modes, 1)
         self.off_road_modes = int(off_road_modes)

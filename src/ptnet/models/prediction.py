@@ -8,6 +8,7 @@ from typing import ClassVar
 import torch
 from torch import Tensor
 
+from ptnet.metrics.trajectory import rank_modes
 from ptnet.models.layers import masked_log_softmax
 
 
@@ -79,6 +80,38 @@ class Prediction:
                 for name, value in values.items()
             }
         )
+
+    def merge_near_duplicates(self, separation: float, candidates: int = 64) -> Prediction:
+        """The prediction without near-duplicate modes: in rank order
+        (:func:`~ptnet.metrics.trajectory.rank_modes`), a valid mode whose final position lies
+        within ``separation`` metres of a more probable kept mode's is masked out, and the kept
+        modes' probabilities are divided by their sum. Only the first ``candidates`` ranked
+        modes take part (a set of 1,000 modes keeps its tail as it is): among them the kept
+        modes' final positions are pairwise at least ``separation`` apart. The ranking of the
+        kept modes, and so the most probable mode, is unchanged (folding a duplicate's
+        probability into its keeper instead would reorder them); ``separation <= 0`` merges
+        nothing."""
+        if separation <= 0 or self.trajectories.shape[1] < 2:
+            return self
+        b, m = self.mode_mask.shape
+        c = min(m, candidates)
+        order = rank_modes(self.log_probs, self.mode_mask)
+        final = self.trajectories[:, :, -1].detach().double()
+        final = final.gather(1, order[:, :c, None].expand(b, c, 2))
+        valid = self.mode_mask.gather(1, order)
+        close = torch.cdist(final, final) < separation  # [B, C, C], by rank
+        kept = valid.clone()
+        for rank in range(c - 1):
+            if not bool(kept[:, rank].any()):
+                continue
+            duplicate = kept[:, rank, None] & close[:, rank, rank + 1 :]
+            kept[:, rank + 1 : c] &= ~duplicate
+        kept = kept.gather(1, order.argsort(-1))
+        log_probs = torch.where(kept, self.log_probs, -torch.inf)
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values["mode_mask"] = kept
+        values["log_probs"] = log_probs - log_probs.logsumexp(-1, keepdim=True)
+        return type(self)(**values)
 
     def probabilities(self) -> Tensor:
         """``[B, M]`` mode probabilities (0 for masked modes)."""

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ptnet.checkpoint import StoreConfig, checkpoint_config
 from ptnet.runtime import hydra_entry, open_task
+from ptnet.tasks.protocol import protocol_lines, protocol_record
 from ptnet.tasks.wandb_run import WANDB_LOGGER, run_id
 
 log = logging.getLogger(__name__)
@@ -45,9 +46,11 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
     the run config, :mod:`ptnet.checkpoint`); test on the best checkpoint; write
     ``<output_dir>/test_metrics.json`` and return its content: the ``test/`` and ``gt/``
     metrics (floats), the ``population/`` counts of who they score (scenarios, actors per
-    population, fallback uses per reason, evaluated actors without a recorded future) and
-    ``metric_suite``, the name of the benchmark suite whose rules the top-k keys follow. A
-    predict-only test split (no recorded futures) is not tested: ``test_split`` says so."""
+    population, fallback uses per reason, evaluated actors without a recorded future), the
+    ``protocol/`` entries of how they were obtained (:mod:`ptnet.tasks.protocol`, also in the
+    run dir's ``summary.txt``) and ``metric_suite``, the name of the benchmark suite whose
+    rules the top-k keys follow. A predict-only test split (no recorded futures) is not
+    tested: ``test_split`` says so."""
     os.environ.setdefault("WANDB_MODE", "offline")
     output_dir = Path(cfg.paths.output_dir)
     finished = output_dir / "test_metrics.json"
@@ -70,7 +73,8 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
     if module.suite.off_road:
         module.use_drivable_area(datamodule.drivable_area(), datamodule.scene_ids)
     test_ckpt = cfg.get("ckpt_path")
-    if module.trainable and cfg.get("fit", True):
+    selected_on_val = module.trainable and cfg.get("fit", True)
+    if selected_on_val:
         if "val" in datamodule.predict_only:
             raise ValueError(
                 "the val split's evaluated actors have no recorded future, so no checkpoint "
@@ -105,8 +109,10 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
         log.info(
             "test population: %s", ", ".join(f"{key} {value}" for key, value in counts.items())
         )
+        metrics |= protocol_record(datamodule, module.suite, selected_on_val)
     if trainer.is_global_zero:
         finished.write_text(json.dumps(metrics, indent=2))
+        (output_dir / "summary.txt").write_text("\n".join(protocol_lines(metrics)) + "\n")
         log.info("test metrics written to %s", finished)
     for logger in trainer.loggers:
         if isinstance(logger, WandbLogger):

@@ -158,13 +158,16 @@ def scene_batch(future_steps: int = 60) -> Batch:
     return replace(batch, **fields)
 
 
-def modules(temporal_modes: int = 1, future_steps: int = 60) -> dict:
-    """PTNet and GoalNet LightningModules with the same encoder weights."""
+def modules(temporal_modes: int = 1, future_steps: int = 60, fill_modes: int | None = None) -> dict:
+    """PTNet and GoalNet LightningModules with the same encoder weights: ``temporal_modes``
+    per goal and, with ``fill_modes``, reserve profiles up to it (None: the paper's layout, so
+    that a row's modes are the ones it names)."""
     nets = {}
     for model in ("ptnet", "goalnet"):
         cfg = bench_config(
             f"model={model}",
             f"model.temporal_modes={temporal_modes}",
+            f"model.fill_modes={'null' if fill_modes is None else fill_modes}",
             f"data.future_steps={future_steps}",
         )
         torch.manual_seed(0)
@@ -297,6 +300,14 @@ def bench_models(repeats: int, memory: bool) -> None:
             training_step(nets["ptnet"], batch), training_step(nets["goalnet"], batch), repeats
         ),
         1.3,
+    )
+    filled = modules(temporal_modes=1, fill_modes=6)
+    report(
+        "   training step, 1T + reserve profiles to K = 6 (the default): PTNet vs GoalNet",
+        *paired_median_seconds(
+            training_step(filled["ptnet"], batch), training_step(filled["goalnet"], batch), repeats
+        ),
+        None,
     )
     report(
         "3. scene inference (64 actors, 1T, no grad): PTNet vs GoalNet",

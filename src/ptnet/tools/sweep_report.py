@@ -137,7 +137,7 @@ def collect_runs(sweep_dir: Path) -> list[RunRecord]:
                 train_fraction=float(cfg.data.train_fraction),
                 seed=int(cfg.seed),
                 interaction=interaction,
-                metrics={k: float(v) for k, v in written.items()},
+                metrics={k: float(v) for k, v in written.items() if not isinstance(v, str)},
                 metric_suite=suite,
             )
         )

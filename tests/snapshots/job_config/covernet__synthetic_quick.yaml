@@ -91,6 +91,8 @@ metrics:
   - 1
   - 6
   miss_threshold: 2.0
+  modes: 6
+  mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
   module:

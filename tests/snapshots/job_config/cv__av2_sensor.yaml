@@ -84,6 +84,8 @@ metrics:
   - 1
   - 6
   miss_threshold: 2.0
+  modes: 6
+  mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
   name: cv
@@ -92,6 +94,7 @@ model:
       _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
       future_steps: ${data.future_steps}
       dt: ${data.dt}
+      modes: ${metrics.modes}
     loss: null
     optimizer: null
     scheduler: null

@@ -85,6 +85,8 @@ metrics:
   - 5
   - 10
   miss_threshold: 2.0
+  modes: 10
+  mode_separation: 1.0
   monitor: min_ade_k1
   off_road: true
   off_road_modes: 10
@@ -95,6 +97,7 @@ model:
       _target_: ptnet.models.nets.constant_velocity.ConstantVelocity
       future_steps: ${data.future_steps}
       dt: ${data.dt}
+      modes: ${metrics.modes}
     loss: null
     optimizer: null
     scheduler: null

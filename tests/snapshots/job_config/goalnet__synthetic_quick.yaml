@@ -91,6 +91,8 @@ metrics:
   - 1
   - 6
   miss_threshold: 2.0
+  modes: 6
+  mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
   module:
@@ -111,9 +113,13 @@ model:
         future_steps: ${data.future_steps}
         temporal_modes: ${model.temporal_modes}
         separate_mode_network: ${model.separate_mode_network}
+        fill_modes: ${model.fill_modes}
+        dt: ${data.dt}
       dt: ${data.dt}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
+      temporal_modes: ${model.temporal_modes}
+      temporal_share: 0.5
       regression_weight: 1.0
       heading_weight: 1.0
     optimizer:
@@ -138,6 +144,7 @@ model:
       no_lane: model
   name: goalnet
   temporal_modes: 1
+  fill_modes: ${metrics.modes}
   hidden_dim: 128
   lr: 0.001
   separate_mode_network: true

@@ -85,6 +85,8 @@ metrics:
   - 5
   - 10
   miss_threshold: 2.0
+  modes: 10
+  mode_separation: 1.0
   monitor: min_ade_k1
   off_road: true
   off_road_modes: 10
@@ -132,7 +134,7 @@ model:
       stationary: stationary
       no_lane: model
   name: mtp
-  num_modes: 3
+  num_modes: ${metrics.modes}
   hidden_dim: 128
   lr: 0.001
 trainer:

@@ -91,6 +91,8 @@ metrics:
   - 1
   - 6
   miss_threshold: 2.0
+  modes: 6
+  mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
   module:
@@ -136,7 +138,7 @@ model:
       stationary: stationary
       no_lane: model
   name: mtp
-  num_modes: 3
+  num_modes: ${metrics.modes}
   hidden_dim: 128
   lr: 0.001
 trainer:

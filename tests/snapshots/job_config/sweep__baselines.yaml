@@ -91,6 +91,8 @@ metrics:
   - 1
   - 6
   miss_threshold: 2.0
+  modes: 6
+  mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
   module:
@@ -113,6 +115,7 @@ model:
         max_accel: ${model.max_accel}
         knots: ${model.profile_knots}
         separate_mode_network: ${model.separate_mode_network}
+        fill_modes: ${model.fill_modes}
       decoder: ${model.decoder}
       leader_cap:
         _target_: ptnet.models.decoders.leader_cap.leader_cap
@@ -130,8 +133,11 @@ model:
         temporal_modes: ${model.temporal_modes}
         stations: ${model.lateral_offset.stations}
         allowance: ${model.lateral_offset.allowance}
+        fill_modes: ${model.fill_modes}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
+      temporal_modes: ${model.temporal_modes}
+      temporal_share: 0.5
       regression_weight: 1.0
       speed_weight: 1.0
     optimizer:
@@ -156,6 +162,7 @@ model:
       no_lane: model
   name: ptnet
   temporal_modes: 1
+  fill_modes: ${metrics.modes}
   hidden_dim: 128
   max_accel: 8.0
   profile_knots: 13

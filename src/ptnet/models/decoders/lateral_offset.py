@@ -37,7 +37,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.data.samples.goal_frame import GoalFrame, goal_frame
-from ptnet.models.heads.mlps import goal_inputs
+from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
 from ptnet.models.layers import MLP
 
 DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
@@ -137,12 +137,15 @@ class LateralOffset(nn.Module):
     paths Pure Pursuit tracks (module docstring).
 
     Its MLP reads the head's per-goal input (actor, edge and goal embeddings) and starts at
-    zero, so every mode first holds the actor's measured offset.
+    zero, so every mode first holds the actor's measured offset. The head's reserve profiles
+    (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the detached input,
+    as their profiles do.
 
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
-        temporal_modes: N, modes per goal.
+        temporal_modes: N, the temporal modes per goal.
         stations, allowance: of the :class:`OffsetProfile`.
+        reserve_modes: the reserve profiles per goal after them.
     """
 
     def __init__(
@@ -151,14 +154,21 @@ class LateralOffset(nn.Module):
         temporal_modes: int,
         stations: tuple[float, ...] = DEFAULT_STATIONS,
         allowance: float = 0.75,
+        reserve_modes: int = 0,
     ):
         super().__init__()
         require_at_least("temporal_modes", temporal_modes, 1)
+        require_at_least("reserve_modes", reserve_modes, 0)
         self.temporal_modes = temporal_modes
         self.profile = OffsetProfile(stations, allowance)
         self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * self.profile.knots)
         nn.init.zeros_(self.mlp[-1].weight)
         nn.init.zeros_(self.mlp[-1].bias)
+        self.reserve_mlp = None
+        if reserve_modes:
+            self.reserve_mlp = MLP(3 * hidden_dim, hidden_dim, reserve_modes * self.profile.knots)
+            nn.init.zeros_(self.reserve_mlp[-1].weight)
+            nn.init.zeros_(self.reserve_mlp[-1].bias)
 
     def forward(
         self,
@@ -172,8 +182,11 @@ class LateralOffset(nn.Module):
         """Offset paths ``[B, G, N, P, 2]`` of the goal paths ``[B, G, P, 2]`` (their
         ``frame`` and ``lane_width [B, G]``, metres) from the embeddings (``actor [B, D]``,
         ``edges`` / ``goals [B, G, D]``)."""
-        raw = self.mlp(goal_inputs(actor, edges, goals))
-        raw = raw.unflatten(-1, (self.temporal_modes, self.profile.knots))
+        inputs = goal_inputs(actor, edges, goals)
+        raw = self.mlp(inputs).unflatten(-1, (-1, self.profile.knots))
+        if self.reserve_mlp is not None:
+            reserve = self.reserve_mlp(inputs.detach()).unflatten(-1, (-1, self.profile.knots))
+            raw = torch.cat([raw, reserve], -2)
         return self.profile(paths, raw, lane_width, frame)
 
 
@@ -183,8 +196,13 @@ def lateral_offset(
     temporal_modes: int,
     stations: tuple[float, ...],
     allowance: float,
+    fill_modes: int | None = None,
 ) -> LateralOffset | None:
-    """The :class:`LateralOffset` of ``model.lateral_offset`` (None while not ``enabled``)."""
+    """The :class:`LateralOffset` of ``model.lateral_offset`` (None while not ``enabled``), one
+    offset profile for each of the head's modes per goal
+    (:func:`~ptnet.models.heads.mlps.profiles_per_goal` of ``temporal_modes`` and
+    ``fill_modes``)."""
     if not enabled:
         return None
-    return LateralOffset(hidden_dim, temporal_modes, tuple(stations), allowance)
+    reserves = profiles_per_goal(temporal_modes, fill_modes) - temporal_modes
+    return LateralOffset(hidden_dim, temporal_modes, tuple(stations), allowance, reserves)

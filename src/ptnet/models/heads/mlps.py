@@ -1,11 +1,50 @@
-"""The per-goal MLPs both goal heads share: regression outputs and mode logits."""
+"""The per-goal MLPs both goal heads share: regression outputs and mode logits.
+
+Modes per goal: the paper's N temporal modes, then *reserve profiles* up to ``fill_modes`` (the
+benchmark's K, ``metrics.modes``), so that an actor with a single goal path still has K modes
+(:func:`profiles_per_goal`). The reserve profiles are an add-on that cannot change the paper's
+net: an MLP of their own reads the embeddings detached and gives their regression outputs and a
+*gate* per goal, ``q(temporal | goal), q(reserve j | goal)``. The paper's logits keep ranking
+the goals and temporal modes (:func:`goal_mode_outputs`):
+
+    p(goal, temporal n) = p_paper(goal, n) q(temporal | goal)
+    p(goal, reserve j)  = p_paper(goal) q(reserve j | goal)
+
+With one temporal mode the paper's logits get exactly the paper's classification gradient and
+the encoder and temporal modes the paper's regression; the reserve profiles compete for the
+futures winner-takes-all among themselves and the gate learns how often each one is the best
+(:class:`ptnet.losses.goal_modes.GoalModeLoss`).
+"""
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import Tensor, nn
 
+from ptnet.config_checks import require_at_least
+from ptnet.models.fallback import acceleration_ladder
 from ptnet.models.layers import MLP
+
+
+def profiles_per_goal(temporal_modes: int, fill_modes: int | None) -> int:
+    """Modes per goal: the ``temporal_modes`` N and enough reserve profiles that a single goal
+    fills ``fill_modes`` K (``max(N, K)``; None or 0: N, the paper's layout)."""
+    require_at_least("temporal_modes", temporal_modes, 1)
+    if fill_modes is None:
+        return temporal_modes
+    if isinstance(fill_modes, bool) or int(fill_modes) != fill_modes or fill_modes < 0:
+        raise ValueError(f"fill_modes must be a mode count >= 0 or null, got {fill_modes!r}")
+    return max(temporal_modes, int(fill_modes))
+
+
+def reserve_ladder(temporal_modes: int, modes: int) -> list[float]:
+    """The constant accelerations (m/s^2) the reserve profiles of a goal start from, one per
+    mode past the ``temporal_modes``: ``+a, -a, +2a, ...`` around the temporal modes' zero
+    start (:func:`ptnet.models.fallback.acceleration_ladder`), so that winner-takes-all
+    training sees distinct profiles from the first step."""
+    return acceleration_ladder("constant_velocity", modes - temporal_modes + 1)[1:]
 
 
 def profile_and_mode_mlps(
@@ -26,15 +65,59 @@ def profile_and_mode_mlps(
     return mlps[0], mlps[1] if separate_mode_network else None
 
 
-def profiles_and_logits(
-    mlp: MLP, mode_mlp: MLP | None, features: Tensor, modes: int, values: int
+def reserve_mlp(hidden_dim: int, values: int, starts: list[Tensor]) -> MLP | None:
+    """The MLP of the reserve profiles (None without any): ``values`` regression outputs per
+    reserve profile, then the goal's gate logits (temporal modes first). Zero last-layer
+    weights; as biases each profile's start ``[V]`` (V <= ``values``: its leading outputs, the
+    rest zero) and a gate of one half on the temporal modes, the rest shared evenly."""
+    if not starts:
+        return None
+    reserves = len(starts)
+    mlp = MLP(3 * hidden_dim, hidden_dim, reserves * values + reserves + 1)
+    nn.init.zeros_(mlp[-1].weight)
+    with torch.no_grad():
+        bias = torch.zeros(reserves, values)
+        for mode, start in enumerate(starts):
+            bias[mode, : len(start)] = start
+        gate = torch.zeros(reserves + 1)
+        gate[0] = math.log(reserves)
+        mlp[-1].bias.copy_(torch.cat([bias.flatten(), gate]))
+    return mlp
+
+
+def goal_mode_outputs(
+    mlp: MLP,
+    mode_mlp: MLP | None,
+    reserve: MLP | None,
+    features: Tensor,
+    temporal_modes: int,
+    values: int,
 ) -> tuple[Tensor, Tensor]:
-    """Regression outputs ``[B, G, N, values]`` and logits ``[B, G, N]`` of ``features
-    [B, G, 3 D]`` (see :func:`profile_and_mode_mlps`)."""
-    if mode_mlp is None:
-        out = mlp(features).unflatten(-1, (modes, values + 1))
-        return out[..., :-1], out[..., -1]
-    return mlp(features).unflatten(-1, (modes, values)), mode_mlp(features)
+    """Regression outputs ``[B, G, P, values]`` and logits ``[B, G, P]`` of ``features
+    [B, G, 3 D]``: the N ``temporal_modes`` from ``mlp`` (and ``mode_mlp``, see
+    :func:`profile_and_mode_mlps`), then the reserve profiles from ``reserve`` on the detached
+    features (:func:`reserve_mlp`), their logits gated as the module docstring says. The logits
+    are unnormalised: a softmax over the valid goals' modes gives ``p(goal, mode)``."""
+    extra = mode_mlp is None
+    out = mlp(features).unflatten(-1, (temporal_modes, values + extra))
+    if extra:
+        out, logits = out[..., :-1], out[..., -1]
+    else:
+        logits = mode_mlp(features)
+    if reserve is None:
+        return out, logits
+    raw = reserve(features.detach())
+    reserves = (raw.shape[-1] - 1) // (values + 1)
+    profiles = raw[..., : reserves * values].unflatten(-1, (reserves, values))
+    log_gate = raw[..., reserves * values :].log_softmax(-1)
+    logits = torch.cat(
+        [
+            logits + log_gate[..., :1],
+            logits.logsumexp(-1, keepdim=True) + log_gate[..., 1:],
+        ],
+        -1,
+    )
+    return torch.cat([out, profiles], -2), logits
 
 
 def goal_inputs(actor: Tensor, edges: Tensor, goals: Tensor) -> Tensor:

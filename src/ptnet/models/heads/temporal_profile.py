@@ -7,7 +7,14 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.heads.mlps import goal_inputs, profile_and_mode_mlps, profiles_and_logits
+from ptnet.models.heads.mlps import (
+    goal_inputs,
+    goal_mode_outputs,
+    profile_and_mode_mlps,
+    profiles_per_goal,
+    reserve_ladder,
+    reserve_mlp,
+)
 
 
 class TemporalProfileHead(nn.Module):
@@ -26,7 +33,10 @@ class TemporalProfileHead(nn.Module):
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
         future_steps: T, steps per profile.
-        temporal_modes: N, profiles per goal.
+        temporal_modes: N, the paper's profiles per goal.
+        fill_modes: K; profiles per goal are ``max(N, K)``, the ones past N reserve profiles
+            (:mod:`ptnet.models.heads.mlps`, an MLP of their own on the detached embeddings)
+            starting from constant accelerations; None: N.
         max_accel: bound of the scaled tanh, m/s^2 (the paper's 8).
         knots: profile values predicted per mode, at least 2; capped at T.
         separate_mode_network: logits from their own MLP (True) or from the profiles' MLP.
@@ -40,27 +50,34 @@ class TemporalProfileHead(nn.Module):
         max_accel: float = 8.0,
         knots: int = 13,
         separate_mode_network: bool = True,
+        fill_modes: int | None = None,
     ):
         super().__init__()
-        require_at_least("temporal_modes", temporal_modes, 1)
         require_at_least("knots", knots, 2)
         knots = min(knots, future_steps)
         if not max_accel > 0:
             raise ValueError(f"max_accel must be > 0 m/s^2, got {max_accel}")
         self.future_steps = future_steps
         self.temporal_modes = temporal_modes
+        self.modes = profiles_per_goal(temporal_modes, fill_modes)
         self.max_accel = max_accel
         self.knots = knots
         self.mlp, self.mode_mlp = profile_and_mode_mlps(
             hidden_dim, temporal_modes, knots, separate_mode_network
         )
+        ladder = torch.tensor(reserve_ladder(temporal_modes, self.modes)) / max_accel
+        self.reserve_mlp = reserve_mlp(
+            hidden_dim,
+            knots,
+            [torch.atanh(a).expand(knots) for a in ladder],
+        )
 
     def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
         """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
-        ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``."""
+        ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``, N the modes per goal."""
         features = goal_inputs(actor, edges, goals)
-        profiles, logits = profiles_and_logits(
-            self.mlp, self.mode_mlp, features, self.temporal_modes, self.knots
+        profiles, logits = goal_mode_outputs(
+            self.mlp, self.mode_mlp, self.reserve_mlp, features, self.temporal_modes, self.knots
         )
         knots = self.max_accel * torch.tanh(profiles)
         if self.knots != self.future_steps:

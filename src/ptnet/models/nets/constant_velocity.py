@@ -2,34 +2,33 @@
 
 from __future__ import annotations
 
-import torch
 from torch import nn
 
+from ptnet.config_checks import require_at_least
 from ptnet.data.batch import Batch
+from ptnet.models.fallback import kinematic_modes
 from ptnet.models.prediction import Prediction
 
 
 class ConstantVelocity(nn.Module):
-    """One mode: the actor keeps its current speed and heading (straight along +x).
+    """The actor keeps its current speed and heading (straight along +x): the most probable
+    mode; with ``modes > 1`` a ladder of constant accelerations around it fills the
+    benchmark's K (:func:`~ptnet.models.fallback.kinematic_modes`).
 
     Args:
         future_steps: T, number of predicted steps.
         dt: seconds between steps.
+        modes: K, the modes per actor.
     """
 
-    def __init__(self, future_steps: int, dt: float):
+    def __init__(self, future_steps: int, dt: float, modes: int = 1):
         super().__init__()
-        self.register_buffer("times", dt * torch.arange(1, future_steps + 1), persistent=False)
+        require_at_least("modes", modes, 1)
+        self.future_steps = future_steps
+        self.dt = dt
+        self.modes = modes
 
     def forward(self, batch: Batch) -> Prediction:
-        distance = batch.current_speed[:, None] * self.times  # [B, T]
-        trajectories = torch.stack([distance, torch.zeros_like(distance)], dim=-1)[:, None]
-        batch_size = len(batch)
-        return Prediction(
-            trajectories=trajectories,
-            log_probs=torch.zeros(batch_size, 1, device=distance.device),
-            mode_mask=torch.ones(batch_size, 1, dtype=torch.bool, device=distance.device),
-            headings=torch.zeros_like(distance)[:, None],
-            speeds=batch.current_speed[:, None, None].expand(-1, 1, distance.shape[1]),
-            accelerations=torch.zeros_like(distance)[:, None],
+        return kinematic_modes(
+            "constant_velocity", batch.current_speed, self.dt, self.future_steps, self.modes
         )
