@@ -2,7 +2,7 @@
 # <root>/<split>/<log_id>/annotations.feather (cuboids, ego frame), city_SE3_egovehicle.feather
 # and map/log_map_archive_*.json, through the `av2` package (pip install -e ".[av2]"). Cuboid
 # tracks become city-frame tracks on the 10 Hz sweep grid, cut into sliding windows; velocities
-# are smoothed finite differences.
+# are least-squares line fits, at a window's history and current steps over no later sweep.
 defaults:
   - base@_here_: datamodule
   - _self_
@@ -16,7 +16,7 @@ source:
   future_steps: ${data.future_steps}
   dt: ${data.dt}
   window_stride: 1.0     # s between window starts
-  smoothing_window: 5    # steps of the least-squares velocity fit (odd, >= 3)
+  smoothing_window: 5    # steps of the velocity fit (odd, >= 3; one-sided at the current step)
   # Folder of each split under root (two may name the same folder where
   # data.allow_split_overlap names the pair). The sensor test split withholds its
   # annotations: test on val (allowed below).

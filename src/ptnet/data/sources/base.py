@@ -10,7 +10,7 @@ from typing import Protocol
 
 from ptnet.data.scenario import Scenario
 
-CONVERTER_VERSION = 3
+CONVERTER_VERSION = 4
 """Version of the real-data conversions (AV2, nuScenes), part of their cache keys: bump it when
 a conversion changes, so caches built by an older converter are rebuilt."""
 

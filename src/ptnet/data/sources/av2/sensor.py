@@ -98,9 +98,12 @@ class Av2SensorSource(SplitFolderSource):
     is the composed translation (x, y) and the heading the yaw of the composed rotation (the box
     heading). A track is valid where it has a cuboid. Velocities come from the positions by
     :func:`smoothed_velocity` over ``smoothing_window`` steps, using the sweeps' real
-    timestamps. Types: REGULAR_VEHICLE -> ``"vehicle"``, every other category lowercased
-    (``"bus"``, ``"box_truck"``, ``"pedestrian"``, ...); every track has ``predict=True``. The
-    ego vehicle is not annotated, so it is no track (:meth:`ego_track` gives it). Lanes follow
+    timestamps: in a window (below), at the history steps and the current step from fits that
+    use no sweep after the current step (one-sided next to it, as at the end of a track), so
+    no model input sees the future; at the future steps (labels only) centred. Types:
+    REGULAR_VEHICLE -> ``"vehicle"``, every other category lowercased (``"bus"``,
+    ``"box_truck"``, ``"pedestrian"``, ...); every track has ``predict=True``. The ego vehicle
+    is not annotated, so it is no track (:meth:`ego_track` gives it). Lanes follow
     :mod:`ptnet.data.sources.av2.lane_graph`.
 
     Windows: a log of T steps is cut into windows of ``W = history_steps + 1 + future_steps``
@@ -183,14 +186,16 @@ class Av2SensorSource(SplitFolderSource):
         """The window scenarios of one log; ``(name, reason)`` for a log (or a window) that
         cannot be converted."""
         try:
-            log_id, lanes, tracks, repairs = self.log_tracks(record)
+            log_id, lanes, tracks, repairs, times = self._log(record)
         except RecordError as error:
             yield record, str(error)
             return
         num_steps = len(tracks[0].valid) if tracks else 0
         for window in range(self.num_windows(num_steps)):
             start = window * self.stride_steps
+            now = start + self.history_steps
             steps = slice(start, start + self.window_steps)
+            past = self._past_velocity(tracks, times, start)
             scenario_id = f"{log_id}-w{start:04d}"
             try:
                 yield Scenario(
@@ -205,10 +210,12 @@ class Av2SensorSource(SplitFolderSource):
                             type=track.type,
                             position=track.position[steps],
                             heading=track.heading[steps],
-                            velocity=track.velocity[steps],
+                            velocity=np.concatenate(
+                                [past[i], track.velocity[now + 1 : steps.stop]]
+                            ),
                             valid=track.valid[steps],
                         )
-                        for track in tracks
+                        for i, track in enumerate(tracks)
                         if track.valid[steps].any()
                     ],
                     repairs=repairs,
@@ -216,21 +223,49 @@ class Av2SensorSource(SplitFolderSource):
             except ScenarioError as error:
                 yield scenario_id, str(error)
 
+    def _past_velocity(self, tracks: list[Track], times: np.ndarray, start: int) -> np.ndarray:
+        """``[N, H+1, 2]`` velocities (m/s) of the N whole-log ``tracks`` at the history steps
+        and the current step of the window starting at step ``start``, by
+        :func:`smoothed_velocity` fits over the sweeps up to the current step only (``times``
+        ``[T]``: the log's step times, seconds)."""
+        first = max(0, start - self.smoothing_window // 2)  # the earliest sweep a fit reads
+        steps = slice(first, start + self.history_steps + 1)
+        position = np.stack([track.position[steps] for track in tracks])
+        valid = np.stack([track.valid[steps] for track in tracks])
+        fitted = smoothed_velocity(position, valid, times[steps], self.smoothing_window)
+        return fitted[:, start - first :]
+
     def log_tracks(
         self, record: str
     ) -> tuple[str, dict[str, Lane], list[Track], tuple[Repair, ...]]:
-        """Log id, lane graph, whole-log city-frame tracks and map repairs of one log.
+        """Log id, lane graph, whole-log city-frame tracks (velocities centred at every
+        step) and map repairs of one log.
 
         Raises:
             RecordError: naming the file and the field that cannot be converted.
         """
+        return self._log(record)[:4]
+
+    def _log(
+        self, record: str
+    ) -> tuple[str, dict[str, Lane], list[Track], tuple[Repair, ...], np.ndarray]:
+        """:meth:`log_tracks` and the time of each step ``[T]`` (seconds from the first
+        sweep: a sweep's real timestamp, nominal where no sweep is)."""
         folder = self.root / record
         annotations, poses, archive, static_map = self._read_log(folder)
         sweeps, sweep_of_row, grid = self._sweep_grid(annotations, folder)
         position, yaw = self._city_boxes(annotations, poses, sweeps, sweep_of_row, folder)
-        tracks = self._tracks(annotations, sweeps, grid[sweep_of_row], grid, position, yaw, folder)
+        times = self._step_times(sweeps, grid)
+        tracks = self._tracks(annotations, grid[sweep_of_row], times, position, yaw, folder)
         lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
-        return folder.name, lanes, tracks, repairs
+        return folder.name, lanes, tracks, repairs, times
+
+    def _step_times(self, sweeps: np.ndarray, grid: np.ndarray) -> np.ndarray:
+        """``[T]`` seconds of each step of the grid: the real time of the sweep ``sweeps [S]``
+        (ns) at its step ``grid [S]``, ``dt`` times the step where no sweep is."""
+        times = self.dt * np.arange(int(grid[-1]) + 1)
+        times[grid] = (sweeps - sweeps[0]) * 1e-9
+        return times
 
     def ego_track(self, record: str) -> Track:
         """The recording vehicle of one log on the step grid of :meth:`log_tracks`: id
@@ -257,8 +292,7 @@ class Av2SensorSource(SplitFolderSource):
         heading[grid] = [
             np.arctan2(poses[t].rotation[1, 0], poses[t].rotation[0, 0]) for t in sweeps
         ]
-        times = self.dt * np.arange(num_steps)
-        times[grid] = (sweeps - sweeps[0]) * 1e-9
+        times = self._step_times(sweeps, grid)
         velocity = smoothed_velocity(position[None], valid[None], times, self.smoothing_window)
         return Track(SENSOR_EGO_ID, VEHICLE, position, heading, velocity[0], valid)
 
@@ -351,28 +385,26 @@ class Av2SensorSource(SplitFolderSource):
     def _tracks(
         self,
         annotations: Any,
-        sweeps: np.ndarray,
         step_of_row: np.ndarray,
-        grid: np.ndarray,
+        times: np.ndarray,
         row_position: np.ndarray,
         row_yaw: np.ndarray,
         folder: Path,
     ) -> list[Track]:
         """One whole-log track per track uuid (sorted) on the step grid: the rows' positions
         ``[R, 2]`` and yaws ``[R]`` at their steps ``[R]``, velocities from
-        :func:`smoothed_velocity` at the sweeps' real times, the category's type."""
+        :func:`smoothed_velocity` (centred) at the steps' ``times`` ``[T]`` (seconds), the
+        category's type."""
         uuids, track_of_row = np.unique(
             annotations["track_uuid"].to_numpy(str), return_inverse=True
         )
-        num_tracks, num_steps = len(uuids), int(grid[-1]) + 1
+        num_tracks, num_steps = len(uuids), len(times)
         valid = np.zeros((num_tracks, num_steps), bool)
         valid[track_of_row, step_of_row] = True
         position = np.zeros((num_tracks, num_steps, 2))
         position[track_of_row, step_of_row] = row_position
         heading = np.zeros((num_tracks, num_steps))
         heading[track_of_row, step_of_row] = row_yaw
-        times = self.dt * np.arange(num_steps)
-        times[grid] = (sweeps - sweeps[0]) * 1e-9
         velocity = smoothed_velocity(position, valid, times, self.smoothing_window)
         categories = annotations["category"].to_numpy(str)
         category = np.empty(num_tracks, dtype=object)
