@@ -205,7 +205,7 @@ def motion_missing_step(d: Dataset) -> Expected:
     return [
         f"{GOOD_ACTORS}, dropped incomplete_track: 1, dropped not_to_predict: 60, "
         "dropped other_type: 52, dropped parked: 2"
-    ], d.good
+    ], d.good | {d.log}  # a gap in the future drops the track from training, not from evaluation
 
 
 def motion_teleport_jump(d: Dataset) -> Expected:
@@ -217,7 +217,7 @@ def motion_teleport_jump(d: Dataset) -> Expected:
     return [
         f"{GOOD_ACTORS}, dropped not_to_predict: 60, dropped other_type: 52, dropped parked: 2, "
         "dropped teleport: 1"
-    ], d.good
+    ], d.good | {d.log}  # the jump is in the future: the track is still evaluated
 
 
 def motion_duplicate_timestep(d: Dataset) -> Expected:

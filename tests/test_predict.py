@@ -62,8 +62,7 @@ def test_predict_writes_every_actor_and_mode_in_the_world_frame(trained):
     assert tuple(table.column_names) == COLUMNS
     rows = table.to_pydict()
     datamodule = instantiate(cfg.data)  # the checkpoint's samples were set into cfg.data
-    datamodule.setup()
-    samples = datamodule.sample_set
+    samples = datamodule.split_samples(None)  # the evaluated actors, not the training-only ones
     assert rows["sample"] == sorted(rows["sample"])
     assert sorted(set(rows["sample"])) == list(range(len(samples)))
     # two temporal modes per goal: the checkpoint's model, with no model= given

@@ -65,8 +65,13 @@ def test_parked_other_type_and_incomplete_tracks_are_dropped_and_counted():
         scenario.traffic_controls,
     )
     (arrays, _), summary = build(scenario)
-    assert len(arrays["history"]) == 1
     assert summary.actors_dropped == {"parked": 1, "other_type": 1, "incomplete_track": 1}
+    # the track lost in the future is evaluated (chosen from its history), not trained on
+    assert arrays["track_id"] == ["car", "gap"]
+    assert arrays["trainable"].tolist() == [True, False]
+    assert arrays["population"].tolist() == [1, 1]
+    assert arrays["has_future"].tolist() == [True, False]
+    assert summary.not_evaluated == {"standing": 1, "other_type": 1}
 
 
 def test_zero_jerk_rollout_stops_a_decelerating_actor():
@@ -107,8 +112,9 @@ def test_infeasible_ground_truth_is_counted_and_dropped_on_request(drop):
     assert summary.ground_truth_violations["curvature"] == 0
     assert summary.ground_truth_violation_rate("any") == 0.5
     assert "traversal_accel_max 50.00%" in "\n".join(summary.lines())
-    assert len(samples) == (1 if drop else 2)
+    assert int(samples.tensors["trainable"].sum()) == (1 if drop else 2)
     assert summary.actors_dropped["infeasible_ground_truth"] == (1 if drop else 0)
+    assert len(samples) == 2  # both are evaluated: who is scored never depends on the future
 
 
 @pytest.mark.parametrize(("limit", "kept"), [(70.0, 0), (90.0, 1)])
@@ -120,9 +126,10 @@ def test_a_teleport_jump_drops_the_actor_and_is_counted(limit, kept):
     jumped = Track("car", "vehicle", position, car.heading, car.velocity, car.valid)
     scenario = Scenario(scenario.id, "log0", 0.1, 20, scenario.lanes, [jumped])
     builder = SampleBuilder(SampleConfig(max_step_speed=limit), 20, 60, 0.1)
-    built = builder.build(scenario)
-    assert (0 if built is None else len(built[0]["history"])) == kept
+    (arrays, _) = builder.build(scenario)
+    assert arrays["trainable"].tolist() == [bool(kept)]
     assert builder.summary.actors_dropped["teleport"] == 1 - kept
+    assert arrays["population"].tolist() == [1]  # the jump is in the future: still evaluated
 
 
 def test_max_step_speed_must_be_positive():

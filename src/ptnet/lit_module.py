@@ -87,7 +87,7 @@ class TrajectoryModule(L.LightningModule):
         dt: float,
         future_steps: int,
         metrics: BenchmarkSuite | None = None,
-        population: str = "training",
+        population: str = "moving",
         fallback: dict[str, str] | None = None,
     ):
         super().__init__()

@@ -4,9 +4,10 @@ actor_types: [vehicle]   # add bus, ... to predict other vehicle types
 min_motion: 2.0        # m over the window; below it the actor is parked
 max_step_speed: 70.0   # m/s between two steps of the window; faster is a teleport jump, dropped
 # Who the metrics score (src/ptnet/data/samples/population.py), chosen from the history alone:
-# training (the training actors: the town, sensor logs), predict (every track the dataset asks
-# to predict: nuScenes), focal (AV2: the focal track, and focal + scored as a second population)
-population: training
+# moving (the town, sensor logs: every actor of actor_types observed now and not standing by its
+# history; short or jumping histories get fallbacks), predict (every track the dataset asks to
+# predict: nuScenes), focal (AV2: the focal track, and focal + scored as a second population)
+population: moving
 stationary_speed: 0.5  # m/s; slower now and within min_motion over the history: standing
 # Labels (rule in src/ptnet/data/samples/labels.py; thresholds from `python -m ptnet.tasks.calibrate`):
 match_allowance: 0.75  # m; lane corridor (largest distance of a future from a fitting own-lane

@@ -197,9 +197,8 @@ def predict_scenarios(
     :func:`ptnet.checkpoint.load_checkpoint`).
 
     Only the history is used: the scenarios may end at their current step, and the evaluated
-    population of the sample settings is predicted (``samples.population``; the training
-    population's: every actor of a predicted type with a complete history, parked ones
-    too)."""
+    population of the sample settings is predicted (``samples.population``, chosen from the
+    history alone)."""
     samples = build_samples(
         list(scenarios),
         instantiate(data["samples"]),

@@ -11,7 +11,7 @@ data:
     - vehicle
     min_motion: 2.0
     max_step_speed: 70.0
-    population: training
+    population: moving
     stationary_speed: 0.5
     match_allowance: 0.75
     match_heading: 0.6

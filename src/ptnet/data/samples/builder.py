@@ -40,6 +40,7 @@ from ptnet.data.samples.population import (
     benchmark_group,
     category,
     history_fallback,
+    moving_exclusion,
     primary_and_secondary,
 )
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
@@ -150,7 +151,7 @@ class SampleBuilder:
             self.summary.scenarios_without_future += 1
         self.summary.actors_seen += len(scenario.tracks)
         training = self._training_actors(scenario) if recorded_future else []
-        groups = self._evaluated_actors(scenario, training, recorded_future)
+        groups = self._evaluated_actors(scenario)
         training_ids = {track.id for track in training}  # track ids are unique in a scenario
         rows = [t for t in scenario.tracks if t.id in training_ids or t.id in groups]
         if not rows:
@@ -161,13 +162,7 @@ class SampleBuilder:
             [recorded_future and bool(np.all(track.valid[c + 1 : c + t + 1])) for track in rows]
         )
         fallback = np.array(
-            [
-                0
-                if self.config.population == "training"
-                else history_fallback(track, c, h, self.dt, self.config)
-                for track in rows
-            ],
-            np.int8,
+            [history_fallback(track, c, h, self.dt, self.config) for track in rows], np.int8
         )
         arrays = self._build_actors(scenario, rows, trainable, has_future, fallback)
         arrays["trainable"] = trainable
@@ -202,18 +197,22 @@ class SampleBuilder:
                 actors.append(track)
         return self._check_ground_truth(scenario, actors)
 
-    def _evaluated_actors(
-        self, scenario: Scenario, training: list, recorded_future: bool
-    ) -> dict[str, int]:
+    def _evaluated_actors(self, scenario: Scenario) -> dict[str, int]:
         """Track id -> :data:`PRIMARY` or :data:`SECONDARY` of the evaluated actors observed at
-        the current step. Population ``training``: the training actors (without a recorded
-        future: the actors of a predicted type with a complete, jump-free history, standing
-        ones too). A focal population whose scenario has no focal track, or whose focal
-        track is not observed now, is counted and named."""
+        the current step, from the history alone. Population ``moving``: the tracks
+        :func:`moving_exclusion` keeps, the others counted by reason. A focal population whose
+        scenario has no focal track, or whose focal track is not observed now, is counted and
+        named."""
         c, population = scenario.current_index, self.config.population
-        if population == "training":
-            actors = training if recorded_future else self._training_actors_now(scenario)
-            return {track.id: PRIMARY for track in actors}
+        if population == "moving":
+            groups = {}
+            for track in scenario.tracks:
+                excluded = moving_exclusion(track, c, self.history_steps, self.config)
+                if excluded:
+                    self.summary.not_evaluated[excluded] += 1
+                else:
+                    groups[track.id] = PRIMARY
+            return groups
         groups = {}
         for track in scenario.tracks:
             group = benchmark_group(track, population)
@@ -228,19 +227,6 @@ class SampleBuilder:
         if population == "focal" and not any(track.focal for track in scenario.tracks):
             self.summary.note_population(scenario.id, "no focal track")
         return groups
-
-    def _training_actors_now(self, scenario: Scenario) -> list:
-        """The actors of a predicted type with a complete, jump-free history, standing ones
-        too (population ``training`` on a scenario whose future is not recorded)."""
-        c, h = scenario.current_index, self.history_steps
-        config = self.config
-        return [
-            track
-            for track in scenario.tracks
-            if track.predict
-            and history_fallback(track, c, h, self.dt, config)
-            in (0, FALLBACK_REASONS.index("stationary"))
-        ]
 
     def _count_population(self, scenario: Scenario, arrays: dict[str, np.ndarray]) -> None:
         """Count the evaluated actors of one scenario by group and fallback reason."""

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from ptnet.data.goal_paths import PathConfig
 
-POPULATIONS = ("training", "predict", "focal")
+POPULATIONS = ("moving", "predict", "focal")
 """Evaluation populations (:attr:`SampleConfig.population`)."""
 
 
@@ -51,16 +51,18 @@ class SampleConfig:
         conflict_radius: an actor is in a conflict area when it is within this distance
             (metres) of the path's centerline there.
         population: who is evaluated, chosen from the history alone (never with the future):
-            ``"training"``, the training actors (the town and the sensor logs, which have no
-            benchmark population); ``"predict"``, every track the dataset asks to predict
+            ``"moving"``, every track to predict of a type in ``actor_types`` that is observed
+            now and not standing by its history (the town and the sensor logs, which have no
+            benchmark population; :func:`ptnet.data.samples.population.moving_exclusion`);
+            ``"predict"``, every track the dataset asks to predict
             (nuScenes: every instance-sample token of the challenge split); ``"focal"``, the
             focal track of every scenario (AV2's single-agent benchmark), with the focal and
             scored tracks together as a second population (``scored``, the multi-agent one).
             An evaluated actor the model cannot serve is counted under a fallback reason
             (:data:`ptnet.data.samples.population.FALLBACK_REASONS`).
-        stationary_speed: m/s; an evaluated actor slower than this at the current step whose
-            observed history stays within ``min_motion`` of its current position is standing
-            (fallback reason ``stationary``).
+        stationary_speed: m/s; an actor slower than this at the current step whose observed
+            history stays within ``min_motion`` of its current position is standing (fallback
+            reason ``stationary``; population ``"moving"`` leaves it out).
         paths: goal-path generation.
     """
 
@@ -81,7 +83,7 @@ class SampleConfig:
     leader_lateral: float = 1.5
     conflict_horizon: float = 3.0
     conflict_radius: float = 2.0
-    population: str = "training"
+    population: str = "moving"
     stationary_speed: float = 0.5
     paths: PathConfig = field(default_factory=PathConfig)
 

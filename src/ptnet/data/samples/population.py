@@ -1,7 +1,8 @@
 """Who is evaluated, and who a fallback predicts: the benchmark populations of the samples.
 
 Training may filter (moving vehicles with a complete window: the goal-path models' domain);
-evaluation follows the benchmark's rules and never looks at the future
+evaluation follows the benchmark's rules, or where the dataset has none (the town, the sensor
+logs) the history-only rule :func:`moving_exclusion`, and never looks at the future
 (:attr:`~ptnet.data.samples.config.SampleConfig.population`). Every sample carries
 
 * ``population``: :data:`PRIMARY` for the population the headline metrics score, :data:`SECONDARY`
@@ -55,13 +56,47 @@ def category(track: Track) -> int:
 
 def benchmark_group(track: Track, population: str) -> int:
     """:data:`PRIMARY`, :data:`SECONDARY` or :data:`NOT_EVALUATED` for ``track`` under a
-    benchmark population (``"predict"`` or ``"focal"``; ``"training"`` is decided by the
-    training filter)."""
+    benchmark population (``"predict"`` or ``"focal"``; ``"moving"`` is decided by
+    :func:`moving_exclusion`)."""
     if population == "focal":
         if track.focal:
             return PRIMARY
         return SECONDARY if track.predict else NOT_EVALUATED
     return PRIMARY if track.predict else NOT_EVALUATED
+
+
+def standing(track: Track, current: int, history_steps: int, config: SampleConfig) -> bool:
+    """Whether ``track`` (observed at step ``current``) stands there by its history alone:
+    slower than ``stationary_speed`` (m/s) now, and its positions at the observed steps of the
+    ``history_steps`` before all within ``min_motion`` (metres) of the current one."""
+    window = slice(current - history_steps, current + 1)
+    observed = track.position[window][track.valid[window]]
+    slow = np.linalg.norm(track.velocity[current]) < config.stationary_speed
+    return bool(
+        slow
+        and np.max(np.linalg.norm(observed - track.position[current], axis=1)) < config.min_motion
+    )
+
+
+MOVING_EXCLUSIONS = ("other_type", "not_to_predict", "not_observed_now", "standing")
+"""Why population ``"moving"`` leaves a track out (:func:`moving_exclusion`)."""
+
+
+def moving_exclusion(track: Track, current: int, history_steps: int, config: SampleConfig) -> str:
+    """Population ``"moving"`` (the town, the sensor logs: datasets without a benchmark
+    population), from the history alone: ``""`` where ``track`` is evaluated at step
+    ``current``, else the first of :data:`MOVING_EXCLUSIONS` that applies: a type outside
+    ``actor_types``, a context track (``predict`` False), not observed now, :func:`standing`.
+    The history-only counterpart of the training filter, which drops parked actors with the
+    whole window, future included; an evaluated actor the model cannot serve (a short or jumping
+    history, no lane) gets its fallback reason instead of being dropped."""
+    if track.type not in config.actor_types:
+        return "other_type"
+    if not track.predict:
+        return "not_to_predict"
+    if not track.valid[current]:
+        return "not_observed_now"
+    return "standing" if standing(track, current, history_steps, config) else ""
 
 
 def history_fallback(
@@ -78,8 +113,7 @@ def history_fallback(
     past = track.position[window]
     if np.max(np.linalg.norm(np.diff(past, axis=0), axis=1)) > config.max_step_speed * dt:
         return FALLBACK_REASONS.index("teleport")
-    standing = np.linalg.norm(track.velocity[current]) < config.stationary_speed
-    if standing and np.max(np.linalg.norm(past - past[-1], axis=1)) < config.min_motion:
+    if standing(track, current, history_steps, config):
         return FALLBACK_REASONS.index("stationary")
     return 0
 

@@ -57,6 +57,7 @@ class PreprocessSummary:
     evaluated: Counter = field(default_factory=Counter)
     evaluated_without_future: int = 0
     fallbacks: Counter = field(default_factory=Counter)
+    not_evaluated: Counter = field(default_factory=Counter)
     population_problems: Counter = field(default_factory=Counter)
     population_names: list[str] = field(default_factory=list)
 
@@ -186,7 +187,8 @@ class PreprocessSummary:
 
     def population_line(self) -> str:
         """The evaluated actors by group, the fallback uses by reason, those without a
-        recorded future, and the population's problems."""
+        recorded future, the tracks population ``moving`` left out by reason, and the
+        population's problems."""
         groups = ", ".join(f"{k} {v}" for k, v in sorted(self.evaluated.items()) if k)
         fallbacks = ", ".join(f"{k} {v}" for k, v in sorted(self.fallbacks.items())) or "none"
         line = (
@@ -195,6 +197,10 @@ class PreprocessSummary:
             f"scored): {self.evaluated_without_future} actors, "
             f"{self.scenarios_without_future} scenarios"
         )
+        if self.not_evaluated:
+            line += "; not evaluated (from the history): " + ", ".join(
+                f"{k} {v}" for k, v in sorted(self.not_evaluated.items())
+            )
         if self.population_problems:
             line += "; " + ", ".join(
                 f"{k}: {v}" for k, v in sorted(self.population_problems.items())
