@@ -43,13 +43,16 @@ def resample_polyline(polyline: np.ndarray, stations: np.ndarray) -> np.ndarray:
 
 
 def project_onto_polylines(
-    points: np.ndarray, polylines: np.ndarray
+    points: np.ndarray, polylines: np.ndarray, num_points: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Project points onto polylines, nearest segment wins.
 
     Args:
         points: ``[..., Q, 2]``.
         polylines: ``[..., P, 2]`` (same leading dims), P >= 2; zero-length segments are allowed.
+        num_points: ``[...]`` integers in [2, P] (broadcast against the leading dims): each
+            polyline is its first ``num_points`` points, the rest ignored, with the same result
+            as for ``polylines[..., :num_points, :]``; None: all P.
 
     Returns:
         along ``[..., Q]`` (arc length of the projection, metres; the first and last segments
@@ -64,13 +67,17 @@ def project_onto_polylines(
     rx = points[..., :, None, 0] - a[..., None, :, 0]  # [..., Q, S]
     ry = points[..., :, None, 1] - a[..., None, :, 1]
     t = (rx * dx + ry * dy) / np.maximum(seg_len2, EPS)[..., None, :]
-    num_segments = d.shape[-2]
-    lower = np.where(np.arange(num_segments) == 0, -np.inf, 0.0)
-    upper = np.where(np.arange(num_segments) == num_segments - 1, np.inf, 1.0)
+    segment = np.arange(d.shape[-2])
+    last = segment[-1] if num_points is None else (np.asarray(num_points) - 2)[..., None, None]
+    lower = np.where(segment == 0, -np.inf, 0.0)
+    upper = np.where(segment == last, np.inf, 1.0)
     np.clip(t, lower, upper, out=t)
     rx -= t * dx
     ry -= t * dy
-    best = np.argmin(rx**2 + ry**2, axis=-1)  # [..., Q]
+    distance = rx**2 + ry**2
+    if num_points is not None:
+        distance[np.broadcast_to(segment > last, distance.shape)] = np.inf
+    best = np.argmin(distance, axis=-1)  # [..., Q]
     offset = np.stack(
         [np.take_along_axis(r, best[..., None], axis=-1)[..., 0] for r in (rx, ry)], axis=-1
     )

@@ -323,10 +323,16 @@ class SampleBuilder:
         k = self.derivative_steps
         accel = (speeds[:, h] - speeds[:, h - k]) / (k * dt)
         rollout = zero_jerk_rollout(speed, accel, dt * np.arange(1, t + 1))
-        near = self._near_paths(goals.paths, local[:, h:], rollout)
+        travelled = np.linalg.norm(np.diff(local[:, h:], axis=1), axis=-1).sum(-1)
         frame = goal_frame(torch.from_numpy(goals.paths.astype(np.float32)))
         match, label_kind = self._labels(
-            index, position[:, h + 1 :], future, future_heading, near, goals, has_future
+            index,
+            position[:, h + 1 :],
+            future,
+            future_heading,
+            self._near_paths(goals.paths, np.maximum(travelled, rollout[:, -1, 0])),
+            goals,
+            has_future,
         )
         self.summary.map_free_labels += int(
             (label_kind[trainable] >= LABEL_KINDS.index("off_map")).sum()
@@ -361,7 +367,9 @@ class SampleBuilder:
             "goal_stations": frame.stations.numpy(),
             "goal_start_offset": frame.start_offset.numpy(),
             "label_kind": label_kind,
-            "edge_features": self._edge_features(rollout, near, goals.mask),
+            "edge_features": self._edge_features(
+                rollout, self._near_paths(goals.paths, rollout[:, -1, 0]), goals.mask
+            ),
             "origin": origin,
             "yaw": yaw,
             "fallback": fallback,
@@ -496,14 +504,17 @@ class SampleBuilder:
         ahead = values[c + 1 : c + t + 1] if future else np.repeat(values[c : c + 1], t, 0)
         return np.concatenate([past, ahead])
 
-    def _near_paths(self, paths: np.ndarray, ahead: np.ndarray, rollout: np.ndarray) -> np.ndarray:
-        """``paths [A, G, P, 2]`` cut to the points the projections need: a little past the
-        farthest of the path travelled along ``ahead [A, 1 + T, 2]`` (current step and future)
-        and the rollout ``[A, T, 2]`` (all metres, actor frame)."""
+    def _near_paths(self, paths: np.ndarray, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``paths [A, G, P, 2]`` cut to the points a projection of what lies ``distance [A]``
+        metres ahead of each actor needs (a little past it): the paths of the actor that needs
+        the most, and ``[A, 1]`` how many points of them are each actor's (the
+        ``num_points`` of :func:`project_onto_polylines`), so that no actor's cut depends on
+        another's. Cut with the ground truth's travelled distance for the labels, with the
+        rollout's alone for the edge features (inputs)."""
         cfg = self.config.paths
-        travelled = np.linalg.norm(np.diff(ahead, axis=1), axis=-1).sum(-1)
-        reach = max(travelled.max(), rollout[:, -1, 0].max()) + cfg.behind + 20.0
-        return paths[:, :, : min(cfg.num_points, int(np.ceil(reach / cfg.spacing)) + 2)]
+        reach = distance + cfg.behind + 20.0
+        points = np.minimum(cfg.num_points, np.ceil(reach / cfg.spacing).astype(int) + 2)
+        return paths[:, :, : points.max()], points[:, None]
 
     def _labels(
         self,
@@ -511,14 +522,14 @@ class SampleBuilder:
         future_world: np.ndarray,
         future: np.ndarray,
         future_heading: np.ndarray,
-        near: np.ndarray,
+        near: tuple[np.ndarray, np.ndarray],
         goals: _Goals,
         has_future: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Goal match ``[A, G]`` and label kind ``[A]`` (:mod:`ptnet.data.samples.labels`) of
         the future (``[A, T, 2]`` world and actor frame, metres; heading ``[A, T]`` radians)
-        against the ``near`` goal paths; for actors without a future (``has_future [A]``
-        False), no match and "no_future"."""
+        against the ``near`` goal paths (:meth:`_near_paths`); for actors without a future
+        (``has_future [A]`` False), no match and "no_future"."""
         a_count, num_goals = goals.mask.shape
         match = np.zeros_like(goals.mask)
         label_kind = np.full(a_count, LABEL_KINDS.index("no_future"))
@@ -528,8 +539,11 @@ class SampleBuilder:
         cfg = self.config
         mask, map_free = goals.mask[rows], goals.map_free[rows]
         steps = future.shape[1]
+        paths, num_points = near
         _, cross, path_heading = project_onto_polylines(
-            np.broadcast_to(future[rows, None], (len(rows), num_goals, steps, 2)), near[rows]
+            np.broadcast_to(future[rows, None], (len(rows), num_goals, steps, 2)),
+            paths[rows],
+            num_points[rows],
         )
         heading_error = np.abs(wrap_angle(future_heading[rows, None] - path_heading))
         lane_paths = mask & ~map_free
@@ -547,12 +561,18 @@ class SampleBuilder:
         match[rows] = rows_match | (map_free & ~rows_match.any(-1, keepdims=True))
         return match, label_kind
 
-    def _edge_features(self, rollout: np.ndarray, near: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def _edge_features(
+        self, rollout: np.ndarray, near: tuple[np.ndarray, np.ndarray], mask: np.ndarray
+    ) -> np.ndarray:
         """``[A, G, T, 2]`` the zero-jerk ``rollout [A, T, 2]`` projected onto each goal path
-        (along from the path's actor point, across; scaled by FEATURE_SCALE), zero for padding."""
+        (``near``, cut to the rollout's reach by :meth:`_near_paths`; along from the path's
+        actor point, across; scaled by FEATURE_SCALE), zero for padding."""
         a_count, num_goals = mask.shape
+        paths, num_points = near
         edge_along, edge_cross, _ = project_onto_polylines(
-            np.broadcast_to(rollout[:, None], (a_count, num_goals, rollout.shape[1], 2)), near
+            np.broadcast_to(rollout[:, None], (a_count, num_goals, rollout.shape[1], 2)),
+            paths,
+            num_points,
         )
         edge = np.stack([edge_along - self.config.paths.behind, edge_cross], axis=-1)
         return edge * mask[..., None, None] / FEATURE_SCALE
