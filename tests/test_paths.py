@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ptnet.data.geometry import to_frame
+from ptnet.data.geometry import project_onto_polylines, to_frame
 from ptnet.data.goal_paths import LaneIndex, PathConfig, generate_goal_paths
 from ptnet.data.handbuilt import t_junction_lanes
 from ptnet.data.scenario import Scenario
@@ -71,3 +71,19 @@ def test_the_cap_on_paths_counts_what_it_drops():
 def test_bad_path_config_names_the_parameter(field, value):
     with pytest.raises(ValueError, match=f"^{field} must be"):
         PathConfig(**{field: value})
+
+
+def test_a_projection_onto_the_first_points_ignores_the_rest_of_the_polyline():
+    # A U-turn (0,0) -> (10,0) -> (10,10) -> (0,10); (5, 8) is 2 m below its return leg.
+    u_turn = np.array([[[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]] * 2)
+    point = np.array([[[5.0, 8.0]]] * 2)
+    along, cross, heading = project_onto_polylines(point, u_turn, np.array([4, 2]))
+    # whole: 25 m along, on the return leg's left (it heads -x); cut to its first leg: 5 m
+    # along it, 8 m to its left
+    np.testing.assert_allclose(along[:, 0], [25.0, 5.0])
+    np.testing.assert_allclose(cross[:, 0], [2.0, 8.0])
+    np.testing.assert_allclose(heading[:, 0], [np.pi, 0.0])
+    for row, count in enumerate((4, 2)):  # bit for bit what the cut polyline gives
+        cut = project_onto_polylines(point[row], u_turn[row, :count])
+        for value, expected in zip((along, cross, heading), cut, strict=True):
+            np.testing.assert_array_equal(value[row], expected)
