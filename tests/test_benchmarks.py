@@ -217,7 +217,6 @@ def test_tied_probabilities_rank_the_lower_mode_index_first():
         (lambda: Av2Suite(top_k=(0, 6)), "top_k must be mode counts >= 1"),
         (lambda: Av2Suite(top_k=(1.5,), monitor="min_fde_k1"), "top_k must be"),
         (lambda: Av2Suite(miss_threshold=0.0), "miss_threshold must be > 0"),
-        (lambda: NuScenesSuite(off_road_modes=0), "off_road_modes must be >= 1"),
     ],
 )
 def test_bad_suite_options_name_their_parameter(make, message):

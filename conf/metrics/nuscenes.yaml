@@ -7,5 +7,7 @@ top_k: [1, 5, 10]
 miss_threshold: 2.0    # m
 monitor: min_ade_k1    # the key (val/<key>) checkpoints are selected on, lower is better:
 # the most probable mode's ADE, so the classification counts (min_ade_k5 ignores it)
-off_road: true         # test/off_road_rate; false for data without a drivable-area map
-off_road_modes: 10     # the top modes of each actor it is over (the challenge takes up to 25)
+# test/off_road_rate; false for data without a drivable-area map. Like the devkit's OffRoadRate,
+# over every mode the submission holds: each actor's K most probable modes, K the largest top_k
+# (the predict.submission=nuscenes file holds exactly K = 10 modes per instance)
+off_road: true

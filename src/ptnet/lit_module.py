@@ -20,6 +20,7 @@ from ptnet.metrics.accumulators import (
     TrajectoryErrorMetrics,
 )
 from ptnet.metrics.leaderboards import Av2Suite, BenchmarkSuite
+from ptnet.metrics.multi_agent import MultiAgentMetrics
 from ptnet.metrics.trajectory import nearest_goal, rank_modes
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.prediction import Prediction
@@ -28,7 +29,9 @@ from ptnet.models.prediction import Prediction
 def off_road_modes(
     drivable_area, scene_ids: list[str], prediction: Prediction, batch: Batch, modes: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Which of each actor's top ``modes`` valid modes leave the drivable area.
+    """Which of each actor's top ``modes`` valid modes leave the drivable area (the test step
+    passes the suite's K, the modes a submission holds: the devkit's ``OffRoadRate`` scores
+    every submitted mode).
 
     Args:
         drivable_area: has ``off_road(scene_ids, world [B, M, T, 2], evaluated [B, M])``, e.g.
@@ -70,7 +73,10 @@ class TrajectoryModule(L.LightningModule):
             Checkpoints are selected on its ``monitor`` key.
         population: the data's evaluation population (``data.samples.population``): the
             ``test/`` keys score its primary actors, and for ``"focal"`` the suite's keys of
-            every evaluated actor (focal + scored) are logged as ``test/scored/<key>`` too.
+            every evaluated actor (focal + scored) are logged as ``test/scored/<key>`` too,
+            and the AV2 multi-agent benchmark's (:mod:`ptnet.metrics.multi_agent`, K = the
+            suite's :attr:`~ptnet.metrics.leaderboards.BenchmarkSuite.modes` worlds per
+            scenario) as ``test/multi_agent/<key>``.
         fallback: fallback reason -> predictor for the evaluated actors the model cannot
             serve (:mod:`ptnet.models.fallback`; None: its default policy), applied in
             validation, test and prediction.
@@ -110,6 +116,10 @@ class TrajectoryModule(L.LightningModule):
                 "errors_secondary": TrajectoryErrorMetrics(dt, future_steps, self.suite),
             }
         )
+        if population == "focal":
+            self.test_metrics["multi_agent"] = MultiAgentMetrics(
+                self.suite.modes, self.suite.miss_threshold
+            )
         self.val_best = MinMetric()
         self.drivable_area = None
         self.scene_ids: list[str] = []
@@ -238,6 +248,16 @@ class TrajectoryModule(L.LightningModule):
         metrics = self.test_metrics
         if self.secondary:
             self._update_errors(metrics["errors_secondary"], everyone, batch)
+        if "multi_agent" in metrics:
+            metrics["multi_agent"].update(
+                everyone.trajectories,
+                everyone.log_probs,
+                everyone.mode_mask,
+                batch.future_exact,
+                batch.origin,
+                batch.yaw,
+                batch.scene,
+            )
         primary = batch.population == PRIMARY
         if not bool(primary.any()):
             return {"prediction": everyone}
@@ -320,7 +340,7 @@ class TrajectoryModule(L.LightningModule):
             [self.scene_ids[i] for i in batch.scene.tolist()],
             prediction,
             batch,
-            self.suite.off_road_modes,
+            self.suite.modes,
         )
         self.test_metrics["off_road"].update(off_road, evaluated)
 
@@ -330,6 +350,8 @@ class TrajectoryModule(L.LightningModule):
             return f"test/{self.secondary}/" if self.secondary else None
         if name == "off_road":
             return "test/" if self.drivable_area is not None else None
+        if name == "multi_agent":
+            return "test/multi_agent/"
         return "gt/" if name.startswith("gt_") else "test/"
 
     def on_test_epoch_end(self) -> None:

@@ -19,7 +19,14 @@ what they compute over those modes:
   ``min_fde_k{k}`` are minimised each on its own over the top k; ``miss_rate_k{k}`` counts
   actors whose every top-k mode has a *maximum pointwise* error ``>= miss_threshold``;
   ``off_road_rate`` (:class:`~ptnet.metrics.accumulators.OffRoadRate`) is the fraction of an
-  actor's evaluated modes not entirely inside the map's drivable area, averaged over actors.
+  actor's submitted modes not entirely inside the map's drivable area, averaged over actors.
+  The devkit's ``OffRoadRate`` (nuscenes-devkit 1.2, ``eval/prediction/metrics.py``) loops over
+  every mode of the submitted ``Prediction``, not over a top k; the nuScenes submission holds
+  each actor's :attr:`~BenchmarkSuite.modes` most probable modes, so the rate is over those.
+
+Every suite has one mode count K, :attr:`BenchmarkSuite.modes`, its largest k: the modes a
+submission holds per actor (:mod:`ptnet.tasks.submission`) and the worlds of the AV2
+multi-agent metrics (:mod:`ptnet.metrics.multi_agent`).
 
 All keys are means over actors, in metres except the rates. Numbers from different suites are
 not comparable, even where their keys are equal.
@@ -33,7 +40,6 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from ptnet.config_checks import require_at_least
 
 
 def _top_k(order: Tensor, mode_mask: Tensor, k: int) -> tuple[Tensor, Tensor]:
@@ -54,8 +60,7 @@ class BenchmarkSuite(ABC):
     name: str = ""
     off_road: bool = False
     """Whether the suite also scores ``off_road_rate`` on the data's drivable-area map, over
-    each actor's top ``off_road_modes`` modes (test only)."""
-    off_road_modes: int = 0
+    each actor's :attr:`modes` most probable modes, those a submission holds (test only)."""
 
     def __init__(self, top_k: Sequence[int], miss_threshold: float, monitor: str):
         if not top_k or any(isinstance(k, bool) or int(k) != k or k < 1 for k in top_k):
@@ -70,6 +75,12 @@ class BenchmarkSuite(ABC):
                 f"choose one of {list(self.keys)}"
             )
         self.monitor = monitor
+
+    @property
+    def modes(self) -> int:
+        """K, the largest k of ``top_k``: the modes per actor a submission holds, and the
+        worlds per scenario of the multi-agent metrics."""
+        return max(self.top_k)
 
     @property
     @abstractmethod
@@ -131,10 +142,9 @@ class NuScenesSuite(BenchmarkSuite):
     """The nuScenes prediction challenge's metrics (see the module docstring).
 
     Args:
-        off_road: also score ``off_road_rate`` at test time; needs a data source with a
-            drivable-area map (``data=nuscenes``).
-        off_road_modes: the top modes an actor's off-road rate is over (the challenge scores
-            every submitted mode, at most 25).
+        off_road: also score ``off_road_rate`` at test time, over the :attr:`modes` most
+            probable modes of each actor (every mode the submission holds, as the devkit
+            scores them); needs a data source with a drivable-area map (``data=nuscenes``).
     """
 
     name = "nuscenes"
@@ -145,12 +155,9 @@ class NuScenesSuite(BenchmarkSuite):
         miss_threshold: float = 2.0,
         monitor: str = "min_ade_k1",
         off_road: bool = True,
-        off_road_modes: int = 10,
     ):
         super().__init__(top_k, miss_threshold, monitor)
         self.off_road = bool(off_road)
-        require_at_least("off_road_modes", off_road_modes, 1)
-        self.off_road_modes = int(off_road_modes)
 
     @property
     def keys(self) -> tuple[str, ...]:

@@ -87,7 +87,6 @@ metrics:
   miss_threshold: 2.0
   monitor: min_ade_k1
   off_road: true
-  off_road_modes: 10
 model:
   module:
     net:
