@@ -14,9 +14,12 @@ ckpt_path: ???
 predict:
   split: null        # train, val or test; null predicts every sample
   max_figures: 20    # scene figures written, one per scene (null: every scene)
-  # also write the benchmark's submission file beside predictions.parquet: av2 (the focal
-  # track's 6 most probable modes, ChallengeSubmission parquet) or nuscenes (the devkit's
-  # Prediction JSON, at most 25 modes); null writes none
+  # also write the benchmark's submission file beside predictions.parquet, K modes per track
+  # (K: the checkpoint's metrics suite, its largest top_k): av2 (the focal track's 6 most
+  # probable modes, ChallengeSubmission parquet), av2_multi_agent (6 worlds of every focal and
+  # scored track, one probability per world) or nuscenes (the devkit's Prediction JSON, 10
+  # modes per challenge instance); null writes none. Refused, with no file, unless every
+  # scenario and scored track of the split is there with exactly K finite modes
   submission: null
 seed: 0              # the data config's seeds interpolate it
 threads: 1           # torch's (and the fused rollout's numba) intra-op threads (see train.yaml)

@@ -334,6 +334,20 @@ def test_motion_predicts_only_the_focal_and_scored_tracks(motion_scenario):
     assert predicted == ["138951", "139344"]  # FOCAL_TRACK, SCORED_TRACK in the parquet
 
 
+def test_motion_scored_tracks_are_the_parquets_focal_and_scored_tracks(
+    motion, samples_root, tmp_path
+):
+    listed = {MOTION_ID: {"138951": "focal", "139344": "scored"}}
+    assert motion.scored_tracks("test") == listed
+    assert motion.scored_tracks(None) == listed
+    with pytest.raises(ValueError, match="split must be one of"):
+        motion.scored_tracks("dev")
+    root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
+    _truncate(next(root.rglob("scenario_*.parquet")))
+    with pytest.raises(ValueError, match=f"scored tracks of split val: .*scenario_{MOTION_ID}"):
+        Av2MotionSource(root, splits=ALL_VAL).scored_tracks("val")
+
+
 def test_motion_lanes_are_vehicle_lanes_linked_to_known_ids(motion_scenario):
     lanes = motion_scenario.lanes
     assert len(lanes) == 34  # of 71 segments, 37 are bike lanes

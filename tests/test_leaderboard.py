@@ -19,8 +19,13 @@ from ptnet.data.sources.synthetic.export_av2 import export_town
 from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.nets.constant_velocity import ConstantVelocity
+from ptnet.tasks.predict import SUBMISSIONS
 from ptnet.tasks.predict import run as predict
-from ptnet.tasks.submission import score_av2_submission, score_nuscenes_submission
+from ptnet.tasks.submission import (
+    score_av2_multi_agent_submission,
+    score_av2_submission,
+    score_nuscenes_submission,
+)
 from ptnet.tasks.train import run as train
 from tests.nuscenes_fixture import write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
@@ -165,8 +170,7 @@ def predicted_submission(make_config, checkpoint: Path, data: list[str], kind: s
         config="predict",
     )
     predict(cfg)
-    name = {"av2": "submission_av2.parquet", "nuscenes": "submission_nuscenes.json"}[kind]
-    return Path(cfg.paths.output_dir) / name
+    return Path(cfg.paths.output_dir) / SUBMISSIONS[kind][0]
 
 
 def official_equals_ours(official: dict[str, float], metrics: dict) -> None:
@@ -174,12 +178,19 @@ def official_equals_ours(official: dict[str, float], metrics: dict) -> None:
         assert value == pytest.approx(metrics[f"test/{key}"], abs=1e-6), key
 
 
+K_MODES = "model.temporal_modes=2"
+"""PTNet-2T: two modes per goal path, 8 for the shared scenario's focal track (4 paths), so its
+submission holds the K = 6 modes every submission needs."""
+
+
 def test_av2_submission_scored_officially_equals_the_test_metrics(
     make_config, samples_root, tmp_path
 ):
     overrides = real_data_overrides("av2", samples_root)
-    checkpoint = fit_briefly(make_config, tmp_path, *overrides)
-    cfg = make_config(*overrides, "logger=csv", f"ckpt_path={checkpoint}", "fit=false", tiny=False)
+    checkpoint = fit_briefly(make_config, tmp_path, *overrides, K_MODES)
+    cfg = make_config(
+        *overrides, K_MODES, "logger=csv", f"ckpt_path={checkpoint}", "fit=false", tiny=False
+    )
     metrics = train(cfg)
     assert metrics["population/scenarios"] == 1 and metrics["population/focal"] == 1
     assert metrics["population/scored"] == 2 and metrics["population/fallback/stationary"] == 1
@@ -188,6 +199,47 @@ def test_av2_submission_scored_officially_equals_the_test_metrics(
     submission = predicted_submission(make_config, checkpoint, overrides, "av2")
     folder = samples_root / AV2_DATA["av2"][0] / "val"
     official_equals_ours(score_av2_submission(submission, folder), metrics)
+
+
+def k_modes(k: int) -> tuple[str, ...]:
+    """MTP with ``k`` modes, every fallback reason mapped to it: every evaluated actor (the
+    standing scored track of the shared AV2 scenario too) gets the K modes a submission
+    needs."""
+    fallbacks = (f"model.module.fallback.{reason}=model" for reason in FALLBACK_REASONS[1:])
+    return ("model=mtp", f"model.num_modes={k}", *fallbacks)
+
+
+def test_av2_multi_agent_submission_scored_by_av2_equals_the_test_metrics(
+    make_config, samples_root, tmp_path
+):
+    from av2.datasets.motion_forecasting import scenario_serialization as serialization
+    from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
+
+    overrides = real_data_overrides("av2", samples_root)
+    checkpoint = fit_briefly(make_config, tmp_path, *overrides, *k_modes(6))
+    cfg = make_config(
+        *overrides, *k_modes(6), "logger=csv", f"ckpt_path={checkpoint}", "fit=false", tiny=False
+    )
+    metrics = train(cfg)
+    assert metrics["test/multi_agent/scenarios"] == 1
+    assert metrics["test/multi_agent/padded_actors"] == 0
+    submission = predicted_submission(make_config, checkpoint, overrides, "av2_multi_agent")
+
+    read = ChallengeSubmission.from_parquet(submission).predictions
+    folder = samples_root / AV2_DATA["av2"][0] / "val"
+    scenario = serialization.load_argoverse_scenario_parquet(next(folder.rglob("*.parquet")))
+    scored = {
+        track.track_id
+        for track in scenario.tracks
+        if track.category.name in ("FOCAL_TRACK", "SCORED_TRACK")
+    }
+    probabilities, tracks = read[scenario.scenario_id]
+    assert list(read) == [scenario.scenario_id] and set(tracks) == scored and len(scored) == 2
+    assert len(probabilities) == 6 and all(t.shape == (6, 60, 2) for t in tracks.values())
+    official = score_av2_multi_agent_submission(submission, folder)
+    assert len(official) == 7
+    for key, value in official.items():
+        assert value == pytest.approx(metrics[f"test/multi_agent/{key}"], abs=1e-6), key
 
 
 @pytest.mark.slow
@@ -200,16 +252,20 @@ def test_the_leaderboard_path_on_the_av2_format_town(make_config, tmp_path):
         "data.preprocess_workers=0",
         f"paths.cache_dir={tmp_path / 'cache'}",
     ]
-    checkpoint = fit_briefly(make_config, tmp_path, *data)
-    withheld = train(make_config(*data, f"ckpt_path={checkpoint}", "fit=false", tiny=False))
+    model = k_modes(6)
+    checkpoint = fit_briefly(make_config, tmp_path, *data, *model)
+    withheld = train(make_config(*data, *model, f"ckpt_path={checkpoint}", "fit=false", tiny=False))
     assert withheld["test_split"].startswith("predict-only")
     assert not any(key.startswith("test/") for key in withheld)
     submission = predicted_submission(make_config, checkpoint, data, "av2")
     official = score_av2_submission(submission, root / "test_full")
     assert len(official) == 8
+    multi_agent = predicted_submission(make_config, checkpoint, data, "av2_multi_agent")
+    official_worlds = score_av2_multi_agent_submission(multi_agent, root / "test_full")
     released = train(
         make_config(
             *data,
+            *model,
             "data.source.splits.test=test_full",
             f"ckpt_path={checkpoint}",
             "fit=false",
@@ -218,6 +274,9 @@ def test_the_leaderboard_path_on_the_av2_format_town(make_config, tmp_path):
     )
     assert released["population/scenarios"] == 3 and released["population/focal"] == 3
     official_equals_ours(official, released)
+    assert released["test/multi_agent/scenarios"] == 3
+    for key, value in official_worlds.items():
+        assert value == pytest.approx(released[f"test/multi_agent/{key}"], abs=1e-6), key
 
 
 @pytest.mark.slow
@@ -225,9 +284,10 @@ def test_nuscenes_submission_scored_by_the_devkit_equals_the_test_metrics(make_c
     root = tmp_path / "nuscenes"
     write_nuscenes_fixture(root)
     data = ["data=nuscenes", f"data.root={root}", "data.preprocess_workers=0"]
-    checkpoint = fit_briefly(make_config, tmp_path, *data, "data.batch_size=4")
+    model = k_modes(10)  # the nuScenes submission holds K = 10 modes per instance
+    checkpoint = fit_briefly(make_config, tmp_path, *data, *model, "data.batch_size=4")
     metrics = train(
-        make_config(*data, "logger=csv", f"ckpt_path={checkpoint}", "fit=false", tiny=False)
+        make_config(*data, *model, "logger=csv", f"ckpt_path={checkpoint}", "fit=false", tiny=False)
     )
     submission = predicted_submission(make_config, checkpoint, data, "nuscenes")
     written = json.loads(submission.read_text())

@@ -309,6 +309,20 @@ def test_splits_are_the_challenge_splits_by_scene(source):
     assert source.splits() == {"train": [TRAIN], "val": [VAL], "test": [TEST]}
 
 
+def test_scored_tracks_are_the_challenge_instances_of_each_sample(source, dataset):
+    samples, instances = dataset["samples"][TRAIN], dataset["instances"][TRAIN]
+    expected = {
+        f"{TRAIN}-{samples[k]}": dict.fromkeys(
+            sorted(instances[name] for name in CHALLENGE_AGENTS), "scored"
+        )
+        for k in CHALLENGE_KEYFRAMES
+    }
+    assert source.scored_tracks("train") == expected
+    assert len(source.scored_tracks(None)) == 3 * len(CHALLENGE_KEYFRAMES)
+    with pytest.raises(ValueError, match="split must be one of"):
+        source.scored_tracks("dev")
+
+
 def test_only_scenes_of_the_configured_splits_are_records(dataset):
     only = NuScenesSource(dataset["root"], dataset["version"], splits={"train": "train_val"})
     assert only.records() == [VAL]

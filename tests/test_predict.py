@@ -17,7 +17,7 @@ from ptnet.checkpoint import CONFIG_KEY, load_checkpoint
 from ptnet.data.batch import Batch
 from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame
-from ptnet.tasks.predict import COLUMNS, PredictionWriter, predict_scenarios
+from ptnet.tasks.predict import COLUMNS, PredictionWriter, predict_scenarios, scored_tracks
 from ptnet.tasks.predict import run as predict
 from ptnet.tasks.train import run as train
 from tests.lane_graphs import t_junction_scenario
@@ -151,6 +151,14 @@ def test_a_time_grid_other_than_the_checkpoints_stops_with_a_clear_error(trained
     make_config, checkpoint = trained
     with pytest.raises(ValueError, match=r"data.future_steps=30 \(checkpoint: 60\)"):
         predict(predict_config(make_config, checkpoint, "data.future_steps=30"))
+
+
+def test_a_submission_needs_a_source_that_lists_the_scored_tracks(make_config):
+    source = instantiate(make_config().data.source)  # the town: no benchmark's listing
+    with pytest.raises(
+        ValueError, match="submission=av2 needs the benchmark's dataset.*'synthetic'"
+    ):
+        scored_tracks(source, "test", "av2")
 
 
 def test_a_checkpoint_without_its_config_or_file_gives_a_clear_error(trained, tmp_path):

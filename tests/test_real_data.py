@@ -6,15 +6,21 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
 import pytest
 import torch
 from hydra.utils import instantiate
 
+from ptnet.data.geometry import from_frame
 from ptnet.lit_module import off_road_modes
+from ptnet.metrics.accumulators import OffRoadRate
 from ptnet.metrics.feasibility import feasibility_violations
+from ptnet.metrics.leaderboards import NuScenesSuite
 from ptnet.models.prediction import Prediction
+from ptnet.tasks.submission import write_nuscenes_submission
 from ptnet.tasks.train import run as train
-from tests.nuscenes_fixture import write_nuscenes_fixture
+from tests.nuscenes_fixture import SCENES, write_nuscenes_fixture
 from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
 
 # ruff: noqa: F811 (the imported fixture is a parameter of the tests)
@@ -170,3 +176,77 @@ def test_off_road_modes_place_the_actor_frames_on_the_map(make_config, nuscenes_
     off_road, evaluated = off_road_modes(area, scene_ids, prediction, batch, modes=1)
     assert evaluated[:, 1].all() and not evaluated[:, 0].any()  # the more probable mode only
     assert not off_road.any()
+
+
+def test_the_off_road_rate_is_the_devkits_over_every_mode_the_submission_holds(
+    make_config, nuscenes_root, tmp_path, monkeypatch
+):
+    """Twelve modes per car, the second and the two least probable 12 m north of the road:
+    the submission holds the suite's K = 10 most probable, and the devkit's OffRoadRate over
+    them (1 in 10) is the suite's off-road rate; over all twelve it would be 3 in 12."""
+    devkit = pytest.importorskip("nuscenes.eval.prediction.metrics")
+    from nuscenes.eval.prediction.data_classes import Prediction as DevkitPrediction
+    from nuscenes.map_expansion.map_api import NuScenesMap
+    from nuscenes.nuscenes import NuScenes
+    from nuscenes.prediction import PredictHelper
+
+    cfg = make_config(
+        "data=nuscenes", f"data.root={nuscenes_root}", "data.preprocess_workers=0", tiny=False
+    )
+    datamodule, batch = first_test_batch(cfg)
+    batch = batch.select(batch.fallback == 0)  # the moving cars
+    scene_ids = [datamodule.scene_ids[i] for i in batch.scene.tolist()]
+    suite = NuScenesSuite()
+    off = torch.tensor([m in (1, 10, 11) for m in range(12)])
+    trajectories = batch.future[:, None] + torch.where(
+        off[:, None, None], 12.0, 0.0
+    ) * torch.tensor([0.0, 1.0])
+    probabilities = torch.arange(12, 0, -1, dtype=torch.float64) / 78.0
+    prediction = Prediction(
+        trajectories,
+        probabilities.log().expand(len(batch), 12),
+        torch.ones(len(batch), 12, dtype=torch.bool),
+    )
+    off_road, evaluated = off_road_modes(
+        datamodule.drivable_area(), scene_ids, prediction, batch, suite.modes
+    )
+    ours = OffRoadRate()
+    ours.update(off_road, evaluated)
+    assert ours.compute()["off_road_rate"].item() == pytest.approx(0.1, abs=1e-12)
+
+    world = from_frame(
+        trajectories.double().numpy(),
+        batch.origin.double().numpy()[:, None, None],
+        batch.yaw.double().numpy()[:, None, None],
+    )
+    rows = [(a, m) for a in range(len(batch)) for m in range(12)]
+    table = pa.table(
+        {
+            "scene_id": [scene_ids[a] for a, _ in rows],
+            "track_id": [f"car-{a}" for a, _ in rows],
+            "mode": [m for _, m in rows],
+            "probability": [float(probabilities[m]) for _, m in rows],
+            "x": [world[a, m, :, 0].tolist() for a, m in rows],
+            "y": [world[a, m, :, 1].tolist() for a, m in rows],
+            "category": ["scored"] * len(rows),
+            "fallback": [""] * len(rows),
+        }
+    )
+    scored = {scene: {} for scene in scene_ids}
+    for a, scene in enumerate(scene_ids):
+        scored[scene][f"car-{a}"] = "scored"
+    path = write_nuscenes_submission(
+        table, tmp_path / "nuscenes.json", scored=scored, modes=suite.modes
+    )
+    locations = sorted({location for _, _, location in SCENES})
+    monkeypatch.setattr(
+        devkit,
+        "load_all_maps",
+        lambda helper: {m: NuScenesMap(str(nuscenes_root), m) for m in locations},
+    )
+    helper = PredictHelper(NuScenes("v1.0-trainval", dataroot=str(nuscenes_root), verbose=False))
+    official = devkit.OffRoadRate(helper, [devkit.RowMean()])
+    submitted = [DevkitPrediction.deserialize(p) for p in json.loads(path.read_text())]
+    assert {p.number_of_modes for p in submitted} == {suite.modes}
+    rates = [official(None, p)[0] for p in submitted]
+    assert np.mean(rates) == pytest.approx(ours.compute()["off_road_rate"].item(), abs=1e-12)

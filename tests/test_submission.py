@@ -1,8 +1,9 @@
 """Submission files: written through the challenges' own classes, read back by them and scored
-by their own metric code to the numbers the project's suites give the same modes; bad tables
-and settings stop with a message naming the offender.
+by their own metric code to the numbers the project's suites give the same modes; bad tables,
+incomplete submissions and bad settings stop with a message naming the offender, writing no
+file.
 
-The tables hold actors with 1 to 30 modes (mode indices with gaps, rows in no order) in city
+The tables hold actors with K to 30 modes (mode indices with gaps, rows in no order) in city
 coordinates kilometres from the origin; one AV2 focal track has six modes tied in probability
 across the top-6 boundary, the dropped one (the highest index) being the closest to the truth,
 so a writer that broke the tie otherwise than the project would score differently.
@@ -21,7 +22,12 @@ import torch
 
 from ptnet.metrics.leaderboards import Av2Suite, NuScenesSuite
 from ptnet.metrics.trajectory import rank_modes
-from ptnet.tasks.submission import NEEDED, write_av2_submission, write_nuscenes_submission
+from ptnet.tasks.submission import (
+    NEEDED,
+    write_av2_multi_agent_submission,
+    write_av2_submission,
+    write_nuscenes_submission,
+)
 
 av2_metrics = pytest.importorskip("av2.datasets.motion_forecasting.eval.metrics")
 av2_submission = pytest.importorskip("av2.datasets.motion_forecasting.eval.submission")
@@ -36,10 +42,13 @@ TIED_PROBABILITIES = [0.3, *[0.1] * 6, 0.05, 0.05, 0.0]
 """Modes 1-6 tie: the top 6 are modes 0-5, mode 6 is left out."""
 
 
-def actor(rng, scene: str, track: str, category: str, steps: int, modes: int | None = None):
-    """One actor: random valid mode indices, probabilities summing to 1, a ground truth
-    ``[T, 2]`` and mode futures ``[n, T, 2]`` around it (final errors of a few metres)."""
-    count = int(rng.integers(1, MODE_SLOTS + 1)) if modes is None else modes
+def actor(
+    rng, scene: str, track: str, category: str, steps: int, modes: int | None = None, least=6
+):
+    """One actor: ``modes`` (None: ``least`` to 30 at random) random valid mode indices,
+    probabilities summing to 1, a ground truth ``[T, 2]`` and mode futures ``[n, T, 2]``
+    around it (final errors of a few metres)."""
+    count = int(rng.integers(least, MODE_SLOTS + 1)) if modes is None else modes
     gt = rng.uniform(-3000.0, 3000.0, 2) + np.cumsum(rng.normal([1.0, 0.0], 0.5, (steps, 2)), 0)
     drift = rng.normal(0.0, 2.5, (count, 1, 2)) * np.linspace(0.1, 1.0, steps)[:, None]
     return {
@@ -73,11 +82,24 @@ def predictions_table(rng, actors: list[dict]) -> pa.Table:
     return pa.table({name: [row[name] for row in rows] for name in NEEDED})
 
 
+def scored_of(table: pa.Table) -> dict[str, dict[str, str]]:
+    """The scored tracks of ``table``'s scenarios: its tracks of category focal or scored."""
+    scored: dict[str, dict[str, str]] = {}
+    for scene, track, category in zip(
+        *(table[column].to_pylist() for column in ("scene_id", "track_id", "category")),
+        strict=True,
+    ):
+        tracks = scored.setdefault(scene, {})
+        if category:
+            tracks[track] = category
+    return scored
+
+
 def av2_actors(rng) -> list[dict]:
-    """Eight scenarios, each a focal and a scored track, the focal ones with 1, 4, 30 and
+    """Eight scenarios, each a focal and a scored track, the focal ones with 6, 7, 30 and
     random mode counts, and one tied scenario."""
     actors = []
-    for s, modes in enumerate([1, 4, 30, 6, None, None, None, None]):
+    for s, modes in enumerate([6, 7, 30, 6, None, None, None, None]):
         scene = f"scenario-{s:02d}"
         actors.append(actor(rng, scene, f"focal-{s}", "focal", AV2_STEPS, modes))
         actors.append(actor(rng, scene, f"scored-{s}", "scored", AV2_STEPS))
@@ -123,7 +145,8 @@ def leaderboard_av2(trajectories, probabilities, gt, k: int) -> dict[str, float]
 def test_av2_submission_reads_back_and_scores_as_the_av2_suite(tmp_path):
     rng = np.random.default_rng(0)
     actors = av2_actors(rng)
-    path = write_av2_submission(predictions_table(rng, actors), tmp_path / "av2.parquet")
+    table = predictions_table(rng, actors)
+    path = write_av2_submission(table, tmp_path / "av2.parquet", scored=scored_of(table))
 
     submission = av2_submission.ChallengeSubmission.from_parquet(path)
     focal = [a for a in actors if a["category"] == "focal"]
@@ -133,7 +156,7 @@ def test_av2_submission_reads_back_and_scores_as_the_av2_suite(tmp_path):
         probabilities, tracks = submission.predictions[a["scene_id"]]
         assert list(tracks) == [a["track_id"]]
         trajectories = tracks[a["track_id"]]
-        assert trajectories.shape == (min(6, len(a["mode"])), AV2_STEPS, 2)
+        assert trajectories.shape == (6, AV2_STEPS, 2)
         assert math.isclose(probabilities.sum(), 1.0, rel_tol=1e-12)
         for k in (1, 6):
             for key, value in leaderboard_av2(trajectories, probabilities, a["gt"], k).items():
@@ -148,7 +171,8 @@ def test_av2_submission_reads_back_and_scores_as_the_av2_suite(tmp_path):
 def test_av2_submission_breaks_probability_ties_by_the_lower_mode(tmp_path):
     rng = np.random.default_rng(1)
     tied = av2_actors(rng)[-1]
-    path = write_av2_submission(predictions_table(rng, [tied]), tmp_path / "av2.parquet")
+    table = predictions_table(rng, [tied])
+    path = write_av2_submission(table, tmp_path / "av2.parquet", scored=scored_of(table))
 
     probabilities, tracks = av2_submission.ChallengeSubmission.from_parquet(path).predictions[
         "scenario-tied"
@@ -158,29 +182,59 @@ def test_av2_submission_breaks_probability_ties_by_the_lower_mode(tmp_path):
     np.testing.assert_allclose(sorted(probabilities), [0.1 / 0.8] * 5 + [0.3 / 0.8])
 
 
-def test_av2_submission_of_a_predictions_file_keeps_fewer_modes_than_top_k_unpadded(tmp_path):
+def test_av2_submission_of_a_predictions_file_holds_the_k_most_probable_modes(tmp_path):
     rng = np.random.default_rng(2)
-    focal = actor(rng, "scenario-a", "focal-a", "focal", AV2_STEPS, modes=2)
-    pq.write_table(predictions_table(rng, [focal]), tmp_path / "predictions.parquet")
-    path = write_av2_submission(tmp_path / "predictions.parquet", tmp_path / "av2.parquet")
+    focal = actor(rng, "scenario-a", "focal-a", "focal", AV2_STEPS, modes=3)
+    table = predictions_table(rng, [focal])
+    pq.write_table(table, tmp_path / "predictions.parquet")
+    path = write_av2_submission(
+        tmp_path / "predictions.parquet", tmp_path / "av2.parquet", scored=scored_of(table), modes=2
+    )
 
     probabilities, tracks = av2_submission.ChallengeSubmission.from_parquet(path).predictions[
         "scenario-a"
     ]
-    order = np.argsort(-focal["probability"])
-    np.testing.assert_allclose(probabilities, focal["probability"][order])
+    order = np.argsort(-focal["probability"])[:2]
+    kept = focal["probability"][order]
+    np.testing.assert_allclose(probabilities, kept / kept.sum())
     np.testing.assert_allclose(tracks["focal-a"], focal["futures"][order])
 
 
+def test_multi_agent_worlds_of_tied_probability_come_back_whole(tmp_path):
+    """Every mode of every track equally probable: from_parquet's unstable sort would mix the
+    worlds of a scenario's tracks, unless their probabilities differ."""
+    rng = np.random.default_rng(9)
+    actors = [
+        actor(rng, f"scenario-{s:02d}", f"{role}-{s}", role, AV2_STEPS, modes=6)
+        for s in range(40)
+        for role in ("focal", "scored", "scored")
+    ]
+    for i, a in enumerate(actors):
+        a["track_id"] = f"{a['track_id']}-{i}"
+        a["probability"] = np.full(6, 1 / 6)
+    table = predictions_table(rng, actors)
+    path = write_av2_multi_agent_submission(
+        table, tmp_path / "multi.parquet", scored=scored_of(table)
+    )
+
+    read = av2_submission.ChallengeSubmission.from_parquet(path).predictions
+    for a in actors:
+        probabilities, tracks = read[a["scene_id"]]
+        assert np.all(np.diff(probabilities) < 0)
+        np.testing.assert_allclose(probabilities, 1 / 6, atol=1e-11)
+        # world k is rank k: the lower mode first among equal probabilities
+        np.testing.assert_array_equal(tracks[a["track_id"]], a["futures"])
+
+
 def nuscenes_actors(rng) -> list[dict]:
-    """Six samples, each two challenge instances (category "scored") with 1, 25, 30 and random
+    """Six samples, each two challenge instances (category "scored") with 10, 25, 30 and random
     mode counts and one context actor; ids as the nuScenes source writes them."""
     actors = []
-    for s, modes in enumerate([1, 25, 30, None, None, None]):
+    for s, modes in enumerate([10, 25, 30, None, None, None]):
         scene = f"scene-{103 + s // 2:04d}-{rng.bytes(16).hex()}"
         for category in ("scored", "scored", ""):
             instance = rng.bytes(16).hex()
-            actors.append(actor(rng, scene, instance, category, NUSCENES_STEPS, modes))
+            actors.append(actor(rng, scene, instance, category, NUSCENES_STEPS, modes, least=10))
     return actors
 
 
@@ -188,7 +242,8 @@ def test_nuscenes_submission_deserialises_and_scores_as_the_nuscenes_suite(tmp_p
     rng = np.random.default_rng(3)
     actors = nuscenes_actors(rng)
     scored = [a for a in actors if a["category"] == "scored"]
-    path = write_nuscenes_submission(predictions_table(rng, actors), tmp_path / "nuscenes.json")
+    table = predictions_table(rng, actors)
+    path = write_nuscenes_submission(table, tmp_path / "nuscenes.json", scored=scored_of(table))
 
     predictions = [
         nuscenes_classes.Prediction.deserialize(content) for content in json.loads(path.read_text())
@@ -204,7 +259,7 @@ def test_nuscenes_submission_deserialises_and_scores_as_the_nuscenes_suite(tmp_p
     ]
     containers = {m.name: np.zeros((len(predictions), m.shape)) for m in metrics}
     for i, (prediction, a) in enumerate(zip(predictions, submitted, strict=True)):
-        assert prediction.number_of_modes == min(25, len(a["mode"]))
+        assert prediction.number_of_modes == 10
         assert math.isclose(prediction.probabilities.sum(), 1.0, rel_tol=1e-12)
         assert np.all(np.diff(prediction.probabilities) <= 0)
         for metric in metrics:
@@ -224,13 +279,14 @@ def test_nuscenes_submission_deserialises_and_scores_as_the_nuscenes_suite(tmp_p
 def test_nuscenes_population_all_adds_the_context_actors(tmp_path):
     rng = np.random.default_rng(4)
     actors = nuscenes_actors(rng)
+    table = predictions_table(rng, actors)
     path = write_nuscenes_submission(
-        predictions_table(rng, actors), tmp_path / "all.json", max_modes=3, population="all"
+        table, tmp_path / "all.json", scored=scored_of(table), modes=3, population="all"
     )
 
     predictions = json.loads(path.read_text())
     assert len(predictions) == len(actors)
-    assert max(len(p["probabilities"]) for p in predictions) == 3
+    assert {len(p["probabilities"]) for p in predictions} == {3}
 
 
 def small_columns(steps: int = AV2_STEPS, scene: str = "scenario-a") -> dict[str, list]:
@@ -300,8 +356,14 @@ NUSCENES_SCENE = "scene-0103-" + "ab" * 16
             {},
             "track focal-a of scenario scenario-a: non-finite coordinates",
         ),
-        (lambda: pa.table(small_columns()), write_av2_submission, {"top_k": 0}, "top_k"),
-        (lambda: pa.table(small_columns()), write_av2_submission, {"top_k": 7}, "top_k"),
+        (lambda: pa.table(small_columns()), write_av2_submission, {"modes": 0}, "modes"),
+        (lambda: pa.table(small_columns()), write_av2_submission, {"modes": 7}, "modes"),
+        (
+            lambda: pa.table(small_columns()),
+            write_av2_multi_agent_submission,
+            {"modes": 7},
+            "modes must be a mode count from 1 to 6",
+        ),
         (
             lambda: pa.table(small_columns(steps=59)),
             write_av2_submission,
@@ -324,8 +386,8 @@ NUSCENES_SCENE = "scene-0103-" + "ab" * 16
         (
             lambda: pa.table(small_columns(NUSCENES_STEPS, NUSCENES_SCENE)),
             write_nuscenes_submission,
-            {"max_modes": 26},
-            "max_modes must be a mode count from 1 to 25",
+            {"modes": 26},
+            "modes must be a mode count from 1 to 25",
         ),
         (
             lambda: pa.table(small_columns(NUSCENES_STEPS, NUSCENES_SCENE)),
@@ -336,7 +398,7 @@ NUSCENES_SCENE = "scene-0103-" + "ab" * 16
         (
             lambda: pa.table(small_columns(NUSCENES_STEPS, "scene0103")),
             write_nuscenes_submission,
-            {},
+            {"modes": 1},
             "scenario 'scene0103' is not '<scene name>-<sample token>'",
         ),
         (
@@ -354,19 +416,135 @@ NUSCENES_SCENE = "scene-0103-" + "ab" * 16
         "repeated_mode",
         "nan_probability",
         "nan_coordinate",
-        "top_k_0",
-        "top_k_7",
+        "modes_0",
+        "modes_7",
+        "multi_agent_modes_7",
         "av2_horizon",
         "av2_dt",
         "nuscenes_horizon",
         "nuscenes_dt",
-        "max_modes_26",
+        "modes_26",
         "unknown_population",
         "scenario_without_sample",
         "nothing_to_submit",
     ],
 )
 def test_bad_input_names_the_offender(tmp_path, make_table, write, options, match):
+    table = make_table()
+    scored = scored_of(table) if "category" in table.column_names else {}
     with pytest.raises(ValueError, match=match):
-        write(make_table(), tmp_path / "submission", **options)
+        write(table, tmp_path / "submission", scored=scored, **options)
     assert not (tmp_path / "submission").exists()
+
+
+WRITERS = {
+    "av2": (write_av2_submission, AV2_STEPS, 6, ("scenario-a", "scenario-b", "scenario-c")),
+    "av2_multi_agent": (
+        write_av2_multi_agent_submission,
+        AV2_STEPS,
+        6,
+        ("scenario-a", "scenario-b", "scenario-c"),
+    ),
+    "nuscenes": (
+        write_nuscenes_submission,
+        NUSCENES_STEPS,
+        10,
+        tuple(f"scene-{103 + i:04d}-{c * 32}" for i, c in enumerate("abc")),
+    ),
+}
+"""Each writer, its steps, its K and three scenario ids."""
+
+
+def complete_submission(kind: str, rng) -> tuple[list[dict], dict[str, dict[str, str]]]:
+    """The actors of a complete ``kind`` submission (two scenarios, a focal and a scored
+    track each, K + 1 modes, so the writers pick K) and the scored tracks of a split of those
+    two scenarios (nuScenes names no focal track: both are "scored" there)."""
+    _, steps, k, scenes = WRITERS[kind]
+    first = "scored" if kind == "nuscenes" else "focal"
+    actors = [
+        actor(rng, scene, f"{role}-{scene[-1]}", category, steps, modes=k + 1)
+        for scene in scenes[:2]
+        for role, category in (("focal", first), ("scored", "scored"))
+    ]
+    scored = {
+        scene: {f"focal-{scene[-1]}": first, f"scored-{scene[-1]}": "scored"}
+        for scene in scenes[:2]
+    }
+    return actors, scored
+
+
+def drop_track(actors: list[dict], scored: dict, kind: str) -> tuple[list[dict], dict]:
+    """Without the predictions of scenario b's scored track (the AV2 single-agent file
+    submits the focal track only: without its focal track)."""
+    track = "focal-b" if kind == "av2" else "scored-b"
+    return [a for a in actors if a["track_id"] != track], scored
+
+
+def add_scenario(actors: list[dict], scored: dict, kind: str) -> tuple[list[dict], dict]:
+    """The split has a third scenario, not predicted."""
+    third = WRITERS[kind][3][2]
+    return actors, {**scored, third: {"focal-c": "focal", "scored-c": "scored"}}
+
+
+def five_modes(actors: list[dict], scored: dict, kind: str) -> tuple[list[dict], dict]:
+    """Scenario b's focal track has 5 modes."""
+    (focal,) = [a for a in actors if a["track_id"] == "focal-b"]
+    for key in ("mode", "probability", "futures"):
+        focal[key] = focal[key][:5]
+    return actors, scored
+
+
+def a_nan(actors: list[dict], scored: dict, kind: str) -> tuple[list[dict], dict]:
+    """A NaN in a mode of scenario b's focal track."""
+    (focal,) = [a for a in actors if a["track_id"] == "focal-b"]
+    focal["futures"][2, 7, 1] = math.nan
+    return actors, scored
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (
+            add_scenario,
+            r"1 of the split's 3 scenarios have no prediction, the first: scenario {c}",
+        ),
+        (drop_track, r"1 of the 4 scored tracks have no prediction, the first: track scored-b "),
+        (five_modes, r"1 of the 4 submitted tracks have other than K = {k} modes, the first: "),
+        (a_nan, r"track focal-b of scenario {b}: non-finite coordinates \(1 of the"),
+    ],
+    ids=["missing_scenario", "missing_scored_track", "five_modes", "nan"],
+)
+def test_an_incomplete_submission_is_refused_naming_the_first_offender(
+    tmp_path, kind, change, match
+):
+    write, _, k, scenes = WRITERS[kind]
+    actors, scored = change(*complete_submission(kind, np.random.default_rng(5)), kind)
+    if kind == "av2" and change is drop_track:
+        match = "scenario scenario-b has 0 focal tracks"
+    elif kind == "av2":  # the single-agent file holds focal tracks only
+        match = match.replace("4 scored", "2 scored").replace("4 submitted", "2 submitted")
+    table = predictions_table(np.random.default_rng(6), actors)
+    path = tmp_path / "submission"
+    with pytest.raises(ValueError, match=match.format(b=scenes[1], c=scenes[2], k=k)):
+        write(table, path, scored=scored)
+    assert not path.exists()
+    if change is five_modes:
+        with pytest.raises(ValueError, match=f"track focal-b of scenario {scenes[1]} with 5"):
+            write(table, path, scored=scored)
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_a_complete_submission_holds_k_modes_of_every_scored_track(tmp_path, kind):
+    write, _, k, _ = WRITERS[kind]
+    actors, scored = complete_submission(kind, np.random.default_rng(7))
+    path = write(predictions_table(np.random.default_rng(8), actors), tmp_path / "s", scored=scored)
+    if kind == "nuscenes":
+        written = {(p["instance"], len(p["probabilities"])) for p in json.loads(path.read_text())}
+        assert written == {(a["track_id"], k) for a in actors}
+        return
+    read = av2_submission.ChallengeSubmission.from_parquet(path).predictions
+    kept = {"focal"} if kind == "av2" else {"focal", "scored"}
+    expected = {(s, t) for s, tracks in scored.items() for t, c in tracks.items() if c in kept}
+    assert {(s, t) for s, (_, tracks) in read.items() for t in tracks} == expected
+    assert {tracks[t].shape for _, (_, tracks) in read.items() for t in tracks} == {(k, 60, 2)}

@@ -47,7 +47,11 @@ from ptnet.data.samples.store import SampleSet
 from ptnet.data.scenario import Scenario
 from ptnet.lit_module import TrajectoryModule
 from ptnet.runtime import hydra_entry, open_task
-from ptnet.tasks.submission import write_av2_submission, write_nuscenes_submission
+from ptnet.tasks.submission import (
+    write_av2_multi_agent_submission,
+    write_av2_submission,
+    write_nuscenes_submission,
+)
 from ptnet.viz.plots import ActorPrediction, plot_scenes
 
 log = logging.getLogger(__name__)
@@ -72,6 +76,7 @@ COLUMNS = (
 )
 SUBMISSIONS = {
     "av2": ("submission_av2.parquet", write_av2_submission),
+    "av2_multi_agent": ("submission_av2_multi_agent.parquet", write_av2_multi_agent_submission),
     "nuscenes": ("submission_nuscenes.json", write_nuscenes_submission),
 }
 """``predict.submission`` -> the file written beside the predictions and its writer."""
@@ -263,12 +268,17 @@ def scene_figures(
 def run(cfg: DictConfig) -> Path:
     """Predictions of the evaluated actors of every split (or ``cfg.predict.split``) of
     ``cfg.data`` by the checkpoint ``cfg.ckpt_path``, with the checkpoint's model and sample
-    settings; with ``cfg.predict.submission`` (``av2`` or ``nuscenes``) also the benchmark's
-    submission file beside it. Returns the parquet file.
+    settings; with ``cfg.predict.submission`` (``av2``, ``av2_multi_agent`` or ``nuscenes``)
+    also the benchmark's submission file beside it, K modes per track (the checkpoint suite's
+    :attr:`~ptnet.metrics.leaderboards.BenchmarkSuite.modes`), complete against the tracks
+    the dataset's source lists for the split (``scored_tracks``). Returns the parquet file.
 
     Raises:
         ValueError: ``model=`` was given (the checkpoint names its model), the data's time
-            grid is not the checkpoint's, or the submission is unknown.
+            grid is not the checkpoint's, the submission is unknown, its data source lists no
+            scored tracks, or the submission would be incomplete
+            (:func:`~ptnet.tasks.submission.check_complete`; predictions.parquet is written
+            all the same).
     """
     if cfg.get("model") is not None:
         raise ValueError(
@@ -292,8 +302,32 @@ def run(cfg: DictConfig) -> Path:
     path = output_dir / "predictions.parquet"
     if submission is not None:
         name, write = SUBMISSIONS[submission]
-        log.info("submission written to %s", write(path, output_dir / name, dt=cfg.data.dt))
+        written = write(
+            path,
+            output_dir / name,
+            scored=scored_tracks(datamodule.source, cfg.predict.split, submission),
+            modes=module.suite.modes,
+            dt=cfg.data.dt,
+        )
+        log.info("submission written to %s", written)
     return path
+
+
+def scored_tracks(source, split: str | None, submission: str) -> dict[str, dict[str, str]]:
+    """The tracks the benchmark of ``submission`` scores in ``split`` (None: every split),
+    from the data ``source``'s own listing (``scored_tracks``, e.g.
+    :meth:`ptnet.data.sources.av2.Av2MotionSource.scored_tracks`).
+
+    Raises:
+        ValueError: the source lists none (it is no benchmark's dataset).
+    """
+    if not hasattr(source, "scored_tracks"):
+        raise ValueError(
+            f"predict.submission={submission} needs the benchmark's dataset, whose source lists "
+            f"the tracks it scores (data=av2 or data=nuscenes); the data source "
+            f"{source.name!r} lists none"
+        )
+    return source.scored_tracks(split)
 
 
 if __name__ == "__main__":

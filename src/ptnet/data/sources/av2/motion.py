@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from ptnet.data.scenario import Scenario, ScenarioError, Track
 from ptnet.data.sources.av2.common import (
@@ -16,6 +17,7 @@ from ptnet.data.sources.av2.common import (
     SplitFolderSource,
     import_av2,
     read_file,
+    sub_folders,
 )
 from ptnet.data.sources.av2.lane_graph import lanes_from_map
 from ptnet.data.sources.base import RecordError
@@ -75,6 +77,43 @@ class Av2MotionSource(SplitFolderSource):
 
     def cache_key(self) -> str:
         return self.folder_key()
+
+    def scored_tracks(self, split: str | None) -> dict[str, dict[str, str]]:
+        """Scenario id -> track id -> ``"focal"`` or ``"scored"``: the tracks the AV2
+        benchmarks score (FOCAL_TRACK, SCORED_TRACK) in every scenario folder of ``split``
+        (``"train"``, ``"val"``, ``"test"``; None: every split), read from the parquets'
+        ``track_id`` and ``object_category`` columns (the withheld test split has them too).
+
+        Raises:
+            ValueError: an unknown split, or a scenario parquet that cannot be read.
+        """
+        if split is not None and split not in self.split_folders:
+            raise ValueError(f"split must be one of {sorted(self.split_folders)} or None")
+        schema = import_av2("datasets.motion_forecasting.data_schema")
+        categories = {
+            schema.TrackCategory.FOCAL_TRACK.value: "focal",
+            schema.TrackCategory.SCORED_TRACK.value: "scored",
+        }
+        folders = self.split_folders.values() if split is None else [self.split_folders[split]]
+        listing = {}
+        for record in sub_folders(self.root, list(folders)):
+            parquet, _ = self._files(record)
+            try:
+                columns = read_file(
+                    parquet,
+                    lambda path: pq.read_table(path, columns=["track_id", "object_category"]),
+                )
+            except RecordError as error:
+                raise ValueError(f"the scored tracks of split {split}: {error}") from error
+            tracks = zip(
+                columns["track_id"].to_pylist(),
+                columns["object_category"].to_pylist(),
+                strict=True,
+            )
+            listing[parquet.parent.name] = {
+                track: categories[category] for track, category in tracks if category in categories
+            }
+        return listing
 
     def load(self, record: str) -> Iterator[Scenario | tuple[str, str]]:
         """The one scenario of ``record``, or ``(record, reason)`` if it cannot be read."""

@@ -289,6 +289,24 @@ class NuScenesSource:
         """Our split -> scene names (the scenarios' ``log_id``), as the challenge splits say."""
         return dict(self._index().scenes)
 
+    def scored_tracks(self, split: str | None) -> dict[str, dict[str, str]]:
+        """Scenario id (``"<scene name>-<sample token>"``) -> instance token -> ``"scored"``:
+        the instances the prediction challenge scores in every challenge sample of ``split``
+        (``"train"``, ``"val"``, ``"test"``; None: every split), from its split file.
+
+        Raises:
+            ValueError: an unknown split.
+        """
+        index = self._index()
+        if split is not None and split not in index.scenes:
+            raise ValueError(f"split must be one of {sorted(index.scenes)} or None")
+        scenes = sorted(index.samples) if split is None else index.scenes[split]
+        return {
+            f"{scene}-{sample}": dict.fromkeys(sorted(instances), "scored")
+            for scene in scenes
+            for sample, instances in sorted(index.samples[scene].items())
+        }
+
     def drivable_area(self) -> NuScenesDrivableArea:
         """The maps' drivable area, for the ``off_road_rate`` of ``metrics=nuscenes``."""
         return NuScenesDrivableArea(self.root, self.version)
