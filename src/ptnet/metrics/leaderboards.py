@@ -41,7 +41,6 @@ import torch
 from torch import Tensor
 
 
-
 def _top_k(order: Tensor, mode_mask: Tensor, k: int) -> tuple[Tensor, Tensor]:
     """The first ``min(k, M)`` ranked mode indices ``[B, k']`` and whether each is valid."""
     ranked = order[:, : min(k, order.shape[1])]
