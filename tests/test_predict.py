@@ -17,7 +17,7 @@ from ptnet.checkpoint import CONFIG_KEY, load_checkpoint
 from ptnet.data.batch import Batch
 from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame
-from ptnet.tasks.predict import COLUMNS, PredictionWriter, predict_scenarios
+from ptnet.tasks.predict import COLUMNS, PredictionWriter, predict_scenarios, scored_tracks
 from ptnet.tasks.predict import run as predict
 from ptnet.tasks.train import run as train
 from tests.lane_graphs import t_junction_scenario
@@ -152,6 +152,14 @@ def test_a_time_grid_other_than_the_checkpoints_stops_with_a_clear_error(trained
         predict(predict_config(make_config, checkpoint, "data.future_steps=30"))
 
 
+def test_a_submission_needs_a_source_that_lists_the_scored_tracks(make_config):
+    source = instantiate(make_config().data.source)  # the town: no benchmark's listing
+    with pytest.raises(
+        ValueError, match="submission=av2 needs the benchmark's dataset.*'synthetic'"
+    ):
+        scored_tracks(source, "test", "av2")
+
+
 def test_a_checkpoint_without_its_config_or_file_gives_a_clear_error(trained, tmp_path):
     _, checkpoint = trained
     old = torch.load(checkpoint, weights_only=False)
@@ -175,7 +183,8 @@ def test_a_checkpoint_whose_weights_no_longer_fit_its_net_says_so(trained, tmp_p
 
 
 def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tmp_path):
-    """Its config names the goal-path config and the leaderboard suite by their old modules."""
+    """Its config names the goal-path config and the leaderboard suite by their old modules,
+    and the population by its former name (``training``, now ``moving``)."""
     make_config, checkpoint = trained
     old = torch.load(checkpoint, weights_only=False)
     module_config = old[CONFIG_KEY]["model"]["module"]
@@ -184,8 +193,12 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     paths = old[CONFIG_KEY]["data"]["samples"]["paths"]
     assert paths["_target_"] == "ptnet.data.goal_paths.PathConfig"
     paths["_target_"] = "ptnet.data.paths.PathConfig"
+    old[CONFIG_KEY]["data"]["samples"]["population"] = "training"
+    module_config["population"] = "training"
+    module_config["net"]["encoder"]["dims"]["samples"]["population"] = "training"
     torch.save(old, tmp_path / "moved.ckpt")
     module, config = load_checkpoint(tmp_path / "moved.ckpt")
+    assert config["data"]["samples"]["population"] == "moving"
     assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
     assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()

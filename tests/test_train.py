@@ -60,7 +60,7 @@ def test_fast_dev_run_writes_complete_test_metrics(make_config, model):
     assert protocol["protocol/modes"] == 6.0 and protocol["protocol/top_k"] == "1,6"
     assert metrics["test/modes_below_k6"] == 0.0
     summary = (Path(cfg.paths.output_dir) / "summary.txt").read_text()
-    assert "protocol/population: training" in summary
+    assert "protocol/population: moving" in summary
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)

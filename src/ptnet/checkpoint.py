@@ -37,6 +37,9 @@ MOVED_MODULES = {
 }
 """Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
 target lives now, so that older checkpoints keep loading."""
+RENAMED_POPULATIONS = {"training": "moving"}
+"""``population`` values stored before they were renamed -> their present name: ``training``
+(the training actors, chosen with the future) became ``moving`` (chosen from the history)."""
 
 
 def checkpoint_config(cfg: DictConfig) -> dict:
@@ -101,12 +104,15 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
 
 def _with_moved_targets(node):
     """``node`` (a stored config: dicts, lists, values) with every ``_target_`` under a
-    :data:`MOVED_MODULES` prefix renamed to its module's present name."""
+    :data:`MOVED_MODULES` prefix renamed to its module's present name and every
+    :data:`RENAMED_POPULATIONS` ``population`` to its present one."""
     if isinstance(node, list):
         return [_with_moved_targets(item) for item in node]
     if not isinstance(node, dict):
         return node
     moved = {key: _with_moved_targets(value) for key, value in node.items()}
+    if moved.get("population") in RENAMED_POPULATIONS:
+        moved["population"] = RENAMED_POPULATIONS[moved["population"]]
     target = moved.get("_target_")
     for old, new in MOVED_MODULES.items():
         if isinstance(target, str) and target.startswith(old):

@@ -18,8 +18,8 @@ from ptnet.metrics.leaderboards import BenchmarkSuite
 log = logging.getLogger(__name__)
 
 POPULATION_RULES = {
-    "training": "the training actors: moving vehicles of data.samples.actor_types with a "
-    "complete window",
+    "moving": "every track of data.samples.actor_types observed now and not standing by its "
+    "history (ptnet.data.samples.population.moving_exclusion)",
     "focal": "the focal track of every scenario (second population: focal + scored tracks)",
     "predict": "every actor the dataset marks to predict",
 }

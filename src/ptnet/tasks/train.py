@@ -15,6 +15,7 @@ from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.checkpoint import StoreConfig, checkpoint_config
+from ptnet.metrics.multi_agent import WORLD_FORMING
 from ptnet.runtime import hydra_entry, open_task
 from ptnet.tasks.protocol import protocol_lines, protocol_record
 from ptnet.tasks.wandb_run import WANDB_LOGGER, run_id
@@ -109,7 +110,8 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
         log.info(
             "test population: %s", ", ".join(f"{key} {value}" for key, value in counts.items())
         )
-        metrics |= protocol_record(datamodule, module.suite, selected_on_val)
+        world_forming = WORLD_FORMING if "multi_agent" in module.test_metrics else None
+        metrics |= protocol_record(datamodule, module.suite, selected_on_val, world_forming)
     if trainer.is_global_zero:
         finished.write_text(json.dumps(metrics, indent=2))
         (output_dir / "summary.txt").write_text("\n".join(protocol_lines(metrics)) + "\n")

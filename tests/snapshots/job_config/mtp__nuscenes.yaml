@@ -89,7 +89,6 @@ metrics:
   mode_separation: 1.0
   monitor: min_ade_k1
   off_road: true
-  off_road_modes: 10
 model:
   module:
     net:
