@@ -65,8 +65,12 @@ def test_predict_writes_every_actor_and_mode_in_the_world_frame(trained):
     samples = datamodule.split_samples(None)  # the evaluated actors, not the training-only ones
     assert rows["sample"] == sorted(rows["sample"])
     assert sorted(set(rows["sample"])) == list(range(len(samples)))
-    # two temporal modes per goal: the checkpoint's model, with no model= given
-    assert table.num_rows == int(samples.tensors["goal_mask"].sum()) * 2
+    # the checkpoint's model, with no model= given: 2 temporal modes and 4 reserve profiles
+    # per goal, near-duplicates dropped, so every actor has at least K = 6 distinct modes
+    per_actor = np.bincount(rows["sample"], minlength=len(samples))
+    assert per_actor.min() >= 6
+    goal_rows = sum(g >= 0 for g in rows["goal_index"])
+    assert goal_rows <= int(samples.tensors["goal_mask"].sum()) * 6
     # probabilities of one actor sum to 1; the first point is a step ahead of the actor
     first = [r for r, s in enumerate(rows["sample"]) if s == 0]
     assert sum(rows["probability"][r] for r in first) == pytest.approx(1.0, abs=1e-5)
@@ -218,9 +222,12 @@ def test_predict_scenarios_in_memory_needs_only_the_history(trained):
     ended = t_junction_scenario("left", future=0)  # recorded up to the current step only
     table = predict_scenarios(module, [ended], config["data"], accelerator="cpu")
     rows = table.to_pydict()
-    # the stem actor has three goals (left, right, map-free): two modes per goal
-    assert rows["scene_id"] == ["t-junction"] * 6 and rows["track_id"] == ["car"] * 6
-    assert sorted(rows["goal_index"]) == [0, 0, 1, 1, 2, 2] and all(len(x) == 60 for x in rows["x"])
+    # the stem actor has three goals (left, right, map-free), six modes each before the
+    # near-duplicates go: at least K = 6 on its goals
+    modes = len(rows["x"])
+    assert 6 <= modes <= 18
+    assert rows["scene_id"] == ["t-junction"] * modes and rows["track_id"] == ["car"] * modes
+    assert set(rows["goal_index"]) <= {0, 1, 2} and all(len(x) == 60 for x in rows["x"])
     assert sum(rows["probability"]) == pytest.approx(1.0, abs=1e-5)
     current = ended.tracks[0].position[ended.current_index]
     assert rows["origin_x"][0] == pytest.approx(current[0], abs=1e-4)

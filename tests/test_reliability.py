@@ -52,10 +52,11 @@ def finish(process: subprocess.Popen, timeout: float = 300) -> str:
 
 
 def metrics_of(tmp_path: Path, name: str) -> dict[str, float]:
-    """The run's test metrics, without the suite's name (the town's is always ``av2``)."""
+    """The run's test metrics, without the suite's name (the town's is always ``av2``) and the
+    ``protocol/`` record (its strings say where the splits come from, not what was scored)."""
     written = json.loads((tmp_path / name / "test_metrics.json").read_text())
     assert written.pop("metric_suite") == "av2"
-    return written
+    return {k: v for k, v in written.items() if not k.startswith("protocol/")}
 
 
 # -- numerical safety ---------------------------------------------------------------------------

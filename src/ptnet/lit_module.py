@@ -122,6 +122,7 @@ class TrajectoryModule(L.LightningModule):
                 self.suite.modes, self.suite.miss_threshold
             )
         self.val_best = MinMetric()
+        self.loss_means = nn.ModuleDict()  # "<stage>_<loss>" -> MeanMetric, see _log_losses
         self.drivable_area = None
         self.scene_ids: list[str] = []
 
@@ -196,16 +197,32 @@ class TrajectoryModule(L.LightningModule):
         return evaluated, served
 
     def _log_losses(self, stage: str, losses: dict[str, torch.Tensor], batch: Batch) -> None:
-        on_step = stage == "train"
+        """Training losses per step and epoch; validation and test losses as actor-weighted
+        means over the epoch, through a :class:`~torchmetrics.MeanMetric` per key so that they
+        are exact under DDP whatever each rank's share of the actors (Lightning's own
+        ``sync_dist`` averages the ranks' means)."""
         for name, value in losses.items():
+            key = f"{stage}/{name}"
+            if stage == "train":
+                self.log(
+                    key,
+                    value,
+                    on_step=True,
+                    on_epoch=True,
+                    prog_bar=name == "loss",
+                    batch_size=len(batch),
+                )
+                continue
+            slot = key.replace("/", "_")
+            if slot not in self.loss_means:
+                self.loss_means[slot] = MeanMetric().to(self.device)
+            self.loss_means[slot].update(value.detach(), weight=len(batch))
             self.log(
-                f"{stage}/{name}",
-                value,
-                on_step=on_step,
+                key,
+                self.loss_means[slot],
                 on_epoch=True,
                 prog_bar=name == "loss",
-                batch_size=len(batch),
-                sync_dist=not on_step,
+                metric_attribute=f"loss_means.{slot}",
             )
 
     def _update_errors(
