@@ -13,7 +13,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import open_dict
 
-from ptnet.checkpoint import CONFIG_KEY, load_checkpoint
+from ptnet.checkpoint import CONFIG_KEY, _with_moved_targets, load_checkpoint
 from ptnet.data.batch import Batch
 from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame
@@ -203,6 +203,9 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     torch.save(old, tmp_path / "moved.ckpt")
     module, config = load_checkpoint(tmp_path / "moved.ckpt")
     assert config["data"]["samples"]["population"] == "moving"
+    assert _with_moved_targets(
+        {"_target_": "ptnet.metrics.leaderboards.NuScenesSuite", "off_road_modes": 10}
+    ) == {"_target_": "ptnet.metrics.leaderboards.NuScenesSuite"}
     assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
     assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()

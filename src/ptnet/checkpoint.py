@@ -37,6 +37,9 @@ MOVED_MODULES = {
 }
 """Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
 target lives now, so that older checkpoints keep loading."""
+REMOVED_SETTINGS = {"ptnet.metrics.leaderboards.NuScenesSuite": ("off_road_modes",)}
+"""Settings of a ``_target_`` that stored configs may hold and it no longer takes: dropped on
+load (``off_road_modes``: the off-road rate is over the suite's K modes now)."""
 RENAMED_POPULATIONS = {"training": "moving"}
 """``population`` values stored before they were renamed -> their present name: ``training``
 (the training actors, chosen with the future) became ``moving`` (chosen from the history)."""
@@ -104,8 +107,9 @@ def load_checkpoint(ckpt_path: str | Path) -> tuple[TrajectoryModule, dict]:
 
 def _with_moved_targets(node):
     """``node`` (a stored config: dicts, lists, values) with every ``_target_`` under a
-    :data:`MOVED_MODULES` prefix renamed to its module's present name and every
-    :data:`RENAMED_POPULATIONS` ``population`` to its present one."""
+    :data:`MOVED_MODULES` prefix renamed to its module's present name, every
+    :data:`RENAMED_POPULATIONS` ``population`` to its present one and the
+    :data:`REMOVED_SETTINGS` of its target dropped."""
     if isinstance(node, list):
         return [_with_moved_targets(item) for item in node]
     if not isinstance(node, dict):
@@ -117,6 +121,8 @@ def _with_moved_targets(node):
     for old, new in MOVED_MODULES.items():
         if isinstance(target, str) and target.startswith(old):
             moved["_target_"] = new + target[len(old) :]
+    for name in REMOVED_SETTINGS.get(moved.get("_target_"), ()):
+        moved.pop(name, None)
     return moved
 
 
