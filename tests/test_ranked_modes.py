@@ -11,6 +11,7 @@ from ptnet.metrics.leaderboards import Av2Suite, NuScenesSuite
 from ptnet.metrics.trajectory import rank_modes
 from ptnet.models.fallback import Fallbacks, acceleration_ladder, fill_to_k, kinematic_modes
 from ptnet.models.nets.constant_velocity import ConstantVelocity
+from ptnet.models.nets.multipath import MultiPathPrediction
 from ptnet.models.prediction import Prediction
 from tests.lane_graphs import batch_of, stem_scenario
 
@@ -180,3 +181,20 @@ def test_filler_modes_complete_an_actor_short_of_k():
     kept = filled.trajectories[0, :, -1]
     assert bool((torch.cdist(kept, kept) + 1e9 * torch.eye(6) >= 1.0).all())
     torch.testing.assert_close(filled.probabilities().sum(-1), torch.ones(1))
+
+
+def test_padding_to_k_modes_keeps_the_class_and_its_shared_fields():
+    anchors = torch.randn(2, 3, 2)
+    prediction = MultiPathPrediction(
+        torch.randn(4, 2, 3, 2),
+        torch.log(torch.full((4, 2), 0.5)),
+        torch.ones(4, 2, dtype=torch.bool),
+        log_std=torch.zeros(4, 2, 3, 2),
+        anchors=anchors,
+    )
+    padded = prediction.with_modes(6)
+    assert type(padded) is MultiPathPrediction and padded.anchors is anchors
+    assert padded.trajectories.shape == (4, 6, 3, 2) and padded.log_std.shape == (4, 6, 3, 2)
+    assert padded.mode_mask.sum(-1).tolist() == [2] * 4
+    assert bool(torch.isinf(padded.log_probs[:, 2:]).all())
+    assert prediction.with_modes(2) is prediction

@@ -93,29 +93,6 @@ def _replace_rows(values: Tensor | None, rows: Tensor, modes: Tensor, fill) -> T
     return replaced
 
 
-def _with_modes(prediction: Prediction, modes: int) -> Prediction:
-    """``prediction`` with invalid modes appended up to ``modes`` modes, if it has fewer."""
-    missing = modes - prediction.mode_mask.shape[1]
-    if missing <= 0:
-        return prediction
-
-    def pad(values: Tensor | None, fill) -> Tensor | None:
-        if values is None:
-            return None
-        shape = (values.shape[0], missing, *values.shape[2:])
-        return torch.cat([values, values.new_full(shape, fill)], 1)
-
-    return Prediction(
-        trajectories=pad(prediction.trajectories, 0.0),
-        log_probs=pad(prediction.log_probs, -torch.inf),
-        mode_mask=pad(prediction.mode_mask, False),
-        headings=pad(prediction.headings, 0.0),
-        speeds=pad(prediction.speeds, 0.0),
-        accelerations=pad(prediction.accelerations, 0.0),
-        goal_index=pad(prediction.goal_index, -1),
-    )
-
-
 def fill_to_k(
     prediction: Prediction,
     speed: Tensor,
@@ -139,15 +116,16 @@ def fill_to_k(
         The filled prediction (at least ``modes`` mode slots) and ``[B]`` bool: the actors
         that got filler modes.
     """
-    prediction = _with_modes(prediction, modes)
+    prediction = prediction.with_modes(modes)
     short = prediction.mode_mask.sum(-1) < modes
     if not bool(short.any()):
         return prediction, short
-    ladder = kinematic_modes("constant_velocity", speed, dt, future_steps, 4 * modes)
+    rows = short.nonzero().flatten()
+    ladder = kinematic_modes("constant_velocity", speed[rows], dt, future_steps, 4 * modes)
     values = {
         name: None if value is None else value.clone() for name, value in vars(prediction).items()
     }
-    for row in short.nonzero().flatten().tolist():
+    for short_row, row in enumerate(rows.tolist()):
         valid = values["mode_mask"][row]
         finals = values["trajectories"][row, valid, -1].detach()
         lowest = values["log_probs"][row, valid].min() if bool(valid.any()) else 0.0
@@ -155,13 +133,13 @@ def fill_to_k(
         for rung in range(ladder.trajectories.shape[1]):
             if len(finals) >= modes:
                 break
-            final = ladder.trajectories[row, rung, -1].to(finals.dtype)
+            final = ladder.trajectories[short_row, rung, -1].to(finals.dtype)
             if len(finals) and bool(((finals - final).norm(dim=-1) < separation).any()):
                 continue
             slot = free.pop(0)
             for name in ("trajectories", "headings", "speeds", "accelerations"):
                 if values[name] is not None:
-                    values[name][row, slot] = getattr(ladder, name)[row, rung]
+                    values[name][row, slot] = getattr(ladder, name)[short_row, rung]
             if values["goal_index"] is not None:
                 values["goal_index"][row, slot] = -1
             values["mode_mask"][row, slot] = True
@@ -207,7 +185,7 @@ class Fallbacks:
             mode = kinematic_modes(
                 predictor, batch.current_speed, self.dt, self.future_steps, self.modes
             )
-            prediction = _with_modes(prediction, self.modes)
+            prediction = prediction.with_modes(self.modes)
             prediction = Prediction(
                 trajectories=_replace_rows(prediction.trajectories, rows, mode.trajectories, 0.0),
                 log_probs=_replace_rows(prediction.log_probs, rows, mode.log_probs, -torch.inf),

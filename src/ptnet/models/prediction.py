@@ -81,6 +81,23 @@ class Prediction:
             }
         )
 
+    def with_modes(self, modes: int) -> Prediction:
+        """The prediction with invalid modes appended up to ``modes`` modes (as itself where it
+        has as many): zero trajectories and per-step values, ``-inf`` log-probabilities, goal
+        index -1; :attr:`shared_fields` stay as they are."""
+        missing = modes - self.mode_mask.shape[1]
+        if missing <= 0:
+            return self
+        fill = {"log_probs": -torch.inf, "mode_mask": False, "goal_index": -1}
+        values = {}
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if value is not None and field.name not in self.shared_fields:
+                shape = (value.shape[0], missing, *value.shape[2:])
+                value = torch.cat([value, value.new_full(shape, fill.get(field.name, 0))], 1)
+            values[field.name] = value
+        return type(self)(**values)
+
     def merge_near_duplicates(self, separation: float, candidates: int = 64) -> Prediction:
         """The prediction without near-duplicate modes: in rank order
         (:func:`~ptnet.metrics.trajectory.rank_modes`), a valid mode whose final position lies
