@@ -100,7 +100,7 @@ def test_the_population_does_not_depend_on_the_future(town_scenarios):
     assert not trainable[0]
 
 
-def test_standing_and_pedestrian_focal_agents_are_scored_through_their_fallbacks(
+def test_standing_focal_agents_get_the_model_on_a_lane_and_pedestrians_their_fallback(
     town_scenarios,
 ):
     base = town_scenarios[1]
@@ -108,26 +108,36 @@ def test_standing_and_pedestrian_focal_agents_are_scored_through_their_fallbacks
     parked = base.tracks[0].position.copy()
     parked[:] = parked[c]
     standing = with_focal(base, 0, position=parked, velocity=np.zeros_like(parked))
+    off_map = with_focal(
+        dataclasses.replace(base, id="parked-off-map"),
+        0,
+        position=parked + 500.0,  # far from every lane: no lane path, no direction of travel
+        velocity=np.zeros_like(parked),
+    )
     pedestrian = with_focal(
         dataclasses.replace(town_scenarios[2], id="pedestrian"), 0, type="pedestrian"
     )
-    samples = build_samples([standing, pedestrian], FOCAL, 20, 60, 0.1)
+    samples = build_samples([standing, off_map, pedestrian], FOCAL, 20, 60, 0.1)
     tensors = samples.tensors
     focal = (tensors["population"] == PRIMARY).nonzero().flatten()
-    assert len(focal) == 2 and tensors["has_future"][focal].all()
+    assert len(focal) == 3 and tensors["has_future"][focal].all()
     reasons = [FALLBACK_REASONS[int(r)] for r in tensors["fallback"][focal]]
-    assert reasons == ["stationary", "other_type"]
-    assert not tensors["trainable"][focal].any()  # neither trains, both are scored
+    assert reasons == ["", "stationary", "other_type"]
+    on_lane = focal[0]
+    assert (tensors["goal_mask"][on_lane] & ~tensors["goal_is_map_free"][on_lane]).any()
+    assert not tensors["trainable"][focal].any()  # none trains (parked), all are scored
     summary = samples.summary.population_line()
-    assert "focal 2" in summary and "other_type 1" in summary and "stationary " in summary
+    assert "focal 3" in summary and "other_type 1" in summary and "stationary " in summary
+    assert "standing now, served by the model: 1;" in summary  # the scored ones hold no other
     batch = Batch.from_tensors(tensors, focal)
     net_prediction = ConstantVelocity(60, 0.1)(batch)
     net_prediction.trajectories = net_prediction.trajectories + 3.0  # not what a fallback does
     prediction = Fallbacks(None, 0.1, 60)(net_prediction, batch)
-    assert torch.all(prediction.trajectories[0] == 0)  # standing where it is
-    cv = ConstantVelocity(60, 0.1)(batch).trajectories[1]
-    assert torch.allclose(prediction.trajectories[1], cv)  # the pedestrian keeps its velocity
-    assert prediction.goal_index is None or (prediction.goal_index == -1).all()
+    assert torch.equal(prediction.trajectories[0], net_prediction.trajectories[0])  # the model's
+    assert torch.all(prediction.trajectories[1] == 0)  # standing where it is
+    cv = ConstantVelocity(60, 0.1)(batch).trajectories[2]
+    assert torch.allclose(prediction.trajectories[2], cv)  # the pedestrian keeps its velocity
+    assert prediction.goal_index is None or (prediction.goal_index[1:] == -1).all()
 
 
 def test_a_missing_or_unobserved_focal_track_is_counted_and_named(town_scenarios):

@@ -14,5 +14,5 @@ fallback:
   other_type: constant_velocity     # a type outside data.samples.actor_types (a pedestrian)
   short_history: constant_velocity  # not observed at every history step
   teleport: constant_velocity       # a tracking jump in the history
-  stationary: stationary            # standing now and over the history
+  stationary: stationary            # standing now (and over the history) with no lane path; a standing actor with one is the model's
   no_lane: model                    # no lane within reach: the net's map-free path serves it

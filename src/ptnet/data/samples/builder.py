@@ -40,8 +40,10 @@ from ptnet.data.samples.population import (
     benchmark_group,
     category,
     history_fallback,
+    lane_fallback,
     moving_exclusion,
     primary_and_secondary,
+    standing,
 )
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.samples.summary import PreprocessSummary
@@ -164,12 +166,13 @@ class SampleBuilder:
         fallback = np.array(
             [history_fallback(track, c, h, self.dt, self.config) for track in rows], np.int8
         )
-        arrays = self._build_actors(scenario, rows, trainable, has_future, fallback)
+        standing_now = np.array([standing(track, c, h, self.config) for track in rows])
+        arrays = self._build_actors(scenario, rows, trainable, has_future, fallback, standing_now)
         arrays["trainable"] = trainable
         arrays["population"] = population
         arrays["has_future"] = has_future
         arrays["category"] = np.array([category(track) for track in rows], np.int8)
-        self._count_population(scenario, arrays)
+        self._count_population(scenario, arrays, standing_now)
         return arrays, self._scene_lanes(scenario, rows)
 
     def _training_actors(self, scenario: Scenario) -> list:
@@ -228,8 +231,11 @@ class SampleBuilder:
             self.summary.note_population(scenario.id, "no focal track")
         return groups
 
-    def _count_population(self, scenario: Scenario, arrays: dict[str, np.ndarray]) -> None:
-        """Count the evaluated actors of one scenario by group and fallback reason."""
+    def _count_population(
+        self, scenario: Scenario, arrays: dict[str, np.ndarray], standing_now: np.ndarray
+    ) -> None:
+        """Count the evaluated actors of one scenario by group and fallback reason, and those
+        standing now (``standing_now [A]``) that the model serves."""
         summary, evaluated = self.summary, arrays["population"] != NOT_EVALUATED
         if not evaluated.any():
             return
@@ -239,6 +245,8 @@ class SampleBuilder:
         if secondary:  # the second population holds the primary one (focal + scored)
             summary.evaluated[secondary] += int(evaluated.sum())
         summary.evaluated_without_future += int((evaluated & ~arrays["has_future"]).sum())
+        served = evaluated & standing_now & (arrays["fallback"] == 0)
+        summary.evaluated_standing_served += int(served.sum())
         for reason in arrays["fallback"][evaluated]:
             if reason:
                 summary.fallbacks[FALLBACK_REASONS[reason]] += 1
@@ -290,6 +298,7 @@ class SampleBuilder:
         trainable: np.ndarray,
         has_future: np.ndarray,
         fallback: np.ndarray,
+        standing_now: np.ndarray,
     ) -> dict[str, np.ndarray]:
         """The sample arrays of ``actors`` (A tracks of ``scenario`` observed at the current
         step), in their actor frames: history, features, goal paths and labels.
@@ -298,8 +307,9 @@ class SampleBuilder:
             trainable: ``[A]`` the training filter kept the actor (its labels are counted).
             has_future: ``[A]`` its future is recorded (else the future fields hold the
                 current state, no goal matches and label ``no_future``).
-            fallback: ``[A]`` :data:`FALLBACK_REASONS` indices, updated in place with
-                ``no_lane`` for actors with no lane path.
+            fallback: ``[A]`` :data:`FALLBACK_REASONS` indices, updated in place for the
+                actors with no lane path (:func:`lane_fallback`).
+            standing_now: ``[A]`` the actor stands now, by its history.
         """
         c, h, t, dt = scenario.current_index, self.history_steps, self.future_steps, self.dt
         index = LaneIndex(scenario)
@@ -315,7 +325,7 @@ class SampleBuilder:
         origin, yaw, speed, yaw_rate = self._current_state(position, heading, velocity)
         goals = self._goal_paths(scenario, index, actors, origin, yaw, speed, yaw_rate)
         no_lane = ~(goals.mask & ~goals.map_free).any(-1)
-        fallback[(fallback == 0) & no_lane] = FALLBACK_REASONS.index("no_lane")
+        lane_fallback(fallback, no_lane, standing_now)
         local = to_frame(position, origin[:, None], yaw[:, None])
         history, future = local[:, : h + 1], local[:, h + 1 :]
         future_heading = wrap_angle(heading - yaw[:, None])[:, h + 1 :]

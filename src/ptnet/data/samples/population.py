@@ -33,9 +33,11 @@ CATEGORIES = ("", "focal", "scored")
 FALLBACK_REASONS = ("", "other_type", "short_history", "teleport", "stationary", "no_lane")
 """Why the model may not serve an evaluated actor (index 0: it does), checked in this order:
 a type outside ``actor_types``; a history not observed at every step (the missing steps hold
-the first observed state); a jump faster than ``max_step_speed`` in the history; standing
-(slower than ``stationary_speed`` now, within ``min_motion`` of its current position over
-the history); no lane within reach (only the map-free path)."""
+the first observed state); a jump faster than ``max_step_speed`` in the history; then, decided
+with the goal paths (:func:`lane_fallback`), no lane path (only the map-free path): ``stationary``
+for an actor standing there (:func:`standing`: no lane and no direction of travel), ``no_lane``
+for a moving one. A standing actor with a lane path is the model's: its goal paths and
+profiles predict whether it starts from rest or stays."""
 
 PREDICTORS = ("model", "constant_velocity", "stationary")
 """What a fallback reason can be mapped to (``model.module.fallback``)."""
@@ -103,7 +105,8 @@ def history_fallback(
     track: Track, current: int, history_steps: int, dt: float, config: SampleConfig
 ) -> int:
     """The first of the history-only :data:`FALLBACK_REASONS` that applies to ``track`` at
-    step ``current`` (0 for none; ``no_lane`` is decided with the goal paths)."""
+    step ``current`` (0 for none; ``stationary`` and ``no_lane`` are decided with the goal
+    paths, :func:`lane_fallback`)."""
     if track.type not in config.actor_types:
         return FALLBACK_REASONS.index("other_type")
     window = slice(current - history_steps, current + 1)
@@ -113,9 +116,17 @@ def history_fallback(
     past = track.position[window]
     if np.max(np.linalg.norm(np.diff(past, axis=0), axis=1)) > config.max_step_speed * dt:
         return FALLBACK_REASONS.index("teleport")
-    if standing(track, current, history_steps, config):
-        return FALLBACK_REASONS.index("stationary")
     return 0
+
+
+def lane_fallback(fallback: np.ndarray, no_lane: np.ndarray, standing_now: np.ndarray) -> None:
+    """Set, in place, the fallback reason of the actors without one (``fallback [A]``,
+    :data:`FALLBACK_REASONS` indices from :func:`history_fallback`) that have no lane path
+    (``no_lane [A]``): ``stationary`` where the actor stands (``standing_now [A]``,
+    :func:`standing`), else ``no_lane``."""
+    unset = (fallback == 0) & no_lane
+    fallback[unset & standing_now] = FALLBACK_REASONS.index("stationary")
+    fallback[unset & ~standing_now] = FALLBACK_REASONS.index("no_lane")
 
 
 def check_fallback_policy(policy: dict[str, str]) -> dict[str, str]:

@@ -56,6 +56,7 @@ class PreprocessSummary:
     evaluated_scenarios: int = 0
     evaluated: Counter = field(default_factory=Counter)
     evaluated_without_future: int = 0
+    evaluated_standing_served: int = 0
     fallbacks: Counter = field(default_factory=Counter)
     not_evaluated: Counter = field(default_factory=Counter)
     population_problems: Counter = field(default_factory=Counter)
@@ -193,7 +194,8 @@ class PreprocessSummary:
         fallbacks = ", ".join(f"{k} {v}" for k, v in sorted(self.fallbacks.items())) or "none"
         line = (
             f"evaluated: {groups or 'no actor'} in {self.evaluated_scenarios} scenarios; "
-            f"fallback predictions: {fallbacks}; without a recorded future (predicted, not "
+            f"fallback predictions: {fallbacks}; standing now, served by the model: "
+            f"{self.evaluated_standing_served}; without a recorded future (predicted, not "
             f"scored): {self.evaluated_without_future} actors, "
             f"{self.scenarios_without_future} scenarios"
         )
