@@ -107,7 +107,7 @@ def test_an_actor_without_a_lane_label_is_counted_under_its_reason(lateral, reas
 
 def test_an_actor_far_from_lanes_is_counted_as_no_lane():
     scenario = two_lane_scenario(lambda t: np.zeros_like(t) - 20.0)
-    arrays, summary = build(scenario, SampleConfig(off_map_distance=50.0))
+    arrays, summary = build(scenario, SampleConfig(off_map_margin=50.0))
     assert LABEL_KINDS[arrays["label_kind"][0]] == "no_lane"
 
 

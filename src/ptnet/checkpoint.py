@@ -37,9 +37,14 @@ MOVED_MODULES = {
 }
 """Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
 target lives now, so that older checkpoints keep loading."""
-REMOVED_SETTINGS = {"ptnet.metrics.leaderboards.NuScenesSuite": ("off_road_modes",)}
+REMOVED_SETTINGS = {
+    "ptnet.metrics.leaderboards.NuScenesSuite": ("off_road_modes",),
+    "ptnet.data.samples.config.SampleConfig": ("off_map_distance",),
+}
 """Settings of a ``_target_`` that stored configs may hold and it no longer takes: dropped on
-load (``off_road_modes``: the off-road rate is over the suite's K modes now)."""
+load (``off_road_modes``: the off-road rate is over the suite's K modes now;
+``off_map_distance``: the off-map test measures from lane and drivable areas now,
+``off_map_margin``)."""
 RENAMED_POPULATIONS = {"training": "moving"}
 """``population`` values stored before they were renamed -> their present name: ``training``
 (the training actors, chosen with the future) became ``moving`` (chosen from the history)."""

@@ -15,7 +15,8 @@ match_allowance: 0.75  # m; lane corridor (largest distance of a future from a f
 match_heading: 0.6     # rad, largest heading difference from a fitting path
 lane_change_end_distance: 1.5  # m, largest end offset from a fitting lane-change path
 match_margin: 0.5      # m, labels: fitting paths whose end offset is within this of the best
-off_map_distance: 4.0  # m, a future point this far from every lane centreline has left the map
+off_map_margin: 2.25   # m, a future point this far outside every lane area and drivable area has
+                       # left the map (4 m from the centreline of a 3.5 m lane)
 default_lane_width: 3.5  # m, goal_lane_width of the map-free path, padding, lanes of unknown width
 goal_feature_stride: 5
 scene_lane_radius: 60.0
@@ -32,7 +33,7 @@ conflict_horizon: 3.0  # s of constant-velocity motion within which an actor ent
 conflict_radius: 2.0   # m from the path's centerline within the area that count as in it
 paths:
   _target_: ptnet.data.goal_paths.PathConfig
-  search_radius: 2.0   # m, the paper's r
+  search_radius: 0.25  # m from a lane's area: its start lanes (2 m from a 3.5 m lane's centreline, the paper's r)
   max_heading_difference: 0.8
   behind: 5.0
   length: 160.0
@@ -47,3 +48,7 @@ paths:
   lane_change_length: [20.0, 60.0]  # m, bounds of that transition
   map_free_max_curvature: 0.1    # 1/m, cap of the map-free arc (yaw rate / speed)
   map_free_max_turn: 1.5708      # rad, the arc turns at most this much, then runs straight
+  # Entry paths (actors without a start lane: driveways, parking areas, across rings): into the
+  # lanes the line ahead reaches within entry_reach, their direction within entry_max_heading
+  entry_reach: 30.0    # m, 0 disables entry paths
+  entry_max_heading: 1.9  # rad, a little over a right angle (a driveway exit turns either way)

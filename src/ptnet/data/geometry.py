@@ -117,3 +117,35 @@ def polyline_curvature(polyline: np.ndarray) -> np.ndarray:
     kappa = turn / np.maximum(0.5 * (length[..., 1:] + length[..., :-1]), EPS)
     edge = np.zeros_like(kappa[..., :1])
     return np.concatenate([edge, kappa, edge], axis=-1)
+
+
+def tangent_turn(
+    start: np.ndarray, heading: float, point: np.ndarray, direction: float, spacing: float
+) -> tuple[np.ndarray, float] | None:
+    """A turn from the line through ``start`` ``[2]`` along ``heading`` onto the line through
+    ``point`` ``[2]`` along ``direction`` (metres, radians): straight from ``start``, then the
+    circular arc tangent to both lines whose tangent points lie halfway between ``start`` and
+    the lines' crossing. Returns the points ``[K, 2]`` about ``spacing`` apart, from ``start``
+    to the arc's end, and the arc's end as a distance from ``point`` along ``direction``; None
+    where the lines are within 0.15 rad of parallel or cross behind ``start``."""
+    turn = float(wrap_angle(direction - heading))
+    if abs(np.sin(turn)) < np.sin(0.15):
+        return None
+    u = np.array([np.cos(heading), np.sin(heading)])
+    v = np.array([np.cos(direction), np.sin(direction)])
+    ahead, along = np.linalg.solve(np.stack([u, -v], axis=1), point - start)
+    if ahead <= 0:
+        return None
+    tangent = 0.5 * ahead
+    radius = tangent / np.tan(0.5 * abs(turn))
+    begin = start + (ahead - tangent) * u
+    side = np.sign(turn)
+    centre = begin + side * radius * np.array([-u[1], u[0]])
+    first = np.arctan2(*(begin - centre)[::-1])
+    angles = first + side * np.linspace(
+        0, abs(turn), max(2, int(np.ceil(radius * abs(turn) / spacing)) + 1)
+    )
+    arc = centre + radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    count = max(2, int(np.ceil((ahead - tangent) / spacing)) + 1)
+    line = start + np.linspace(0.0, ahead - tangent, count)[:, None] * u
+    return np.concatenate([line, arc[1:]]), float(along + tangent)

@@ -1,9 +1,10 @@
 """Goal-path generation (GoalNet's path generation, as used by PTNet).
 
 For an actor, the map-based goal paths are the lane sequences reachable from the lanes whose
-centerline lies within ``search_radius`` of the actor (or within half their own width, for a
-vehicle keeping to one side of a wide lane) and whose direction agrees with its heading,
-rolled out along successors (depth-first, branching at junctions) as far as the actor can get over
+area (:mod:`ptnet.data.lane_areas`: between the lane's boundaries, or its centreline +/- half
+its width) holds the actor or lies within ``search_radius`` of it and whose direction at the
+actor's projection agrees with its heading (a driver straddling two lanes gets both), rolled
+out along successors (depth-first, branching at junctions) as far as the actor can get over
 the horizon, then continued along the straightest successor up to a fixed length.
 
 Beyond the paper, two kinds of goal paths cover what drivers do besides following their lane:
@@ -12,6 +13,10 @@ Beyond the paper, two kinds of goal paths cover what drivers do besides followin
   sequences, reached from the start lane's own path by a smooth (quintic) lateral transition over
   ``lane_change_duration`` seconds of travel, so that Pure Pursuit changes lanes the way drivers
   do instead of swerving onto a centreline 3.5 m away;
+* entry paths: an actor without a start lane (leaving a driveway or a parking area, cutting
+  across a ring, between lanes) gets paths into the lanes its line ahead reaches within
+  ``entry_reach``, their direction within ``entry_max_heading`` of its heading, turning onto
+  each on a tangent arc (:func:`entry_path`), then rolled out like a lane path;
 * the map-free path turns: it starts along the direction of travel on the arc of the actor's
   current path curvature (yaw rate / speed, capped at ``map_free_max_curvature``) and runs
   straight once it has turned ``map_free_max_turn``.
@@ -27,7 +32,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline, wrap_angle
+from ptnet.data.geometry import (
+    arc_length,
+    project_onto_polylines,
+    resample_polyline,
+    tangent_turn,
+    wrap_angle,
+)
+from ptnet.data.lane_areas import DEFAULT_LANE_WIDTH, Areas, lane_polygon
 from ptnet.data.scenario import Scenario
 
 MAX_LANES_PER_SEQUENCE = 64
@@ -41,11 +53,12 @@ class PathConfig:
     """How goal paths are generated (metres, radians, seconds, m/s^2).
 
     Attributes:
-        search_radius: lanes whose centerline lies within this distance of the actor start paths,
-            and so do those within half their own width (``Lane.width``) of it: on AV2 a
-            vehicle 2.1 m off the centreline of a 5.5 m lane is in that lane.
-        max_heading_difference: a start lane's direction at the actor must agree with the
-            actor's heading within this angle.
+        search_radius: metres; the lanes whose area (:mod:`ptnet.data.lane_areas`) holds the
+            actor or lies within this of it start paths: a vehicle anywhere in a wide lane is
+            in it, and one straddling two lanes is in both. 0.25 m past a 3.5 m lane's edge is
+            2 m from its centreline, the paper's r, so narrow lanes keep the paper's search.
+        max_heading_difference: a start lane's direction at the actor's projection must agree
+            with the actor's heading within this angle.
         behind: every path starts this far behind the actor.
         length: every path reaches this far ahead of the actor (straight extension past the map).
         spacing: distance between consecutive path points.
@@ -62,13 +75,19 @@ class PathConfig:
         map_free_max_curvature: cap on the map-free arc's curvature, 1/m.
         map_free_max_turn: the map-free arc turns at most this much, radians, then runs
             straight.
+        entry_reach: metres; an actor without a start lane (leaving a driveway or a parking
+            area, cutting across a ring, between lanes) gets entry paths into the lanes its
+            line ahead (the map-free path's) reaches within this distance; 0 disables them.
+        entry_max_heading: radians; an entry lane's direction where the line reaches it must
+            agree with the actor's heading within this angle (a little over a right angle: a
+            car leaving a driveway at right angles to the road turns into either direction).
         decoder_max_accel: the decoder's largest commanded acceleration, m/s^2 (8, the bound
             ``max_accel`` of ``conf/model/ptnet.yaml``); a map path whose lane graph ends
             within ``v0 T + decoder_max_accel T^2 / 2`` is counted in
             :attr:`PathCounts.map_edge_paths`. Changes no path.
     """
 
-    search_radius: float = 2.0
+    search_radius: float = 0.25
     max_heading_difference: float = 0.8
     behind: float = 5.0
     length: float = 160.0
@@ -82,6 +101,8 @@ class PathConfig:
     lane_change_length: tuple[float, float] = (20.0, 60.0)
     map_free_max_curvature: float = 0.1
     map_free_max_turn: float = np.pi / 2
+    entry_reach: float = 30.0
+    entry_max_heading: float = 1.9
     decoder_max_accel: float = 8.0
 
     def __post_init__(self) -> None:
@@ -98,7 +119,9 @@ class PathConfig:
                 "lane_change_length must be (shortest, longest) with "
                 f"0 < shortest <= longest, got {self.lane_change_length}"
             )
-        for name in ("map_free_max_curvature", "decoder_max_accel"):
+        if not 0 < self.entry_max_heading <= np.pi:
+            raise ValueError(f"entry_max_heading must be in (0, pi], got {self.entry_max_heading}")
+        for name in ("map_free_max_curvature", "decoder_max_accel", "entry_reach"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -124,7 +147,9 @@ class GoalPath:
         is_map_free: True for the map-free path.
         is_lane_change: True for a lane-change path.
         start_along: arc length (metres) of the actor's projection onto the first lane of
-            ``lane_ids`` (0 for the map-free path).
+            ``lane_ids`` (0 for the map-free path; for an entry path, onto the lane's tangent
+            where the actor's line ahead reaches it).
+        is_entry: True for an entry path (from the actor's line ahead into a lane it reaches).
     """
 
     points: np.ndarray
@@ -132,6 +157,7 @@ class GoalPath:
     is_map_free: bool
     is_lane_change: bool = False
     start_along: float = 0.0
+    is_entry: bool = False
 
 
 @dataclass
@@ -146,6 +172,7 @@ class PathCounts:
 
     map_paths: int = 0
     lane_change_paths: int = 0
+    entry_paths: int = 0
     capped_paths: int = 0
     degenerate_paths: int = 0
     actors_without_lane: int = 0
@@ -157,9 +184,12 @@ class PathCounts:
 
 
 class LaneIndex:
-    """Per-scenario lane geometry, prepared once for all actors of the scenario."""
+    """Per-scenario lane geometry, prepared once for all actors of the scenario: centreline
+    segments, the lane areas (:func:`~ptnet.data.lane_areas.lane_polygon`, ``default_width``
+    metres for a lane of unknown width without boundaries) and the map's areas (lane areas and
+    drivable areas)."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, default_width: float = DEFAULT_LANE_WIDTH) -> None:
         self.scenario = scenario
         self.lane_ids = list(scenario.lanes)
         self.lengths = {lid: arc_length(lane.centerline) for lid, lane in scenario.lanes.items()}
@@ -172,36 +202,73 @@ class LaneIndex:
         self.seg_start = np.concatenate(starts) if starts else np.zeros((0, 2))
         self.seg_end = np.concatenate(ends) if ends else np.zeros((0, 2))
         self.seg_lane = np.concatenate(owners) if owners else np.zeros(0, dtype=int)
-        self.seg_offset = np.searchsorted(self.seg_lane, np.arange(len(self.lane_ids)))
-        widths = [lane.width or 0.0 for lane in scenario.lanes.values()]
-        self.seg_half_width = 0.5 * np.asarray(widths, dtype=np.float64)[self.seg_lane]
+        self.seg_offset = np.searchsorted(self.seg_lane, np.arange(len(self.lane_ids) + 1))
+        polygons = [lane_polygon(lane, default_width) for lane in scenario.lanes.values()]
+        self.lane_areas = Areas(polygons)
+        drivable = [np.asarray(area, dtype=np.float64) for area in scenario.drivable_areas]
+        self.map_areas = Areas(polygons + drivable)
 
     def nearby_lanes(
         self, position: np.ndarray, heading: float, config: PathConfig
     ) -> list[tuple[str, float, float]]:
-        """Lanes within reach of ``position`` ``[2]`` agreeing with ``heading``.
+        """The start lanes of an actor at ``position`` ``[2]``: those whose area holds it or
+        lies within ``config.search_radius`` of it and whose direction at its projection onto
+        the centreline agrees with ``heading`` within ``config.max_heading_difference``.
 
-        Returns ``(lane id, distance, arc length of the projection on the lane)`` sorted by
-        distance.
+        Returns ``(lane id, distance from the centreline, arc length of the projection on the
+        lane)`` sorted by distance.
         """
-        if len(self.seg_lane) == 0:
+        candidates = self.lane_areas.near_boxes(position, position, config.search_radius)
+        if not len(candidates):
             return []
-        d = self.seg_end - self.seg_start
-        seg_len2 = np.maximum(np.einsum("sk,sk->s", d, d), 1e-12)
-        t = np.clip(np.einsum("sk,sk->s", position - self.seg_start, d) / seg_len2, 0.0, 1.0)
-        dist = np.linalg.norm(self.seg_start + t[:, None] * d - position, axis=1)
-        seg_heading = np.arctan2(d[:, 1], d[:, 0])
-        agrees = np.abs(wrap_angle(seg_heading - heading)) <= config.max_heading_difference
-        radius = np.maximum(config.search_radius, self.seg_half_width)
-        close = (dist <= radius) & agrees & (seg_len2 > 1e-10)
-        found: dict[str, tuple[float, float]] = {}
-        for seg in np.flatnonzero(close):
-            lane_id = self.lane_ids[self.seg_lane[seg]]
-            if lane_id not in found or dist[seg] < found[lane_id][0]:
-                local = seg - self.seg_offset[self.seg_lane[seg]]
-                along = self.lengths[lane_id][local] + t[seg] * np.sqrt(seg_len2[seg])
-                found[lane_id] = (float(dist[seg]), float(along))
-        return sorted(((k, v[0], v[1]) for k, v in found.items()), key=lambda x: x[1])
+        gap = self.lane_areas.distances(position[None], candidates)[0]
+        found = []
+        for k in candidates[gap <= config.search_radius]:
+            distance, along, direction = self._projection(k, position)
+            if abs(wrap_angle(direction - heading)) <= config.max_heading_difference:
+                found.append((self.lane_ids[k], distance, along))
+        return sorted(found, key=lambda x: x[1])
+
+    def entry_lanes(
+        self, ray: np.ndarray, heading: float, config: PathConfig
+    ) -> list[tuple[str, float, float, float]]:
+        """The lanes the actor's line ahead reaches: ``ray`` ``[K, 2]`` its points at stations
+        ``0, spacing, ...`` (metres). A lane whose area holds a point (or lies within
+        ``search_radius`` of it) and whose direction at the first such point agrees with
+        ``heading`` within ``config.entry_max_heading`` is reached there.
+
+        Returns ``(lane id, station of that point, arc length of its projection on the lane,
+        the lane's direction there)`` sorted by station.
+        """
+        radius = config.search_radius
+        candidates = self.lane_areas.near_boxes(ray.min(0), ray.max(0), radius)
+        if not len(candidates):
+            return []
+        reached = self.lane_areas.distances(ray, candidates) <= radius  # [K, M]
+        found = []
+        for column in np.flatnonzero(reached.any(0)):
+            first = int(np.argmax(reached[:, column]))
+            _, along, direction = self._projection(candidates[column], ray[first])
+            if abs(wrap_angle(direction - heading)) <= config.entry_max_heading:
+                lane_id = self.lane_ids[candidates[column]]
+                found.append((lane_id, first * config.spacing, along, direction))
+        return sorted(found, key=lambda x: x[1])
+
+    def _projection(self, lane: int, position: np.ndarray) -> tuple[float, float, float]:
+        """Distance (metres) of ``position`` ``[2]`` from the centreline of the ``lane``-th
+        lane, arc length of its projection on it and the centreline's direction there
+        (radians), from the nearest of its segments."""
+        rows = slice(self.seg_offset[lane], self.seg_offset[lane + 1])
+        start, delta = self.seg_start[rows], self.seg_end[rows] - self.seg_start[rows]
+        length2 = np.einsum("sk,sk->s", delta, delta)
+        t = np.clip(
+            np.einsum("sk,sk->s", position - start, delta) / np.maximum(length2, 1e-12), 0, 1
+        )
+        dist = np.linalg.norm(start + t[:, None] * delta - position, axis=1)
+        best = int(np.argmin(np.where(length2 > 1e-10, dist, np.inf)))
+        along = self.lengths[self.lane_ids[lane]][best] + t[best] * np.sqrt(length2[best])
+        direction = np.arctan2(delta[best, 1], delta[best, 0])
+        return float(dist[best]), float(along), float(direction)
 
     def project(self, lane_id: str, position: np.ndarray) -> float:
         """Arc length (metres) of the projection of ``position`` ``[2]`` onto a lane's
@@ -328,6 +395,65 @@ def blend_into(
     return (1.0 - weight) * own + weight * target
 
 
+def entry_path(
+    index: LaneIndex,
+    position: np.ndarray,
+    heading: float,
+    sequence: tuple[str, ...],
+    entry: tuple[float, float, float],
+    speed: float,
+    config: PathConfig,
+) -> tuple[np.ndarray, float]:
+    """An entry path ``[P, 2]`` of an actor at ``position`` ``[2]`` heading ``heading`` into the
+    lane ``sequence``, and the arc length on its first lane level with the actor (metres).
+
+    ``entry`` is ``(station, along, direction)`` where the actor's line ahead reaches the first
+    lane (:meth:`LaneIndex.entry_lanes`). The path runs straight, then turns on the arc tangent
+    to the actor's line and to the lane's tangent there (:func:`tangent_turn`) onto the lane,
+    which it follows from there on; where the two lines are near parallel (an actor between
+    lanes), a lane change's quintic transition (:func:`blend_into`) from the line ahead takes
+    it onto the lane. Respaced along its arc so that its points lie ``config.spacing`` apart.
+    """
+    station, along, direction = entry
+    stations, spacing = config.stations, config.spacing
+    lanes = index.sequence_polyline(sequence)
+    u = np.array([np.cos(heading), np.sin(heading)])
+    own = position + stations[:, None] * u
+    point = resample_polyline(lanes, np.array([along]))[0]
+    turn = tangent_turn(position, heading, point, direction, spacing)
+    if turn is None:
+        level = along - station * np.cos(direction - heading)
+        target = resample_polyline(lanes, level + stations)
+        path = blend_into(own, target, stations, lane_change_length(speed, config))
+    else:
+        points, exit_along = turn
+        exit_along += along
+        lane_part = resample_polyline(lanes, exit_along + np.arange(1, stations[-1] + 2) * spacing)
+        path = np.concatenate([own[stations < 0], points, lane_part])
+        level = exit_along - arc_length(points)[-1]
+    respaced = resample_polyline(
+        path, arc_length(path)[int(np.argmin(np.abs(stations)))] + stations
+    )
+    return respaced, float(level)
+
+
+def _entries(
+    index: LaneIndex, position: np.ndarray, heading: float, speed: float, reach: float, config
+) -> list[tuple[np.ndarray, tuple[str, ...], float]]:
+    """The entry paths ``(points [P, 2], lane sequence, start along)`` of an actor at
+    ``position`` ``[2]`` into the lanes its line ahead along ``heading`` reaches within
+    ``config.entry_reach`` (:meth:`LaneIndex.entry_lanes`), nearest first."""
+    ahead = np.arange(0.0, config.entry_reach + 1e-9, config.spacing)
+    ray = position + ahead[:, None] * np.array([np.cos(heading), np.sin(heading)])
+    paths = []
+    for lane_id, station, along, direction in index.entry_lanes(ray, heading, config):
+        for sequence in index.lane_sequences(lane_id, along, reach, config.length):
+            entry = (station, along, direction)
+            points, level = entry_path(index, position, heading, sequence, entry, speed, config)
+            paths.append((points, sequence, level))
+    return paths
+
+
 def generate_goal_paths(
     index: LaneIndex,
     position: np.ndarray,
@@ -339,7 +465,8 @@ def generate_goal_paths(
     curvature: float = 0.0,
 ) -> tuple[list[GoalPath], PathCounts]:
     """Goal paths of one actor: the paths of its own lanes first, then the lane-change paths,
-    the map-free path last (the cap ``max_paths`` drops lane-change paths before lane paths).
+    then (for an actor without a start lane) the entry paths, the map-free path last (the cap
+    ``max_paths`` drops entry and lane-change paths before lane paths).
 
     Args:
         index: the scenario's lane index.
@@ -355,35 +482,33 @@ def generate_goal_paths(
     reach = actor_reach(speed, horizon, config)
     edge_reach = speed * horizon + 0.5 * config.decoder_max_accel * horizon**2
     at_edge: set[tuple[str, ...]] = set()  # sequences whose lane graph ends within edge_reach
-    lane_paths: list[GoalPath] = []
-    change_paths: list[GoalPath] = []
+    kept_by_kind: dict[str, list[GoalPath]] = {"lane": [], "change": [], "entry": []}
 
-    def add(points: np.ndarray, sequence: tuple[str, ...], lane_change: bool, along: float) -> None:
+    def add(points: np.ndarray, sequence: tuple[str, ...], kind: str, along: float) -> None:
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
         if not np.all(np.isfinite(points)) or np.any(steps < 0.5 * config.spacing):
             counts.degenerate_paths += 1
             return
+        kept = [p for paths in kept_by_kind.values() for p in paths]
         if any(
-            np.max(np.linalg.norm(p.points - points, axis=1)) < DUPLICATE_DISTANCE
-            for p in (*lane_paths, *change_paths)
+            np.max(np.linalg.norm(p.points - points, axis=1)) < DUPLICATE_DISTANCE for p in kept
         ):
             return
-        kept = change_paths if lane_change else lane_paths
-        kept.append(GoalPath(points, sequence, False, lane_change, along))
+        if index.ends_within(sequence, along, edge_reach):
+            at_edge.add(sequence)
+        path = GoalPath(points, sequence, False, kind == "change", along, kind == "entry")
+        kept_by_kind[kind].append(path)
 
+    map_free = map_free_path(position, travel_direction, config, curvature)
     starts = index.nearby_lanes(position, heading, config)
-    if not starts:
-        counts.actors_without_lane = 1
     start_ids = {lane_id for lane_id, _, _ in starts}
     change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
         own = None
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
-            if index.ends_within(sequence, along, edge_reach):
-                at_edge.add(sequence)
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
             own = points if own is None else own
-            add(points, sequence, False, along)
+            add(points, sequence, "lane", along)
         if not config.lane_changes or own is None:
             continue
         lane = index.scenario.lanes[lane_id]
@@ -392,23 +517,23 @@ def generate_goal_paths(
                 continue
             neighbour_along = index.project(neighbour, position)
             for sequence in index.lane_sequences(neighbour, neighbour_along, reach, config.length):
-                if index.ends_within(sequence, neighbour_along, edge_reach):
-                    at_edge.add(sequence)
                 target = resample_polyline(
                     index.sequence_polyline(sequence), neighbour_along + config.stations
                 )
-                add(
-                    blend_into(own, target, config.stations, change_length),
-                    sequence,
-                    True,
-                    neighbour_along,
-                )
+                points = blend_into(own, target, config.stations, change_length)
+                add(points, sequence, "change", neighbour_along)
+    if not starts and config.entry_reach > 0:
+        for points, sequence, along in _entries(index, position, heading, speed, reach, config):
+            add(points, sequence, "entry", along)
     room = config.max_paths - 1
-    kept = lane_paths[:room]
-    kept += change_paths[: room - len(kept)]
-    counts.capped_paths = len(lane_paths) + len(change_paths) - len(kept)
+    kept: list[GoalPath] = []
+    for paths in kept_by_kind.values():
+        kept += paths[: room - len(kept)]
+    counts.capped_paths = sum(map(len, kept_by_kind.values())) - len(kept)
     counts.map_paths = len(kept)
     counts.map_edge_paths = sum(p.lane_ids in at_edge for p in kept)
     counts.lane_change_paths = sum(p.is_lane_change for p in kept)
-    kept.append(map_free_path(position, travel_direction, config, curvature))
+    counts.entry_paths = sum(p.is_entry for p in kept)
+    counts.actors_without_lane = int(not kept)
+    kept.append(map_free)
     return kept, counts

@@ -33,6 +33,12 @@ dropped one), removed."""
 UNKNOWN_LANE_WIDTH = "unknown_lane_width"
 """Repair kind: a lane whose boundaries give no usable width (a boundary of fewer than 2
 distinct points, a non-finite or non-positive width); its width is left None."""
+DEGENERATE_BOUNDARY = "degenerate_boundary"
+"""Repair kind: a lane boundary with a non-finite point or fewer than 2 distinct points; the
+lane keeps no boundaries (its area is its centreline offset by half its width)."""
+DEGENERATE_DRIVABLE_AREA = "degenerate_drivable_area"
+"""Repair kind: a drivable-area polygon with a non-finite point or fewer than 3 distinct
+points, dropped."""
 
 
 class ScenarioError(ValueError):
@@ -54,6 +60,10 @@ class Lane:
             junction's conflict area), False for one outside, None where the map does not say.
         width: the lane's mean width in metres (between its left and right boundaries), or
             None where the map does not say.
+        left_boundary / right_boundary: ``[N, 2]`` the lane's boundary polylines in metres,
+            in driving direction, N >= 2 distinct points, or None where the map has none
+            (both or neither); the lane's area is the polygon between them
+            (:mod:`ptnet.data.lane_areas`).
     """
 
     id: str
@@ -65,6 +75,21 @@ class Lane:
     speed_limit: float | None = None
     in_intersection: bool | None = None
     width: float | None = None
+    left_boundary: np.ndarray | None = None
+    right_boundary: np.ndarray | None = None
+
+
+def usable_polyline(points, min_points: int = 2) -> np.ndarray | None:
+    """``points`` as a float ``[N, 2]`` array (xy of ``[N, 2+]``), or None where they are not
+    a polyline of at least ``min_points`` distinct finite points (the input of a converter's
+    :data:`DEGENERATE_BOUNDARY` / :data:`DEGENERATE_DRIVABLE_AREA` repairs)."""
+    array = np.asarray(points, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] < 2 or not np.all(np.isfinite(array[:, :2])):
+        return None
+    array = array[:, :2]
+    steps = np.linalg.norm(np.diff(array, axis=0), axis=1)
+    distinct = 1 + np.count_nonzero(steps > MIN_DISTINCT_POINT_SPACING) if len(array) else 0
+    return array if distinct >= min_points else None
 
 
 @dataclass(frozen=True)
@@ -72,8 +97,9 @@ class Repair:
     """Elements a converter dropped from one map file so that its scenarios meet the contract.
 
     Attributes:
-        kind: what was dropped, :data:`DEGENERATE_LANE`, :data:`UNKNOWN_LANE_LINK` or
-            :data:`UNKNOWN_LANE_WIDTH`.
+        kind: what was dropped, :data:`DEGENERATE_LANE`, :data:`UNKNOWN_LANE_LINK`,
+            :data:`UNKNOWN_LANE_WIDTH`, :data:`DEGENERATE_BOUNDARY` or
+            :data:`DEGENERATE_DRIVABLE_AREA`.
         count: how many elements.
         detail: names the file, the field and the elements; scenarios sharing a map file carry
             the same detail, and the summary counts each detail once.
@@ -147,6 +173,8 @@ class Scenario:
         lanes: lane id -> lane.
         tracks: all agents.
         traffic_controls: stop signs and stop lines.
+        drivable_areas: polygons ``[N, 2]`` (metres, N >= 3) of the drivable surface the map
+            draws besides its lanes (AV2's drivable areas); empty where the map has none.
         repairs: what the converter dropped from the source map to meet the contract.
     """
 
@@ -158,6 +186,7 @@ class Scenario:
     tracks: list[Track]
     traffic_controls: list[TrafficControl] = field(default_factory=list)
     repairs: tuple[Repair, ...] = ()
+    drivable_areas: tuple[np.ndarray, ...] = ()
 
     def __post_init__(self) -> None:
         validate_scenario(self)
@@ -183,6 +212,22 @@ def _check_shape(scenario_id: str, where: str, values: np.ndarray, shape: tuple)
     ):
         expected = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
         _fail(scenario_id, where, f"expected shape {expected}, got {list(values.shape)}")
+
+
+def _check_boundaries(scenario_id: str, where: str, lane: Lane) -> None:
+    """Fail unless ``lane`` has both boundaries (finite ``[N, 2]``, >= 2 distinct points) or
+    neither."""
+    boundaries = (lane.left_boundary, lane.right_boundary)
+    if (boundaries[0] is None) != (boundaries[1] is None):
+        _fail(scenario_id, where, "has one boundary; give both or neither")
+    for name, boundary in zip(("left_boundary", "right_boundary"), boundaries, strict=True):
+        if boundary is None:
+            continue
+        values = np.asarray(boundary)
+        _check_shape(scenario_id, f"{where}.{name}", values, (None, 2))
+        _check_finite(scenario_id, f"{where}.{name}", values)
+        if usable_polyline(values) is None:
+            _fail(scenario_id, f"{where}.{name}", "degenerate: fewer than 2 distinct points")
 
 
 def validate_scenario(scenario: Scenario) -> None:
@@ -211,12 +256,18 @@ def validate_scenario(scenario: Scenario) -> None:
             _fail(sid, f"{where}.speed_limit", f"must be positive m/s, got {lane.speed_limit}")
         if lane.width is not None and not (np.isfinite(lane.width) and lane.width > 0):
             _fail(sid, f"{where}.width", f"must be a positive number of metres, got {lane.width}")
+        _check_boundaries(sid, where, lane)
         if lane.in_intersection not in (None, True, False):
             _fail(
                 sid,
                 f"{where}.in_intersection",
                 f"must be True, False or None, got {lane.in_intersection!r}",
             )
+    for i, polygon in enumerate(scenario.drivable_areas):
+        where = f"drivable_areas[{i}]"
+        _check_shape(sid, where, np.asarray(polygon), (None, 2))
+        if usable_polyline(polygon, min_points=3) is None:
+            _fail(sid, where, "non-finite, or fewer than 3 distinct points")
     for i, control in enumerate(scenario.traffic_controls):
         where = f"traffic_controls[{i}]"
         position = np.asarray(control.position)

@@ -70,7 +70,8 @@ class _Goals(NamedTuple):
     Attributes:
         paths: ``[A, G, P, 2]`` polylines, metres (zeros for padding).
         mask: ``[A, G]`` True for real paths.
-        map_free / lane_change: ``[A, G]`` the path leaves the lane graph / changes lanes.
+        map_free / lane_change / entry: ``[A, G]`` the path leaves the lane graph / changes
+            lanes / enters a lane from off it (not a sample field).
         stop_distance: ``[A, G]`` metres along the path to the next stop control ahead
             (:data:`NO_STOP_DISTANCE` for none).
         speed_limit: ``[A, G]`` m/s of the path's first lane (NaN where unknown or map-free).
@@ -86,6 +87,7 @@ class _Goals(NamedTuple):
     mask: np.ndarray
     map_free: np.ndarray
     lane_change: np.ndarray
+    entry: np.ndarray
     stop_distance: np.ndarray
     speed_limit: np.ndarray
     lane_width: np.ndarray
@@ -302,7 +304,7 @@ class SampleBuilder:
                 ``no_lane`` for actors with no lane path.
         """
         c, h, t, dt = scenario.current_index, self.history_steps, self.future_steps, self.dt
-        index = LaneIndex(scenario)
+        index = LaneIndex(scenario, self.config.default_lane_width)
         position, heading, velocity = (
             np.stack(
                 [
@@ -409,6 +411,7 @@ class SampleBuilder:
             mask=np.zeros(shape, bool),
             map_free=np.zeros(shape, bool),
             lane_change=np.zeros(shape, bool),
+            entry=np.zeros(shape, bool),
             stop_distance=np.full(shape, NO_STOP_DISTANCE),
             speed_limit=np.full(shape, np.nan),
             lane_width=np.full(shape, self.config.default_lane_width),
@@ -434,6 +437,7 @@ class SampleBuilder:
                 goals.mask[i, j] = True
                 goals.map_free[i, j] = goal.is_map_free
                 goals.lane_change[i, j] = goal.is_lane_change
+                goals.entry[i, j] = goal.is_entry
                 if goal.lane_ids:
                     goals.lane_width[i, j] = self._lane_width(index, goal, reach)
                     limit = scenario.lanes[goal.lane_ids[0]].speed_limit
@@ -547,14 +551,15 @@ class SampleBuilder:
         )
         heading_error = np.abs(wrap_angle(future_heading[rows, None] - path_heading))
         lane_paths = mask & ~map_free
-        near_lane = ((np.abs(cross) <= cfg.off_map_distance) & lane_paths[..., None]).any(1)
+        on_lanes = lane_paths & ~goals.entry[rows]  # an entry path starts off the lanes
+        near_lane = ((np.abs(cross) <= cfg.off_map_margin) & on_lanes[..., None]).any(1)
         rows_match, label_kind[rows] = label_goals(
             cross,
             heading_error,
             lane_paths,
             goals.lane_change[rows],
             goals.lane_width[rows],
-            future_off_map(index, future_world[rows], near_lane, cfg.off_map_distance),
+            future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
             cfg,
             max(1, int(round(END_SECONDS / self.dt))),
         )

@@ -29,8 +29,10 @@ class SampleConfig:
             lane-change path.
         match_margin: the labels are the fitting paths whose end offset is within this of the
             best fitting path's.
-        off_map_distance: a future point farther than this from every lane centreline has
-            left the map.
+        off_map_margin: metres; a future point outside every lane area and every drivable
+            area (:mod:`ptnet.data.lane_areas`) by more than this has left the map. 2.25 m
+            keeps the former rule (4 m from every lane centreline) on 3.5 m lanes, the town's,
+            and leaves room for tracking noise and a wheel on the kerb.
         default_lane_width: metres; the ``goal_lane_width`` of the map-free path, of padded
             goals, and of a map path's lanes the map gives no width (counted in the summary).
         goal_feature_stride: every this many path points enter the goal-node features.
@@ -73,7 +75,7 @@ class SampleConfig:
     match_heading: float = 0.6
     lane_change_end_distance: float = 1.5
     match_margin: float = 0.5
-    off_map_distance: float = 4.0
+    off_map_margin: float = 2.25
     default_lane_width: float = 3.5
     goal_feature_stride: int = 5
     scene_lane_radius: float = 60.0
@@ -104,7 +106,7 @@ class SampleConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("match_allowance", "match_margin", "off_map_distance"):
+        for name in ("match_allowance", "match_margin", "off_map_margin"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.population not in POPULATIONS:

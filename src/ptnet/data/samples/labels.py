@@ -8,7 +8,8 @@ lane path *fits* the future when
 * and, for a path of the actor's own lanes, every future point stays within the path's lane
   corridor of it (:func:`lane_corridor`: half the path's lane width plus ``match_allowance``;
   2.5 m on a 3.5 m lane, wide enough for a driver who cuts a corner by 2 m or drifts within the
-  lane, narrower than the lane width to the next lane's centreline), or, for a lane-change
+  lane, narrower than the lane width to the next lane's centreline; no cap, 9.25 m on a 17 m
+  ring lanelet), or, for a lane-change
   path, the future ends on it: its mean distance over the last second is within
   ``lane_change_end_distance``.
 
@@ -16,9 +17,9 @@ The labels are the fitting paths whose end offset (mean distance over the last s
 ``match_margin`` of the best fitting path's: branches that share their geometry over the horizon
 are all labelled, and a vehicle that changes lanes is labelled with the lane it enters, not the
 one it leaves. The map-free path is the label only when no lane path fits; each such actor is
-counted under one reason (:data:`LABEL_KINDS`): its future leaves the map (a point farther than
-``off_map_distance`` from every lane centreline), it has no lane nearby, or its lanes fail the
-heading or the lateral test.
+counted under one reason (:data:`LABEL_KINDS`): its future leaves the map (a point outside
+every lane area and drivable area by more than ``off_map_margin``, :func:`future_off_map`), it
+has no lane nearby, or its lanes fail the heading or the lateral test.
 """
 
 from __future__ import annotations
@@ -99,33 +100,19 @@ def label_goals(
     return match, kind
 
 
-OFF_MAP_SEGMENT_CHUNK = 4096
-"""Lane segments measured at once by :func:`future_off_map`."""
-
-
 def future_off_map(
-    index: LaneIndex, future: np.ndarray, near_lane: np.ndarray, off_map_distance: float
+    index: LaneIndex, future: np.ndarray, near_lane: np.ndarray, off_map_margin: float
 ) -> np.ndarray:
-    """``[A]`` True where a future ``[A, T, 2]`` (world, metres) has a point farther than
-    ``off_map_distance`` from every lane centreline of the scenario (any direction).
+    """``[A]`` True where a future ``[A, T, 2]`` (world, metres) has a point outside every lane
+    area and drivable area of the scenario (``index.map_areas``) by more than
+    ``off_map_margin`` metres.
 
-    ``near_lane [A, T]`` marks the points already known to be that close to a lane (to one of
-    the actor's lane paths); only the others are measured against the whole map.
+    ``near_lane [A, T]`` marks the points already known to be that close to a lane (within
+    the margin of the centreline of one of the actor's lane paths, which lies inside its lane
+    area); only the others are measured against the whole map, in bounded chunks
+    (:class:`~ptnet.data.lane_areas.Areas`).
     """
     far = np.zeros(future.shape[:2], bool)
     points = future[~near_lane]
-    if len(points) == 0:
-        return far.any(-1)
-    if len(index.seg_lane) == 0:
-        far[~near_lane] = True
-        return far.any(-1)
-    start, delta = index.seg_start, index.seg_end - index.seg_start
-    length2 = np.maximum(np.einsum("sk,sk->s", delta, delta), 1e-12)
-    gap = np.full(len(points), np.inf)
-    for chunk in range(0, len(start), OFF_MAP_SEGMENT_CHUNK):  # bounds the [Q, S, 2] arrays
-        rows = slice(chunk, chunk + OFF_MAP_SEGMENT_CHUNK)
-        rel = points[:, None] - start[None, rows]
-        t = np.clip(np.einsum("qsk,sk->qs", rel, delta[rows]) / length2[rows], 0.0, 1.0)
-        gap = np.minimum(gap, np.linalg.norm(rel - t[..., None] * delta[rows], axis=-1).min(-1))
-    far[~near_lane] = gap > off_map_distance
+    far[~near_lane] = ~index.map_areas.near_any(points, off_map_margin)
     return far.any(-1)

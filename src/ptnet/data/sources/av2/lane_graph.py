@@ -10,6 +10,12 @@
   boundary from :data:`WIDTH_SAMPLES` points spread evenly along each boundary (both ways,
   averaged). A segment whose boundaries give none (a boundary of fewer than 2 distinct points,
   as at a cul-de-sac, or a non-finite one) keeps ``width`` None, reported as a repair.
+* The boundaries themselves become :attr:`~ptnet.data.scenario.Lane.left_boundary` /
+  ``right_boundary`` (xy, metres), the lane's area. A segment with a boundary of fewer than 2
+  distinct points or a non-finite one keeps neither, reported as a repair
+  (``degenerate_boundary``); its area is then its centreline offset by half its width.
+* :func:`drivable_areas_from_map` reads the map's drivable areas (xy polygons); one with fewer
+  than 3 distinct points or a non-finite one is dropped, reported as a repair.
 * Successors and predecessors come from the map. AV2 local maps reference lanes outside the
   archive; such ids (and ids of dropped segments) are removed, since the lane contract allows
   known ids only. Dropped segments and removed ids are reported as repairs
@@ -32,6 +38,8 @@ import numpy as np
 
 from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline
 from ptnet.data.scenario import (
+    DEGENERATE_BOUNDARY,
+    DEGENERATE_DRIVABLE_AREA,
     DEGENERATE_LANE,
     MIN_DISTINCT_POINT_SPACING,
     UNKNOWN_LANE_LINK,
@@ -40,6 +48,7 @@ from ptnet.data.scenario import (
     Repair,
     listed,
     repairs_made,
+    usable_polyline,
 )
 
 WIDTH_SAMPLES = 10
@@ -96,6 +105,7 @@ def lanes_from_map(
         )
         for sid in centerlines
     }
+    boundaries = {sid: _boundaries(segments[sid]) for sid in centerlines}
     unknown: list[str] = []
 
     def known(sid: int, name: str, others: list[int | None]) -> list[int]:
@@ -124,11 +134,44 @@ def lanes_from_map(
             ),
             in_intersection=bool(segments[sid].is_intersection),
             width=widths[sid],
+            left_boundary=boundaries[sid][0],
+            right_boundary=boundaries[sid][1],
         )
         for sid, centerline in centerlines.items()
     }
     no_width = sorted(str(sid) for sid, width in widths.items() if width is None)
-    return lanes, _map_repairs(map_file, degenerate, unknown, no_width)
+    no_boundary = sorted(str(sid) for sid, pair in boundaries.items() if pair[0] is None)
+    return lanes, _map_repairs(map_file, degenerate, unknown, no_width, no_boundary)
+
+
+def _boundaries(segment: Any) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The xy left and right boundaries ``[N, 2]`` (metres) of an av2 lane segment, or
+    ``(None, None)`` where either is not a polyline of 2 distinct finite points."""
+    left = usable_polyline(segment.left_lane_boundary.xyz)
+    right = usable_polyline(segment.right_lane_boundary.xyz)
+    return (None, None) if left is None or right is None else (left, right)
+
+
+def drivable_areas_from_map(
+    static_map: Any, map_file: str | Path = "map"
+) -> tuple[tuple[np.ndarray, ...], tuple[Repair, ...]]:
+    """The drivable-area polygons ``[N, 2]`` (xy, metres) of an
+    ``av2.map.map_api.ArgoverseStaticMap``, and a repair naming those dropped (fewer than 3
+    distinct points, or a non-finite one)."""
+    areas, dropped = [], []
+    for area_id, area in static_map.vector_drivable_areas.items():
+        polygon = usable_polyline(area.xyz, min_points=3)
+        if polygon is None:
+            dropped.append(str(area_id))
+        else:
+            areas.append(polygon)
+    repair = Repair(
+        DEGENERATE_DRIVABLE_AREA,
+        len(dropped),
+        f"{map_file}: drivable_areas [{listed(dropped)}]: field area_boundary gives fewer "
+        "than 3 distinct points or a non-finite one; areas dropped",
+    )
+    return tuple(areas), repairs_made(repair)
 
 
 def _segment_centerlines(
@@ -152,10 +195,15 @@ def _segment_centerlines(
 
 
 def _map_repairs(
-    map_file: str | Path, degenerate: set[int], unknown: list[str], no_width: list[str]
+    map_file: str | Path,
+    degenerate: set[int],
+    unknown: list[str],
+    no_width: list[str],
+    no_boundary: list[str],
 ) -> tuple[Repair, ...]:
     """One repair of each kind that occurred: the ``degenerate`` segments dropped, the
-    ``unknown`` links (``"<id>.<field> -> <other>"``) removed, the segments with ``no_width``."""
+    ``unknown`` links (``"<id>.<field> -> <other>"``) removed, the segments with ``no_width``
+    and those whose boundaries were dropped (``no_boundary``)."""
     return repairs_made(
         Repair(
             DEGENERATE_LANE,
@@ -176,5 +224,13 @@ def _map_repairs(
             f"{map_file}: lane_segments [{listed(no_width)}]: fields "
             "left_lane_boundary/right_lane_boundary give no lane width (a boundary of fewer "
             "than 2 distinct points, or a non-finite one); width left unknown",
+        ),
+        Repair(
+            DEGENERATE_BOUNDARY,
+            len(no_boundary),
+            f"{map_file}: lane_segments [{listed(no_boundary)}]: fields "
+            "left_lane_boundary/right_lane_boundary: a boundary of fewer than 2 distinct "
+            "points or a non-finite one; boundaries dropped (the lane's area is its "
+            "centreline offset by half its width)",
         ),
     )

@@ -19,7 +19,7 @@ from ptnet.data.sources.av2.common import (
     read_file,
     sub_folders,
 )
-from ptnet.data.sources.av2.lane_graph import lanes_from_map
+from ptnet.data.sources.av2.lane_graph import drivable_areas_from_map, lanes_from_map
 from ptnet.data.sources.base import RecordError
 
 MOTION_CURRENT_INDEX = 49
@@ -155,6 +155,7 @@ class Av2MotionSource(SplitFolderSource):
             for track in scenario.tracks
         ]
         lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
+        drivable, area_repairs = drivable_areas_from_map(static_map, archive)
         try:
             return Scenario(
                 id=scenario_id,
@@ -163,7 +164,8 @@ class Av2MotionSource(SplitFolderSource):
                 current_index=MOTION_CURRENT_INDEX,
                 lanes=lanes,
                 tracks=tracks,
-                repairs=repairs,
+                repairs=repairs + area_repairs,
+                drivable_areas=drivable,
             )
         except ScenarioError as error:
             raise RecordError(f"{parquet}: {error}") from error

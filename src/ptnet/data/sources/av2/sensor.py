@@ -18,7 +18,7 @@ from ptnet.data.sources.av2.common import (
     import_av2,
     read_file,
 )
-from ptnet.data.sources.av2.lane_graph import lanes_from_map
+from ptnet.data.sources.av2.lane_graph import drivable_areas_from_map, lanes_from_map
 from ptnet.data.sources.base import RecordError
 
 SENSOR_EGO_ID = "ego"
@@ -186,7 +186,7 @@ class Av2SensorSource(SplitFolderSource):
         """The window scenarios of one log; ``(name, reason)`` for a log (or a window) that
         cannot be converted."""
         try:
-            log_id, lanes, tracks, repairs, times = self._log(record)
+            log_id, lanes, tracks, repairs, times, drivable = self._log(record)
         except RecordError as error:
             yield record, str(error)
             return
@@ -219,6 +219,7 @@ class Av2SensorSource(SplitFolderSource):
                         if track.valid[steps].any()
                     ],
                     repairs=repairs,
+                    drivable_areas=drivable,
                 )
             except ScenarioError as error:
                 yield scenario_id, str(error)
@@ -248,9 +249,12 @@ class Av2SensorSource(SplitFolderSource):
 
     def _log(
         self, record: str
-    ) -> tuple[str, dict[str, Lane], list[Track], tuple[Repair, ...], np.ndarray]:
-        """:meth:`log_tracks` and the time of each step ``[T]`` (seconds from the first
-        sweep: a sweep's real timestamp, nominal where no sweep is)."""
+    ) -> tuple[
+        str, dict[str, Lane], list[Track], tuple[Repair, ...], np.ndarray, tuple[np.ndarray, ...]
+    ]:
+        """:meth:`log_tracks` (its repairs with the drivable areas'), the time of each step
+        ``[T]`` (seconds from the first sweep: a sweep's real timestamp, nominal where no sweep
+        is) and the map's drivable-area polygons ``[N, 2]`` (metres)."""
         folder = self.root / record
         annotations, poses, archive, static_map = self._read_log(folder)
         sweeps, sweep_of_row, grid = self._sweep_grid(annotations, folder)
@@ -258,7 +262,8 @@ class Av2SensorSource(SplitFolderSource):
         times = self._step_times(sweeps, grid)
         tracks = self._tracks(annotations, grid[sweep_of_row], times, position, yaw, folder)
         lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
-        return folder.name, lanes, tracks, repairs, times
+        drivable, area_repairs = drivable_areas_from_map(static_map, archive)
+        return folder.name, lanes, tracks, repairs + area_repairs, times, drivable
 
     def _step_times(self, sweeps: np.ndarray, grid: np.ndarray) -> np.ndarray:
         """``[T]`` seconds of each step of the grid: the real time of the sweep ``sweeps [S]``
