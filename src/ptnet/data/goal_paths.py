@@ -164,7 +164,9 @@ class GoalPath:
 class PathCounts:
     """What path generation did for one or more actors (added into the preprocessing summary).
 
-    ``map_edge_paths`` counts the kept map paths (lane and lane-change paths) whose lane graph
+    ``entry_paths`` counts the kept entry paths (of actors without a start lane, into the lanes
+    their line ahead reaches); ``actors_without_lane`` the actors left with the map-free path
+    alone. ``map_edge_paths`` counts the kept map paths (lane, lane-change, entry) whose lane graph
     ends (last lane without a successor) within the actor's reach at the decoder's largest
     acceleration, ``v0 T + decoder_max_accel T^2 / 2``: a fast actor can drive past the map's
     edge there, onto the path's straight extension (to ``length``, then the decoder's ray).

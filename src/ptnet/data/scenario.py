@@ -8,8 +8,9 @@ reads only this structure, so a new dataset needs nothing but a converter to it.
 Construction validates the data and raises :class:`ScenarioError` naming the scenario and the
 field that is wrong, so a converter never hands a broken scenario to the sample builder. Where a
 converter repairs its input to meet the contract instead (drops a degenerate lane, removes a link
-to a lane the map lacks, leaves a width unknown that the map's boundaries do not give), it says
-so in :attr:`Scenario.repairs`, which the preprocessing summary counts and names.
+to a lane the map lacks, leaves a width unknown that the map's boundaries do not give, drops a
+degenerate boundary or drivable area), it says so in :attr:`Scenario.repairs`, which the
+preprocessing summary counts and names.
 """
 
 from __future__ import annotations
