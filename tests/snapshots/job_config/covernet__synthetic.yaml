@@ -17,7 +17,7 @@ data:
     match_heading: 0.6
     lane_change_end_distance: 1.5
     match_margin: 0.5
-    off_map_distance: 4.0
+    off_map_margin: 2.25
     default_lane_width: 3.5
     goal_feature_stride: 5
     scene_lane_radius: 60.0
@@ -29,7 +29,7 @@ data:
     conflict_radius: 2.0
     paths:
       _target_: ptnet.data.goal_paths.PathConfig
-      search_radius: 2.0
+      search_radius: 0.25
       max_heading_difference: 0.8
       behind: 5.0
       length: 160.0
@@ -46,6 +46,8 @@ data:
       - 60.0
       map_free_max_curvature: 0.1
       map_free_max_turn: 1.5708
+      entry_reach: 30.0
+      entry_max_heading: 1.9
   _target_: ptnet.data.datamodule.TrajectoryDataModule
   root: null
   history_steps: 20
