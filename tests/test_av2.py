@@ -229,7 +229,12 @@ def test_lane_graph_reads_the_widths_and_reports_lanes_without_one():
     assert lanes["1"].width == pytest.approx(3.5)
     assert lanes["2"].width == pytest.approx(5.0)
     assert lanes["3"].width is None
-    assert [(r.kind, r.count) for r in repairs] == [("unknown_lane_width", 1)]
+    # the cul-de-sac's one-point boundary also leaves lane 3 without boundaries (its area)
+    assert lanes["3"].left_boundary is None and lanes["2"].left_boundary is not None
+    assert [(r.kind, r.count) for r in repairs] == [
+        ("unknown_lane_width", 1),
+        ("degenerate_boundary", 1),
+    ]
     assert repairs[0].detail.startswith("map.json: lane_segments [3]: fields left_lane_boundary")
 
 
