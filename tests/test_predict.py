@@ -206,6 +206,8 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     assert _with_moved_targets(
         {"_target_": "ptnet.metrics.leaderboards.NuScenesSuite", "off_road_modes": 10}
     ) == {"_target_": "ptnet.metrics.leaderboards.NuScenesSuite"}
+    samples = {"_target_": "ptnet.data.samples.config.SampleConfig", "off_map_distance": 4.0}
+    assert _with_moved_targets(samples) == {"_target_": "ptnet.data.samples.config.SampleConfig"}
     assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
     assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()
