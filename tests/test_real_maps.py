@@ -249,3 +249,26 @@ def test_a_scenario_with_a_broken_boundary_names_it():
         Scenario("s", "log", DT, 0, {"a": broken}, [])
     with pytest.raises(ScenarioError, match="drivable_areas\\[0\\]"):
         Scenario("s", "log", DT, 0, {}, [], drivable_areas=(np.zeros((2, 2)),))
+
+
+def test_a_lane_with_one_boundary_is_refused():
+    lane = _road_lane("a", 0.0, 3.5)
+    one_sided = Lane("a", lane.centerline, left_boundary=lane.left_boundary)
+    with pytest.raises(ScenarioError, match="lane 'a': has one boundary"):
+        Scenario("s", "log", DT, 0, {"a": one_sided}, [])
+
+
+@pytest.mark.parametrize(
+    "field,value", [("entry_reach", -1.0), ("entry_max_heading", 0.0), ("entry_max_heading", 4.0)]
+)
+def test_bad_entry_settings_name_the_parameter(field, value):
+    with pytest.raises(ValueError, match=f"^{field} must be"):
+        PathConfig(**{field: value})
+
+
+def test_entry_paths_can_be_switched_off():
+    scenario = _scenario([_road_lane("east", 0.0, 3.5)], _driveway_positions())
+    config = SampleConfig(paths=PathConfig(entry_reach=0.0))
+    samples = build_samples([scenario], config, HISTORY, FUTURE, DT)
+    assert samples.summary.paths.entry_paths == 0
+    assert samples.summary.paths.actors_without_lane == 1

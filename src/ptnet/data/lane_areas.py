@@ -22,7 +22,7 @@ DEFAULT_LANE_WIDTH = 3.5
 (``SampleConfig.default_lane_width`` by default)."""
 AREA_EDGE_CHUNK = 4096
 """Polygon edges measured at once."""
-AREA_POINT_CHUNK = 512
+AREA_POINT_CHUNK = 256
 """Points measured at once."""
 
 
