@@ -71,7 +71,8 @@ def test_an_actor_3_5_m_off_the_centreline_of_a_9_m_lane_is_in_it():
         "wide"
     ]
     future = positions[None, HISTORY + 1 :]
-    assert not future_off_map(index, future, np.zeros(future.shape[:2], bool), 2.25)[0]
+    off_map, off_lane = future_off_map(index, future, np.zeros(future.shape[:2], bool), 2.25)
+    assert not off_map[0] and not off_lane[0]
     sample = _sample(scenario)
     assert _kind(sample) == "lane" and _labelled_lanes(sample)
     assert sample["fallback"] == 0
@@ -183,13 +184,18 @@ def test_a_future_leaving_every_lane_and_drivable_area_is_off_map():
     assert sample["goal_match"][sample["goal_is_map_free"]].all()
 
 
-def test_a_future_inside_a_drivable_area_beyond_the_lanes_is_not_off_map():
+def test_a_future_inside_a_drivable_area_beyond_the_lanes_is_off_the_lanes_not_off_the_map():
     lane = _road_lane("road", 0.0, 3.5)
     y = np.where(TIMES > 0, -12.0 * np.clip(TIMES / 4.0, 0, 1) ** 2, 0.0)
     positions = np.stack([50.0 + 8.0 * TIMES, y], -1)
     lot = np.array([[0.0, -2.0], [200.0, -2.0], [200.0, -30.0], [0.0, -30.0]])
-    sample = _sample(_scenario([lane], positions, drivable=[lot]))
-    assert _kind(sample) != "off_map"
+    samples = build_samples(
+        [_scenario([lane], positions, drivable=[lot])], SampleConfig(), HISTORY, FUTURE, DT
+    )
+    assert LABEL_KINDS[int(samples.tensors["label_kind"][0])] == "off_lane"
+    line = samples.summary.label_line()
+    assert "of the 1 whose future stays on the map: 0.0%" in line
+    assert "of the 0 whose future stays on the lanes" in line
 
 
 def test_lane_areas_come_from_the_boundaries_or_the_width():

@@ -60,7 +60,7 @@ from ptnet.data.sources.base import ScenarioSource
 
 log = logging.getLogger(__name__)
 
-CACHE_FORMAT = 14
+CACHE_FORMAT = 15
 """Version of the cache layout and sample fields: bump it when either changes, so that caches
 of another version are rebuilt (it is part of the cache folder's hash and of ``index.json``)."""
 HEARTBEAT_SECONDS = 10.0

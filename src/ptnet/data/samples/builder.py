@@ -569,7 +569,7 @@ class SampleBuilder:
             lane_paths,
             goals.lane_change[rows],
             goals.lane_width[rows],
-            future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
+            *future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
             cfg,
             max(1, int(round(END_SECONDS / self.dt))),
         )

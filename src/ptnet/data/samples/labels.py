@@ -19,7 +19,9 @@ are all labelled, and a vehicle that changes lanes is labelled with the lane it 
 one it leaves. The map-free path is the label only when no lane path fits; each such actor is
 counted under one reason (:data:`LABEL_KINDS`): its future leaves the map (a point outside
 every lane area and drivable area by more than ``off_map_margin``, :func:`future_off_map`), it
-has no lane nearby, or its lanes fail the heading or the lateral test.
+leaves the lanes for a drawn drivable area that holds no lane (a parking area, a driveway: a
+point outside every lane area by more than the margin, inside the drivable area), it has no
+lane nearby, or its lanes fail the heading or the lateral test.
 """
 
 from __future__ import annotations
@@ -29,11 +31,22 @@ import numpy as np
 from ptnet.data.goal_paths import LaneIndex
 from ptnet.data.samples.config import SampleConfig
 
-LABEL_KINDS = ("lane", "lane_change", "off_map", "no_lane", "heading", "lateral", "no_future")
+LABEL_KINDS = (
+    "lane",
+    "lane_change",
+    "off_map",
+    "off_lane",
+    "no_lane",
+    "heading",
+    "lateral",
+    "no_future",
+)
 """What labels an actor (``label_kind`` of a sample indexes this): a lane path of its own lanes,
-a lane-change path, or the map-free path, because the future leaves the map, no lane is near
-the actor, the lanes' directions disagree with the future's heading, or the future strays
-laterally from them; ``no_future`` for samples built without a future."""
+a lane-change path, or the map-free path, because the future leaves the map, it leaves the
+lanes for the drivable area beside them, no lane is near the actor, the lanes' directions
+disagree with the future's heading, or the future strays laterally from them; ``no_future``
+for samples built without a future. The map-free reasons lie between ``off_map`` and
+``lateral``."""
 
 
 END_SECONDS = 1.0
@@ -54,6 +67,7 @@ def label_goals(
     lane_change: np.ndarray,
     lane_width: np.ndarray,
     off_map: np.ndarray,
+    off_lane: np.ndarray,
     config: SampleConfig,
     end_steps: int,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -68,6 +82,7 @@ def label_goals(
         lane_width: ``[A, G]`` metres, each path's lane width (its corridor's, see
             :func:`lane_corridor`).
         off_map: ``[A]`` the futures that leave the map.
+        off_lane: ``[A]`` the futures that leave the lanes (for the drivable area, or the map).
         config: the thresholds.
         end_steps: steps of the last stretch the end offset is averaged over.
 
@@ -91,10 +106,14 @@ def label_goals(
             (match & ~lane_change).any(-1),
             match.any(-1),
             off_map,
+            off_lane,
             ~lane_mask.any(-1),
             (lateral_fits & lane_mask).any(-1),
         ],
-        [LABEL_KINDS.index(k) for k in ("lane", "lane_change", "off_map", "no_lane", "heading")],
+        [
+            LABEL_KINDS.index(k)
+            for k in ("lane", "lane_change", "off_map", "off_lane", "no_lane", "heading")
+        ],
         LABEL_KINDS.index("lateral"),
     )
     return match, kind
@@ -102,17 +121,19 @@ def label_goals(
 
 def future_off_map(
     index: LaneIndex, future: np.ndarray, near_lane: np.ndarray, off_map_margin: float
-) -> np.ndarray:
-    """``[A]`` True where a future ``[A, T, 2]`` (world, metres) has a point outside every lane
-    area and drivable area of the scenario (``index.map_areas``) by more than
-    ``off_map_margin`` metres.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which futures ``[A, T, 2]`` (world, metres) leave the map and which the lanes: ``[A]``
+    each, True where a point lies outside every lane area and drivable area of the scenario
+    (``index.map_areas``), resp. outside every lane area (``index.lane_areas``), by more than
+    ``off_map_margin`` metres. Without drivable areas the two agree.
 
     ``near_lane [A, T]`` marks the points already known to be that close to a lane (within
     the margin of the centreline of one of the actor's lane paths, which lies inside its lane
     area); only the others are measured against the whole map, in bounded chunks
     (:class:`~ptnet.data.lane_areas.Areas`).
     """
-    far = np.zeros(future.shape[:2], bool)
-    points = future[~near_lane]
-    far[~near_lane] = ~index.map_areas.near_any(points, off_map_margin)
-    return far.any(-1)
+    off_lanes = np.zeros(future.shape[:2], bool)
+    off_lanes[~near_lane] = ~index.lane_areas.near_any(future[~near_lane], off_map_margin)
+    off_map = np.zeros_like(off_lanes)
+    off_map[off_lanes] = ~index.map_areas.near_any(future[off_lanes], off_map_margin)
+    return off_map.any(-1), off_lanes.any(-1)

@@ -15,10 +15,14 @@ from ptnet.metrics.feasibility import VIOLATION_KEYS
 log = logging.getLogger(__name__)
 
 
-def lane_label_share_on_map(counts: Mapping[str, int]) -> tuple[int, float | None]:
-    """From actor counts per label kind: the actors with a future that stays on the map, and
-    the share of them with a lane label, lane changes included (None when there are none)."""
-    on_map = sum(counts[k] for k in LABEL_KINDS if k not in ("no_future", "off_map"))
+def lane_label_share_on_map(
+    counts: Mapping[str, int], on_lanes: bool = False
+) -> tuple[int, float | None]:
+    """From actor counts per label kind: the actors with a future that stays on the map (with
+    ``on_lanes``: on the lanes, ``off_lane`` left out too), and the share of them with a lane
+    label, lane changes included (None when there are none)."""
+    left_out = ("no_future", "off_map", "off_lane") if on_lanes else ("no_future", "off_map")
+    on_map = sum(counts[k] for k in LABEL_KINDS if k not in left_out)
     lane = counts["lane"] + counts["lane_change"]
     return on_map, (lane / on_map if on_map else None)
 
@@ -212,9 +216,10 @@ class PreprocessSummary:
 
     def label_line(self) -> str:
         """Shares of the labelled actors by :data:`LABEL_KINDS`, and the lane-label share of
-        the actors whose future stays on the map."""
+        the actors whose future stays on the map, and on the lanes."""
         total = sum(self.label_kinds[k] for k in LABEL_KINDS if k != "no_future")
         on_map, lane_share = lane_label_share_on_map(self.label_kinds)
+        on_lanes, lane_share_on_lanes = lane_label_share_on_map(self.label_kinds, on_lanes=True)
         shares = ", ".join(
             f"{kind} {self.label_kinds[kind] / max(1, total):.1%}"
             for kind in LABEL_KINDS
@@ -222,7 +227,8 @@ class PreprocessSummary:
         )
         return (
             f"labels of {total} actors: {shares}; lane labels (lane changes included) of the "
-            f"{on_map} whose future stays on the map: {lane_share or 0.0:.1%}"
+            f"{on_map} whose future stays on the map: {lane_share or 0.0:.1%}, of the "
+            f"{on_lanes} whose future stays on the lanes: {lane_share_on_lanes or 0.0:.1%}"
         )
 
     def ground_truth_violation_rate(self, key: str) -> float:

@@ -205,6 +205,7 @@ def log_label_shares(samples: SampleSet) -> dict[str, dict]:
             "actors": len(mine),
             "label_kind_share": {kind: count / len(mine) for kind, count in counts.items()},
             "lane_label_share_on_map": lane_label_share_on_map(counts)[1],
+            "lane_label_share_on_lanes": lane_label_share_on_map(counts, on_lanes=True)[1],
         }
     return shares
 
@@ -233,15 +234,21 @@ def audit_figure(samples: SampleSet, count: int, seed: int, path: Path) -> Path:
 
 
 def format_log_shares(per_log: dict[str, dict], limit: int = 20) -> str:
-    """Per log (the first ``limit``): actors, lane-label share on the map and the map-free
-    reasons, as text."""
+    """Per log (the first ``limit``): actors, lane-label share of the futures on the map and
+    of those on the lanes, and the map-free reasons, as text."""
     reasons = [k for k in LABEL_KINDS if k not in ("lane", "lane_change", "no_future")]
-    lines = [f"{'log':<40}{'actors':>7}{'lane on map':>12}" + "".join(f"{r:>9}" for r in reasons)]
+    lines = [
+        f"{'log':<40}{'actors':>7}{'lane on map':>12}{'on lanes':>10}"
+        + "".join(f"{r:>9}" for r in reasons)
+    ]
     for log_id, row in list(per_log.items())[:limit]:
-        share = row["lane_label_share_on_map"]
+        cells = []
+        for key, width in (("lane_label_share_on_map", 12), ("lane_label_share_on_lanes", 10)):
+            share = row[key]
+            cells.append(f"{100 * share:>{width - 1}.1f}%" if share is not None else "-".rjust(width))
         lines.append(
             f"{log_id[-40:]:<40}{row['actors']:>7}"
-            + (f"{100 * share:>11.1f}%" if share is not None else f"{'-':>12}")
+            + "".join(cells)
             + "".join(f"{100 * row['label_kind_share'][r]:>8.1f}%" for r in reasons)
         )
     if len(per_log) > limit:
