@@ -33,6 +33,10 @@ lateral_offset:        # src/ptnet/models/decoders/lateral_offset.py (beyond the
   enabled: true        # every mode drives at its own offset in the lane; false: on the goal path itself (the paper's PTNet)
   stations: [0.0, 10.0, 20.0, 35.0, 55.0, 80.0]   # m ahead of the actor: knots of the offset profile (the first: the measured offset)
   allowance: ${data.samples.match_allowance}   # m past the lane's half width: the offsets' bound is the label corridor (2.5 m in 3.5 m lanes)
+map_free_path:         # src/ptnet/models/decoders/map_free_path.py (beyond the paper)
+  enabled: true        # every mode of the map-free goal bends the map-free path by its own curvature profile; false: the fixed arc from the yaw rate (the paper's PTNet; older checkpoints)
+  stations: [0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0]   # m ahead of the actor: knots of the curvature profile (the first: the path's own curvature)
+  max_curvature: 0.2   # 1/m, B: the profile's bound (a 5 m radius, a car's tightest turn); 0 < B <= decoder.max_curvature
 module:
   net:
     _target_: ptnet.models.nets.ptnet.PTNet
@@ -62,6 +66,15 @@ module:
       temporal_modes: ${model.temporal_modes}
       stations: ${model.lateral_offset.stations}
       allowance: ${model.lateral_offset.allowance}
+      fill_modes: ${model.fill_modes}
+    map_free_path:
+      _target_: ptnet.models.decoders.map_free_path.map_free_path
+      enabled: ${model.map_free_path.enabled}
+      hidden_dim: ${model.hidden_dim}
+      temporal_modes: ${model.temporal_modes}
+      stations: ${model.map_free_path.stations}
+      max_curvature: ${model.map_free_path.max_curvature}
+      decoder_max_curvature: ${model.decoder.max_curvature}
       fill_modes: ${model.fill_modes}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss

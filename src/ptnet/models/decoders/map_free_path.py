@@ -1,0 +1,264 @@
+"""Learned map-free paths: a curvature profile per map-free goal and mode (beyond the paper).
+
+Every actor has one map-free goal path (:func:`ptnet.data.goal_paths.map_free_path`): straight
+behind the actor, ahead an arc from its current yaw rate, then straight. A car entering a
+roundabout or turning out of a driveway is not on that arc. PTNet therefore predicts, per
+map-free goal and mode, a curvature profile over arc length and Pure Pursuit tracks the path it
+bends the map-free path into:
+
+    kappa(s) = B tanh(atanh(kappa_0(s) / B) + r(s)),    s >= 0
+
+with ``kappa_0`` the sample's map-free path's own discrete curvature (so ``r = 0`` gives back
+today's arc path), ``r`` piecewise linear between knots at fixed ``stations`` (metres ahead of
+the actor's projection; ``r(0) = 0``, so the path starts at the actor's current curvature, and
+flat after the last knot) and ``B`` the family's ``max_curvature``. The heading is integrated
+from the actor's point on: each segment of the path is turned by the summed curvature change
+``(kappa - kappa_0) ds`` of the points before it and the points follow by cumulative sums, so
+the points behind the actor are unchanged, the segment lengths kept (1 m) and the path is
+differentiable in ``r``. ``kappa_0`` enters the atanh clipped to 0.99 B: a base path curving
+more than that is pulled inside the bound.
+
+Feasibility is untouched: the Pure Pursuit guarantees hold for any path
+(:mod:`ptnet.models.decoders.pure_pursuit`) and the decoder's own curvature limit and
+acceleration bounds stay; ``B <= model.decoder.max_curvature`` keeps the family to paths the
+tracker can follow.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from ptnet.config_checks import require_at_least
+from ptnet.models.decoders.lateral_offset import knot_weights
+from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
+from ptnet.models.layers import MLP
+
+DEFAULT_STATIONS = (0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0)
+"""Knot stations (metres ahead of the actor): half a lookahead apart near the actor, where a
+turn out of a driveway happens, wider later; 80 m is 6 s at 13 m/s."""
+
+DEFAULT_MAX_CURVATURE = 0.2
+"""1/m: a 5 m radius, a car's tightest turn, below the decoder's 0.3 1/m limit."""
+
+BASE_CLIP = 0.99
+"""The base path's curvature enters the atanh clipped to this fraction of the bound."""
+
+MIN_LENGTH = 1e-3
+"""Metres; points whose adjacent segments are shorter on average have no curvature (padding)."""
+
+
+def check_stations(stations: tuple[float, ...]) -> tuple[float, ...]:
+    """``stations`` as floats; raises naming ``model.map_free_path.stations`` unless they start
+    at 0 m, have >= 2 knots and increase."""
+    stations = tuple(float(s) for s in stations)
+    if len(stations) < 2 or stations[0] != 0.0:
+        raise ValueError(
+            f"model.map_free_path.stations must start at 0 m and have >= 2 knots, got {stations}"
+        )
+    if any(b <= a for a, b in zip(stations, stations[1:], strict=False)):
+        raise ValueError(f"model.map_free_path.stations must increase, got {stations}")
+    return stations
+
+
+def check_max_curvature(max_curvature: float, decoder_max_curvature: float) -> float:
+    """``max_curvature``; raises naming ``model.map_free_path.max_curvature`` unless
+    ``0 < max_curvature <= decoder_max_curvature`` (1/m)."""
+    if not (math.isfinite(max_curvature) and 0 < max_curvature <= decoder_max_curvature):
+        raise ValueError(
+            f"model.map_free_path.max_curvature must be in (0, {decoder_max_curvature}] 1/m "
+            f"(model.decoder.max_curvature), got {max_curvature}"
+        )
+    return float(max_curvature)
+
+
+def point_turns(paths: Tensor) -> tuple[Tensor, Tensor]:
+    """Turn (radians, left +) and mean adjacent segment length (metres) at each interior point
+    of ``paths [..., P, 2]``: ``[..., P - 2]`` each."""
+    delta = paths[..., 1:, :] - paths[..., :-1, :]
+    before, after = delta[..., :-1, :], delta[..., 1:, :]
+    cross = before[..., 0] * after[..., 1] - before[..., 1] * after[..., 0]
+    dot = (before * after).sum(-1)
+    length = torch.linalg.vector_norm(delta, dim=-1)
+    return torch.atan2(cross, dot), (length[..., :-1] + length[..., 1:]) / 2
+
+
+def base_curvature(paths: Tensor) -> tuple[Tensor, Tensor]:
+    """Discrete curvature ``[..., P - 2]`` (1/m, zero where the segments are degenerate) and
+    mean adjacent segment length ``[..., P - 2]`` (metres) of the interior points of
+    ``paths [..., P, 2]``."""
+    turn, length = point_turns(paths)
+    usable = length > MIN_LENGTH
+    return torch.where(usable, turn / length.clamp(min=MIN_LENGTH), 0.0), length
+
+
+class CurvatureProfile(nn.Module):
+    """Curvature profiles over knots at fixed stations bending a path (module docstring); no
+    parameters.
+
+    Args:
+        stations: knot stations in metres, increasing, the first 0 (where ``r = 0``); a profile
+            has ``len(stations) - 1`` raw values.
+        max_curvature: B, 1/m, at most ``decoder_max_curvature``.
+        decoder_max_curvature: the decoder's curvature limit, 1/m.
+    """
+
+    def __init__(
+        self,
+        stations: tuple[float, ...] = DEFAULT_STATIONS,
+        max_curvature: float = DEFAULT_MAX_CURVATURE,
+        decoder_max_curvature: float = 0.3,
+    ):
+        super().__init__()
+        stations = check_stations(stations)
+        self.max_curvature = check_max_curvature(max_curvature, decoder_max_curvature)
+        self.register_buffer("stations", torch.tensor(stations), persistent=False)
+
+    @property
+    def knots(self) -> int:
+        """Raw values per profile (the knots after the first)."""
+        return len(self.stations) - 1
+
+    def _base_atanh(self, base: Tensor) -> Tensor:
+        return torch.atanh((base / self.max_curvature).clamp(-BASE_CLIP, BASE_CLIP))
+
+    def curvatures(self, paths: Tensor, raw: Tensor, stations: Tensor) -> Tensor:
+        """Curvature ``[..., N, P - 2]`` (1/m) of the bent paths at the interior points of
+        ``paths [..., P, 2]`` (point ``stations [..., P]``, metres) for ``raw [..., N, K]``."""
+        base, _ = base_curvature(paths)
+        return self._bent(base, raw, stations)[0]
+
+    def _bent(self, base: Tensor, raw: Tensor, stations: Tensor) -> tuple[Tensor, Tensor]:
+        """Bent curvature ``[..., N, P - 2]`` and its change from ``base [..., P - 2]``."""
+        knots = torch.nn.functional.pad(raw, (1, 0))
+        weights = knot_weights(stations[..., 1:-1], self.stations.to(stations.dtype))
+        residual = torch.einsum("...nk,...pk->...np", knots, weights.to(raw.dtype))
+        start = self._base_atanh(base)[..., None, :]
+        bent = self.max_curvature * torch.tanh(start + residual)
+        inside = base.abs()[..., None, :] <= BASE_CLIP * self.max_curvature
+        change = torch.where(
+            inside, bent - self.max_curvature * torch.tanh(start), bent - base[..., None, :]
+        )
+        return torch.where(inside, base[..., None, :] + change, bent), change
+
+    def raw_values(self, paths: Tensor, stations: Tensor, wanted: Tensor) -> Tensor:
+        """Raw values ``[..., N, K]`` whose knots have the curvatures ``wanted [..., N, K]``
+        (1/m, clipped inside the bound) on ``paths [..., P, 2]`` (``stations [..., P]``): the
+        inverse of the profile at the knots after the first (at the nearest point)."""
+        base, _ = base_curvature(paths)
+        nearest = (stations[..., 1:-1, None] - self.stations[1:].to(stations.dtype)).abs()
+        base_at_knots = base.gather(-1, nearest.argmin(-2))[..., None, :]
+        inside = (wanted / self.max_curvature).clamp(-BASE_CLIP, BASE_CLIP)
+        return torch.atanh(inside) - self._base_atanh(base_at_knots)
+
+    def forward(self, paths: Tensor, raw: Tensor, stations: Tensor) -> Tensor:
+        """Bent paths ``[..., N, P, 2]`` of ``paths [..., P, 2]`` (actor frame, metres; their
+        points' ``stations [..., P]`` from the actor's projection) for ``raw [..., N, K]``."""
+        if raw.shape[-1] != self.knots or raw.shape[:-2] != paths.shape[:-2]:
+            raise ValueError(
+                f"expected raw curvatures [..., N, {self.knots}] for paths "
+                f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
+            )
+        base, length = base_curvature(paths)
+        _, change = self._bent(base, raw, stations)
+        turn = torch.cumsum(change * length[..., None, :], dim=-1)
+        turn = torch.nn.functional.pad(turn, (1, 0))  # [..., N, P - 1], one per segment
+        delta = (paths[..., 1:, :] - paths[..., :-1, :])[..., None, :, :]
+        cos, sin = torch.cos(turn), torch.sin(turn)
+        turned = torch.stack(
+            [
+                cos * delta[..., 0] - sin * delta[..., 1],
+                sin * delta[..., 0] + cos * delta[..., 1],
+            ],
+            dim=-1,
+        )
+        shift = torch.nn.functional.pad(torch.cumsum(turned - delta, dim=-2), (0, 0, 1, 0))
+        return paths[..., None, :, :] + shift
+
+
+class MapFreePath(nn.Module):
+    """Predicts, per map-free goal and mode, a :class:`CurvatureProfile` and puts the bent
+    paths in the map-free goals' rows of the paths Pure Pursuit tracks (module docstring).
+
+    Its MLP reads the head's per-goal input (actor, edge and goal embeddings) and starts at
+    zero, so every mode first tracks the sample's map-free path. The head's reserve profiles
+    (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the detached input,
+    as their profiles do, so the paper's net keeps its gradients.
+
+    Args:
+        hidden_dim: size of the actor, edge and goal embeddings.
+        temporal_modes: N, the temporal modes per goal.
+        profile: the :class:`CurvatureProfile`.
+        reserve_modes: the reserve profiles per goal after them.
+    """
+
+    def __init__(
+        self,
+        hidden_dim: int,
+        temporal_modes: int,
+        profile: CurvatureProfile,
+        reserve_modes: int = 0,
+    ):
+        super().__init__()
+        require_at_least("temporal_modes", temporal_modes, 1)
+        require_at_least("reserve_modes", reserve_modes, 0)
+        self.modes = temporal_modes + reserve_modes
+        self.profile = profile
+        self.mlp = _zero_mlp(hidden_dim, temporal_modes * profile.knots)
+        self.reserve_mlp = (
+            _zero_mlp(hidden_dim, reserve_modes * profile.knots) if reserve_modes else None
+        )
+
+    def forward(
+        self,
+        paths: Tensor,
+        goal_paths: Tensor,
+        map_free: Tensor,
+        stations: Tensor,
+        actor: Tensor,
+        edges: Tensor,
+        goals: Tensor,
+    ) -> Tensor:
+        """Per-mode paths ``[B, G, M, P, 2]``: ``paths`` (``[B, G, P, 2]`` or
+        ``[B, G, M, P, 2]``, e.g. offset paths) with the rows of the ``map_free [B, G]`` goals
+        replaced by their bent ``goal_paths [B, G, P, 2]`` (points' ``stations [B, G, P]``),
+        from the embeddings (``actor [B, D]``, ``edges`` / ``goals [B, G, D]``)."""
+        if paths.ndim == goal_paths.ndim:
+            paths = paths[:, :, None].expand(-1, -1, self.modes, -1, -1)
+        inputs = goal_inputs(actor, edges, goals)[map_free]
+        raw = self.mlp(inputs).unflatten(-1, (-1, self.profile.knots))
+        if self.reserve_mlp is not None:
+            reserve = self.reserve_mlp(inputs.detach()).unflatten(-1, (-1, self.profile.knots))
+            raw = torch.cat([raw, reserve], -2)
+        bent = self.profile(goal_paths[map_free], raw, stations[map_free])
+        return paths.index_put((map_free,), bent.to(paths.dtype))
+
+
+def _zero_mlp(hidden_dim: int, outputs: int) -> MLP:
+    """An MLP of the per-goal input with ``outputs`` values, its last layer zero."""
+    mlp = MLP(3 * hidden_dim, hidden_dim, outputs)
+    nn.init.zeros_(mlp[-1].weight)
+    nn.init.zeros_(mlp[-1].bias)
+    return mlp
+
+
+def map_free_path(
+    enabled: bool,
+    hidden_dim: int,
+    temporal_modes: int,
+    stations: tuple[float, ...],
+    max_curvature: float,
+    decoder_max_curvature: float,
+    fill_modes: int | None = None,
+) -> MapFreePath | None:
+    """The :class:`MapFreePath` of ``model.map_free_path`` (None while not ``enabled``: the
+    paper's fixed arc), one curvature profile for each of the head's modes per goal
+    (:func:`~ptnet.models.heads.mlps.profiles_per_goal` of ``temporal_modes`` and
+    ``fill_modes``)."""
+    if not enabled:
+        return None
+    profile = CurvatureProfile(tuple(stations), max_curvature, decoder_max_curvature)
+    reserves = profiles_per_goal(temporal_modes, fill_modes) - temporal_modes
+    return MapFreePath(hidden_dim, temporal_modes, profile, reserves)
