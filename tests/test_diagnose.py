@@ -18,12 +18,14 @@ from ptnet.data.batch import Batch
 from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.models.decoders.lateral_offset import OffsetProfile
+from ptnet.models.decoders.map_free_path import CurvatureProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.tasks.diagnose import run
 from ptnet.tools.diagnosis.decoder_floor import (
     decoder_floor,
     fitted_offset_floor,
     ground_truth_accelerations,
+    ground_truth_knot_curvatures,
 )
 from ptnet.tools.diagnosis.floor_report import (
     FLOOR_FIELDS,
@@ -237,6 +239,50 @@ def test_fitted_offsets_take_the_floor_of_a_driver_who_keeps_left_in_the_lane(de
     assert fitted.cte[0] < plain.cte[0]
 
 
+def test_ground_truth_knot_curvatures_measure_the_drive_and_hold_past_its_end():
+    speeds = torch.full((STEPS,), 8.0, dtype=torch.float64)
+    curvatures = torch.where(torch.arange(STEPS) < 30, 0.0, 0.1).double()  # from 24 m on
+    positions, _ = drive(speeds, curvatures)
+    measured = ground_truth_knot_curvatures(positions[None], torch.tensor([0.0, 10, 35, 80]))
+    # windows 5-22.5 m (straight), 22.5-48 m (travelled: 48 m, mostly the 0.1 1/m arc), past
+    assert measured[0, 0].abs() < 1e-6
+    assert 0.08 < measured[0, 1] < 0.1 and measured[0, 2] == measured[0, 1]
+
+
+@pytest.mark.parametrize("turn", [0.12, -0.08])
+def test_the_learned_map_free_family_takes_the_floor_of_a_turn_off_the_arc(decoder, turn):
+    """A map-free-labelled actor drives straight for 15 m, then turns at ``turn`` 1/m: the fixed
+    (straight) arc leaves metres of error, the fitted curvature profile a fraction."""
+    path = arc_path(0.0)
+    speeds = torch.linspace(6.0, 8.0, STEPS, dtype=torch.float64)
+    curvatures = torch.where(torch.cumsum(speeds * DT, 0) < 15.0, 0.0, turn).double()
+    future, headings = drive(speeds, curvatures)
+    batch = batch_of(
+        path[None, None],
+        torch.tensor([[True]]),
+        future[None],
+        headings[None],
+        speeds[None],
+        speeds[:1],
+    )
+    batch.goal_is_map_free[:] = True
+    fixed = decoder_floor(decoder, batch)
+    learned = decoder_floor(decoder, batch, CurvatureProfile())
+    offsets = fitted_offset_floor(decoder, OffsetProfile(), batch, map_free=CurvatureProfile())
+    assert fixed.ade[0] > 3.0
+    assert learned.ade[0] < 0.1 * fixed.ade[0]
+    torch.testing.assert_close(offsets.ade, learned.ade)
+    lane = batch_of(
+        path[None, None],
+        torch.tensor([[True]]),
+        future[None],
+        headings[None],
+        speeds[None],
+        speeds[:1],
+    )  # a lane label: the learned map-free family leaves it as it is
+    torch.testing.assert_close(decoder_floor(decoder, lane, CurvatureProfile()).ade, fixed.ade)
+
+
 def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
     none = LABEL_GROUPS.index("none")
     actors = {
@@ -296,6 +342,7 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
         "profile",
         "decoder",
         "lateral_offset",
+        "map_free_path",
         "thresholds",
         "rows",
         "logs",
@@ -313,6 +360,19 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
     assert 0 <= rows["lane_labelled"]["ade_mean"] <= rows["lane_labelled"]["ade_p90"]
     table = (Path(cfg.paths.output_dir) / "diagnose.txt").read_text()
     assert "lane_labelled" in table and "map_free" in table
+    assert written["map_free_path"]["family"] == "learned" and "(learned)" in table
+    assert written["map_free_path"]["settings"]["max_curvature"] == 0.2
+
+
+def test_without_the_learned_map_free_path_the_floor_is_the_fixed_arcs(diagnose_config):
+    cfg = diagnose_config("model.map_free_path.enabled=false")
+    report = run(cfg)
+    assert report["map_free_path"] == {
+        "family": "fixed_arc",
+        "description": "the sample's fixed map-free arc",
+        "settings": None,
+    }
+    assert "(fixed_arc)" in (Path(cfg.paths.output_dir) / "diagnose.txt").read_text()
 
 
 def test_decoder_settings_and_split_are_overridable(diagnose_config):

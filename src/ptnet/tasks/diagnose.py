@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ptnet.data.samples.store import SampleSet
 from ptnet.models.decoders.lateral_offset import OffsetProfile
+from ptnet.models.decoders.map_free_path import CurvatureProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.runtime import hydra_entry, open_task
 from ptnet.tools.diagnosis import floor_report, manoeuvres
@@ -51,6 +52,15 @@ def _offset_profile(cfg: DictConfig) -> OffsetProfile | None:
     return OffsetProfile(tuple(settings.stations), settings.allowance)
 
 
+def _map_free_profile(cfg: DictConfig, decoder: PurePursuitDecoder) -> CurvatureProfile | None:
+    """The curvature profile of ``model.map_free_path`` to fit, or None for a model with the
+    fixed map-free arc (without the setting or with it disabled)."""
+    settings = cfg.model.get("map_free_path")
+    if settings is None or not settings.enabled:
+        return None
+    return CurvatureProfile(tuple(settings.stations), settings.max_curvature, decoder.max_curvature)
+
+
 def run(cfg: DictConfig) -> dict:
     """Build the samples, measure the decoder floor per manoeuvre class, print the table and
     write ``diagnose.json`` / ``diagnose.txt`` into ``cfg.paths.output_dir``; returns the JSON
@@ -59,7 +69,11 @@ def run(cfg: DictConfig) -> dict:
     decoder = _decoder(cfg)
     samples = _samples(cfg)
     offsets = _offset_profile(cfg)
-    actors = floor_report.actor_diagnostics(decoder, samples, cfg.data.eval_batch_size, offsets)
+    map_free = _map_free_profile(cfg, decoder)
+    family = floor_report.map_free_family(map_free)
+    actors = floor_report.actor_diagnostics(
+        decoder, samples, cfg.data.eval_batch_size, offsets, map_free
+    )
     rows = floor_report.floor_rows(actors)
     if rows["all"]["labelled"] == 0:
         log.warning(
@@ -83,11 +97,22 @@ def run(cfg: DictConfig) -> dict:
             if offsets is None
             else OmegaConf.to_container(cfg.model.lateral_offset, resolve=True)
         ),
+        "map_free_path": {
+            "family": family,
+            "description": floor_report.MAP_FREE_FAMILIES[family],
+            "settings": (
+                None
+                if map_free is None
+                else OmegaConf.to_container(cfg.model.map_free_path, resolve=True)
+            ),
+        },
         "thresholds": {name: getattr(manoeuvres, name) for name in floor_report.THRESHOLDS},
         "rows": rows,
         "logs": per_log,
     }
-    table = floor_report.format_table(rows) + "\n\n" + floor_report.format_log_shares(per_log)
+    table = (
+        floor_report.format_table(rows, family) + "\n\n" + floor_report.format_log_shares(per_log)
+    )
     print(table)
     (output_dir / "diagnose.json").write_text(json.dumps(report, indent=2))
     (output_dir / "diagnose.txt").write_text(table + "\n")

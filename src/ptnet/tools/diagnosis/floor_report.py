@@ -11,8 +11,10 @@ without lateral offsets), plus an ``all`` row and a ``lane_labelled`` row (actor
 or lane-change label).
 Then, per log, the shares of the label kinds and the lane-label share of the actors whose future
 stays on the map; and ``label_audit.png``, ``audit_samples`` random samples with their goal paths
-and labels. Prints the tables and writes ``diagnose.json``, ``diagnose.txt`` and the figure into
-the run's output dir.
+and labels. The map-free labels' floors are those of the map-free path family the model uses
+(:data:`MAP_FREE_FAMILIES`): the fixed arc, or with a learned map-free path the family's member
+fitted to the ground truth. Prints the tables and writes ``diagnose.json``, ``diagnose.txt``
+and the figure into the run's output dir.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.samples.summary import lane_label_share_on_map
 from ptnet.models.decoders.lateral_offset import OffsetProfile
+from ptnet.models.decoders.map_free_path import CurvatureProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.tools.diagnosis.decoder_floor import DecoderFloor, decoder_floor, fitted_offset_floor
 from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
@@ -59,6 +62,18 @@ THRESHOLDS = (
 JSON."""
 
 
+MAP_FREE_FAMILIES = {
+    "fixed_arc": "the sample's fixed map-free arc",
+    "learned": "the learned map-free path (curvature profile) fitted to the ground truth",
+}
+"""The map-free path families whose floor the map-free labels get, by name."""
+
+
+def map_free_family(map_free: CurvatureProfile | None) -> str:
+    """The :data:`MAP_FREE_FAMILIES` name of a model with ``map_free`` (None: the fixed arc)."""
+    return "fixed_arc" if map_free is None else "learned"
+
+
 FLOOR_FIELDS = DecoderFloor._fields
 """Per-actor floor values: ``ade``, ``fde``, ``cte``, ``cte_share``; with fitted offsets the same
 with a ``fit_`` prefix."""
@@ -69,10 +84,12 @@ def actor_diagnostics(
     samples: SampleSet,
     batch_size: int,
     offsets: OffsetProfile | None = None,
+    map_free: CurvatureProfile | None = None,
 ) -> dict[str, torch.Tensor]:
     """Per actor ``[N]``: manoeuvre class, label kind and the floor's :data:`FLOOR_FIELDS`
     (NaN when unlabelled), with ``offsets`` also those of the floor with fitted offsets
-    (prefixed ``fit_``), in batches of ``batch_size`` actors."""
+    (prefixed ``fit_``), in batches of ``batch_size`` actors; with ``map_free`` (the model's
+    learned map-free path) the map-free labels' floors are its fitted member's."""
     names = ["manoeuvre", "label", "label_kind", *FLOOR_FIELDS]
     if offsets is not None:
         names += [f"fit_{name}" for name in FLOOR_FIELDS]
@@ -93,10 +110,10 @@ def actor_diagnostics(
                 kinds == LABEL_GROUPS.index("map_free"),
             )
         )
-        for name, value in decoder_floor(decoder, batch)._asdict().items():
+        for name, value in decoder_floor(decoder, batch, map_free)._asdict().items():
             parts[name].append(value)
         if offsets is not None:
-            fitted = fitted_offset_floor(decoder, offsets, batch)
+            fitted = fitted_offset_floor(decoder, offsets, batch, map_free=map_free)
             for name, value in fitted._asdict().items():
                 parts[f"fit_{name}"].append(value)
     return {name: torch.cat(values) for name, values in parts.items()}
@@ -158,8 +175,10 @@ def floor_rows(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
     return rows
 
 
-def format_table(rows: dict[str, dict]) -> str:
-    """The report rows as a fixed-width text table (shares in percent, errors in metres)."""
+def format_table(rows: dict[str, dict], family: str = "fixed_arc") -> str:
+    """The report rows as a fixed-width text table (shares in percent, errors in metres),
+    headed by the map-free path ``family`` (a :data:`MAP_FREE_FAMILIES` name) the map-free
+    labels' floors are of."""
 
     def number(value: float | None) -> str:
         return "-" if value is None else f"{value:.3f}"
@@ -173,7 +192,7 @@ def format_table(rows: dict[str, dict]) -> str:
         f"{'ADE':>8}{'ADE p90':>9}{'FDE':>8}{'FDE p90':>9}{'CTE%':>6}"
         f"{'fit ADE':>9}{'fit FDE':>9}{'CTE%':>6}"
     )
-    lines = [header, "-" * len(header)]
+    lines = [f"map-free labels: {MAP_FREE_FAMILIES[family]} ({family})", header, "-" * len(header)]
     for name, row in rows.items():
         if name == "all":
             lines.append("-" * len(header))
