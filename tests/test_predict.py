@@ -211,6 +211,25 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()
 
 
+def test_a_checkpoint_stored_before_the_learned_map_free_path_loads_with_the_fixed_arc(
+    trained, tmp_path
+):
+    """Its config has no ``map_free_path`` (nor its weights): the net is the paper's, whose
+    map-free modes track the sample's fixed arc."""
+    make_config, checkpoint = trained
+    old = torch.load(checkpoint, weights_only=False)
+    assert old[CONFIG_KEY]["model"]["map_free_path"]["enabled"]
+    del old[CONFIG_KEY]["model"]["map_free_path"]
+    del old[CONFIG_KEY]["model"]["module"]["net"]["map_free_path"]
+    old["state_dict"] = {
+        key: value for key, value in old["state_dict"].items() if "map_free_path" not in key
+    }
+    torch.save(old, tmp_path / "before.ckpt")
+    module, _ = load_checkpoint(tmp_path / "before.ckpt")
+    assert module.net.map_free_path is None
+    assert predict(predict_config(make_config, tmp_path / "before.ckpt")).is_file()
+
+
 def test_data_derived_buffers_load_from_the_checkpoint(make_config, tmp_path):
     checkpoint = fit_briefly(make_config, tmp_path, "model=covernet", "model.max_set_size=64")
     module, _ = load_checkpoint(checkpoint)

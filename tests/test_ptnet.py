@@ -8,6 +8,7 @@ from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss, goal_mode_targets
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.decoders.lateral_offset import LateralOffset
+from ptnet.models.decoders.map_free_path import MapFreePath
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
@@ -246,6 +247,8 @@ def test_model_configs_build_the_nets(make_config):
         assert module.net.head.temporal_modes == modes
         assert module.net.head.modes == 6  # the av2 suite's K: reserve profiles fill it
         assert module.net.lateral_offset.reserve_mlp is not None
+        assert isinstance(module.net.map_free_path, MapFreePath)
+        assert module.net.map_free_path.modes == 6
         assert module.loss.temporal_modes == modes
     paper_modes = make_config("model=ptnet", "model.fill_modes=null", tiny=False)
     assert instantiate(paper_modes.model.module).net.head.modes == 1
@@ -255,5 +258,12 @@ def test_model_configs_build_the_nets(make_config):
     assert isinstance(plus.net.lateral_offset, LateralOffset)
     paper = make_config("model=ptnet", "model.lateral_offset.enabled=false", tiny=False)
     assert instantiate(paper.model.module).net.lateral_offset is None
+    arc = make_config("model=ptnet", "model.map_free_path.enabled=false", tiny=False)
+    assert instantiate(arc.model.module).net.map_free_path is None
+    tight = make_config("model=ptnet", "model.decoder.max_curvature=0.15", tiny=False)
+    with pytest.raises(
+        Exception, match=r"model.map_free_path.max_curvature must be in \(0, 0.15\]"
+    ):
+        instantiate(tight.model.module)
     reference = make_config("model=ptnet", "model.decoder.implementation=reference", tiny=False)
     assert instantiate(reference.model.module).net.decoder.implementation == "reference"

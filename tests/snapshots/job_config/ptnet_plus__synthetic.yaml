@@ -134,6 +134,15 @@ model:
         stations: ${model.lateral_offset.stations}
         allowance: ${model.lateral_offset.allowance}
         fill_modes: ${model.fill_modes}
+      map_free_path:
+        _target_: ptnet.models.decoders.map_free_path.map_free_path
+        enabled: ${model.map_free_path.enabled}
+        hidden_dim: ${model.hidden_dim}
+        temporal_modes: ${model.temporal_modes}
+        stations: ${model.map_free_path.stations}
+        max_curvature: ${model.map_free_path.max_curvature}
+        decoder_max_curvature: ${model.decoder.max_curvature}
+        fill_modes: ${model.fill_modes}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
       temporal_modes: ${model.temporal_modes}
@@ -196,6 +205,17 @@ model:
     - 55.0
     - 80.0
     allowance: ${data.samples.match_allowance}
+  map_free_path:
+    enabled: true
+    stations:
+    - 0.0
+    - 5.0
+    - 10.0
+    - 20.0
+    - 35.0
+    - 55.0
+    - 80.0
+    max_curvature: 0.2
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}
