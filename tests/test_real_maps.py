@@ -3,6 +3,7 @@ drivers, driveway exits, drivable areas beyond the lanes, broken boundaries."""
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -278,3 +279,28 @@ def test_entry_paths_can_be_switched_off():
     samples = build_samples([scenario], config, HISTORY, FUTURE, DT)
     assert samples.summary.paths.entry_paths == 0
     assert samples.summary.paths.actors_without_lane == 1
+
+
+def test_a_lane_wider_on_one_side_than_its_mean_width_holds_a_future_in_its_wide_part():
+    """A 3.5 m lane whose right boundary widens to 9 m past x = 80 (a turn pocket, a merge):
+    its mean width over the actor's reach gives a corridor the future leaves, its area holds
+    the future."""
+    x = np.arange(0.0, 401.0, 1.0)
+    centre = np.stack([x, np.zeros_like(x)], -1)
+    flare = np.clip((x - 70.0) / 10.0, 0.0, 1.0) * 7.25  # right edge from -1.75 m to -9 m
+    lane = Lane(
+        "pocket",
+        centre,
+        width=5.0,
+        left_boundary=centre + [0.0, 1.75],
+        right_boundary=np.stack([x, -1.75 - flare], -1),
+    )
+    y = -6.0 * np.clip((TIMES - 2.0) / 2.0, 0.0, 1.0)  # drifts 6 m right into the wide part
+    positions = np.stack([60.0 + 10.0 * TIMES, y], -1)
+    sample = _sample(_scenario([lane], positions))
+    assert np.abs(y).max() > 0.5 * sample["goal_lane_width"].max() + 0.75  # beyond the corridor
+    assert _kind(sample) == "lane" and _labelled_lanes(sample)
+    without_area = _sample(
+        _scenario([dataclasses.replace(lane, left_boundary=None, right_boundary=None)], positions)
+    )
+    assert _kind(without_area) == "off_map"  # 3.5 m past the centreline +/- width / 2

@@ -32,7 +32,13 @@ from ptnet.data.samples.interaction import (
     no_leaders,
     project_onto_paths,
 )
-from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
+from ptnet.data.samples.labels import (
+    END_SECONDS,
+    LABEL_KINDS,
+    future_off_map,
+    label_goals,
+    lane_corridor,
+)
 from ptnet.data.samples.population import (
     FALLBACK_REASONS,
     NOT_EVALUATED,
@@ -83,6 +89,8 @@ class _Goals(NamedTuple):
         conflict_area: ``[A, G, 2]`` start and end (metres along the path from its first
             point) of its first stretch over intersection lanes that ends ahead of the actor and
             starts within ``leader_reach``; NaN where there is none or interaction is off.
+        lane_ids: ``[A]`` lists of each path's lane sequence (empty for the map-free path and
+            padding; not a sample field).
     """
 
     paths: np.ndarray
@@ -94,6 +102,7 @@ class _Goals(NamedTuple):
     speed_limit: np.ndarray
     lane_width: np.ndarray
     conflict_area: np.ndarray
+    lane_ids: list[list[tuple[str, ...]]]
 
 
 def _stop_distance(stops: np.ndarray, path: np.ndarray, behind: float) -> float:
@@ -426,6 +435,7 @@ class SampleBuilder:
             speed_limit=np.full(shape, np.nan),
             lane_width=np.full(shape, self.config.default_lane_width),
             conflict_area=np.full((*shape, 2), np.nan),
+            lane_ids=[[()] * cfg.max_paths for _ in actors],
         )
         for i, actor in enumerate(actors):
             vel = actor.velocity[c]
@@ -448,6 +458,7 @@ class SampleBuilder:
                 goals.map_free[i, j] = goal.is_map_free
                 goals.lane_change[i, j] = goal.is_lane_change
                 goals.entry[i, j] = goal.is_entry
+                goals.lane_ids[i][j] = goal.lane_ids
                 if goal.lane_ids:
                     goals.lane_width[i, j] = self._lane_width(index, goal, reach)
                     limit = scenario.lanes[goal.lane_ids[0]].speed_limit
@@ -563,6 +574,12 @@ class SampleBuilder:
         lane_paths = mask & ~map_free
         on_lanes = lane_paths & ~goals.entry[rows]  # an entry path starts off the lanes
         near_lane = ((np.abs(cross) <= cfg.off_map_margin) & on_lanes[..., None]).any(1)
+        candidates = (
+            on_lanes
+            & ~goals.lane_change[rows]
+            & (heading_error.max(-1) <= cfg.match_heading)
+            & (np.abs(cross).max(-1) > lane_corridor(goals.lane_width[rows], cfg))
+        )
         rows_match, label_kind[rows] = label_goals(
             cross,
             heading_error,
@@ -572,9 +589,31 @@ class SampleBuilder:
             *future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
             cfg,
             max(1, int(round(END_SECONDS / self.dt))),
+            self._inside_lane_areas(index, future_world[rows], goals, rows, candidates),
         )
         match[rows] = rows_match | (map_free & ~rows_match.any(-1, keepdims=True))
         return match, label_kind
+
+    def _inside_lane_areas(
+        self,
+        index: LaneIndex,
+        future_world: np.ndarray,
+        goals: _Goals,
+        rows: np.ndarray,
+        candidates: np.ndarray,
+    ) -> np.ndarray:
+        """``[R, G]`` True for the ``candidates [R, G]`` (paths of the actors ``rows``) whose
+        lanes' areas (:attr:`LaneIndex.lane_areas`, their real boundaries where the map has
+        them) hold every point of the future ``future_world [R, T, 2]`` (world, metres) within
+        ``match_allowance``: a lane wider on one side than its mean width says (a turn pocket,
+        a merge, a ring lanelet) holds a future that its centreline corridor does not."""
+        inside = np.zeros_like(candidates)
+        polygon = {lane_id: k for k, lane_id in enumerate(index.lane_ids)}
+        for r, g in zip(*np.nonzero(candidates), strict=True):
+            lanes = np.array([polygon[lane_id] for lane_id in goals.lane_ids[rows[r]][g]])
+            gaps = index.lane_areas.distances(future_world[r], lanes)  # [T, L]
+            inside[r, g] = gaps.min(-1).max() <= self.config.match_allowance
+        return inside
 
     def _edge_features(
         self, rollout: np.ndarray, near: tuple[np.ndarray, np.ndarray], mask: np.ndarray

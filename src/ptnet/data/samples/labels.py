@@ -6,7 +6,8 @@ lane path *fits* the future when
 
 * the future heading agrees with the path's direction within ``match_heading`` at every step,
 * and, for a path of the actor's own lanes, every future point stays within the path's lane
-  corridor of it (:func:`lane_corridor`: half the path's lane width plus ``match_allowance``;
+  areas (between its lanes' boundaries, ``match_allowance`` past them) or within its lane
+  corridor (:func:`lane_corridor`: half the path's lane width plus ``match_allowance``;
   2.5 m on a 3.5 m lane, wide enough for a driver who cuts a corner by 2 m or drifts within the
   lane, narrower than the lane width to the next lane's centreline; no cap, 9.25 m on a 17 m
   ring lanelet), or, for a lane-change
@@ -70,6 +71,7 @@ def label_goals(
     off_lane: np.ndarray,
     config: SampleConfig,
     end_steps: int,
+    inside_lanes: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The lane-path labels of A actors with G goals by the module's rule, and what labels
     each actor.
@@ -85,6 +87,9 @@ def label_goals(
         off_lane: ``[A]`` the futures that leave the lanes (for the drivable area, or the map).
         config: the thresholds.
         end_steps: steps of the last stretch the end offset is averaged over.
+        inside_lanes: ``[A, G]`` paths of the actor's own lanes whose lane areas hold the
+            whole future within ``match_allowance`` (their boundaries, where the corridor's
+            mean width does not reach); they fit laterally too. None: none.
 
     Returns:
         ``match [A, G]`` (lane paths only; the caller adds the map-free label) and
@@ -98,6 +103,8 @@ def label_goals(
         end_offset <= config.lane_change_end_distance,
         distance.max(-1) <= lane_corridor(lane_width, config),
     )
+    if inside_lanes is not None:
+        lateral_fits |= inside_lanes & ~lane_change
     fits = heading_fits & lateral_fits
     best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)
     match = fits & (end_offset <= best + config.match_margin)

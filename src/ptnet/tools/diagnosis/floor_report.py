@@ -264,7 +264,9 @@ def format_log_shares(per_log: dict[str, dict], limit: int = 20) -> str:
         cells = []
         for key, width in (("lane_label_share_on_map", 12), ("lane_label_share_on_lanes", 10)):
             share = row[key]
-            cells.append(f"{100 * share:>{width - 1}.1f}%" if share is not None else "-".rjust(width))
+            cells.append(
+                f"{100 * share:>{width - 1}.1f}%" if share is not None else "-".rjust(width)
+            )
         lines.append(
             f"{log_id[-40:]:<40}{row['actors']:>7}"
             + "".join(cells)
