@@ -197,3 +197,19 @@ def test_disabled_builds_no_module_and_base_curvature_of_the_arc_is_its_curvatur
     assert build_map_free_path(False, 8, 1, (0.0, 10.0), 0.2, 0.3) is None
     curvature, _ = base_curvature(arc_paths((0.05,)))
     assert curvature[0, 10:20].sub(0.05).abs().max() < 1e-4
+
+
+def test_the_first_reserve_modes_start_turning_left_and_right_the_others_straight():
+    module = MapFreePath(16, 1, CurvatureProfile(), reserve_modes=4)
+    paths = arc_paths((0.0,))[None]  # [1, 1, P, 2], straight ahead along +x
+    stations = goal_frame(paths).stations
+    map_free = torch.ones(1, 1, dtype=torch.bool)
+    embeddings = torch.randn(1, 16), torch.randn(1, 1, 16), torch.randn(1, 1, 16)
+    out = module(paths, paths, map_free, stations, *embeddings)[0, 0]  # [5, P, 2]
+    ahead = stations[0, 0] > 0
+    heading = torch.atan2(*(out[:, -1] - out[:, -2]).flip(-1).unbind(-1))  # final direction
+    assert torch.equal(out[0], paths[0, 0])  # the temporal mode: the sample's path
+    assert 0.9 < heading[1] < 1.4 and -1.4 < heading[2] < -0.9  # about 65 degrees left / right
+    assert (out[1, ahead, 1] >= 0).all() and (out[2, ahead, 1] <= 0).all()
+    for mode in (3, 4):
+        torch.testing.assert_close(out[mode], paths[0, 0])

@@ -46,6 +46,14 @@ DEFAULT_MAX_CURVATURE = 0.2
 BASE_CLIP = 0.99
 """The base path's curvature enters the atanh clipped to this fraction of the bound."""
 
+TURN_LENGTH = 10.0
+"""Metres: the first two reserve modes start turning left and right over the knots up to this
+far ahead of the actor (:meth:`MapFreePath.turn_starts`), straight on beyond."""
+
+TURN_RAW = 0.5
+"""The raw curvature value of those knots: ``B tanh(0.5)``, 0.09 1/m at B = 0.2 (an 11 m
+radius), a turn of about 65 degrees over the first 20 m from a straight base path."""
+
 MIN_LENGTH = 1e-3
 """Metres; points whose adjacent segments are shorter on average have no curvature (padding)."""
 
@@ -183,9 +191,12 @@ class MapFreePath(nn.Module):
     paths in the map-free goals' rows of the paths Pure Pursuit tracks (module docstring).
 
     Its MLP reads the head's per-goal input (actor, edge and goal embeddings) and starts at
-    zero, so every mode first tracks the sample's map-free path. The head's reserve profiles
-    (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the detached input,
-    as their profiles do, so the paper's net keeps its gradients.
+    zero, so every temporal mode first tracks the sample's map-free path. The head's reserve
+    profiles (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the
+    detached input, as their profiles do, so the paper's net keeps its gradients; its first two
+    modes start turning left and right (:meth:`turn_starts`), the others straight, so that
+    winner-takes-all training sees left, straight and right map-free futures from the first
+    step.
 
     Args:
         hidden_dim: size of the actor, edge and goal embeddings.
@@ -207,9 +218,21 @@ class MapFreePath(nn.Module):
         self.modes = temporal_modes + reserve_modes
         self.profile = profile
         self.mlp = _zero_mlp(hidden_dim, temporal_modes * profile.knots)
-        self.reserve_mlp = (
-            _zero_mlp(hidden_dim, reserve_modes * profile.knots) if reserve_modes else None
-        )
+        self.reserve_mlp = None
+        if reserve_modes:
+            self.reserve_mlp = _zero_mlp(hidden_dim, reserve_modes * profile.knots)
+            with torch.no_grad():
+                self.reserve_mlp[-1].bias.copy_(self.turn_starts(reserve_modes).flatten())
+
+    def turn_starts(self, reserve_modes: int) -> Tensor:
+        """``[R, K]`` the reserve modes' initial raw values: :data:`TURN_RAW` to the left
+        (mode 0) and to the right (mode 1) at the knots within :data:`TURN_LENGTH` metres
+        ahead, zero elsewhere and for the other modes."""
+        starts = torch.zeros(reserve_modes, self.profile.knots)
+        near = (self.profile.stations[1:] <= TURN_LENGTH).float()
+        for mode, side in zip(range(reserve_modes), (1.0, -1.0), strict=False):
+            starts[mode] = side * TURN_RAW * near
+        return starts
 
     def forward(
         self,
