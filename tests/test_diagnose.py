@@ -257,29 +257,27 @@ def test_the_learned_map_free_family_takes_the_floor_of_a_turn_off_the_arc(decod
     speeds = torch.linspace(6.0, 8.0, STEPS, dtype=torch.float64)
     curvatures = torch.where(torch.cumsum(speeds * DT, 0) < 15.0, 0.0, turn).double()
     future, headings = drive(speeds, curvatures)
-    batch = batch_of(
-        path[None, None],
-        torch.tensor([[True]]),
-        future[None],
-        headings[None],
-        speeds[None],
-        speeds[:1],
-    )
-    batch.goal_is_map_free[:] = True
+
+    def labelled(map_free: bool):
+        batch = batch_of(
+            path[None, None],
+            torch.tensor([[True]]),
+            future[None],
+            headings[None],
+            speeds[None],
+            speeds[:1],
+        )
+        batch.goal_is_map_free[:] = map_free
+        return batch
+
+    batch = labelled(map_free=True)
     fixed = decoder_floor(decoder, batch)
     learned = decoder_floor(decoder, batch, CurvatureProfile())
     offsets = fitted_offset_floor(decoder, OffsetProfile(), batch, map_free=CurvatureProfile())
     assert fixed.ade[0] > 3.0
     assert learned.ade[0] < 0.1 * fixed.ade[0]
     torch.testing.assert_close(offsets.ade, learned.ade)
-    lane = batch_of(
-        path[None, None],
-        torch.tensor([[True]]),
-        future[None],
-        headings[None],
-        speeds[None],
-        speeds[:1],
-    )  # a lane label: the learned map-free family leaves it as it is
+    lane = labelled(map_free=False)  # a lane label: the learned map-free family leaves it
     torch.testing.assert_close(decoder_floor(decoder, lane, CurvatureProfile()).ade, fixed.ade)
 
 
