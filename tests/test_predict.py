@@ -208,6 +208,10 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     ) == {"_target_": "ptnet.metrics.leaderboards.NuScenesSuite"}
     samples = {"_target_": "ptnet.data.samples.config.SampleConfig", "off_map_distance": 4.0}
     assert _with_moved_targets(samples) == {"_target_": "ptnet.data.samples.config.SampleConfig"}
+    samples["paths"] = {"_target_": "ptnet.data.goal_paths.PathConfig", "search_radius": 2.0}
+    assert _with_moved_targets(samples)["paths"]["search_radius"] == 0.25  # from the lane area
+    del samples["off_map_distance"]  # stored since: measured from the lane area already
+    assert _with_moved_targets(samples)["paths"]["search_radius"] == 2.0
     assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
     assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()

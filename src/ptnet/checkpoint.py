@@ -37,14 +37,18 @@ MOVED_MODULES = {
 }
 """Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
 target lives now, so that older checkpoints keep loading."""
+
+SAMPLE_CONFIG = "ptnet.data.samples.config.SampleConfig"
+"""The ``_target_`` of stored sample settings."""
+
 REMOVED_SETTINGS = {
     "ptnet.metrics.leaderboards.NuScenesSuite": ("off_road_modes",),
-    "ptnet.data.samples.config.SampleConfig": ("off_map_distance",),
+    SAMPLE_CONFIG: ("off_map_distance",),
 }
 """Settings of a ``_target_`` that stored configs may hold and it no longer takes: dropped on
 load (``off_road_modes``: the off-road rate is over the suite's K modes now;
 ``off_map_distance``: the off-map test measures from lane and drivable areas now,
-``off_map_margin``)."""
+``off_map_margin``; its ``paths.search_radius`` is converted, :func:`_search_from_lane_areas`)."""
 RENAMED_POPULATIONS = {"training": "moving"}
 """``population`` values stored before they were renamed -> their present name: ``training``
 (the training actors, chosen with the future) became ``moving`` (chosen from the history)."""
@@ -126,9 +130,23 @@ def _with_moved_targets(node):
     for old, new in MOVED_MODULES.items():
         if isinstance(target, str) and target.startswith(old):
             moved["_target_"] = new + target[len(old) :]
+    if moved.get("_target_") == SAMPLE_CONFIG and "off_map_distance" in moved:
+        _search_from_lane_areas(moved)
     for name in REMOVED_SETTINGS.get(moved.get("_target_"), ()):
         moved.pop(name, None)
     return moved
+
+
+def _search_from_lane_areas(samples: dict) -> None:
+    """A ``SampleConfig`` stored with ``off_map_distance`` (before lane areas) measured
+    ``paths.search_radius`` from the lanes' centrelines; set it, in place, to the distance from
+    a lane area of ``default_lane_width`` that is as far from the centreline (2 m -> 0.25 m on
+    3.5 m lanes), so that the checkpoint's start lanes stay what they were on such lanes."""
+    paths = samples.get("paths")
+    if not isinstance(paths, dict) or "search_radius" not in paths:
+        return
+    half_width = 0.5 * float(samples.get("default_lane_width", 3.5))
+    paths["search_radius"] = max(float(paths["search_radius"]) - half_width, 0.0)
 
 
 def _differences(ours, theirs, key: str) -> list[str]:
