@@ -189,7 +189,8 @@ def test_a_future_2_8_m_off_the_centreline_keeps_a_5_m_lane_but_not_a_3_5_m_one(
         np.ones((1, 1), bool),
         np.zeros((1, 1), bool),
         np.full((1, 1), width),
-        np.zeros(1, bool),
+        np.zeros(1, bool),  # on the map
+        np.zeros(1, bool),  # and on the lanes
         SampleConfig(),
         10,
     )
