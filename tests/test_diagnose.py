@@ -122,7 +122,7 @@ def test_ground_truth_profile_moves_the_speed_through_the_future_speeds():
 def test_label_groups_gather_the_map_free_reasons():
     kinds = torch.tensor([LABEL_KINDS.index(k) for k in LABEL_KINDS])
     groups = [LABEL_GROUPS[g] for g in label_groups(kinds)]
-    assert groups == ["lane", "lane_change", *["map_free"] * 4, "none"]
+    assert groups == ["lane", "lane_change", *["map_free"] * 5, "none"]  # off_lane among them
 
 
 def arc_path(curvature: float, lateral: float = 0.0) -> torch.Tensor:
