@@ -37,7 +37,6 @@ from ptnet.data.samples.labels import (
     LABEL_KINDS,
     future_off_map,
     label_goals,
-    lane_corridor,
 )
 from ptnet.data.samples.population import (
     FALLBACK_REASONS,
@@ -574,12 +573,6 @@ class SampleBuilder:
         lane_paths = mask & ~map_free
         on_lanes = lane_paths & ~goals.entry[rows]  # an entry path starts off the lanes
         near_lane = ((np.abs(cross) <= cfg.off_map_margin) & on_lanes[..., None]).any(1)
-        candidates = (
-            on_lanes
-            & ~goals.lane_change[rows]
-            & (heading_error.max(-1) <= cfg.match_heading)
-            & (np.abs(cross).max(-1) > lane_corridor(goals.lane_width[rows], cfg))
-        )
         rows_match, label_kind[rows] = label_goals(
             cross,
             heading_error,
@@ -589,7 +582,9 @@ class SampleBuilder:
             *future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
             cfg,
             max(1, int(round(END_SECONDS / self.dt))),
-            self._inside_lane_areas(index, future_world[rows], goals, rows, candidates),
+            lambda candidates: self._inside_lane_areas(
+                index, future_world[rows], goals, rows, candidates & on_lanes
+            ),
         )
         match[rows] = rows_match | (map_free & ~rows_match.any(-1, keepdims=True))
         return match, label_kind

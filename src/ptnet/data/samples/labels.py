@@ -27,6 +27,8 @@ lane nearby, or its lanes fail the heading or the lateral test.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ptnet.data.goal_paths import LaneIndex
@@ -71,7 +73,7 @@ def label_goals(
     off_lane: np.ndarray,
     config: SampleConfig,
     end_steps: int,
-    inside_lanes: np.ndarray | None = None,
+    inside_lanes: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The lane-path labels of A actors with G goals by the module's rule, and what labels
     each actor.
@@ -87,9 +89,10 @@ def label_goals(
         off_lane: ``[A]`` the futures that leave the lanes (for the drivable area, or the map).
         config: the thresholds.
         end_steps: steps of the last stretch the end offset is averaged over.
-        inside_lanes: ``[A, G]`` paths of the actor's own lanes whose lane areas hold the
+        inside_lanes: given ``[A, G]`` the paths of the actor's own lanes that fit the
+            heading but not the corridor, returns ``[A, G]`` those whose lane areas hold the
             whole future within ``match_allowance`` (their boundaries, where the corridor's
-            mean width does not reach); they fit laterally too. None: none.
+            mean width does not reach); they fit laterally too. None: the corridor alone.
 
     Returns:
         ``match [A, G]`` (lane paths only; the caller adds the map-free label) and
@@ -98,13 +101,12 @@ def label_goals(
     distance = np.abs(cross)
     heading_fits = (heading_error.max(-1) <= config.match_heading) & lane_mask
     end_offset = distance[..., -end_steps:].mean(-1)
-    lateral_fits = np.where(
-        lane_change,
-        end_offset <= config.lane_change_end_distance,
-        distance.max(-1) <= lane_corridor(lane_width, config),
-    )
+    corridor_fits = distance.max(-1) <= lane_corridor(lane_width, config)
     if inside_lanes is not None:
-        lateral_fits |= inside_lanes & ~lane_change
+        corridor_fits |= inside_lanes(heading_fits & ~lane_change & ~corridor_fits)
+    lateral_fits = np.where(
+        lane_change, end_offset <= config.lane_change_end_distance, corridor_fits
+    )
     fits = heading_fits & lateral_fits
     best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)
     match = fits & (end_offset <= best + config.match_margin)
