@@ -7,6 +7,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 pytest.importorskip("av2.datasets.motion_forecasting.scenario_serialization")
@@ -35,6 +37,9 @@ from ptnet.data.sources.synthetic.export_av2 import (  # noqa: E402
     split_targets,
     track_categories,
 )
+from tests.test_av2 import MOTION_ID, samples_root  # noqa: E402, F401 (a fixture)
+
+# ruff: noqa: F811 (the imported fixture is a parameter of the tests)
 
 SMALL_TOWN = replace(
     SyntheticTownConfig(),
@@ -441,12 +446,43 @@ def test_log_assignment_streams_assign_logs_and_doubles_num_logs():
         empty.take(range(2, 4), [0, 2])
 
 
-def test_parquets_are_the_bytes_av2_writes(exported, tmp_path):
-    """av2's ``serialize_argoverse_scenario_parquet`` writes each parquet as read back with
-    av2 (timestamps back to integers) byte for byte."""
+def test_parquets_are_the_schema_values_and_bytes_av2s_serializer_writes(exported, tmp_path):
+    """Each parquet read with av2's loader and written again with av2's serializer has the same
+    Arrow schema (names, order, types, nullability, and the pandas metadata too: both tables are
+    written by the same pandas from a range index over the same rows), values and bytes; the
+    timestamps are the float64 nanoseconds of the window's steps."""
+    starts = {e.scenario_id: e.start for e in exported["written"]}
     for path in sorted(exported["root"].glob("*/*/scenario_*.parquet")):
-        scenario = load_argoverse_scenario_parquet(path)
-        scenario = replace(scenario, timestamps_ns=scenario.timestamps_ns.round().astype(np.int64))
         again = tmp_path / path.name
-        serialize_argoverse_scenario_parquet(again, scenario)
+        serialize_argoverse_scenario_parquet(again, load_argoverse_scenario_parquet(path))
+        assert pq.read_schema(path).equals(pq.read_schema(again), check_metadata=True), path
+        table = pq.read_table(path)
+        assert table.equals(pq.read_table(again)), path
         assert again.read_bytes() == path.read_bytes(), path
+        start, steps = starts[path.parent.name], table["num_timestamps"][0].as_py()
+        assert table.schema.field("start_timestamp").type == pa.float64()
+        assert set(table["start_timestamp"].to_pylist()) == {start * 1e8}
+        assert set(table["end_timestamp"].to_pylist()) == {(start + steps - 1) * 1e8}
+
+
+def _string_as_narrow(field: pa.Field) -> tuple[str, pa.DataType]:
+    """A field's name and type, ``large_string`` as ``string`` (pandas 3 writes ``str`` columns
+    as ``large_string``; the real sample, by fastparquet under pandas 1.3, as ``string``)."""
+    return field.name, pa.string() if field.type == pa.large_string() else field.type
+
+
+def test_parquet_schema_is_the_one_av2s_serializer_writes_for_real_av2(
+    exported, samples_root, tmp_path
+):
+    """The exported schema is the one av2's serializer writes for the real AV2 sample read with
+    av2's loader (``map_id`` uint64, timestamps float64), less the pandas metadata (its range
+    index counts the rows), and has the real file's names, order and types."""
+    real = samples_root / "motion_forecasting/val" / MOTION_ID / f"scenario_{MOTION_ID}.parquet"
+    again = tmp_path / real.name
+    serialize_argoverse_scenario_parquet(again, load_argoverse_scenario_parquet(real))
+    expected = pq.read_schema(again)
+    real_fields = [_string_as_narrow(field) for field in pq.read_schema(real)]
+    for path in sorted(exported["root"].glob("*/*/scenario_*.parquet")):
+        schema = pq.read_schema(path)
+        assert schema.equals(expected), (path, schema, expected)
+        assert [_string_as_narrow(field) for field in schema] == real_fields, path

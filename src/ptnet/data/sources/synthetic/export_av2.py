@@ -397,6 +397,8 @@ def scenario_frame(
     the first ``steps`` steps of a town ``scenario``: a row per track and valid step, track by
     track, with av2's columns and dtypes (so the parquet bytes are av2's), built column-wise (av2
     builds a DataFrame per track: a 110-step scenario takes 85 ms to write that way, 6 ms so).
+    The timestamps are float64 ns (av2's loader gives ``timestamps_ns`` as floats) and
+    ``map_id`` is uint64, as in AV2's own parquets.
 
     Args:
         scenario: a town scenario on AV2's grid (110 steps).
@@ -439,12 +441,12 @@ def scenario_frame(
             "velocity_x": velocity[:, 0],
             "velocity_y": velocity[:, 1],
             "scenario_id": scenario_id,
-            "start_timestamp": start * STEP_NS,
-            "end_timestamp": (start + steps - 1) * STEP_NS,
+            "start_timestamp": float(start * STEP_NS),
+            "end_timestamp": float((start + steps - 1) * STEP_NS),
             "num_timestamps": steps,
             "focal_track_id": tracks[focal].id,
             "city": CITY_NAME,
-            "map_id": map_id,
+            "map_id": np.uint64(map_id),
             "slice_id": slice_id,
         }
     )
