@@ -486,3 +486,44 @@ def test_parquet_schema_is_the_one_av2s_serializer_writes_for_real_av2(
         schema = pq.read_schema(path)
         assert schema.equals(expected), (path, schema, expected)
         assert [_string_as_narrow(field) for field in schema] == real_fields, path
+
+
+def _archive_fields(archive: dict) -> dict[str, set[str]]:
+    """The JSON type names at each field path of a map archive, e.g.
+    ``lane_segments.*.centerline[].x`` (``*`` any entry of a collection, ``[]`` any list item)."""
+    found: dict[str, set[str]] = {}
+
+    def walk(value: object, path: str) -> None:
+        found.setdefault(path, set()).add(type(value).__name__)
+        if isinstance(value, dict):
+            for key, item in value.items():
+                walk(item, f"{path}.{key}")
+        elif isinstance(value, list):
+            for item in value:
+                walk(item, f"{path}[]")
+
+    for name, collection in archive.items():
+        found[name] = {type(collection).__name__}
+        for entry in collection.values():
+            walk(entry, f"{name}.*")
+    return found
+
+
+def test_map_archives_have_every_field_of_a_real_av2_archive_with_its_json_types(
+    exported, samples_root
+):
+    """Every field path of the real motion-forecasting archive, at every level, is in each
+    exported archive with types among the real ones (``left_neighbor_id``: int or null), except
+    inside ``pedestrian_crossings``: the town has none, so the collection is empty."""
+    real = samples_root / "motion_forecasting/val" / MOTION_ID / f"log_map_archive_{MOTION_ID}.json"
+    expected = _archive_fields(json.loads(real.read_text()))
+    crossing_fields = {path for path in expected if path.startswith("pedestrian_crossings.")}
+    assert {"lane_segments.*.centerline[].z", "lane_segments.*.left_neighbor_id"} <= set(expected)
+    for path in sorted(exported["root"].glob("*/*/log_map_archive_*.json")):
+        archive = json.loads(path.read_text())
+        assert archive["pedestrian_crossings"] == {}, path
+        fields = _archive_fields(archive)
+        assert set(fields) == set(expected) - crossing_fields, path
+        for field, types in fields.items():
+            assert types <= expected[field], (path, field, types, expected[field])
+        assert ArgoverseStaticMap.from_json(path).vector_lane_segments, path
