@@ -15,6 +15,7 @@ from torch import Tensor
 from ptnet.models.decoders import pure_pursuit_fused
 from ptnet.models.decoders.pure_pursuit import (
     MAX_HEADING_STEP,
+    MIN_LOOKAHEAD_STEPS,
     MIN_SEGMENT_LENGTH,
     POSITION_STEPS,
     TANGENCY_TOLERANCE,
@@ -196,6 +197,7 @@ def law(substeps: int, max_centripetal: float, trapezoid: bool):
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,
+        min_lookahead_steps=MIN_LOOKAHEAD_STEPS,
         speed_eps=1e-6,
     )
 

@@ -19,6 +19,23 @@ decoder floor with fitted lateral offsets was 0.25 m with it and 0.15 m with ``c
 5 m, 10 m)`` (README, Decoder floor). The lookahead is data, like the path: nothing is
 differentiated through it, and the guarantees below hold for any L > 0.
 
+Lookahead floor: each sim step j tracks with ``L_j = max(L, MIN_LOOKAHEAD_STEPS t_hat_j)``, at
+least twice its travel bound ``t_hat_j`` (below). Reason: linearised about a straight path, a
+step of travel ``t`` maps the lateral error ``e`` and heading error ``psi`` by ``e' = e + t
+psi``, ``psi' = psi - 2 t (e + L psi) / L^2``, with eigenvalues ``(1 - r) +- i r``, ``r = t /
+L``, and ``|lambda|^2 = 1 - 2 r + 2 r^2``: unstable for ``r > 1`` on any path, an endless
+straight one included (above 40 m/s at L = 4 m and ``sim_dt = 0.1``), and damped most per step
+at ``r = 1/2`` (``|lambda|^2 = 1/2``), beyond which each step damps less and turns the error
+further (45 degrees a step at 1/2, 90 at 1). The floor keeps ``r <= 1/2``; like L it is data
+(the gradient holds it fixed), the same in both implementations, and every guarantee below
+holds for it as for any L > 0. It is inactive while ``v_hat_j <= L / (2 sim_dt)``: below 50
+m/s at the paper's 10 m, and, under ``clip(1 s v_0, 5 m, 10 m)``, below 5 v_0 (25 m/s from
+under 5 m/s). The first rollout of a process on which it engages logs on how many lanes. On
+tests/test_rollout_stability.py's grid (lookahead 2-20 m, 0-70 m/s, curvature up to the limit,
+then straight) the positions past the path's end stay within 0.73 m of its extension (18.5 m
+without the floor). Internal sub-steps would keep L, but guarantee 1 rests on one sim step per
+output step (guarantee 3 shows what coarser steps cost) and their cost would grow with speed.
+
 Frame and units: the actor frame (x forward, y left), the actor at the origin heading along +x.
 Metres, seconds, radians, m/s, m/s^2; curvature in 1/m, positive = turning left.
 
@@ -107,6 +124,11 @@ MIN_SEGMENT_LENGTH = 1e-3
 MAX_HEADING_STEP = math.pi / 2
 """Largest heading change (radians) in one sim step."""
 
+MIN_LOOKAHEAD_STEPS = 2.0
+"""A sim step's lookahead spans at least this many of its travel bounds ``t_hat``: the floor
+``L_j = max(L, 2 t_hat_j)`` keeps ``t_j / L_j <= 1/2``, where the discrete tracking of a straight
+path damps its error fastest per step (module docstring, Lookahead floor)."""
+
 TANGENCY_TOLERANCE = 1e-6
 """A segment whose line passes within ``lookahead * (1 - TANGENCY_TOLERANCE / 2)`` .. lookahead
 of the actor only grazes the lookahead circle and is not intersected (keeps gradients bounded)."""
@@ -154,6 +176,9 @@ def end_speed_weight(position_step: str) -> float:
 any device, autograd), ``auto`` (fused on the CPU where numba imports, else reference)."""
 
 log = logging.getLogger(__name__)
+
+_floor_logged = False
+"""Whether this process has logged the lookahead floor engaging (:func:`_log_lookahead_floor`)."""
 
 
 class RolloutResult(NamedTuple):
@@ -237,18 +262,21 @@ def _check_config(
         raise ValueError(
             f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
         )
-    if not lookahead > 0:
-        raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
+    if not 0 < lookahead < math.inf:
+        raise ValueError(
+            f"model.decoder.lookahead must be a finite distance > 0 m, got {lookahead}"
+        )
     if (lookahead_time is None) != (min_lookahead is None):
         raise ValueError(
             "lookahead_time and min_lookahead go together (a speed-adaptive lookahead) or are "
             f"both None (a fixed one), got {lookahead_time=} and {min_lookahead=}"
         )
     if lookahead_time is not None and not lookahead_time > 0:
-        raise ValueError(f"lookahead_time must be > 0 s, got {lookahead_time}")
+        raise ValueError(f"model.decoder.lookahead_time must be > 0 s, got {lookahead_time}")
     if min_lookahead is not None and not 0 < min_lookahead <= lookahead:
         raise ValueError(
-            f"need 0 < min_lookahead <= lookahead, got {min_lookahead=} and {lookahead=}"
+            "need 0 < model.decoder.min_lookahead <= model.decoder.lookahead, got "
+            f"{min_lookahead=} and {lookahead=}"
         )
     if not 0 <= curvature_margin < max_curvature:
         raise ValueError(
@@ -392,17 +420,18 @@ def pure_pursuit_rollout(
     differentiated through it). Each sim step:
 
     1. Target point: the first exit, at or after the previous target's segment (segment 0 at the
-       start), of the path from the circle of radius ``lookahead`` L around the actor,
+       start), of the path from the circle of radius ``L_j = max(L, MIN_LOOKAHEAD_STEPS v_hat
+       sim_dt)`` (the lookahead floor, module docstring; ``v_hat`` in step 2) around the actor,
        interpolated on its segment. The first step searches the whole path, later ones the
        ``search_window`` segments from the previous target's segment. The path's last segment
        of at least :data:`MIN_SEGMENT_LENGTH` extends beyond its end point as a ray: past the
        path's end (its end point inside the circle, or the path wholly behind the actor) the
-       target is the circle's exit from that straight extension, L ahead on it. Fallback when
-       none exits there (path or ray farther than L, target beyond the window): the end point
-       of the window's segment whose squared distance from the actor is closest to L^2, i.e.
+       target is the circle's exit from that straight extension, L_j ahead on it. Fallback when
+       none exits there (path or ray farther than L_j, target beyond the window): the end point
+       of the window's segment whose squared distance from the actor is closest to L_j^2, i.e.
        the nearest window point. Shorter segments never hold the target, so all-zero padded
        paths (no ray) steer to the origin; outputs and gradients stay finite for them.
-    2. Curvature ``kappa_raw = 2 y_g / L^2`` (y_g the target's lateral coordinate in the
+    2. Curvature ``kappa_raw = 2 y_g / L_j^2`` (y_g the target's lateral coordinate in the
        vehicle frame), saturated as ``kappa = K_t tanh(kappa_raw / K_t)`` with
        ``K_t = min(max_curvature - curvature_margin, max_centripetal_accel / v_hat^2,
        MAX_HEADING_STEP / (v_hat sim_dt))`` (the centripetal term only when given:
@@ -514,6 +543,7 @@ def pure_pursuit_rollout(
             end_speed_weight=weight,
             search_window=search_window,
         )
+    _log_lookahead_floor(speed, columns[3], lookaheads.to(columns[3]), half_step_gain, sim_dt)
     num_steps = accelerations.shape[-1]
     xs, ys, headings, speeds, accels, curvatures = (
         column.to(dtype).reshape(*batch, num_steps) for column in columns
@@ -578,6 +608,34 @@ def lane_lookaheads(
     return (speed.detach() * lookahead_time).clamp(min_lookahead, lookahead)
 
 
+def _log_lookahead_floor(
+    initial_speed: Tensor, speeds: Tensor, lookaheads: Tensor, half_step_gain: float, sim_dt: float
+) -> None:
+    """Logs, once per process, the first rollout whose lookahead floor engaged, with on how many
+    of its lanes: those whose speed (``initial_speed [R]`` or ``speeds [R, T]``, m/s) reached
+    ``lookaheads [R] / (MIN_LOOKAHEAD_STEPS sim_dt) - half_step_gain``. Checks nothing after."""
+    global _floor_logged
+    if _floor_logged:
+        return
+    peak = torch.maximum(initial_speed, speeds.amax(-1)).detach()
+    engaged = (peak + half_step_gain) * sim_dt * MIN_LOOKAHEAD_STEPS > lookaheads
+    if not bool(engaged.any()):
+        return
+    _floor_logged = True
+    log.warning(
+        "Pure Pursuit lookahead floor engaged on %d of %d rollout lanes (lookaheads %.3g-%.3g "
+        "m, up to %.1f m/s): a sim step's lookahead is at least %g times its travel, which "
+        "keeps the tracking stable (ptnet.models.decoders.pure_pursuit, Lookahead floor); "
+        "logged once per process",
+        int(engaged.sum()),
+        engaged.numel(),
+        float(lookaheads[engaged].min()),
+        float(lookaheads[engaged].max()),
+        float(peak[engaged].max()),
+        MIN_LOOKAHEAD_STEPS,
+    )
+
+
 def _fused_law(
     fused: ModuleType,
     substeps: int,
@@ -601,6 +659,7 @@ def _fused_law(
         min_segment_sq=MIN_SEGMENT_LENGTH**2,
         tangency=TANGENCY_TOLERANCE,
         max_heading_step=MAX_HEADING_STEP,
+        min_lookahead_steps=MIN_LOOKAHEAD_STEPS,
         speed_eps=_SPEED_EPS,
     )
 
@@ -638,26 +697,26 @@ def _reference_columns(
     segment = torch.zeros(size, dtype=torch.long, device=speed.device)
     full_offsets = torch.arange(num_segments, device=speed.device)
     window_offsets = full_offsets[:search_window]
-    sq_lookahead = lookahead * lookahead
     step_commands = commands.unbind(-1)
 
     outputs: list[tuple[Tensor, ...]] = []
     accel_sum = curvature_sum = torch.zeros_like(x)
     for step in range(len(step_commands) * substeps):
         offsets = full_offsets if step == 0 else window_offsets
+        speed_bound = speed + half_step_gain
+        travel_bound = speed_bound * sim_dt
+        step_lookahead = torch.maximum(lookahead, MIN_LOOKAHEAD_STEPS * travel_bound.detach())
         target_x, target_y, segment = _target_point(
-            table, row, ray, segment, offsets, num_segments, x, y, lookahead
+            table, row, ray, segment, offsets, num_segments, x, y, step_lookahead
         )
         cos_h, sin_h = torch.cos(heading), torch.sin(heading)
         lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
-        speed_bound = speed + half_step_gain
-        travel_bound = speed_bound * sim_dt
         limit = (MAX_HEADING_STEP / travel_bound.clamp(min=_SPEED_EPS)).clamp(max=curvature_limit)
         if max_centripetal_accel is not None:
             limit = torch.minimum(
                 limit, max_centripetal_accel / (speed_bound * speed_bound).clamp(min=_SPEED_EPS)
             )
-        curvature = limit * torch.tanh(2 * lateral / (sq_lookahead * limit))
+        curvature = limit * torch.tanh(2 * lateral / (step_lookahead * step_lookahead * limit))
         accel = step_commands[step // substeps] * torch.cos(0.5 * travel_bound * curvature)
         if end_speed_weight > 0:
             accel = accel * torch.cos(0.5 * previous_turn)

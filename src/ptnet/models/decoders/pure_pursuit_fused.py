@@ -7,7 +7,8 @@ small tensor operations per step. The forward pass saves only what the backward 
 state at the start of every sim step (x, y, the heading's cosine and sine, speed, the previous
 step's turn) and the chosen target segment (with whether the lookahead circle was left on it).
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
-differentiated). The backward pass recomputes each step from that state and runs the step's
+differentiated), floored per sim step at ``min_lookahead_steps`` travel bounds (not
+differentiated either). The backward pass recomputes each step from that state and runs the step's
 adjoint in reverse order. Both compute in float64 whatever the input dtype.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
@@ -61,6 +62,7 @@ class Law(NamedTuple):
     min_segment_sq: float  # m^2, shorter segments never hold the target
     tangency: float  # relative discriminant below which the circle only grazes a segment
     max_heading_step: float  # rad per sim step
+    min_lookahead_steps: float  # a sim step's lookahead spans at least this many travel bounds
     speed_eps: float  # clamp of speeds in the curvature limits
 
 
@@ -133,6 +135,15 @@ def _target(paths, m, j, found, x, y, sq_lookahead):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _step_sq_lookahead(speed, sq_lookahead, law):
+    """The sim step's squared lookahead (metres^2) from its starting speed: ``max(L,
+    min_lookahead_steps t_hat)^2``, ``t_hat = (speed + half_step_gain) sim_dt`` the step's
+    travel bound; data, like ``L``: not differentiated."""
+    floor = law.min_lookahead_steps * ((speed + law.half_step_gain) * law.sim_dt)
+    return max(sq_lookahead, floor * floor)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
     """The sim step's steering toward the target from the state at its start (position,
     cosine and sine of the heading, speed): ``(lateral, speed_bound, travel_bound,
@@ -182,7 +193,8 @@ def _advance(command, speed, curvature, turn_bound, previous_turn, law):
 
 @njit(cache=True, error_model="numpy")
 def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, state, segments, save):
-    """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``;
+    """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``
+    (floored per sim step by :func:`_step_sq_lookahead`);
     writes ``outputs[:, r]`` and, with ``save``, the per-sim-step ``state[r]`` and
     ``segments[r]``."""
     num_segments = paths.shape[1] - 1
@@ -196,14 +208,15 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
     curvature_sum = 0.0
     for step in range(commands.shape[1] * law.substeps):
         count = num_segments if step == 0 else min(law.window, num_segments)
-        segment, found, fraction = _search(paths, m, ray, segment, count, x, y, sq_lookahead, law)
+        step_sq = _step_sq_lookahead(speed, sq_lookahead, law)
+        segment, found, fraction = _search(paths, m, ray, segment, count, x, y, step_sq, law)
         start_x = paths[m, segment, 0]
         start_y = paths[m, segment, 1]
         target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
         target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
         cos_h = cos(heading)
         sin_h = sin(heading)
-        steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)
+        steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)
         curvature, turn_bound = steering[8], steering[9]
         if save:
             state[r, step, 0] = x
@@ -415,11 +428,12 @@ def _lane_backward(
         code = segments[r, step]
         found = code >= 0
         j = code if found else -1 - code
-        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, sq_lookahead)
+        step_sq = _step_sq_lookahead(speed, sq_lookahead, law)
+        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, step_sq)
         (
             _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
             curvature, turn_bound,
-        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)  # fmt: skip
+        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)  # fmt: skip
         travel = _advance(commands[r, k], speed, curvature, turn_bound, previous_turn, law)[1]
 
         # heading += turn, and the next step's cosine factor of this turn.
@@ -432,7 +446,7 @@ def _lane_backward(
         )
         grad_commands[r, k] += adj_command
         adj_curvature += adj_turn_bound * travel_bound
-        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, sq_lookahead)
+        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, step_sq)
         adj_speed_bound, adj_travel_bound = _limit_adjoint(
             adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
             centripetal_limit, law,
@@ -443,8 +457,8 @@ def _lane_backward(
             cos_h, sin_h,
         )  # fmt: skip
         adj_x, adj_y = _target_adjoint(
-            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y,
-            sq_lookahead, grad_paths,
+            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, step_sq,
+            grad_paths,
         )  # fmt: skip
     grad_speed[r] = adj_speed
 
@@ -571,7 +585,7 @@ def warm_up() -> float:
     """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
     law values: the kernels' types do not depend on them); returns the seconds it took."""
     start = time.perf_counter()
-    law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 0.5, 1e-6, 1e-6, 1.5, 1e-6)
+    law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 0.5, 1e-6, 1e-6, 1.5, 2.0, 1e-6)
     path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
     commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
     speed = torch.ones(1, dtype=torch.float64)
