@@ -32,20 +32,16 @@ STEPS = 60
 LARGEST = 8.0 - DEFAULT_ACCEL_MARGIN
 """m/s^2, the largest command the decoder executes (``accel_bounds`` shrunk by the margin)."""
 
-UNSTABLE = pytest.mark.xfail(
-    strict=True,
-    reason="above 40 m/s the actor travels more than a 4 m lookahead per 0.1 s sim step, and "
-    "Pure Pursuit is unstable then on any path, an endless straight one included (README)",
-)
-
 FAST = [
     pytest.param(10.0, 7.0, id="L10-a7"),
     pytest.param(10.0, LARGEST, id="L10-largest"),
-    pytest.param(4.0, 1.5, id="L4-a1.5"),  # 39 m/s at 6 s: one sim step stays below 4 m
-    pytest.param(4.0, 7.0, id="L4-a7", marks=UNSTABLE),
-    pytest.param(4.0, LARGEST, id="L4-largest", marks=UNSTABLE),
+    pytest.param(4.0, 1.5, id="L4-a1.5"),  # 39 m/s at 6 s
+    pytest.param(4.0, 7.0, id="L4-a7"),  # 72 m/s at 6 s: the lookahead floor keeps it stable
+    pytest.param(4.0, LARGEST, id="L4-largest"),
 ]
-"""``(lookahead, commanded acceleration)`` of an actor at 30 m/s."""
+"""``(lookahead, commanded acceleration)`` of an actor at 30 m/s. Above 40 m/s the actor travels
+more than a 4 m lookahead per 0.1 s sim step, where Pure Pursuit without the lookahead floor is
+unstable on any path (ptnet.models.decoders.pure_pursuit, Lookahead floor)."""
 
 
 def nearly_straight_path(points: int = 166, curved: int | None = None) -> torch.Tensor:
