@@ -137,7 +137,7 @@ def one_fast_lane(lookahead: float, implementation: str = "fused"):
 @BOTH
 def test_the_floor_engaging_is_logged_once_per_process(implementation, caplog, monkeypatch):
     monkeypatch.setattr(pure_pursuit, "_floor_logged", False)
-    with caplog.at_level(logging.WARNING, logger=pure_pursuit.__name__):
+    with caplog.at_level(logging.INFO, logger=pure_pursuit.__name__):
         one_fast_lane(10.0, implementation)  # the floor engages above 49.6 m/s
         assert not caplog.records
         one_fast_lane(4.0, implementation)  # above 19.6 m/s: the second lane

@@ -622,7 +622,7 @@ def _log_lookahead_floor(
     if not bool(engaged.any()):
         return
     _floor_logged = True
-    log.warning(
+    log.info(
         "Pure Pursuit lookahead floor engaged on %d of %d rollout lanes (lookaheads %.3g-%.3g "
         "m, up to %.1f m/s): a sim step's lookahead is at least %g times its travel, which "
         "keeps the tracking stable (ptnet.models.decoders.pure_pursuit, Lookahead floor); "
