@@ -1,12 +1,14 @@
 """The sharded sample cache: parallel equals serial, interrupted builds resume, bad records
 are skipped and named, a source's own splits are used; the store is memory-mapped and loads
-without unpickling; damaged files, older formats and changed dataset files are rebuilt with a
-message naming them; builders share the shards through claims; a worker that cannot start or
-dies fails the build."""
+without unpickling; every load checks sizes and headers, every checksum is checked by the merge,
+after a restart and on request; damaged files, older layouts and changed dataset files are
+rebuilt with a message naming them; builders share the shards through claims; a worker that
+cannot start or dies fails the build."""
 
 import json
 import os
 import pickle
+import shutil
 import socket
 import subprocess
 import sys
@@ -15,11 +17,12 @@ from concurrent import futures
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from ptnet.data import cache
-from ptnet.data.cache import CacheDamaged, build_cache, load_cache
+from ptnet.data.cache import CacheDamaged, CacheOutdated, build_cache, load_cache
 from ptnet.data.datamodule import SampleDataset
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
@@ -194,54 +197,166 @@ def _flip_last_byte(path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("damage", "why"),
-    [(_halve, "bytes, written with"), (_flip_last_byte, "checksum differs")],
+    ("damage", "why", "verify"),
+    [(_halve, "bytes, written with", "cheap"), (_flip_last_byte, "checksum differs", "full")],
 )
-def test_a_damaged_store_file_is_named_and_rebuilt(tmp_path, caplog, damage, why):
+def test_a_damaged_store_file_is_named_and_rebuilt(tmp_path, caplog, damage, why, verify):
     first = make_datamodule(tmp_path, ListSource(TURNS))
     first.prepare_data()
     intact = load_cache(first.cache_path, in_memory=True)  # a mapping of a truncated file faults
     damaged = first.cache_path / "samples" / "goal_paths.npy"
     damage(damaged)
     with pytest.raises(CacheDamaged, match=f"{damaged}: .*{why}"):
-        load_cache(first.cache_path)
-    again = make_datamodule(tmp_path, ListSource(TURNS))
+        load_cache(first.cache_path, verify=verify)
+    again = make_datamodule(tmp_path, ListSource(TURNS), cache_verify=verify)
     with caplog.at_level("WARNING"):
         again.setup()
     assert f"the sample cache is damaged: {damaged}" in caplog.text
     assert_same_samples(again.sample_set, intact)
 
 
-def test_a_damaged_shard_is_named_and_built_again_before_the_merge(tmp_path, caplog):
-    assert not build_cache(
-        ListSource(TURNS), builder(), tmp_path, records_per_shard=2, progress=False, merge=False
+def _count_checksums(monkeypatch) -> list[Path]:
+    """Record the files :func:`cache.file_checksum` reads from now on."""
+    read, real_checksum = [], cache.file_checksum
+
+    def counted(path: Path) -> str:
+        read.append(path)
+        return real_checksum(path)
+
+    monkeypatch.setattr(cache, "file_checksum", counted)
+    return read
+
+
+def test_a_cheap_load_reads_no_checksum_and_a_full_one_finds_a_same_size_alteration(
+    tmp_path, monkeypatch
+):
+    build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    altered = tmp_path / "samples" / "history.npy"
+    _flip_last_byte(altered)
+    checksummed = _count_checksums(monkeypatch)
+    assert len(load_cache(tmp_path)) == 5  # the merge checked it in this boot: sizes only
+    assert checksummed == []
+    with pytest.raises(CacheDamaged, match=f"{altered}: checksum differs"):
+        load_cache(tmp_path, verify="full")
+    with pytest.raises(ValueError, match=r"verify must be one of \['cheap', 'full'\], got 'all'"):
+        load_cache(tmp_path, verify="all")
+    with pytest.raises(ValueError, match=r"data.cache_verify must be one of \['cheap', 'full'\]"):
+        make_datamodule(tmp_path, ListSource(TURNS), cache_verify="paranoid")
+
+
+def test_the_first_load_after_the_machine_restarted_checks_every_checksum_once(
+    tmp_path, monkeypatch, caplog
+):
+    build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    files = len(json.loads((tmp_path / "samples" / "meta.json").read_text())["files"])
+    checksummed = _count_checksums(monkeypatch)
+    monkeypatch.setattr(cache, "_boot_id", lambda: "a later boot")
+    with caplog.at_level("INFO"):
+        load_cache(tmp_path)
+    assert len(checksummed) == files
+    assert "this machine restarted since its last full check" in caplog.text
+    load_cache(tmp_path)
+    assert len(checksummed) == files  # recorded: the next load is cheap again
+    _flip_last_byte(tmp_path / "samples" / "scene.npy")
+    monkeypatch.setattr(cache, "_boot_id", lambda: "a crash later")
+    with pytest.raises(CacheDamaged, match="scene.npy: checksum differs"):
+        load_cache(tmp_path)
+
+
+def test_a_merge_that_reads_back_other_bytes_than_it_wrote_fails_by_name(tmp_path, monkeypatch):
+    real_checksum = cache.file_checksum
+
+    def misread_store(path: Path) -> str:
+        return "0" * 32 if path.parent.name.startswith("samples.partial") else real_checksum(path)
+
+    monkeypatch.setattr(cache, "file_checksum", misread_store)
+    misread = r"samples.partial-[^/]*/actor_features.npy: reads back other bytes than were written"
+    with pytest.raises(CacheDamaged, match=misread):
+        build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    assert json.loads((tmp_path / "index.json").read_text())["complete"] is False
+
+
+def _rewrite_meta(store: Path, change) -> None:
+    meta = json.loads((store / "meta.json").read_text())
+    change(meta)
+    (store / "meta.json").write_text(json.dumps(meta))
+
+
+def test_a_store_file_whose_size_header_or_rows_disagree_is_named(tmp_path):
+    build(ListSource(TURNS), tmp_path, records_per_shard=2)
+    store = tmp_path / "samples"
+    padded = store / "yaw.npy"
+    padded.write_bytes(padded.read_bytes() + b"\0" * 8)
+    with pytest.raises(CacheDamaged, match=f"{padded}: {padded.stat().st_size} bytes, written"):
+        load_cache(tmp_path)
+    _rewrite_meta(store, lambda meta: meta["files"]["yaw"].update(bytes=padded.stat().st_size))
+    with pytest.raises(CacheDamaged, match=f"{padded}: its header's .* needs 40 bytes of data, "):
+        load_cache(tmp_path)
+    shorter = store / "current_speed.npy"
+    np.save(shorter, np.zeros(4, np.float32))
+    _rewrite_meta(
+        store, lambda meta: meta["files"]["current_speed"].update(bytes=shorter.stat().st_size)
     )
-    damaged = tmp_path / "shards" / "00001" / "history.npy"
-    _halve(damaged)
-    source = ListSource(TURNS)
+    padded.write_bytes(padded.read_bytes()[:-8])
+    _rewrite_meta(store, lambda meta: meta["files"]["yaw"].update(bytes=padded.stat().st_size))
+    with pytest.raises(CacheDamaged, match=rf"{shorter}: \(4,\) rows, .*meta.json counts 5"):
+        load_cache(tmp_path)
+
+
+def _warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+
+
+def test_a_cache_of_an_older_layout_in_its_folder_is_rebuilt_with_one_line(tmp_path, caplog):
+    """A hand-copied folder of this format whose samples lack a field (written before the
+    field was added): one warning naming it, the cache rebuilt, the samples right."""
+    first = make_datamodule(tmp_path, ListSource(TURNS))
+    first.setup()
+    intact = first.sample_set
+    store = first.cache_path / "samples"
+
+    def drop_lane_change(meta: dict) -> None:
+        meta["fields"].remove("goal_is_lane_change")
+        del meta["files"]["goal_is_lane_change"]
+
+    _rewrite_meta(store, drop_lane_change)
+    (store / "goal_is_lane_change.npy").unlink()
+    with pytest.raises(CacheOutdated, match=r"lack the fields \['goal_is_lane_change'\]"):
+        load_cache(first.cache_path)
+    again = make_datamodule(tmp_path, ListSource(TURNS))
     with caplog.at_level("WARNING"):
-        samples = build(source, tmp_path, records_per_shard=2)
-    assert f"{damaged}: " in caplog.text and "building shard 1 again" in caplog.text
-    assert source.loaded == ["log2", "log3"]
-    assert_same_samples(samples, build(ListSource(TURNS), tmp_path / "whole", records_per_shard=2))
+        again.setup()
+    (line,) = _warnings(caplog)
+    assert line.startswith(f"the sample cache is of another layout: {store / 'meta.json'}: ")
+    assert line.endswith("; rebuilding it")
+    assert_same_samples(again.sample_set, intact)
 
 
 def test_a_cache_of_another_format_is_never_read(tmp_path, caplog):
     dm = make_datamodule(tmp_path, ListSource(TURNS))
+    dm.setup()
     old = tmp_path / "list-0123456789abcdef"
-    old.mkdir()
-    (old / "index.json").write_text(json.dumps({"complete": True, "shards": []}))
-    (old / "shard-00000.pt").write_bytes(b"pickled")
+    shutil.copytree(dm.cache_path, old)
+    plan = json.loads((old / "index.json").read_text())
+    (old / "index.json").write_text(json.dumps(plan | {"format": cache.CACHE_FORMAT - 1}))
+    with pytest.raises(CacheOutdated, match=f"format {cache.CACHE_FORMAT - 1}, this code reads"):
+        load_cache(old)
+    other = make_datamodule(tmp_path, ListSource(TURNS, tag="b"))
     with caplog.at_level("WARNING"):
-        dm.setup()
-    assert "1 sample cache(s) of an older format" in caplog.text and old.name in caplog.text
+        other.setup()
+    (line,) = _warnings(caplog)
+    assert f"{old} (format {cache.CACHE_FORMAT - 1}, " in line and dm.cache_path.name not in line
+    assert f"writes format {cache.CACHE_FORMAT}, so it builds a new cache in " in line
+    assert "leaves them in place" in line
     index = dm.cache_path / "index.json"
-    plan = json.loads(index.read_text())
     index.write_text(json.dumps(plan | {"format": cache.CACHE_FORMAT - 1}))
     caplog.clear()
+    again = make_datamodule(tmp_path, ListSource(TURNS))
     with caplog.at_level("WARNING"):
-        make_datamodule(tmp_path, ListSource(TURNS)).setup()
-    assert f"it has format {cache.CACHE_FORMAT - 1}, this code reads" in caplog.text
+        again.setup()
+    (line,) = _warnings(caplog)
+    assert f"it has format {cache.CACHE_FORMAT - 1}, this code reads" in line
+    assert_same_samples(again.sample_set, dm.sample_set)
 
 
 class FileSource(ListSource):

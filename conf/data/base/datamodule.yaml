@@ -21,6 +21,10 @@ preprocess_workers: 2   # processes building samples (0: in-process)
 # false: the cached samples stay memory-mapped (on disk and in the page cache, shared by every
 # process: DDP ranks, sweep jobs); true reads them into this process's RAM.
 cache_in_memory: false
+# What every load of the cache checks: cheap (sizes and .npy headers; every checksum once after
+# this machine restarted) or full (every checksum: reads the whole cache). The merge always
+# checks what it wrote.
+cache_verify: cheap
 # Pairs of the dataset's own splits allowed to share logs (train/val, train/test, val/test);
 # any other overlap stops the run: its metrics would not be held-out figures.
 allow_split_overlap: []

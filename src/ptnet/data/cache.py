@@ -16,7 +16,15 @@ into one ``.npy`` file per field, float64 fields in float32 except
 The merged store is read with ``np.load(mmap_mode=...)`` and JSON: no pickle runs, the samples
 stay on disk and in the page cache (shared by every process that reads them), and a split or a
 training fraction touches only its own rows. Every file's size and BLAKE2 checksum are recorded
-at writing and checked at loading; a file that fails raises :class:`CacheDamaged` naming it.
+at writing. Verification (:data:`VERIFY_LEVELS`): every load makes the cheap checks (the JSON
+files parse, every recorded file exists with its recorded size, each ``.npy`` header parses and
+its shape and dtype fill exactly the file, the rows agree with ``meta.json``); every checksum is
+checked where it matters: by the merge (it reads back what it wrote, before the cache is marked
+complete), at the first load after this machine restarted (every file appears by rename, so a
+process that crashed leaves no half file; a machine that crashed may have lost written pages
+that the rename made visible), and on request (``verify="full"``, ``data.cache_verify``). A file
+that fails raises :class:`CacheDamaged` naming it; a cache written by another layout (format or
+sample fields) raises :class:`CacheOutdated`; the DataModule rebuilds either with one warning.
 
 Layout of a cache folder::
 
@@ -32,6 +40,7 @@ from __future__ import annotations
 
 import concurrent.futures as futures
 import hashlib
+import io
 import json
 import logging
 import math
@@ -53,7 +62,7 @@ import numpy as np
 import torch
 
 from ptnet.data.samples.builder import SampleBuilder, build_shard
-from ptnet.data.samples.store import SampleSet, SampleShard, stored
+from ptnet.data.samples.store import SAMPLE_FIELDS, SampleSet, SampleShard, stored
 from ptnet.data.samples.summary import PreprocessSummary
 from ptnet.data.scenario import Scenario
 from ptnet.data.sources.base import ScenarioSource
@@ -74,8 +83,30 @@ LANE_FILES = ("lane_points", "lane_sizes", "scene_lane_counts")
 ``[L]`` and lanes per scene ``[S]``."""
 
 
-class CacheDamaged(Exception):
+VERIFY_LEVELS = ("cheap", "full")
+"""What a load checks: ``cheap`` the JSON files, the recorded sizes and the ``.npy`` headers
+(a few bytes a file), ``full`` also every file's checksum (reads every byte)."""
+BOOT_ID_FILE = Path("/proc/sys/kernel/random/boot_id")
+"""Linux's id of the running boot: a full check is recorded with it."""
+
+
+class CacheUnusable(Exception):
+    """A cache folder that cannot be read as it is (the DataModule rebuilds it)."""
+
+    what = "unusable"
+
+
+class CacheDamaged(CacheUnusable):
     """A cache file is missing, truncated or altered; the message names it."""
+
+    what = "damaged"
+
+
+class CacheOutdated(CacheUnusable):
+    """A cache written by another layout (format or sample fields); the message names the file
+    and how it differs."""
+
+    what = "of another layout"
 
 
 _worker: tuple[ScenarioSource, SampleBuilder] | None = None
@@ -135,28 +166,92 @@ def _record_files(folder: Path, names: Sequence[str]) -> dict[str, dict]:
     return files
 
 
-def _read_meta(folder: Path) -> dict:
-    """The ``meta.json`` of a shard or store folder whose files pass their checks.
+def _boot_id() -> str | None:
+    """The id of this machine's running boot, or None where the system gives none."""
+    try:
+        return BOOT_ID_FILE.read_text().strip()
+    except OSError:
+        return None
+
+
+def _this_boot() -> dict:
+    """The record of a full check made now: ``{"host", "boot"}``."""
+    return {"host": socket.gethostname(), "boot": _boot_id()}
+
+
+def _check_file(path: Path, expected: dict, checksum: bool) -> tuple[int, ...]:
+    """The shape of the ``.npy`` file ``path`` that has its recorded size (``expected``:
+    ``{"bytes", "blake2b"}``) and a header whose shape and dtype fill the file exactly; with
+    ``checksum``, its recorded checksum too.
 
     Raises:
-        CacheDamaged: naming the file that is missing, unreadable, of the wrong size or
-            checksum.
+        CacheDamaged: naming the file and the check it fails.
+    """
+    if not path.is_file():
+        raise CacheDamaged(f"{path}: missing")
+    size = path.stat().st_size
+    if size != expected["bytes"]:
+        raise CacheDamaged(f"{path}: {size} bytes, written with {expected['bytes']}")
+    try:
+        with path.open("rb") as file:
+            shape, dtype = _npy_header(file)
+            data_bytes = size - file.tell()
+    except ValueError as error:
+        raise CacheDamaged(f"{path}: .npy header unreadable ({error})") from None
+    if data_bytes != math.prod(shape) * dtype.itemsize:
+        raise CacheDamaged(
+            f"{path}: its header's {shape} {dtype} needs {math.prod(shape) * dtype.itemsize} "
+            f"bytes of data, the file holds {data_bytes}"
+        )
+    if checksum and file_checksum(path) != expected["blake2b"]:
+        raise CacheDamaged(f"{path}: checksum differs from the one written")
+    return shape
+
+
+def _parse_meta(folder: Path) -> dict:
+    """The ``meta.json`` of a shard or store folder, its entries read.
+
+    Raises:
+        CacheDamaged: it is missing, unreadable or lacks an entry.
     """
     meta_path = folder / "meta.json"
     try:
         meta = json.loads(meta_path.read_text())
-        files = meta["files"]
+        samples, files = meta["samples"], meta["files"]
+        if len(meta["track_ids"]) != samples or not isinstance(files, dict):
+            raise ValueError(f"{len(meta['track_ids'])} track ids for {samples} samples")
+        if len(meta["scene_ids"]) != len(meta["log_ids"]) or not isinstance(meta["fields"], list):
+            raise ValueError("as many log ids as scene ids and a list of fields expected")
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise CacheDamaged(f"{meta_path}: unreadable ({type(error).__name__}: {error})") from None
-    for name, expected in files.items():
+    return meta
+
+
+def _check_files(folder: Path, meta: dict, checksums: bool) -> None:
+    """Check the files ``meta`` (a :func:`_parse_meta`) records in ``folder``
+    (:func:`_check_file`; ``checksums``: the full check) and that their rows agree with it.
+
+    Raises:
+        CacheDamaged: naming the file that is missing, of the wrong size, header, row count or
+            checksum.
+    """
+    meta_path = folder / "meta.json"
+    rows = {name: meta["samples"] for name in meta["fields"]}
+    rows["scene_lane_counts"] = len(meta["scene_ids"])
+    for name, expected in meta["files"].items():
         path = folder / f"{name}.npy"
-        if not path.is_file():
-            raise CacheDamaged(f"{path}: missing")
-        size = path.stat().st_size
-        if size != expected["bytes"]:
-            raise CacheDamaged(f"{path}: {size} bytes, written with {expected['bytes']}")
-        if file_checksum(path) != expected["blake2b"]:
-            raise CacheDamaged(f"{path}: checksum differs from the one written")
+        shape = _check_file(path, expected, checksums)
+        if name in rows and shape[:1] != (rows[name],):
+            raise CacheDamaged(f"{path}: {shape[:1]} rows, {meta_path} counts {rows[name]}")
+    unrecorded = sorted(set(rows) - set(meta["files"])) if meta["samples"] else []
+    if unrecorded:
+        raise CacheDamaged(f"{meta_path}: records no file of {unrecorded}")
+
+
+def _read_meta(folder: Path, checksums: bool) -> dict:
+    """The ``meta.json`` of a shard or store folder whose files pass their checks."""
+    meta = _parse_meta(folder)
+    _check_files(folder, meta, checksums)
     return meta
 
 
@@ -361,17 +456,18 @@ def _open_folder(source: ScenarioSource, directory: Path, plan: dict) -> dict:
     """The cache folder's index, made fresh where it is missing, of another format, of another
     shard plan, or built from files that have changed since (each said in a warning)."""
     index_path = directory / "index.json"
-    problem = None
     if index_path.exists():
         try:
             previous = json.loads(index_path.read_text())
         except ValueError:
+            previous = None
+        if not isinstance(previous, dict):
             previous, problem = None, f"{index_path} is unreadable"
-        if previous is not None and previous.get("format") != CACHE_FORMAT:
+        elif previous.get("format") != CACHE_FORMAT:
             problem = f"it has format {previous.get('format')}, this code reads {CACHE_FORMAT}"
-        elif previous is not None and previous["shards"] != plan["shards"]:
+        elif previous.get("shards") != plan["shards"]:
             problem = "the dataset's records changed"
-        elif previous is not None:
+        else:
             try:
                 stored = json.loads((directory / "listing.json").read_text())
             except (OSError, ValueError):
@@ -395,26 +491,26 @@ def _open_folder(source: ScenarioSource, directory: Path, plan: dict) -> dict:
 
 
 def _note_older_caches(directory: Path) -> None:
-    """Say so where caches of this source in another format lie beside ``directory`` (they are
-    never read: the format is part of the folder's hash)."""
-    older = []
-    for sibling in directory.parent.glob(f"{directory.name.rsplit('-', 1)[0]}-*"):
+    """Say in one warning where caches of this source in another format lie beside
+    ``directory``: never read (the format is part of the folder's hash), left in place."""
+    others = []
+    for sibling in sorted(directory.parent.glob(f"{directory.name.rsplit('-', 1)[0]}-*")):
         try:
             found = json.loads((sibling / "index.json").read_text()).get("format")
-        except (OSError, ValueError):
+        except (OSError, ValueError, AttributeError):
             continue
         if found != CACHE_FORMAT:
-            older.append(sibling)
-    if older:
-        size = sum(f.stat().st_size for folder in older for f in folder.rglob("*") if f.is_file())
+            size = sum(f.stat().st_size for f in sibling.rglob("*") if f.is_file())
+            others.append(f"{sibling} (format {found}, {size / 1e9:.2f} GB)")
+    if others:
         log.warning(
-            "%d sample cache(s) of an older format beside %s (e.g. %s, %.1f GB in all) are not "
-            "read: building a format-%d cache; delete them to free the space",
-            len(older),
-            directory,
-            older[0].name,
-            size / 1e9,
+            "%d sample cache(s) of this source in another format are not read: %s; this code "
+            "writes format %d, so it builds a new cache in %s and leaves them in place "
+            "(delete them with `rm -r` to free the space)",
+            len(others),
+            ", ".join(others),
             CACHE_FORMAT,
+            directory,
         )
 
 
@@ -635,13 +731,14 @@ def _merge(directory: Path, plan: dict, claims: _Claims) -> bool:
         for i in range(len(plan["shards"])):
             folder = directory / "shards" / _shard_name(i)
             try:
-                metas.append(_read_meta(folder))
+                metas.append(_read_meta(folder, checksums=True))
             except CacheDamaged as error:
                 log.warning("%s: building shard %d again", error, i)
                 shutil.rmtree(folder, ignore_errors=True)
                 return False
         _write_store(directory, metas)
         plan["complete"] = True
+        plan["checked"] = _this_boot()
         _write_json(index_path, plan)
         shutil.rmtree(directory / "shards", ignore_errors=True)
     finally:
@@ -650,8 +747,8 @@ def _merge(directory: Path, plan: dict, claims: _Claims) -> bool:
 
 
 def _write_store(directory: Path, metas: list[dict]) -> None:
-    """Concatenate the shards (in plan order) into ``<directory>/samples/``, field by field and
-    shard by shard (one shard's field in memory at a time), scene indices offset per shard."""
+    """Concatenate the shards (in plan order) into ``<directory>/samples/``, field by field,
+    each file checked by reading it back (:func:`_write_concatenated`)."""
     shards = directory / "shards"
     summary = PreprocessSummary()
     for meta in metas:
@@ -660,25 +757,15 @@ def _write_store(directory: Path, metas: list[dict]) -> None:
     partial = directory / f"samples.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     partial.mkdir()
     names = [*kept[0][1]["fields"], *LANE_FILES] if kept else []
-    for name in names:
-        paths = [shards / _shard_name(i) / f"{name}.npy" for i, _ in kept]
-        shapes = []
-        for path in paths:
-            with path.open("rb") as file:
-                part_shape, dtype = _npy_header(file)
-            shapes.append(part_shape)
-        header = {
-            "descr": np.lib.format.dtype_to_descr(dtype),
-            "fortran_order": False,
-            "shape": (sum(shape[0] for shape in shapes), *shapes[0][1:]),
-        }
-        with (partial / f"{name}.npy").open("wb") as out:
-            np.lib.format.write_array_header_1_0(out, header)
-            scene_offset = 0
-            for path, (_, meta) in zip(paths, kept, strict=True):
-                part = np.load(path, allow_pickle=False)
-                (part + scene_offset if name == "scene" else part).tofile(out)
-                scene_offset += len(meta["scene_ids"])
+    scene_counts = [len(meta["scene_ids"]) for _, meta in kept]
+    files = {
+        name: _write_concatenated(
+            [shards / _shard_name(i) / f"{name}.npy" for i, _ in kept],
+            scene_counts if name == "scene" else None,
+            partial / f"{name}.npy",
+        )
+        for name in names
+    }
     meta = {
         "format": CACHE_FORMAT,
         "samples": sum(meta["samples"] for _, meta in kept),
@@ -687,12 +774,53 @@ def _write_store(directory: Path, metas: list[dict]) -> None:
         "log_ids": [i for _, meta in kept for i in meta["log_ids"]],
         "track_ids": [i for _, meta in kept for i in meta["track_ids"]],
         "summary": summary.to_json(),
-        "files": _record_files(partial, names),
+        "files": files,
     }
     (partial / "meta.json").write_text(json.dumps(meta))
     shutil.rmtree(directory / "samples", ignore_errors=True)
     partial.rename(directory / "samples")
     (directory / "summary.txt").write_text("\n".join(summary.lines()) + "\n")
+
+
+def _write_concatenated(parts: list[Path], scene_counts: list[int] | None, path: Path) -> dict:
+    """Write the ``.npy`` files ``parts`` (one shard's in memory at a time) as one file
+    ``path``, their scene indices offset by the ``scene_counts`` of the shards before where
+    given; then read it back against the checksum of the bytes handed to it.
+
+    Returns:
+        its record ``{"bytes", "blake2b"}``.
+
+    Raises:
+        CacheDamaged: the file reads back other bytes than were written.
+    """
+    shapes = []
+    for part_path in parts:
+        with part_path.open("rb") as file:
+            part_shape, dtype = _npy_header(file)
+        shapes.append(part_shape)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header,
+        {
+            "descr": np.lib.format.dtype_to_descr(dtype),
+            "fortran_order": False,
+            "shape": (sum(shape[0] for shape in shapes), *shapes[0][1:]),
+        },
+    )
+    digest = hashlib.blake2b(header.getvalue(), digest_size=16)
+    scene_offsets = np.cumsum([0, *scene_counts]) if scene_counts is not None else None
+    with path.open("wb") as out:
+        out.write(header.getvalue())
+        for i, part_path in enumerate(parts):
+            part = np.load(part_path, allow_pickle=False)
+            if scene_offsets is not None:
+                part = part + int(scene_offsets[i])
+            data = np.ascontiguousarray(part, dtype=dtype).data.cast("B")
+            out.write(data)
+            digest.update(data)
+    if file_checksum(path) != digest.hexdigest():
+        raise CacheDamaged(f"{path}: reads back other bytes than were written (disk failing?)")
+    return {"bytes": path.stat().st_size, "blake2b": digest.hexdigest()}
 
 
 class SceneLanes(Sequence):
@@ -718,23 +846,90 @@ class SceneLanes(Sequence):
         ]
 
 
-def load_cache(directory: Path, in_memory: bool = False) -> SampleSet:
-    """The samples of a complete cache folder, memory-mapped (``in_memory``: read into RAM);
-    logs the summary (``summary.txt`` holds it since the merge).
+def check_cache(directory: Path, verify: str = "cheap") -> tuple[dict, dict]:
+    """The index and store meta of the complete cache folder ``directory``, written by this
+    code's layout, whose files pass the checks of ``verify`` (:data:`VERIFY_LEVELS`).
 
     Raises:
+        ValueError: ``verify`` is not one of :data:`VERIFY_LEVELS`.
         RuntimeError: the cache is incomplete.
-        CacheDamaged: a file of the store fails its checks (the message names it).
-        ValueError: preprocessing kept no sample (the message holds the summary).
+        CacheOutdated: its ``index.json`` or ``meta.json`` has another format, or its samples
+            other fields than :data:`~ptnet.data.samples.store.SAMPLE_FIELDS`.
+        CacheDamaged: a file fails its checks (the message names it).
     """
+    if verify not in VERIFY_LEVELS:
+        raise ValueError(f"verify must be one of {list(VERIFY_LEVELS)}, got {verify!r}")
+    index_path = directory / "index.json"
     try:
-        plan = json.loads((directory / "index.json").read_text())
-    except (OSError, ValueError) as error:
-        raise CacheDamaged(f"{directory / 'index.json'}: unreadable ({error})") from None
+        plan = json.loads(index_path.read_text())
+        found = plan.get("format")
+    except (OSError, ValueError, AttributeError) as error:
+        raise CacheDamaged(f"{index_path}: unreadable ({error})") from None
+    if found != CACHE_FORMAT:
+        raise CacheOutdated(f"{index_path}: format {found}, this code reads format {CACHE_FORMAT}")
     if not plan.get("complete"):
         raise RuntimeError(f"the sample cache in {directory} is incomplete: build it first")
     store = directory / "samples"
-    meta = _read_meta(store)
+    meta = _parse_meta(store)
+    if meta.get("format") != CACHE_FORMAT:
+        raise CacheOutdated(
+            f"{store / 'meta.json'}: format {meta.get('format')}, this code reads format "
+            f"{CACHE_FORMAT}"
+        )
+    missing = sorted(set(SAMPLE_FIELDS) - set(meta["fields"]))
+    unknown = sorted(set(meta["fields"]) - set(SAMPLE_FIELDS))
+    if meta["samples"] and (missing or unknown):
+        raise CacheOutdated(
+            f"{store / 'meta.json'}: the samples lack the fields {missing} and hold {unknown} "
+            f"that this code does not read (written by other code of format {CACHE_FORMAT}?)"
+        )
+    _check_files(store, meta, checksums=verify == "full")
+    return plan, meta
+
+
+def _why_check_fully(plan: dict) -> str | None:
+    """Why a cheap load of the cache whose index is ``plan`` checks every checksum, or None:
+    no full check is recorded, or this machine restarted since its last one (a machine that
+    crashed may have lost written pages that a rename made visible)."""
+    checked = plan.get("checked")
+    if not isinstance(checked, dict):
+        return "no full check of it is recorded"
+    if checked.get("host") == socket.gethostname() and checked.get("boot") != _boot_id():
+        return "this machine restarted since its last full check (a crash may lose written pages)"
+    return None
+
+
+def _record_full_check(directory: Path, plan: dict) -> None:
+    """Record in ``index.json`` that the cache ``plan`` passed a full check now (unless the
+    index changed since it was read: a builder took the folder over)."""
+    index_path = directory / "index.json"
+    try:
+        if json.loads(index_path.read_text()) == plan:
+            _write_json(index_path, plan | {"checked": _this_boot()})
+    except (OSError, ValueError) as error:  # e.g. a read-only cache folder: checked again later
+        log.info("cannot record the full check of %s: %s", directory, error)
+
+
+def load_cache(directory: Path, in_memory: bool = False, verify: str = "cheap") -> SampleSet:
+    """The samples of a complete cache folder, memory-mapped (``in_memory``: read into RAM),
+    after the checks of ``verify`` (:data:`VERIFY_LEVELS`; a cheap load checks every checksum
+    where :func:`_why_check_fully` says); logs the summary (``summary.txt`` holds it).
+
+    Raises:
+        ValueError: ``verify`` is no level, or preprocessing kept no sample (the message holds
+            the summary).
+        RuntimeError: the cache is incomplete.
+        CacheOutdated: the cache was written by another layout (the message says how).
+        CacheDamaged: a file of the store fails its checks (the message names it).
+    """
+    plan, meta = check_cache(directory, verify)
+    store = directory / "samples"
+    why = _why_check_fully(plan) if verify == "cheap" else None
+    if why:
+        log.info("checking every checksum of %s: %s", directory, why)
+        _check_files(store, meta, checksums=True)
+    if why or (verify == "full" and plan.get("checked") != _this_boot()):
+        _record_full_check(directory, plan)
     try:
         summary = PreprocessSummary.from_json(meta["summary"])
     except (ValueError, TypeError, KeyError) as error:
@@ -742,7 +937,6 @@ def load_cache(directory: Path, in_memory: bool = False) -> SampleSet:
     summary.log()
     if not meta["samples"]:
         raise ValueError("preprocessing kept no sample: " + "; ".join(summary.lines()))
-
     maps: list[mmap.mmap] = []
 
     def read(name: str) -> np.ndarray:
@@ -760,15 +954,29 @@ def load_cache(directory: Path, in_memory: bool = False) -> SampleSet:
         warnings.filterwarnings("ignore", "The given NumPy array is not writable")
         tensors = {name: torch.from_numpy(read(name)) for name in meta["fields"]}
     lanes = SceneLanes(*(read(name) for name in LANE_FILES))
+    _check_lanes(store, lanes)
     return SampleSet(
-        tensors,
-        meta["scene_ids"],
-        meta["log_ids"],
-        lanes,
-        summary,
-        meta["track_ids"],
-        maps,
+        tensors, meta["scene_ids"], meta["log_ids"], lanes, summary, meta["track_ids"], maps
     )
+
+
+def _check_lanes(store: Path, lanes: SceneLanes) -> None:
+    """Check that the lane sizes fill the lane points and the per-scene counts the sizes.
+
+    Raises:
+        CacheDamaged: naming the file whose sums disagree.
+    """
+    points, sizes = len(lanes.points), len(lanes.lane_starts) - 1
+    if lanes.lane_starts[-1] != points:
+        raise CacheDamaged(
+            f"{store / 'lane_sizes.npy'}: sums to {lanes.lane_starts[-1]} points, "
+            f"lane_points.npy holds {points}"
+        )
+    if lanes.scene_starts[-1] != sizes:
+        raise CacheDamaged(
+            f"{store / 'scene_lane_counts.npy'}: sums to {lanes.scene_starts[-1]} lanes, "
+            f"lane_sizes.npy holds {sizes}"
+        )
 
 
 def _npy_header(file: BinaryIO) -> tuple[tuple[int, ...], np.dtype]:

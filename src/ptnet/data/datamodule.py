@@ -15,7 +15,14 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ptnet.data.batch import Batch
-from ptnet.data.cache import CACHE_FORMAT, CacheDamaged, build_cache, load_cache, save_atomically
+from ptnet.data.cache import (
+    CACHE_FORMAT,
+    VERIFY_LEVELS,
+    CacheUnusable,
+    build_cache,
+    load_cache,
+    save_atomically,
+)
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.population import (
@@ -204,6 +211,9 @@ class TrajectoryDataModule(L.LightningDataModule):
             second split's metrics would not be held-out figures.
         cache_in_memory: read the cached samples into RAM instead of memory-mapping them
             (the default keeps them on disk and in the page cache, shared by every process).
+        cache_verify: what a load of the cache checks (:data:`ptnet.data.cache.VERIFY_LEVELS`):
+            ``cheap`` sizes and headers (and every checksum once after this machine restarted),
+            ``full`` every checksum at every load.
 
     Training batches hold the training actors of the train split; validation and test
     batches the evaluated actors (``samples.population``) with a recorded future. A val or
@@ -234,6 +244,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         records_per_shard: int = 32,
         allow_split_overlap: tuple[str, ...] = (),
         cache_in_memory: bool = False,
+        cache_verify: str = "cheap",
         progress: bool = True,
     ):
         super().__init__()
@@ -278,6 +289,11 @@ class TrajectoryDataModule(L.LightningDataModule):
             )
         self.allow_split_overlap = tuple(allow_split_overlap)
         self.cache_in_memory = cache_in_memory
+        if cache_verify not in VERIFY_LEVELS:
+            raise ValueError(
+                f"data.cache_verify must be one of {list(VERIFY_LEVELS)}, got {cache_verify!r}"
+            )
+        self.cache_verify = cache_verify
         self.progress = progress
         self._cache_path: Path | None = None
         self._prepared = False
@@ -344,13 +360,13 @@ class TrajectoryDataModule(L.LightningDataModule):
             return
         self.prepare_data()
         try:
-            self.sample_set = load_cache(self.cache_path, self.cache_in_memory)
-        except CacheDamaged as error:
-            log.warning("the sample cache is damaged: %s; rebuilding it", error)
+            self.sample_set = load_cache(self.cache_path, self.cache_in_memory, self.cache_verify)
+        except CacheUnusable as error:
+            log.warning("the sample cache is %s: %s; rebuilding it", error.what, error)
             shutil.rmtree(self.cache_path)
             self._prepared = False
             self.prepare_data()
-            self.sample_set = load_cache(self.cache_path, self.cache_in_memory)
+            self.sample_set = load_cache(self.cache_path, self.cache_in_memory, self.cache_verify)
         splits = self._log_splits()
         logs = self.sample_set.sample_logs()
         splits["train"] = training_subset(splits["train"], self.train_fraction, self.fraction_seed)

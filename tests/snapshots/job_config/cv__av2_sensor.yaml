@@ -62,6 +62,7 @@ data:
   num_workers: 0
   preprocess_workers: 2
   cache_in_memory: false
+  cache_verify: cheap
   allow_split_overlap:
   - val/test
   records_per_shard: 8

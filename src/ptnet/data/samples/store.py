@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import mmap
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import torch
 
+from ptnet.data.batch import Batch
 from ptnet.data.samples.summary import PreprocessSummary
 
 
@@ -31,6 +32,17 @@ class SampleShard:
     arrays: dict[str, np.ndarray] | None = None
     summary: PreprocessSummary = field(default_factory=PreprocessSummary)
 
+
+SAMPLE_FIELDS = (
+    *(f.name for f in fields(Batch)),
+    "trainable",
+    "category",
+    "label_kind",
+    "goal_is_lane_change",
+)
+"""The fields a built sample holds (every :class:`~ptnet.data.batch.Batch` field and those the
+DataModule and the tools read): a cache whose samples hold others is of another layout. Change
+it with the sample builder's output, and bump :data:`ptnet.data.cache.CACHE_FORMAT`."""
 
 FLOAT64_KEYS = ("origin", "yaw", "future_exact")
 """Fields kept in float64: the world pose (city frames reach 10 km, where float32 rounds to a
