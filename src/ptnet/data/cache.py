@@ -218,11 +218,13 @@ def _parse_meta(folder: Path) -> dict:
     try:
         meta = json.loads(meta_path.read_text())
         samples, files = meta["samples"], meta["files"]
-        if len(meta["track_ids"]) != samples or not isinstance(files, dict):
+        if len(meta["track_ids"]) != samples:
             raise ValueError(f"{len(meta['track_ids'])} track ids for {samples} samples")
         if len(meta["scene_ids"]) != len(meta["log_ids"]) or not isinstance(meta["fields"], list):
             raise ValueError("as many log ids as scene ids and a list of fields expected")
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        if not all({"bytes", "blake2b"} <= record.keys() for record in files.values()):
+            raise ValueError("every file record needs its bytes and blake2b")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise CacheDamaged(f"{meta_path}: unreadable ({type(error).__name__}: {error})") from None
     return meta
 

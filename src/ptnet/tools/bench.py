@@ -444,7 +444,14 @@ def folder_bytes(folder: Path) -> int:
 
 def bench_cache(batches: int, cache_dir: Path | None) -> None:
     """8. The memory-mapped sample cache against the same cache read into RAM: trainer
-    iterations per second on the default config (PTNet), and the cache's bytes per sample."""
+    iterations per second on the default config (PTNet), and the cache's bytes per sample;
+    the cost of each verification level (:data:`ptnet.data.cache.VERIFY_LEVELS`) as a share
+    of the cache's load, memory-mapped (the default) and into RAM (its files warm in the page
+    cache: a cold disk makes the full check and the load into RAM slower alike)."""
+    import logging
+
+    from ptnet.data.cache import check_cache, load_cache
+
     mapped = default_datamodule(cache_dir)
     in_ram = default_datamodule(cache_dir, in_memory=True)
     samples = len(mapped.sample_set)
@@ -464,6 +471,19 @@ def bench_cache(batches: int, cache_dir: Path | None) -> None:
         f"({mapped.cache_path})",
         flush=True,
     )
+    path = mapped.cache_path
+    logging.disable(logging.INFO)  # every load logs the preprocessing summary
+    try:
+        load = median_seconds(lambda: load_cache(path), 5, warmup=1)
+        load_in_ram = median_seconds(lambda: load_cache(path, in_memory=True), 5, warmup=1)
+        cheap = median_seconds(lambda: check_cache(path, "cheap"), 5, warmup=1)
+        full = median_seconds(lambda: check_cache(path, "full"), 5, warmup=1)
+    finally:
+        logging.disable(logging.NOTSET)
+    report("8. cheap cache check (sizes, headers) vs the mapped load", cheap, load, None)
+    report("8. full cache check (every checksum) vs the mapped load", full, load, None)
+    report("8. cheap cache check vs the load into RAM", cheap, load_in_ram, None)
+    report("8. full cache check vs the load into RAM", full, load_in_ram, None)
 
 
 def bench_scale(root: Path, scenarios: int) -> None:
