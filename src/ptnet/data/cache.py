@@ -817,7 +817,7 @@ def _write_concatenated(parts: list[Path], scene_counts: list[int] | None, path:
             part = np.load(part_path, allow_pickle=False)
             if scene_offsets is not None:
                 part = part + int(scene_offsets[i])
-            data = np.ascontiguousarray(part, dtype=dtype).data.cast("B")
+            data = np.ascontiguousarray(part, dtype=dtype).reshape(-1).view(np.uint8)
             out.write(data)
             digest.update(data)
     if file_checksum(path) != digest.hexdigest():
