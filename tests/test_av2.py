@@ -19,8 +19,10 @@ from ptnet.data.geometry import project_onto_polylines, wrap_angle
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Scenario
+from ptnet.data.sources.av2.centerline import ladder_centerlines
 from ptnet.data.sources.av2.common import import_av2
 from ptnet.data.sources.av2.lane_graph import boundary_width, lanes_from_map
+from ptnet.data.sources.av2.lane_width import boundary_widths
 from ptnet.data.sources.av2.motion import Av2MotionSource
 from ptnet.data.sources.av2.sensor import Av2SensorSource, sensor_type, smoothed_velocity
 from ptnet.data.sources.base import install_hint
@@ -141,6 +143,13 @@ def _segment(
     )
 
 
+def _along(centerline: np.ndarray, half_width: float = 1.75):
+    """The left and right boundaries of a straight lane of ``centerline`` ``[2, 3]``."""
+    chord = centerline[-1, :2] - centerline[0, :2]
+    left = np.array([-chord[1], chord[0]]) / max(np.linalg.norm(chord), 1e-9) * half_width
+    return centerline[:, :2] + left, centerline[:, :2] - left
+
+
 def test_lane_graph_keeps_known_same_direction_links_only():
     east = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
     centerlines = {
@@ -151,13 +160,17 @@ def test_lane_graph_keeps_known_same_direction_links_only():
         5: np.array([[0.0, -7.0, 0.0], [0.0, -7.0, 0.0]]),  # degenerate
         6: east + [0.0, -5.0, 0.0],  # bike lane
     }
+    links = {
+        1: ("VEHICLE", dict(successors=[2, 99], predecessors=[5], left=3, right=4)),
+        2: ("VEHICLE", dict(predecessors=[1], is_intersection=True)),
+        3: ("VEHICLE", dict(left=1)),
+        4: ("BUS", dict(left=1, right=6)),
+        5: ("VEHICLE", dict(successors=[1])),
+        6: ("BIKE", dict(left=4)),
+    }
     segments = {
-        1: _segment("VEHICLE", successors=[2, 99], predecessors=[5], left=3, right=4),
-        2: _segment("VEHICLE", predecessors=[1], is_intersection=True),
-        3: _segment("VEHICLE", left=1),
-        4: _segment("BUS", left=1, right=6),
-        5: _segment("VEHICLE", successors=[1]),
-        6: _segment("BIKE", left=4),
+        sid: _segment(kind, **fields, boundaries=_along(centerlines[sid]))
+        for sid, (kind, fields) in links.items()
     }
     static_map = SimpleNamespace(
         vector_lane_segments=segments, get_lane_segment_centerline=centerlines.__getitem__
@@ -170,7 +183,9 @@ def test_lane_graph_keeps_known_same_direction_links_only():
     assert lanes["1"].right_neighbours == ("4",)
     assert lanes["4"].right_neighbours == ()  # 6 is a bike lane
     assert lanes["3"].right_neighbours == () and lanes["3"].left_neighbours == ()
-    np.testing.assert_allclose(lanes["2"].centerline, [[10.0, 0.0], [20.0, 0.0]])
+    # av2's midpoint ladder of the boundaries: 10 points from the start to the end
+    assert lanes["2"].centerline.shape == (10, 2)
+    np.testing.assert_allclose(lanes["2"].centerline[[0, -1]], [[10.0, 0.0], [20.0, 0.0]])
     assert all(lane.speed_limit is None for lane in lanes.values())
     assert lanes["2"].in_intersection is True and lanes["1"].in_intersection is False
     # dropped and removed elements are reported, links to a bike lane (6) are not
@@ -554,3 +569,23 @@ def test_sources_survive_a_pickle_round_trip(motion, sensor):
         assert copy.records() == source.records()
     (scenario,) = pickle.loads(pickle.dumps(motion)).load(f"val/{MOTION_ID}")
     assert len(scenario.tracks) == 58
+
+
+def test_the_map_at_once_gives_av2s_centerlines_and_the_one_lane_widths_to_the_bit(samples_root):
+    map_api = import_av2("map.map_api")
+    archives = sorted(samples_root.rglob("log_map_archive_*.json"))
+    assert len(archives) == 3
+    for archive in archives:
+        static_map = map_api.ArgoverseStaticMap.from_json(archive)
+        ids = list(static_map.vector_lane_segments)
+        pairs = [
+            (segment.left_lane_boundary.xyz, segment.right_lane_boundary.xyz)
+            for segment in static_map.vector_lane_segments.values()
+        ]
+        centerlines, left_to_av2 = ladder_centerlines(pairs)
+        assert left_to_av2 == [] and len(centerlines) == len(ids) > 30
+        for k, sid in enumerate(ids):
+            assert np.array_equal(centerlines[k], static_map.get_lane_segment_centerline(sid))
+        widths = boundary_widths(pairs)
+        assert widths == [boundary_widths([pair])[0] for pair in pairs]
+        assert sum(width is not None for width in widths) > 30

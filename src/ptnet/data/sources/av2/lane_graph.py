@@ -7,9 +7,10 @@
   has fewer than 2 distinct points (or a non-finite one, or none) are dropped.
 * The lane width (:attr:`~ptnet.data.scenario.Lane.width`) is :func:`boundary_width`: the mean
   distance between the left and right boundaries, measured perpendicular to the opposite
-  boundary from :data:`WIDTH_SAMPLES` points spread evenly along each boundary (both ways,
-  averaged). A segment whose boundaries give none (a boundary of fewer than 2 distinct points,
-  as at a cul-de-sac, or a non-finite one) keeps ``width`` None, reported as a repair.
+  boundary from 10 points spread evenly along each boundary (both ways, averaged; every lane of
+  the map at once, :mod:`ptnet.data.sources.av2.lane_width`). A segment whose boundaries give
+  none (a boundary of fewer than 2 distinct points, as at a cul-de-sac, or a non-finite one)
+  keeps ``width`` None, reported as a repair.
 * The boundaries themselves become :attr:`~ptnet.data.scenario.Lane.left_boundary` /
   ``right_boundary`` (xy, metres), the lane's area. A segment with a boundary of fewer than 2
   distinct points or a non-finite one keeps neither, reported as a repair
@@ -36,7 +37,6 @@ from typing import Any
 
 import numpy as np
 
-from ptnet.data.geometry import arc_length, project_onto_polylines, resample_polyline
 from ptnet.data.scenario import (
     DEGENERATE_BOUNDARY,
     DEGENERATE_DRIVABLE_AREA,
@@ -50,33 +50,14 @@ from ptnet.data.scenario import (
     repairs_made,
     usable_polyline,
 )
-
-WIDTH_SAMPLES = 10
-"""Points per boundary at which :func:`boundary_width` measures the lane width."""
+from ptnet.data.sources.av2.centerline import ladder_centerlines
+from ptnet.data.sources.av2.lane_width import boundary_widths
 
 
 def boundary_width(left: np.ndarray, right: np.ndarray) -> float | None:
-    """Mean width (metres) of a lane between its ``left`` and ``right`` boundaries ``[N, 2+]``
-    (xy first): the distance of :data:`WIDTH_SAMPLES` points spread evenly along each boundary
-    (ends excluded) from the other boundary polyline (its end segments extended as rays), the
-    two directions averaged. None for a boundary of fewer than 2 distinct points or with a
-    non-finite point, and for a width that is not positive."""
-    sides = [np.asarray(line, float) for line in (left, right)]
-    if any(side.ndim != 2 or len(side) < 2 or side.shape[1] < 2 for side in sides):
-        return None
-    sides = [side[:, :2] for side in sides]
-    if any(not np.all(np.isfinite(side)) for side in sides):
-        return None
-    if any(arc_length(side)[-1] <= MIN_DISTINCT_POINT_SPACING for side in sides):
-        return None
-    distances = []
-    for side, other in (sides, sides[::-1]):
-        total = arc_length(side)[-1]
-        stations = total * (np.arange(WIDTH_SAMPLES) + 0.5) / WIDTH_SAMPLES
-        _, cross, _ = project_onto_polylines(resample_polyline(side, stations), other)
-        distances.append(np.abs(cross).mean())
-    width = float(np.mean(distances))
-    return width if np.isfinite(width) and width > 0 else None
+    """Mean width (metres) of one lane between its ``left`` and ``right`` boundaries ``[N, 2+]``
+    (:func:`~ptnet.data.sources.av2.lane_width.boundary_widths`)."""
+    return boundary_widths([(left, right)])[0]
 
 
 def lanes_from_map(
@@ -97,15 +78,16 @@ def lanes_from_map(
     """
     all_segments = static_map.vector_lane_segments
     segments = {sid: seg for sid, seg in all_segments.items() if seg.lane_type.value in lane_types}
-    centerlines, degenerate = _segment_centerlines(static_map, segments)
-    chords = {sid: c[-1] - c[0] for sid, c in centerlines.items()}
-    widths = {
-        sid: boundary_width(
-            segments[sid].left_lane_boundary.xyz, segments[sid].right_lane_boundary.xyz
-        )
-        for sid in centerlines
+    sides = {
+        sid: (_points(seg.left_lane_boundary), _points(seg.right_lane_boundary))
+        for sid, seg in segments.items()
     }
-    boundaries = {sid: _boundaries(segments[sid]) for sid in centerlines}
+    centerlines, degenerate = _segment_centerlines(static_map, sides)
+    chords = {sid: c[-1] - c[0] for sid, c in centerlines.items()}
+    widths = dict(
+        zip(centerlines, boundary_widths([sides[sid] for sid in centerlines]), strict=True)
+    )
+    boundaries = {sid: _boundaries(*sides[sid]) for sid in centerlines}
     unknown: list[str] = []
 
     def known(sid: int, name: str, others: list[int | None]) -> list[int]:
@@ -144,11 +126,13 @@ def lanes_from_map(
     return lanes, _map_repairs(map_file, degenerate, unknown, no_width, no_boundary)
 
 
-def _boundaries(segment: Any) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-    """The xy left and right boundaries ``[N, 2]`` (metres) of an av2 lane segment, or
-    ``(None, None)`` where either is not a polyline of 2 distinct finite points."""
-    left = usable_polyline(segment.left_lane_boundary.xyz)
-    right = usable_polyline(segment.right_lane_boundary.xyz)
+def _boundaries(
+    left_xyz: np.ndarray, right_xyz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    """The xy left and right boundaries ``[N, 2]`` (metres) of an av2 lane segment from their
+    points ``[N, 3]``, or ``(None, None)`` where either is not a polyline of 2 distinct finite
+    points."""
+    left, right = usable_polyline(left_xyz), usable_polyline(right_xyz)
     return (None, None) if left is None or right is None else (left, right)
 
 
@@ -174,18 +158,31 @@ def drivable_areas_from_map(
     return tuple(areas), repairs_made(repair)
 
 
+def _points(boundary: Any) -> np.ndarray:
+    """The points ``[N, 3]`` of an av2 boundary polyline (``[0, 3]`` for one without points)."""
+    try:
+        return boundary.xyz
+    except ValueError:  # av2 stacks no waypoints
+        return np.zeros((0, 3))
+
+
 def _segment_centerlines(
-    static_map: Any, segments: dict[int, Any]
+    static_map: Any, sides: dict[int, tuple[np.ndarray, np.ndarray]]
 ) -> tuple[dict[int, np.ndarray], set[int]]:
-    """The xy centerline ``[10, 2]`` (metres) of each of ``segments`` that has at least 2
-    distinct finite points, and the ids of the other (degenerate) segments."""
+    """The xy centerline ``[10, 2]`` (metres; av2's, :mod:`ptnet.data.sources.av2.centerline`)
+    of each segment of ``sides`` (id -> its left and right boundary points) that has at least
+    2 distinct finite points, and the ids of the other (degenerate) segments."""
+    ids = list(sides)
+    ladders, left_to_av2 = ladder_centerlines(list(sides.values()))
+    for k in left_to_av2:
+        try:
+            ladders[k] = static_map.get_lane_segment_centerline(ids[k])
+        except (ValueError, IndexError):  # av2 fails on a boundary without points
+            ladders[k] = np.zeros((0, 2))
     centerlines: dict[int, np.ndarray] = {}
     degenerate: set[int] = set()
-    for sid in segments:
-        try:
-            centerline = np.asarray(static_map.get_lane_segment_centerline(sid), float)[:, :2]
-        except (ValueError, IndexError):  # av2 fails on a boundary without points
-            centerline = np.zeros((0, 2))
+    for k, sid in enumerate(ids):
+        centerline = np.asarray(ladders[k], float)[:, :2]
         steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
         if np.all(np.isfinite(centerline)) and np.any(steps > MIN_DISTINCT_POINT_SPACING):
             centerlines[sid] = centerline

@@ -143,17 +143,7 @@ class Av2MotionSource(SplitFolderSource):
                     f"{parquet}: fields start_timestamp/end_timestamp give {step * 1e-9:.4f} s "
                     f"per step, expected {AV2_DT}"
                 )
-        scored = {schema.TrackCategory.FOCAL_TRACK, schema.TrackCategory.SCORED_TRACK}
-        tracks = [
-            _motion_track(
-                parquet,
-                track,
-                num_steps,
-                predict=track.category in scored,
-                focal=track.category == schema.TrackCategory.FOCAL_TRACK,
-            )
-            for track in scenario.tracks
-        ]
+        tracks = _motion_tracks(parquet, scenario.tracks, num_steps, schema.TrackCategory)
         lanes, repairs = lanes_from_map(static_map, self.lane_types, archive)
         drivable, area_repairs = drivable_areas_from_map(static_map, archive)
         try:
@@ -171,32 +161,70 @@ class Av2MotionSource(SplitFolderSource):
             raise RecordError(f"{parquet}: {error}") from error
 
 
-def _motion_track(parquet: Path, track: Any, num_steps: int, predict: bool, focal: bool) -> Track:
-    """One av2 motion ``Track`` on the ``num_steps`` grid (zeros where not valid)."""
-    states = track.object_states
-    steps = np.array([s.timestep for s in states], dtype=int)
-    where = f"{parquet}: track {track.track_id!r}"
+TRACK_COLUMNS = ("timestep", "x", "y", "heading", "vx", "vy")
+"""The columns of :func:`_state_table`."""
+
+
+def _state_table(tracks: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``[R, 6]`` every object state of the av2 ``tracks`` (:data:`TRACK_COLUMNS`), track by
+    track, and ``[R]`` the index of each row's track."""
+    rows = [
+        (s.timestep, *s.position, s.heading, *s.velocity)
+        for track in tracks
+        for s in track.object_states
+    ]
+    owner = np.repeat(np.arange(len(tracks)), [len(track.object_states) for track in tracks])
+    return np.array(rows, float).reshape(-1, len(TRACK_COLUMNS)), owner
+
+
+def _track_problem(steps: np.ndarray, table: np.ndarray, num_steps: int) -> str | None:
+    """What breaks one track's states (``steps [S]``, ``table [S, 6]``), or None."""
     if np.any((steps < 0) | (steps >= num_steps)) or len(np.unique(steps)) != len(steps):
-        raise RecordError(f"{where}: field timestep must be distinct values in [0, {num_steps})")
-    values = {
-        "position": np.array([s.position for s in states], float).reshape(-1, 2),
-        "heading": np.array([s.heading for s in states], float),
-        "velocity": np.array([s.velocity for s in states], float).reshape(-1, 2),
-    }
-    grids: dict[str, np.ndarray] = {}
-    for field, value in values.items():
-        bad = np.count_nonzero(~np.isfinite(value))
+        return f"field timestep must be distinct values in [0, {num_steps})"
+    for field, columns in (("position", [1, 2]), ("heading", [3]), ("velocity", [4, 5])):
+        bad = np.count_nonzero(~np.isfinite(table[:, columns]))
         if bad:
-            raise RecordError(f"{where}: field {field}: {bad} non-finite value(s)")
-        grids[field] = np.zeros((num_steps, *value.shape[1:]))
-        grids[field][steps] = value
-    valid = np.zeros(num_steps, bool)
-    valid[steps] = True
-    return Track(
-        id=str(track.track_id),
-        type=str(track.object_type.value),
-        valid=valid,
-        predict=predict,
-        focal=focal,
-        **grids,
-    )
+            return f"field {field}: {bad} non-finite value(s)"
+    return None
+
+
+def _motion_tracks(
+    parquet: Path, tracks: Sequence[Any], num_steps: int, categories: Any
+) -> list[Track]:
+    """The av2 motion ``tracks`` on the ``num_steps`` grid (zeros where not valid), all at once;
+    ``predict`` for the FOCAL_TRACK and SCORED_TRACK ``categories`` (av2's ``TrackCategory``).
+
+    Raises:
+        RecordError: naming the first track whose timesteps are outside the grid or repeated,
+            or whose states hold a non-finite value.
+    """
+    table, owner = _state_table(tracks)
+    steps = table[:, 0].astype(int)
+    in_grid = (steps >= 0) & (steps < num_steps)
+    cells = owner[in_grid] * num_steps + steps[in_grid]
+    if not in_grid.all() or len(np.unique(cells)) != len(cells) or not np.isfinite(table).all():
+        for k, track in enumerate(tracks):
+            problem = _track_problem(steps[owner == k], table[owner == k], num_steps)
+            if problem:
+                raise RecordError(f"{parquet}: track {track.track_id!r}: {problem}")
+    shape = (len(tracks), num_steps)
+    position, heading, velocity = np.zeros((*shape, 2)), np.zeros(shape), np.zeros((*shape, 2))
+    position[owner, steps] = table[:, 1:3]
+    heading[owner, steps] = table[:, 3]
+    velocity[owner, steps] = table[:, 4:6]
+    valid = np.zeros(shape, bool)
+    valid[owner, steps] = True
+    scored = {categories.FOCAL_TRACK, categories.SCORED_TRACK}
+    return [
+        Track(
+            id=str(track.track_id),
+            type=str(track.object_type.value),
+            position=position[k],
+            heading=heading[k],
+            velocity=velocity[k],
+            valid=valid[k],
+            predict=track.category in scored,
+            focal=track.category == categories.FOCAL_TRACK,
+        )
+        for k, track in enumerate(tracks)
+    ]

@@ -1,0 +1,79 @@
+"""av2's lane-segment centerlines (``ArgoverseStaticMap.get_lane_segment_centerline``) of many
+segments at once.
+
+av2 resamples the left and right boundary each at :data:`CENTERLINE_POINTS` equally spaced
+fractions of its chordal arc length (``av2.geometry.interpolate.interp_arc``) and averages the
+two (the midpoint ladder). Here the boundaries with the same number of points are resampled
+together, so every sum adds the same numbers in the same order as av2's one-boundary code and
+each centerline is av2's to the bit; a segment whose boundaries are not two finite polylines of
+at least 2 points each (a cul-de-sac, a broken boundary) is left to av2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+CENTERLINE_POINTS = 10
+"""Points of an av2 centerline (av2's ``NUM_CENTERLINE_INTERP_PTS``)."""
+
+
+def ladder_centerlines(
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> tuple[dict[int, np.ndarray], list[int]]:
+    """The midpoint-ladder centerlines ``[CENTERLINE_POINTS, D]`` of the segments given as
+    ``(left, right)`` boundary points ``[N, D]`` (D = 2 or 3, metres), by index, and the
+    indices of the segments this leaves to av2 (see the module doc)."""
+    regular = [k for k, pair in enumerate(pairs) if _regular(*pair)]
+    others = sorted(set(range(len(pairs))) - set(regular))
+    if not regular:
+        return {}, others
+    left = _resampled_arcs([np.asarray(pairs[k][0]) for k in regular])
+    right = _resampled_arcs([np.asarray(pairs[k][1]) for k in regular])
+    return {k: (a + b) / 2.0 for k, a, b in zip(regular, left, right, strict=True)}, others
+
+
+def _regular(left: np.ndarray, right: np.ndarray) -> bool:
+    """Both boundaries are finite ``[N >= 2, D]`` arrays of the same D in (2, 3)."""
+    sides = [np.asarray(left), np.asarray(right)]
+    return (
+        all(side.ndim == 2 and len(side) >= 2 for side in sides)
+        and sides[0].shape[1] == sides[1].shape[1]
+        and sides[0].shape[1] in (2, 3)
+        and all(np.all(np.isfinite(side)) for side in sides)
+    )
+
+
+def _resampled_arcs(lines: list[np.ndarray]) -> list[np.ndarray]:
+    """``[CENTERLINE_POINTS, D]`` each of ``lines`` (``[N, D]``, N >= 2) resampled as av2's
+    ``interp_arc`` does, lines of the same N at once."""
+    out: list[np.ndarray] = [np.empty(0)] * len(lines)
+    counts = np.array([len(line) for line in lines])
+    for count in np.unique(counts):
+        members = np.flatnonzero(counts == count)
+        resampled = _resampled_group(np.stack([lines[k] for k in members]))
+        for row, k in enumerate(members):
+            out[k] = resampled[row]
+    return out
+
+
+def _resampled_group(points: np.ndarray) -> np.ndarray:
+    """``[G, CENTERLINE_POINTS, D]`` the polylines ``points [G, N, D]`` (N >= 2) resampled at
+    equally spaced fractions of their chordal arc length, av2's ``interp_arc`` step by step."""
+    count = points.shape[1]
+    fractions = np.linspace(0, 1, CENTERLINE_POINTS)
+    chord = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # [G, N - 1]
+    with np.errstate(divide="ignore", invalid="ignore"):  # NaN for a boundary without length
+        chord = chord / np.sum(chord, axis=-1, keepdims=True)
+    cumulative = np.concatenate([np.zeros((len(points), 1)), np.cumsum(chord, axis=-1)], axis=-1)
+    bins = (cumulative[:, None, :] <= fractions[None, :, None]).sum(-1)  # np.digitize
+    bins[:, fractions <= 0] = 1
+    bins = np.where(bins <= 0, 1, bins)
+    bins[:, fractions >= 1] = count - 1
+    bins = np.where(bins >= count, count - 1, bins)
+    rows = np.arange(len(points))[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):  # a repeated point: NaN, as in av2
+        share = (fractions - cumulative[rows, bins - 1]) / chord[rows, bins - 1]
+    anchors = points[rows, bins - 1]
+    return anchors + (points[rows, bins] - anchors) * share[..., None]
