@@ -78,3 +78,49 @@ def test_current_index_outside_the_grid_is_rejected():
 def test_bad_dt_is_rejected():
     with pytest.raises(ScenarioError, match="dt"):
         rebuild(t_junction_scenario(), dt=0.0)
+
+
+def _with_boundaries(lane: Lane, left: np.ndarray, right: np.ndarray) -> Lane:
+    return Lane(lane.id, lane.centerline, left_boundary=left, right_boundary=right)
+
+
+@pytest.mark.parametrize(
+    ("broken", "named"),
+    [
+        ("centerline_nan", r"lane 'east'\.centerline: 1 non-finite"),
+        ("boundary_repeated", r"lane 'east'\.left_boundary: degenerate"),
+        ("boundary_inf", r"lane 'east'\.right_boundary: 1 non-finite"),
+        ("area_two_points", r"drivable_areas\[1\]: non-finite, or fewer than 3"),
+        ("velocity_nan", r"track 'car'\.velocity: 1 non-finite"),
+    ],
+)
+def test_one_broken_number_among_sound_ones_is_found_and_named(broken, named):
+    """The scenario's numbers are tested at once; one bad value among them is still named."""
+    scenario = t_junction_scenario()
+    lanes = dict(scenario.lanes)
+    east = lanes["east"].centerline
+    left, right = east + [0.0, 1.75], east - [0.0, 1.75]
+    lanes["east"] = _with_boundaries(lanes["east"], left, right)
+    square = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0], [0.0, 5.0]])
+    areas = [square, square + 10.0]
+    tracks = list(scenario.tracks)
+    assert rebuild(scenario, lanes=lanes, drivable_areas=tuple(areas)).lanes["east"] is not None
+    if broken == "centerline_nan":
+        centerline = east.copy()
+        centerline[1, 0] = np.nan
+        lanes["east"] = Lane("east", centerline)
+    elif broken == "boundary_repeated":
+        lanes["east"] = _with_boundaries(lanes["east"], np.repeat(left[:1], 3, axis=0), right)
+    elif broken == "boundary_inf":
+        bad = right.copy()
+        bad[-1, 1] = np.inf
+        lanes["east"] = _with_boundaries(lanes["east"], left, bad)
+    elif broken == "area_two_points":
+        areas[1] = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 0.0]])
+    else:
+        car = tracks[0]
+        velocity = car.velocity.copy()
+        velocity[3, 0] = np.nan
+        tracks[0] = type(car)(car.id, car.type, car.position, car.heading, velocity, car.valid)
+    with pytest.raises(ScenarioError, match=named):
+        rebuild(scenario, lanes=lanes, drivable_areas=tuple(areas), tracks=tracks)

@@ -215,9 +215,9 @@ def _check_shape(scenario_id: str, where: str, values: np.ndarray, shape: tuple)
         _fail(scenario_id, where, f"expected shape {expected}, got {list(values.shape)}")
 
 
-def _check_boundaries(scenario_id: str, where: str, lane: Lane) -> None:
+def _check_boundaries(scenario_id: str, where: str, lane: Lane, check_numbers: bool) -> None:
     """Fail unless ``lane`` has both boundaries (finite ``[N, 2]``, >= 2 distinct points) or
-    neither."""
+    neither; the finite and distinct tests only with ``check_numbers``."""
     boundaries = (lane.left_boundary, lane.right_boundary)
     if (boundaries[0] is None) != (boundaries[1] is None):
         _fail(scenario_id, where, "has one boundary; give both or neither")
@@ -226,9 +226,55 @@ def _check_boundaries(scenario_id: str, where: str, lane: Lane) -> None:
             continue
         values = np.asarray(boundary)
         _check_shape(scenario_id, f"{where}.{name}", values, (None, 2))
-        _check_finite(scenario_id, f"{where}.{name}", values)
-        if usable_polyline(values) is None:
-            _fail(scenario_id, f"{where}.{name}", "degenerate: fewer than 2 distinct points")
+        if check_numbers:
+            _check_finite(scenario_id, f"{where}.{name}", values)
+            if usable_polyline(values) is None:
+                _fail(scenario_id, f"{where}.{name}", "degenerate: fewer than 2 distinct points")
+
+
+def _distinct_points(lines: list[np.ndarray]) -> np.ndarray | None:
+    """``[L]`` how many distinct points (steps longer than ``MIN_DISTINCT_POINT_SPACING``,
+    plus one) each of the polylines ``lines`` ``[N, 2]`` (N >= 1) has, all measured at once;
+    None where one is not such an array or holds a non-finite value."""
+    if not lines:
+        return np.zeros(0, int)
+    if any(line.ndim != 2 or line.shape[1:] != (2,) or not len(line) for line in lines):
+        return None
+    points = np.concatenate(lines)
+    if not np.all(np.isfinite(points)):
+        return None
+    sizes = np.array([len(line) for line in lines])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    distinct = np.linalg.norm(np.diff(points, axis=0), axis=1) > MIN_DISTINCT_POINT_SPACING
+    distinct = np.append(distinct, False)
+    distinct[starts + sizes - 1] = False  # the step from a polyline's last point to the next
+    return 1 + np.add.reduceat(distinct.astype(int), starts)
+
+
+def _numbers_sound(scenario: Scenario) -> bool:
+    """True when every centreline and boundary is a finite ``[N, 2]`` polyline of at least 2
+    distinct points, every drivable area one of at least 3 and every track field finite,
+    tested for the whole scenario at once; False leaves these tests to the item-by-item
+    checks, which name the first failure."""
+    lanes = scenario.lanes.values()
+    lines = [np.asarray(lane.centerline) for lane in lanes] + [
+        np.asarray(boundary)
+        for lane in lanes
+        for boundary in (lane.left_boundary, lane.right_boundary)
+        if boundary is not None
+    ]
+    lane_points = _distinct_points(lines)
+    area_points = _distinct_points([np.asarray(area) for area in scenario.drivable_areas])
+    if lane_points is None or area_points is None:
+        return False
+    if np.any(lane_points < 2) or np.any(area_points < 3):
+        return False
+    fields = [
+        np.asarray(getattr(track, name), dtype=float).ravel()
+        for track in scenario.tracks
+        for name in ("position", "heading", "velocity")
+    ]
+    return not fields or bool(np.all(np.isfinite(np.concatenate(fields))))
 
 
 def validate_scenario(scenario: Scenario) -> None:
@@ -236,17 +282,39 @@ def validate_scenario(scenario: Scenario) -> None:
     sid = scenario.id
     if not (np.isfinite(scenario.dt) and scenario.dt > 0):
         _fail(sid, "dt", f"must be a positive number of seconds, got {scenario.dt}")
+    check_numbers = not _numbers_sound(scenario)
+    _validate_lanes(scenario, check_numbers)
+    for i, polygon in enumerate(scenario.drivable_areas):
+        where = f"drivable_areas[{i}]"
+        _check_shape(sid, where, np.asarray(polygon), (None, 2))
+        if check_numbers and usable_polyline(polygon, min_points=3) is None:
+            _fail(sid, where, "non-finite, or fewer than 3 distinct points")
     lane_ids = set(scenario.lanes)
+    for i, control in enumerate(scenario.traffic_controls):
+        where = f"traffic_controls[{i}]"
+        position = np.asarray(control.position)
+        _check_shape(sid, f"{where}.position", position, (2,))
+        _check_finite(sid, f"{where}.position", position)
+        if control.lane_id not in lane_ids:
+            _fail(sid, f"{where}.lane_id", f"unknown lane id {control.lane_id!r}")
+    _validate_tracks(scenario, check_numbers)
+
+
+def _validate_lanes(scenario: Scenario, check_numbers: bool) -> None:
+    """The lane checks of :func:`validate_scenario`; the finite and distinct-point tests only
+    with ``check_numbers``."""
+    sid, lane_ids = scenario.id, set(scenario.lanes)
     for key, lane in scenario.lanes.items():
         where = f"lane {lane.id!r}"
         if key != lane.id:
             _fail(sid, where, f"stored under key {key!r}")
         centerline = np.asarray(lane.centerline)
         _check_shape(sid, f"{where}.centerline", centerline, (None, 2))
-        _check_finite(sid, f"{where}.centerline", centerline)
-        steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
-        if np.count_nonzero(steps > MIN_DISTINCT_POINT_SPACING) < 1:
-            _fail(sid, f"{where}.centerline", "degenerate: fewer than 2 distinct points")
+        if check_numbers:
+            _check_finite(sid, f"{where}.centerline", centerline)
+            steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
+            if np.count_nonzero(steps > MIN_DISTINCT_POINT_SPACING) < 1:
+                _fail(sid, f"{where}.centerline", "degenerate: fewer than 2 distinct points")
         for name in ("successors", "predecessors", "left_neighbours", "right_neighbours"):
             unknown = [other for other in getattr(lane, name) if other not in lane_ids]
             if unknown:
@@ -257,27 +325,21 @@ def validate_scenario(scenario: Scenario) -> None:
             _fail(sid, f"{where}.speed_limit", f"must be positive m/s, got {lane.speed_limit}")
         if lane.width is not None and not (np.isfinite(lane.width) and lane.width > 0):
             _fail(sid, f"{where}.width", f"must be a positive number of metres, got {lane.width}")
-        _check_boundaries(sid, where, lane)
+        _check_boundaries(sid, where, lane, check_numbers)
         if lane.in_intersection not in (None, True, False):
             _fail(
                 sid,
                 f"{where}.in_intersection",
                 f"must be True, False or None, got {lane.in_intersection!r}",
             )
-    for i, polygon in enumerate(scenario.drivable_areas):
-        where = f"drivable_areas[{i}]"
-        _check_shape(sid, where, np.asarray(polygon), (None, 2))
-        if usable_polyline(polygon, min_points=3) is None:
-            _fail(sid, where, "non-finite, or fewer than 3 distinct points")
-    for i, control in enumerate(scenario.traffic_controls):
-        where = f"traffic_controls[{i}]"
-        position = np.asarray(control.position)
-        _check_shape(sid, f"{where}.position", position, (2,))
-        _check_finite(sid, f"{where}.position", position)
-        if control.lane_id not in lane_ids:
-            _fail(sid, f"{where}.lane_id", f"unknown lane id {control.lane_id!r}")
+
+
+def _validate_tracks(scenario: Scenario, check_numbers: bool) -> None:
+    """The track checks of :func:`validate_scenario`; the finite tests only with
+    ``check_numbers``."""
     if not scenario.tracks:
         return
+    sid = scenario.id
     num_steps = len(scenario.tracks[0].valid)
     if not 0 <= scenario.current_index < num_steps:
         _fail(sid, "current_index", f"{scenario.current_index} outside [0, {num_steps})")
@@ -295,4 +357,5 @@ def validate_scenario(scenario: Scenario) -> None:
         ):
             values = np.asarray(getattr(track, name))
             _check_shape(sid, f"{where}.{name}", values, shape)
-            _check_finite(sid, f"{where}.{name}", values)
+            if check_numbers:
+                _check_finite(sid, f"{where}.{name}", values)
