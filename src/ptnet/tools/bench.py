@@ -380,6 +380,7 @@ def bench_av2(repeats: int, root: Path) -> None:
     from ptnet.data.samples.builder import SampleBuilder
     from ptnet.data.sources.av2.common import import_av2
     from ptnet.data.sources.av2.motion import Av2MotionSource
+    from ptnet.tools.stage_clock import StageClock, av2_load_stages
 
     folder = root / "motion_forecasting"
     if not folder.is_dir():
@@ -407,8 +408,13 @@ def bench_av2(repeats: int, root: Path) -> None:
     report(
         "5. AV2 scenario: our load + convert + samples vs bare av2 load",
         *paired_median_seconds(ours, bare, repeats),
-        3.0,
+        1.5,
     )
+    with StageClock(av2_load_stages()) as clock:
+        start = time.perf_counter()
+        for _ in range(repeats):
+            ours()
+    print(f"   ours per stage, ms: {clock.line(time.perf_counter() - start, repeats)}", flush=True)
 
 
 class _BatchClock(L.Callback):
@@ -473,17 +479,20 @@ def bench_scale(root: Path, scenarios: int) -> None:
     from ptnet.data.samples.builder import SampleBuilder
     from ptnet.data.sources.av2.common import import_av2
     from ptnet.data.sources.av2.motion import Av2MotionSource
+    from ptnet.tools.stage_clock import StageClock, av2_load_stages
 
     serialization = import_av2("datasets.motion_forecasting.scenario_serialization")
     map_api = import_av2("map.map_api")
     source = Av2MotionSource(root, splits={"train": "train", "val": "train", "test": "train"})
     records = source.records()[:scenarios]
     builder = SampleBuilder(SampleConfig(population="focal"), 49, 60, 0.1)
-    start = time.perf_counter()
-    for record in records:
-        for scenario in source.load(record):
-            builder.build(scenario)
-    ours = (time.perf_counter() - start) / len(records)
+    with StageClock(av2_load_stages()) as clock:
+        start = time.perf_counter()
+        for record in records:
+            for scenario in source.load(record):
+                builder.build(scenario)
+        ours_total = time.perf_counter() - start
+    ours = ours_total / len(records)
     start = time.perf_counter()
     for record in records:
         parquet, archive = (next((root / record).glob(f"{kind}_*")) for kind in ("scenario", "log"))
@@ -501,6 +510,7 @@ def bench_scale(root: Path, scenarios: int) -> None:
         f"{builder.summary.actors_kept / len(records):.2f} samples per scenario",
         flush=True,
     )
+    print(f"   ours per stage, ms per scenario: {clock.line(ours_total, len(records))}", flush=True)
 
 
 def trainer_seconds_per_batch(model: str, datamodule, batches: int) -> float:
