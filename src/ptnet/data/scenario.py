@@ -15,6 +15,7 @@ preprocessing summary counts and names.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,13 +85,39 @@ def usable_polyline(points, min_points: int = 2) -> np.ndarray | None:
     """``points`` as a float ``[N, 2]`` array (xy of ``[N, 2+]``), or None where they are not
     a polyline of at least ``min_points`` distinct finite points (the input of a converter's
     :data:`DEGENERATE_BOUNDARY` / :data:`DEGENERATE_DRIVABLE_AREA` repairs)."""
-    array = np.asarray(points, dtype=np.float64)
-    if array.ndim != 2 or array.shape[1] < 2 or not np.all(np.isfinite(array[:, :2])):
-        return None
-    array = array[:, :2]
-    steps = np.linalg.norm(np.diff(array, axis=0), axis=1)
-    distinct = 1 + np.count_nonzero(steps > MIN_DISTINCT_POINT_SPACING) if len(array) else 0
-    return array if distinct >= min_points else None
+    return usable_polylines([points], min_points)[0]
+
+
+def usable_polylines(lines: Sequence, min_points: int = 2) -> list[np.ndarray | None]:
+    """:func:`usable_polyline` of each of ``lines``, their points measured all at once."""
+    arrays = [np.asarray(points, dtype=np.float64) for points in lines]
+    shaped = [k for k, array in enumerate(arrays) if array.ndim == 2 and array.shape[1] >= 2]
+    xy = [arrays[k][:, :2] for k in shaped]
+    usable: list[np.ndarray | None] = [None] * len(arrays)
+    for k, line, count in zip(shaped, xy, distinct_points(xy), strict=True):
+        if count >= min_points:
+            usable[k] = line
+    return usable
+
+
+def distinct_points(lines: Sequence[np.ndarray]) -> np.ndarray:
+    """``[L]`` the distinct points of each of the polylines ``lines`` ``[N, 2]`` (one plus the
+    steps longer than ``MIN_DISTINCT_POINT_SPACING``; 0 for no points or a non-finite one),
+    all measured at once."""
+    sizes = np.array([len(line) for line in lines], dtype=int)
+    counts = np.zeros(len(lines), dtype=int)
+    filled = np.flatnonzero(sizes)
+    if not len(filled):
+        return counts
+    points = np.concatenate([lines[k] for k in filled])
+    sizes = sizes[filled]
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    finite = np.logical_and.reduceat(np.isfinite(points).all(1), starts)
+    distinct = np.linalg.norm(np.diff(points, axis=0), axis=1) > MIN_DISTINCT_POINT_SPACING
+    distinct = np.append(distinct, False)
+    distinct[starts + sizes - 1] = False  # the step from a polyline's last point to the next
+    counts[filled] = np.where(finite, 1 + np.add.reduceat(distinct.astype(int), starts), 0)
+    return counts
 
 
 @dataclass(frozen=True)
@@ -232,25 +259,6 @@ def _check_boundaries(scenario_id: str, where: str, lane: Lane, check_numbers: b
                 _fail(scenario_id, f"{where}.{name}", "degenerate: fewer than 2 distinct points")
 
 
-def _distinct_points(lines: list[np.ndarray]) -> np.ndarray | None:
-    """``[L]`` how many distinct points (steps longer than ``MIN_DISTINCT_POINT_SPACING``,
-    plus one) each of the polylines ``lines`` ``[N, 2]`` (N >= 1) has, all measured at once;
-    None where one is not such an array or holds a non-finite value."""
-    if not lines:
-        return np.zeros(0, int)
-    if any(line.ndim != 2 or line.shape[1:] != (2,) or not len(line) for line in lines):
-        return None
-    points = np.concatenate(lines)
-    if not np.all(np.isfinite(points)):
-        return None
-    sizes = np.array([len(line) for line in lines])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    distinct = np.linalg.norm(np.diff(points, axis=0), axis=1) > MIN_DISTINCT_POINT_SPACING
-    distinct = np.append(distinct, False)
-    distinct[starts + sizes - 1] = False  # the step from a polyline's last point to the next
-    return 1 + np.add.reduceat(distinct.astype(int), starts)
-
-
 def _numbers_sound(scenario: Scenario) -> bool:
     """True when every centreline and boundary is a finite ``[N, 2]`` polyline of at least 2
     distinct points, every drivable area one of at least 3 and every track field finite,
@@ -263,11 +271,10 @@ def _numbers_sound(scenario: Scenario) -> bool:
         for boundary in (lane.left_boundary, lane.right_boundary)
         if boundary is not None
     ]
-    lane_points = _distinct_points(lines)
-    area_points = _distinct_points([np.asarray(area) for area in scenario.drivable_areas])
-    if lane_points is None or area_points is None:
+    areas = [np.asarray(area) for area in scenario.drivable_areas]
+    if any(line.ndim != 2 or line.shape[1:] != (2,) for line in lines + areas):
         return False
-    if np.any(lane_points < 2) or np.any(area_points < 3):
+    if np.any(distinct_points(lines) < 2) or np.any(distinct_points(areas) < 3):
         return False
     fields = [
         np.asarray(getattr(track, name), dtype=float).ravel()

@@ -29,8 +29,8 @@ def ladder_centerlines(
     others = sorted(set(range(len(pairs))) - set(regular))
     if not regular:
         return {}, others
-    left = _resampled_arcs([np.asarray(pairs[k][0]) for k in regular])
-    right = _resampled_arcs([np.asarray(pairs[k][1]) for k in regular])
+    arcs = _resampled_arcs([np.asarray(pairs[k][side]) for side in (0, 1) for k in regular])
+    left, right = arcs[: len(regular)], arcs[len(regular) :]
     return {k: (a + b) / 2.0 for k, a, b in zip(regular, left, right, strict=True)}, others
 
 
@@ -47,11 +47,12 @@ def _regular(left: np.ndarray, right: np.ndarray) -> bool:
 
 def _resampled_arcs(lines: list[np.ndarray]) -> list[np.ndarray]:
     """``[CENTERLINE_POINTS, D]`` each of ``lines`` (``[N, D]``, N >= 2) resampled as av2's
-    ``interp_arc`` does, lines of the same N at once."""
+    ``interp_arc`` does, lines of the same shape and dtype at once."""
+    groups: dict[tuple, list[int]] = {}
+    for k, line in enumerate(lines):
+        groups.setdefault((line.shape, line.dtype.str), []).append(k)
     out: list[np.ndarray] = [np.empty(0)] * len(lines)
-    counts = np.array([len(line) for line in lines])
-    for count in np.unique(counts):
-        members = np.flatnonzero(counts == count)
+    for members in groups.values():
         resampled = _resampled_group(np.stack([lines[k] for k in members]))
         for row, k in enumerate(members):
             out[k] = resampled[row]

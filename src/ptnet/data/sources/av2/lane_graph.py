@@ -41,14 +41,14 @@ from ptnet.data.scenario import (
     DEGENERATE_BOUNDARY,
     DEGENERATE_DRIVABLE_AREA,
     DEGENERATE_LANE,
-    MIN_DISTINCT_POINT_SPACING,
     UNKNOWN_LANE_LINK,
     UNKNOWN_LANE_WIDTH,
     Lane,
     Repair,
+    distinct_points,
     listed,
     repairs_made,
-    usable_polyline,
+    usable_polylines,
 )
 from ptnet.data.sources.av2.centerline import ladder_centerlines
 from ptnet.data.sources.av2.lane_width import boundary_widths
@@ -87,7 +87,8 @@ def lanes_from_map(
     widths = dict(
         zip(centerlines, boundary_widths([sides[sid] for sid in centerlines]), strict=True)
     )
-    boundaries = {sid: _boundaries(*sides[sid]) for sid in centerlines}
+    usable = iter(usable_polylines([side for sid in centerlines for side in sides[sid]]))
+    boundaries = {sid: _both_or_neither(next(usable), next(usable)) for sid in centerlines}
     unknown: list[str] = []
 
     def known(sid: int, name: str, others: list[int | None]) -> list[int]:
@@ -126,13 +127,11 @@ def lanes_from_map(
     return lanes, _map_repairs(map_file, degenerate, unknown, no_width, no_boundary)
 
 
-def _boundaries(
-    left_xyz: np.ndarray, right_xyz: np.ndarray
+def _both_or_neither(
+    left: np.ndarray | None, right: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-    """The xy left and right boundaries ``[N, 2]`` (metres) of an av2 lane segment from their
-    points ``[N, 3]``, or ``(None, None)`` where either is not a polyline of 2 distinct finite
-    points."""
-    left, right = usable_polyline(left_xyz), usable_polyline(right_xyz)
+    """A segment's usable xy boundaries ``[N, 2]`` (metres), or ``(None, None)`` where either
+    is not a polyline of 2 distinct finite points."""
     return (None, None) if left is None or right is None else (left, right)
 
 
@@ -143,8 +142,9 @@ def drivable_areas_from_map(
     ``av2.map.map_api.ArgoverseStaticMap``, and a repair naming those dropped (fewer than 3
     distinct points, or a non-finite one)."""
     areas, dropped = [], []
-    for area_id, area in static_map.vector_drivable_areas.items():
-        polygon = usable_polyline(area.xyz, min_points=3)
+    found = static_map.vector_drivable_areas
+    polygons = usable_polylines([area.xyz for area in found.values()], min_points=3)
+    for area_id, polygon in zip(found, polygons, strict=True):
         if polygon is None:
             dropped.append(str(area_id))
         else:
@@ -179,16 +179,10 @@ def _segment_centerlines(
             ladders[k] = static_map.get_lane_segment_centerline(ids[k])
         except (ValueError, IndexError):  # av2 fails on a boundary without points
             ladders[k] = np.zeros((0, 2))
-    centerlines: dict[int, np.ndarray] = {}
-    degenerate: set[int] = set()
-    for k, sid in enumerate(ids):
-        centerline = np.asarray(ladders[k], float)[:, :2]
-        steps = np.linalg.norm(np.diff(centerline, axis=0), axis=1)
-        if np.all(np.isfinite(centerline)) and np.any(steps > MIN_DISTINCT_POINT_SPACING):
-            centerlines[sid] = centerline
-        else:
-            degenerate.add(sid)
-    return centerlines, degenerate
+    xy = [np.asarray(ladders[k], float)[:, :2] for k in range(len(ids))]
+    distinct = distinct_points(xy)
+    centerlines = {sid: xy[k] for k, sid in enumerate(ids) if distinct[k] >= 2}
+    return centerlines, {sid for k, sid in enumerate(ids) if distinct[k] < 2}
 
 
 def _map_repairs(
