@@ -185,6 +185,23 @@ class PathCounts:
             setattr(self, name, getattr(self, name) + getattr(other, name))
 
 
+def _arc_lengths(polylines: list[np.ndarray]) -> list[np.ndarray]:
+    """:func:`~ptnet.data.geometry.arc_length` of each of ``polylines`` ``[P, 2]``, those of
+    the same shape and dtype at once (the same sums, to the bit)."""
+    groups: dict[tuple, list[int]] = {}
+    for k, line in enumerate(polylines):
+        line = np.asarray(line)
+        groups.setdefault((line.shape, line.dtype.str), []).append(k)
+    out: list[np.ndarray] = [np.empty(0)] * len(polylines)
+    for members in groups.values():
+        lines = np.stack([np.asarray(polylines[k]) for k in members])
+        steps = np.linalg.norm(np.diff(lines, axis=1), axis=-1)
+        lengths = np.concatenate([np.zeros((len(lines), 1)), np.cumsum(steps, axis=1)], axis=1)
+        for row, k in enumerate(members):
+            out[k] = lengths[row]
+    return out
+
+
 class LaneIndex:
     """Per-scenario lane geometry, prepared once for all actors of the scenario: centreline
     segments, the lane areas (:func:`~ptnet.data.lane_areas.lane_polygon`, ``default_width``
@@ -194,16 +211,18 @@ class LaneIndex:
     def __init__(self, scenario: Scenario, default_width: float = DEFAULT_LANE_WIDTH) -> None:
         self.scenario = scenario
         self.lane_ids = list(scenario.lanes)
-        self.lengths = {lid: arc_length(lane.centerline) for lid, lane in scenario.lanes.items()}
-        starts, ends, owners = [], [], []
-        for k, lane in enumerate(scenario.lanes.values()):
-            c = np.asarray(lane.centerline, dtype=np.float64)
-            starts.append(c[:-1])
-            ends.append(c[1:])
-            owners.append(np.full(len(c) - 1, k))
-        self.seg_start = np.concatenate(starts) if starts else np.zeros((0, 2))
-        self.seg_end = np.concatenate(ends) if ends else np.zeros((0, 2))
-        self.seg_lane = np.concatenate(owners) if owners else np.zeros(0, dtype=int)
+        lanes = scenario.lanes.values()
+        lengths = _arc_lengths([lane.centerline for lane in lanes])
+        self.lengths = dict(zip(self.lane_ids, lengths, strict=True))
+        centerlines = [np.asarray(lane.centerline, dtype=np.float64) for lane in lanes]
+        sizes = np.array([len(c) for c in centerlines], dtype=int)
+        points = np.concatenate(centerlines) if centerlines else np.zeros((0, 2))
+        first = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+        inner = np.ones(len(points), bool)
+        inner[first + sizes - 1] = False  # a lane's last point starts no segment
+        self.seg_start = points[inner]
+        self.seg_end = points[np.flatnonzero(inner) + 1]
+        self.seg_lane = np.repeat(np.arange(len(sizes)), sizes - 1)
         self.seg_offset = np.searchsorted(self.seg_lane, np.arange(len(self.lane_ids) + 1))
         polygons = [lane_polygon(lane, default_width) for lane in scenario.lanes.values()]
         self.lane_areas = Areas(polygons)

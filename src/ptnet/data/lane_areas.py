@@ -55,16 +55,17 @@ class Areas:
 
     def __init__(self, polygons: list[np.ndarray]) -> None:
         self.count = len(polygons)
-        self.edge_start = np.concatenate(polygons) if polygons else np.zeros((0, 2))
-        self.edge_end = (
-            np.concatenate([np.roll(p, -1, axis=0) for p in polygons])
-            if polygons
-            else np.zeros((0, 2))
-        )
         sizes = np.array([len(p) for p in polygons], dtype=int)
         self.edge_offset = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-        self.box_low = np.array([p.min(0) for p in polygons]).reshape(-1, 2)
-        self.box_high = np.array([p.max(0) for p in polygons]).reshape(-1, 2)
+        if not polygons:
+            self.edge_start = self.edge_end = self.box_low = self.box_high = np.zeros((0, 2))
+            return
+        self.edge_start = np.concatenate(polygons)
+        following = np.arange(1, len(self.edge_start) + 1)
+        following[self.edge_offset[1:] - 1] = self.edge_offset[:-1]  # the last point closes
+        self.edge_end = self.edge_start[following]
+        self.box_low = np.minimum.reduceat(self.edge_start, self.edge_offset[:-1])
+        self.box_high = np.maximum.reduceat(self.edge_start, self.edge_offset[:-1])
 
     def near_boxes(self, low: np.ndarray, high: np.ndarray, margin: float) -> np.ndarray:
         """Indices of the polygons whose bounding box, grown by ``margin`` metres, overlaps
