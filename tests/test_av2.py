@@ -117,9 +117,9 @@ def _violation_rates(arrays: list[dict[str, np.ndarray]]) -> dict[str, float]:
 
 
 def _boundary(points) -> SimpleNamespace:
-    """An av2 ``Polyline`` stand-in: ``xyz`` ``[N, 3]``."""
+    """An av2 ``Polyline`` stand-in: ``waypoints``, av2 ``Point`` s with z = 0."""
     points = np.asarray(points, float).reshape(-1, 2)
-    return SimpleNamespace(xyz=np.concatenate([points, np.zeros((len(points), 1))], axis=1))
+    return SimpleNamespace(waypoints=[SimpleNamespace(x=x, y=y, z=0.0) for x, y in points])
 
 
 def _segment(

@@ -209,8 +209,13 @@ def test_lane_areas_come_from_the_boundaries_or_the_width():
     )
 
 
+def _points(points) -> list[SimpleNamespace]:
+    """av2 ``Point`` stand-ins of ``points`` ``[N, 3]``."""
+    return [SimpleNamespace(x=x, y=y, z=z) for x, y, z in np.asarray(points, float)]
+
+
 def _segment(left, right):
-    boundary = lambda points: SimpleNamespace(xyz=np.asarray(points, float))  # noqa: E731
+    boundary = lambda points: SimpleNamespace(waypoints=_points(points))  # noqa: E731
     return SimpleNamespace(
         lane_type=SimpleNamespace(value="VEHICLE"),
         successors=[],
@@ -228,7 +233,7 @@ def _segment(left, right):
 )
 def test_a_broken_boundary_is_a_counted_repair(left):
     segments = {1: _segment(left, [[0.0, -2.0, 0.0], [10.0, -2.0, 0.0]])}
-    area = SimpleNamespace(xyz=np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [np.nan, 1.0, 0.0]]))
+    area = SimpleNamespace(area_boundary=_points([[0, 0, 0], [1.0, 0, 0], [np.nan, 1.0, 0]]))
     static_map = SimpleNamespace(
         vector_lane_segments=segments,
         get_lane_segment_centerline=lambda sid: np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]),

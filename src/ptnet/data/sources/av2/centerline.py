@@ -25,24 +25,32 @@ def ladder_centerlines(
     """The midpoint-ladder centerlines ``[CENTERLINE_POINTS, D]`` of the segments given as
     ``(left, right)`` boundary points ``[N, D]`` (D = 2 or 3, metres), by index, and the
     indices of the segments this leaves to av2 (see the module doc)."""
-    regular = [k for k, pair in enumerate(pairs) if _regular(*pair)]
+    sides = [(np.asarray(left), np.asarray(right)) for left, right in pairs]
+    regular = _regular(sides)
     others = sorted(set(range(len(pairs))) - set(regular))
     if not regular:
         return {}, others
-    arcs = _resampled_arcs([np.asarray(pairs[k][side]) for side in (0, 1) for k in regular])
+    arcs = _resampled_arcs([sides[k][side] for side in (0, 1) for k in regular])
     left, right = arcs[: len(regular)], arcs[len(regular) :]
     return {k: (a + b) / 2.0 for k, a, b in zip(regular, left, right, strict=True)}, others
 
 
-def _regular(left: np.ndarray, right: np.ndarray) -> bool:
-    """Both boundaries are finite ``[N >= 2, D]`` arrays of the same D in (2, 3)."""
-    sides = [np.asarray(left), np.asarray(right)]
-    return (
-        all(side.ndim == 2 and len(side) >= 2 for side in sides)
-        and sides[0].shape[1] == sides[1].shape[1]
-        and sides[0].shape[1] in (2, 3)
-        and all(np.all(np.isfinite(side)) for side in sides)
-    )
+def _regular(sides: list[tuple[np.ndarray, np.ndarray]]) -> list[int]:
+    """The indices of the boundary pairs that are finite ``[N >= 2, D]`` arrays of the same D
+    in (2, 3), their values tested at once."""
+    shaped = [
+        k
+        for k, (left, right) in enumerate(sides)
+        if left.ndim == right.ndim == 2
+        and min(len(left), len(right)) >= 2
+        and left.shape[1] == right.shape[1] in (2, 3)
+    ]
+    if not shaped:
+        return []
+    values = [side.ravel() for k in shaped for side in sides[k]]
+    starts = np.cumsum([0] + [len(v) for v in values[:-1]])
+    finite = np.logical_and.reduceat(np.isfinite(np.concatenate(values)), starts)
+    return [k for k, both in zip(shaped, finite.reshape(-1, 2).all(1), strict=True) if both]
 
 
 def _resampled_arcs(lines: list[np.ndarray]) -> list[np.ndarray]:

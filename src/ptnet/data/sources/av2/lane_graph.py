@@ -79,7 +79,7 @@ def lanes_from_map(
     all_segments = static_map.vector_lane_segments
     segments = {sid: seg for sid, seg in all_segments.items() if seg.lane_type.value in lane_types}
     sides = {
-        sid: (_points(seg.left_lane_boundary), _points(seg.right_lane_boundary))
+        sid: (_points(seg.left_lane_boundary.waypoints), _points(seg.right_lane_boundary.waypoints))
         for sid, seg in segments.items()
     }
     centerlines, degenerate = _segment_centerlines(static_map, sides)
@@ -143,7 +143,7 @@ def drivable_areas_from_map(
     distinct points, or a non-finite one)."""
     areas, dropped = [], []
     found = static_map.vector_drivable_areas
-    polygons = usable_polylines([area.xyz for area in found.values()], min_points=3)
+    polygons = usable_polylines([_points(area.area_boundary) for area in found.values()], 3)
     for area_id, polygon in zip(found, polygons, strict=True):
         if polygon is None:
             dropped.append(str(area_id))
@@ -158,12 +158,11 @@ def drivable_areas_from_map(
     return tuple(areas), repairs_made(repair)
 
 
-def _points(boundary: Any) -> np.ndarray:
-    """The points ``[N, 3]`` of an av2 boundary polyline (``[0, 3]`` for one without points)."""
-    try:
-        return boundary.xyz
-    except ValueError:  # av2 stacks no waypoints
-        return np.zeros((0, 3))
+def _points(points: list[Any]) -> np.ndarray:
+    """``[N, 3]`` the av2 ``Point`` s ``points`` (a ``Polyline`` 's waypoints, a drivable
+    area's boundary), the values of av2's ``xyz`` (which stacks one array per point) read in
+    one go; ``[0, 3]`` for none."""
+    return np.array([(point.x, point.y, point.z) for point in points]).reshape(-1, 3)
 
 
 def _segment_centerlines(

@@ -28,19 +28,41 @@ def boundary_widths(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[floa
     (at arc-length fractions ``(k + 0.5) / WIDTH_SAMPLES``) from the other boundary polyline (its
     end segments extended as rays), the two directions averaged. None for a boundary of fewer
     than 2 points, a non-finite point or a length of at most ``MIN_DISTINCT_POINT_SPACING``,
-    and for a width that is not positive."""
+    and for a width that is not positive. Lanes of similar point counts are measured together
+    (padded to the next power of two), so a long boundary does not pad every other one."""
     sides = [[np.asarray(side, float) for side in pair] for pair in pairs]
     shaped = [
         k
         for k, pair in enumerate(sides)
         if all(side.ndim == 2 and len(side) >= 2 and side.shape[1] >= 2 for side in pair)
     ]
-    shaped = [k for k in shaped if all(np.all(np.isfinite(side[:, :2])) for side in sides[k])]
     widths: list[float | None] = [None] * len(pairs)
-    if not shaped:
+    buckets: dict[int, list[int]] = {}
+    for k in shaped:
+        longest = max(len(side) for side in sides[k])
+        buckets.setdefault(1 << (longest - 1).bit_length(), []).append(k)
+    for members in buckets.values():
+        bucket_widths = _bucket_widths([[side[:, :2] for side in sides[k]] for k in members])
+        for k, width in zip(members, bucket_widths, strict=True):
+            widths[k] = width
+    return widths
+
+
+def _bucket_widths(pairs: list[list[np.ndarray]]) -> list[float | None]:
+    """:func:`boundary_widths` of ``pairs`` of xy boundaries ``[N, 2]`` (N >= 2), at once."""
+    left, left_count = _padded([pair[0] for pair in pairs])
+    right, right_count = _padded([pair[1] for pair in pairs])
+    finite = np.isfinite(left).all((1, 2)) & np.isfinite(right).all((1, 2))
+    widths: list[float | None] = [None] * len(pairs)
+    rows = np.flatnonzero(finite)
+    if not len(rows):
         return widths
-    left, left_count = _padded([sides[k][0][:, :2] for k in shaped])
-    right, right_count = _padded([sides[k][1][:, :2] for k in shaped])
+    left, left_count, right, right_count = (
+        left[rows],
+        left_count[rows],
+        right[rows],
+        right_count[rows],
+    )
     left_length, right_length = _arc_lengths(left), _arc_lengths(right)
     gaps = [
         _mean_gap(left, left_length[:, -1], right, right_count),
@@ -49,10 +71,10 @@ def boundary_widths(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[floa
     long_enough = (left_length[:, -1] > MIN_DISTINCT_POINT_SPACING) & (
         right_length[:, -1] > MIN_DISTINCT_POINT_SPACING
     )
-    for row, k in enumerate(shaped):
-        width = float((gaps[0][row] + gaps[1][row]) / 2)
-        if long_enough[row] and np.isfinite(width) and width > 0:
-            widths[k] = width
+    width = (gaps[0] + gaps[1]) / 2
+    for row, k in enumerate(rows):
+        if long_enough[row] and np.isfinite(width[row]) and width[row] > 0:
+            widths[k] = float(width[row])
     return widths
 
 
