@@ -3,8 +3,10 @@
 * Lanes are the lane segments whose ``lane_type`` is in ``lane_types`` (default vehicle and bus
   lanes; bike lanes would offer cars goal paths along the kerb). The centerline is the xy part of
   ``ArgoverseStaticMap.get_lane_segment_centerline`` (the midpoint ladder of the left and right
-  boundaries, 10 points), so both datasets get the same centerlines. Segments whose centerline
-  has fewer than 2 distinct points (or a non-finite one, or none) are dropped.
+  boundaries, 10 points; computed for the whole map at once, to av2's bits, by
+  :mod:`ptnet.data.sources.av2.centerline`), so both datasets get the same centerlines.
+  Segments whose centerline has fewer than 2 distinct points (or a non-finite one, or none)
+  are dropped.
 * The lane width (:attr:`~ptnet.data.scenario.Lane.width`) is :func:`boundary_width`: the mean
   distance between the left and right boundaries, measured perpendicular to the opposite
   boundary from 10 points spread evenly along each boundary (both ways, averaged; every lane of

@@ -72,9 +72,9 @@ def _bucket_widths(pairs: list[list[np.ndarray]]) -> list[float | None]:
         right_length[:, -1] > MIN_DISTINCT_POINT_SPACING
     )
     width = (gaps[0] + gaps[1]) / 2
-    for row, k in enumerate(rows):
-        if long_enough[row] and np.isfinite(width[row]) and width[row] > 0:
-            widths[k] = float(width[row])
+    measured = long_enough & np.isfinite(width) & (width > 0)
+    for row in np.flatnonzero(measured):
+        widths[rows[row]] = float(width[row])
     return widths
 
 
