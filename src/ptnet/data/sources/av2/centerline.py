@@ -55,32 +55,41 @@ def _regular(sides: list[tuple[np.ndarray, np.ndarray]]) -> list[int]:
 
 def _resampled_arcs(lines: list[np.ndarray]) -> list[np.ndarray]:
     """``[CENTERLINE_POINTS, D]`` each of ``lines`` (``[N, D]``, N >= 2) resampled as av2's
-    ``interp_arc`` does, lines of the same shape and dtype at once."""
+    ``interp_arc`` does, lines of the same D and dtype at once."""
     groups: dict[tuple, list[int]] = {}
     for k, line in enumerate(lines):
-        groups.setdefault((line.shape, line.dtype.str), []).append(k)
+        groups.setdefault((line.shape[1], line.dtype.str), []).append(k)
     out: list[np.ndarray] = [np.empty(0)] * len(lines)
     for members in groups.values():
-        resampled = _resampled_group(np.stack([lines[k] for k in members]))
+        resampled = _resampled_group([lines[k] for k in members])
         for row, k in enumerate(members):
             out[k] = resampled[row]
     return out
 
 
-def _resampled_group(points: np.ndarray) -> np.ndarray:
-    """``[G, CENTERLINE_POINTS, D]`` the polylines ``points [G, N, D]`` (N >= 2) resampled at
-    equally spaced fractions of their chordal arc length, av2's ``interp_arc`` step by step."""
-    count = points.shape[1]
+def _resampled_group(lines: list[np.ndarray]) -> np.ndarray:
+    """``[G, CENTERLINE_POINTS, D]`` the polylines ``lines`` (``[N_g, D]``, N_g >= 2)
+    resampled at equally spaced fractions of their chordal arc length, av2's ``interp_arc``
+    step by step. The lines are padded to the longest by repeating their last points (zero
+    chords, which no sum or search below reaches), except for each line's total chord length,
+    summed over its own chords (those of lines of one length together) as numpy sums them."""
+    counts = np.array([len(line) for line in lines])
+    index = np.minimum(np.arange(counts.max()), counts[:, None] - 1)
+    points = np.concatenate(lines)[np.concatenate([[0], np.cumsum(counts)[:-1]])[:, None] + index]
     fractions = np.linspace(0, 1, CENTERLINE_POINTS)
-    chord = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # [G, N - 1]
+    chord = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # [G, P - 1], 0 past each end
+    total = np.empty(len(lines))
+    for count in np.unique(counts):
+        rows = np.flatnonzero(counts == count)
+        total[rows] = np.sum(chord[rows, : count - 1], axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):  # NaN for a boundary without length
-        chord = chord / np.sum(chord, axis=-1, keepdims=True)
+        chord = chord / total[:, None]
     cumulative = np.concatenate([np.zeros((len(points), 1)), np.cumsum(chord, axis=-1)], axis=-1)
     bins = (cumulative[:, None, :] <= fractions[None, :, None]).sum(-1)  # np.digitize
+    last = (counts - 1)[:, None]
     bins[:, fractions <= 0] = 1
     bins = np.where(bins <= 0, 1, bins)
-    bins[:, fractions >= 1] = count - 1
-    bins = np.where(bins >= count, count - 1, bins)
+    bins = np.where((bins >= counts[:, None]) | (fractions >= 1), last, bins)
     rows = np.arange(len(points))[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):  # a repeated point: NaN, as in av2
         share = (fractions - cumulative[rows, bins - 1]) / chord[rows, bins - 1]

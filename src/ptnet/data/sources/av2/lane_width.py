@@ -17,6 +17,8 @@ from ptnet.data.scenario import MIN_DISTINCT_POINT_SPACING
 
 WIDTH_SAMPLES = 10
 """Points per boundary at which :func:`boundary_widths` measures the lane width."""
+SMALLEST_BUCKET = 16
+"""Boundary points to which :func:`boundary_widths` pads at least (one bucket for most maps)."""
 RESAMPLE_MIN_STEP = 1e-6
 """Metres; a boundary step this short or shorter is dropped before resampling (as
 :func:`ptnet.data.geometry.resample_polyline` does)."""
@@ -29,7 +31,8 @@ def boundary_widths(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[floa
     end segments extended as rays), the two directions averaged. None for a boundary of fewer
     than 2 points, a non-finite point or a length of at most ``MIN_DISTINCT_POINT_SPACING``,
     and for a width that is not positive. Lanes of similar point counts are measured together
-    (padded to the next power of two), so a long boundary does not pad every other one."""
+    (padded to the next power of two, at least :data:`SMALLEST_BUCKET`), so a long boundary does
+    not pad every other one."""
     sides = [[np.asarray(side, float) for side in pair] for pair in pairs]
     shaped = [
         k
@@ -40,7 +43,7 @@ def boundary_widths(pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[floa
     buckets: dict[int, list[int]] = {}
     for k in shaped:
         longest = max(len(side) for side in sides[k])
-        buckets.setdefault(1 << (longest - 1).bit_length(), []).append(k)
+        buckets.setdefault(max(SMALLEST_BUCKET, 1 << (longest - 1).bit_length()), []).append(k)
     for members in buckets.values():
         bucket_widths = _bucket_widths([[side[:, :2] for side in sides[k]] for k in members])
         for k, width in zip(members, bucket_widths, strict=True):
