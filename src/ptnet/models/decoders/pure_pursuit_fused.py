@@ -5,7 +5,8 @@ The same sim-step law as the reference
 and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
 small tensor operations per step. The forward pass saves only what the backward pass needs: the
 state at the start of every sim step (x, y, the heading's cosine and sine, speed, the previous
-step's turn) and the chosen target segment (with whether the lookahead circle was left on it).
+step's turn), the steering's tanh (the costliest function of a step, not evaluated twice) and
+the chosen target segment (with whether the lookahead circle was left on it).
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
 differentiated). The backward pass recomputes each step from that state and runs the step's
 adjoint in reverse order. Both compute in float64 whatever the input dtype.
@@ -33,6 +34,10 @@ from torch import Tensor
 
 COLUMNS = ("x", "y", "heading", "speed", "acceleration", "curvature")
 """The kernels' output columns, each ``[R, T]``."""
+
+STATE_COLUMNS = 7
+"""Values the forward pass saves per sim step: x, y, the heading's cosine and sine, speed, the
+previous step's turn and the steering's ``tanh(u)``."""
 
 
 def _start_numba_threads() -> None:
@@ -136,12 +141,19 @@ def _target(paths, m, j, found, x, y, sq_lookahead):
 def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
     """The sim step's steering toward the target from the state at its start (position,
     cosine and sine of the heading, speed): ``(lateral, speed_bound, travel_bound,
-    heading_limit, centripetal_limit, limit, u, tanh_u, curvature, turn_bound)``. The step's
-    speed and travel are at most ``speed_bound = speed + half_step_gain`` and ``travel_bound =
-    speed_bound sim_dt``; ``limit = K_t`` is ``min(heading_limit, curvature_limit,
-    centripetal_limit)`` (the last +inf without a centripetal limit) from those bounds, the
-    curvature is ``limit tanh(u)`` with ``u = 2 lateral / (L^2 limit)`` and ``turn_bound =
-    travel_bound curvature``."""
+    heading_limit, centripetal_limit, limit, u, tanh_u, curvature, turn_bound)``
+    (:func:`_steering_limits` and :func:`_saturate`)."""
+    limits = _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)
+    return _saturate(limits, tanh(limits[6]))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
+    """The steering before its saturation: ``(lateral, speed_bound, travel_bound,
+    heading_limit, centripetal_limit, limit, u)``. The step's speed and travel are at most
+    ``speed_bound = speed + half_step_gain`` and ``travel_bound = speed_bound sim_dt``;
+    ``limit = K_t`` is ``min(heading_limit, curvature_limit, centripetal_limit)`` (the last
+    +inf without a centripetal limit) from those bounds and ``u = 2 lateral / (L^2 limit)``."""
     lateral = cos_h * (target_y - y) - sin_h * (target_x - x)
     speed_bound = speed + law.half_step_gain
     travel_bound = speed_bound * law.sim_dt
@@ -152,13 +164,16 @@ def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
         centripetal_limit = law.max_centripetal / max(speed_bound * speed_bound, law.speed_eps)
         limit = min(limit, centripetal_limit)
     u = 2.0 * lateral / (sq_lookahead * limit)
-    tanh_u = tanh(u)
-    curvature = limit * tanh_u
-    turn_bound = travel_bound * curvature
-    return (
-        lateral, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
-        curvature, turn_bound,
-    )  # fmt: skip
+    return lateral, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _saturate(limits, tanh_u):
+    """:func:`_steering_limits`' tuple with ``tanh_u = tanh(u)``, the curvature ``limit tanh_u``
+    and ``turn_bound = travel_bound curvature`` appended (the backward pass passes the forward
+    pass's saved ``tanh_u`` rather than evaluate the tanh again)."""
+    curvature = limits[5] * tanh_u
+    return (*limits, tanh_u, curvature, limits[2] * curvature)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -194,6 +209,9 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
     segment = 0
     accel_sum = 0.0
     curvature_sum = 0.0
+    # The output step k and its sim steps done, counted rather than divided out of the step.
+    k = 0
+    sub = 0
     for step in range(commands.shape[1] * law.substeps):
         count = num_segments if step == 0 else min(law.window, num_segments)
         segment, found, fraction = _search(paths, m, ray, segment, count, x, y, sq_lookahead, law)
@@ -212,18 +230,17 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
             state[r, step, 3] = sin_h
             state[r, step, 4] = speed
             state[r, step, 5] = turn
+            state[r, step, 6] = steering[7]
             segments[r, step] = segment if found else -1 - segment
-        new_speed, travel, turn = _advance(
-            commands[r, step // law.substeps], speed, curvature, turn_bound, turn, law
-        )
+        new_speed, travel, turn = _advance(commands[r, k], speed, curvature, turn_bound, turn, law)
         x = x + cos_h * travel
         y = y + sin_h * travel
         heading = heading + turn
         accel_sum = accel_sum + (new_speed - speed) / law.sim_dt
         curvature_sum = curvature_sum + curvature
         speed = new_speed
-        if (step + 1) % law.substeps == 0:
-            k = step // law.substeps
+        sub += 1
+        if sub == law.substeps:
             outputs[0, r, k] = x
             outputs[1, r, k] = y
             outputs[2, r, k] = heading
@@ -232,6 +249,8 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
             outputs[5, r, k] = curvature_sum / law.substeps
             accel_sum = 0.0
             curvature_sum = 0.0
+            k += 1
+            sub = 0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -395,9 +414,11 @@ def _lane_backward(
     adj_heading = 0.0
     adj_speed = 0.0
     adj_previous_turn = 0.0
+    # The output step k and the sim step's place in it, counted down.
+    k = commands.shape[1] - 1
+    sub = substeps - 1
     for step in range(commands.shape[1] * substeps - 1, -1, -1):
-        k = step // substeps
-        if (step + 1) % substeps == 0:
+        if sub == substeps - 1:
             adj_x += grads[0, r, k]
             adj_y += grads[1, r, k]
             adj_heading += grads[2, r, k]
@@ -419,7 +440,10 @@ def _lane_backward(
         (
             _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
             curvature, turn_bound,
-        ) = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)  # fmt: skip
+        ) = _saturate(
+            _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law),
+            state[r, step, 6],
+        )  # fmt: skip
         travel = _advance(commands[r, k], speed, curvature, turn_bound, previous_turn, law)[1]
 
         # heading += turn, and the next step's cosine factor of this turn.
@@ -446,6 +470,10 @@ def _lane_backward(
             m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y,
             sq_lookahead, grad_paths,
         )  # fmt: skip
+        sub -= 1
+        if sub < 0:
+            k -= 1
+            sub = substeps - 1
     grad_speed[r] = adj_speed
 
 
@@ -481,14 +509,14 @@ def _float64(tensor: Tensor) -> np.ndarray:
 def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
     """The forward kernel on numpy inputs (``sq_lookaheads [R]``, each lane's squared
     lookahead): ``[6, R, T]`` outputs, the saved state
-    ``[R, steps, 6]`` (x, y, cosine and sine of the heading, speed, the previous step's turn)
-    and segment codes
+    ``[R, steps, STATE_COLUMNS]`` (x, y, cosine and sine of the heading, speed, the previous
+    step's turn, the steering's tanh) and segment codes
     ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
     ``save``) and the lane grouping."""
     lanes, num_steps = commands.shape
     saved = lanes if save else 0
     outputs = np.empty((len(COLUMNS), lanes, num_steps))
-    state = np.empty((saved, num_steps * law.substeps, 6))
+    state = np.empty((saved, num_steps * law.substeps, STATE_COLUMNS))
     segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
     lane_order, group_starts = _lane_groups(rows)
     _forward_kernel(
