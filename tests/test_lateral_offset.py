@@ -16,7 +16,7 @@ from ptnet.models.decoders.lateral_offset import (
     DEFAULT_STATIONS,
     LateralOffset,
     OffsetProfile,
-    knot_weights,
+    interpolate_knots,
     lateral_offset,
 )
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
@@ -56,13 +56,13 @@ def test_goal_frame_of_a_circle_has_radial_normals():
     assert frame.stations[5].item() == pytest.approx(0.0, abs=1e-3)
 
 
-def test_knot_weights_interpolate_and_stay_flat_outside():
+def test_knot_profiles_interpolate_and_stay_flat_outside():
     knots = torch.tensor([0.0, 10.0, 30.0])
     stations = torch.tensor([-5.0, 0.0, 5.0, 10.0, 20.0, 30.0, 50.0])
-    weights = knot_weights(stations, knots)
-    values = weights @ torch.tensor([1.0, 3.0, -1.0])
-    torch.testing.assert_close(values, torch.tensor([1.0, 1.0, 2.0, 3.0, 1.0, -1.0, -1.0]))
-    torch.testing.assert_close(weights.sum(-1), torch.ones(7))
+    values = torch.tensor([[1.0, 3.0, -1.0], [0.0, 0.0, 4.0]])
+    profiles = interpolate_knots(values, stations, knots)
+    torch.testing.assert_close(profiles[0], torch.tensor([1.0, 1.0, 2.0, 3.0, 1.0, -1.0, -1.0]))
+    torch.testing.assert_close(profiles[1], torch.tensor([0.0, 0.0, 0.0, 0.0, 2.0, 4.0, 4.0]))
 
 
 def test_zero_outputs_hold_the_measured_offset_and_large_ones_stay_bounded():

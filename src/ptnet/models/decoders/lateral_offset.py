@@ -48,17 +48,19 @@ START_CLIP = 0.99
 """The measured offset enters the atanh clipped to this fraction of the bound."""
 
 
-def knot_weights(stations: Tensor, knot_stations: Tensor) -> Tensor:
-    """``[..., P, K]`` weights of the K knots at each point's station ``stations [..., P]``:
-    linear interpolation between ``knot_stations [K]`` (increasing), flat outside them."""
-    clamped = stations.clamp(float(knot_stations[0]), float(knot_stations[-1]))
-    upper = torch.searchsorted(knot_stations, clamped.contiguous()).clamp(1, len(knot_stations) - 1)
-    low, high = knot_stations[upper - 1], knot_stations[upper]
-    fraction = (clamped - low) / (high - low)
-    weights = stations.new_zeros(*stations.shape, len(knot_stations))
-    weights.scatter_(-1, (upper - 1)[..., None], (1 - fraction)[..., None])
-    weights.scatter_add_(-1, upper[..., None], fraction[..., None])
-    return weights
+def interpolate_knots(values: Tensor, stations: Tensor, knot_stations: Tensor) -> Tensor:
+    """``[..., N, P]`` the profiles ``values [..., N, K]`` at knots ``knot_stations [K]``
+    (increasing) interpolated linearly to each point's station ``stations [..., P]``, flat
+    outside the knots: ``v_0 + sum_k (v_{k+1} - v_k) clamp((s - s_k) / (s_{k+1} - s_k), 0, 1)``,
+    one ramp per knot interval, as elementwise products (a batched matrix product of these small
+    shapes costs several times more on the CPU, its backward too)."""
+    result = values[..., :1].expand(*values.shape[:-1], stations.shape[-1])
+    steps = values.diff(dim=-1)[..., None]  # [..., N, K - 1, 1]
+    for k in range(len(knot_stations) - 1):
+        low, high = float(knot_stations[k]), float(knot_stations[k + 1])
+        ramp = ((stations - low) / (high - low)).clamp(0, 1).to(values.dtype)
+        result = torch.addcmul(result, steps[..., k, :], ramp[..., None, :])
+    return result
 
 
 class OffsetProfile(nn.Module):
@@ -122,8 +124,7 @@ class OffsetProfile(nn.Module):
             )
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
-        weights = knot_weights(frame.stations, self.stations.to(paths.dtype)).to(knots.dtype)
-        point_offsets = torch.einsum("...nk,...pk->...np", knots, weights)
+        point_offsets = interpolate_knots(knots, frame.stations, self.stations)
         return paths[..., None, :, :] + point_offsets[..., None] * frame.normals[..., None, :, :]
 
 

@@ -32,7 +32,7 @@ import torch
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.decoders.lateral_offset import knot_weights
+from ptnet.models.decoders.lateral_offset import interpolate_knots
 from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
 from ptnet.models.layers import MLP
 
@@ -141,8 +141,7 @@ class CurvatureProfile(nn.Module):
     def _bent(self, base: Tensor, raw: Tensor, stations: Tensor) -> tuple[Tensor, Tensor]:
         """Bent curvature ``[..., N, P - 2]`` and its change from ``base [..., P - 2]``."""
         knots = torch.nn.functional.pad(raw, (1, 0))
-        weights = knot_weights(stations[..., 1:-1], self.stations.to(stations.dtype))
-        residual = torch.einsum("...nk,...pk->...np", knots, weights.to(raw.dtype))
+        residual = interpolate_knots(knots, stations[..., 1:-1], self.stations)
         start = self._base_atanh(base)[..., None, :]
         bent = self.max_curvature * torch.tanh(start + residual)
         inside = base.abs()[..., None, :] <= BASE_CLIP * self.max_curvature
