@@ -28,7 +28,9 @@ targets are the issue's. What is timed:
 9. with ``scale_root=DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
    per scenario, our converter and sample builder vs av2's bare load of the same files, and
    scenarios per second per core;
-and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6).
+and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6), and what
+its layers beyond the paper cost (figure 1 without the map-free path, then without the lateral
+offsets as well).
 Figures 1-3 are measured at each of ``figure_threads`` (torch's and numba's intra-op threads).
 Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
 the peak resident memory of training steps above the memory before them, each model in a
@@ -37,6 +39,7 @@ fresh process.
 
 from __future__ import annotations
 
+import copy
 import json
 import multiprocessing as mp
 import os
@@ -255,6 +258,25 @@ def step_peak_memory(model: str) -> float:
         return pool.apply(_step_peak_rss, (model,))
 
 
+def decoder_breakdown(nets: dict, batch: Batch, embeddings, repeats: int) -> None:
+    """Figure 1's PTNet decoder without its layers beyond the paper, each line vs GoalNet's head:
+    without the map-free path, then without the lateral offsets as well (the paper's decoder),
+    so that the differences to figure 1 show what each layer costs."""
+    net = copy.deepcopy(nets["ptnet"].net)
+    layers = (("map_free_path", "no map-free path"), ("lateral_offset", "the paper's layers"))
+    for layer, name in layers:
+        setattr(net, layer, None)
+        report(
+            f"   decoder, {name}: PTNet vs GoalNet",
+            *paired_median_seconds(
+                after_encoder(net, batch, embeddings),
+                after_encoder(nets["goalnet"].net, batch, embeddings),
+                repeats,
+            ),
+            None,
+        )
+
+
 def bench_models(repeats: int, memory: bool) -> None:
     batch = scene_batch()
     nets = modules(temporal_modes=MODES)
@@ -268,6 +290,7 @@ def bench_models(repeats: int, memory: bool) -> None:
         ),
         1.0,
     )
+    decoder_breakdown(nets, batch, embeddings, repeats)
     for horizon in (3, 6, 12):
         steps = 10 * horizon
         scaled = scene_batch(steps) if steps != 60 else batch
