@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
+from hypothesis import settings
 from omegaconf import DictConfig, open_dict
+
+settings.register_profile("reproducible", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("PTNET_HYPOTHESIS_PROFILE", "reproducible"))
+"""Property tests draw the same examples on every run (so a pass here is a pass in CI);
+``PTNET_HYPOTHESIS_PROFILE=explore`` draws new random ones each run, to search for failures."""
 
 CONF_DIR = str(Path(__file__).resolve().parents[1] / "conf")
 

@@ -77,14 +77,17 @@ def conditioning(paths, accelerations, speed, **kwargs) -> tuple[float, float]:
 
 
 def assert_same(results, paths: Tensor, conditioned: tuple[float, float] = (0.0, 0.0)):
-    """Forward to ``FORWARD_TOLERANCE`` and gradients to ``GRADIENT_TOLERANCE`` relative, each
-    widened by twice the reference's own ``conditioned`` change (see :func:`conditioning`)."""
+    """Forward to ``FORWARD_TOLERANCE`` times each output's largest magnitude (at least 1: an
+    unwrapped heading of a lane that circles reaches several radians, positions tens of metres)
+    and gradients to ``GRADIENT_TOLERANCE`` relative, each widened by twice the reference's own
+    ``conditioned`` change (see :func:`conditioning`)."""
     (fused, fused_grads), (reference, reference_grads) = results["fused"], results["reference"]
     forward_tolerance = FORWARD_TOLERANCE + 2 * conditioned[0]
     gradient_tolerance = GRADIENT_TOLERANCE + 2 * conditioned[1]
     for name, got, want in zip(fused._fields, fused, reference, strict=True):
         assert got.dtype == want.dtype and got.shape == want.shape, name
-        torch.testing.assert_close(got, want, rtol=0, atol=forward_tolerance, msg=name)
+        scale = max(1.0, float(want.detach().abs().max())) if want.numel() else 1.0
+        torch.testing.assert_close(got, want, rtol=0, atol=forward_tolerance * scale, msg=name)
     fused_grads[0] = per_distinct_point(fused_grads[0], paths)
     reference_grads[0] = per_distinct_point(reference_grads[0], paths)
     names = ("paths", "accelerations", "initial_speed")
@@ -164,11 +167,11 @@ def goal_scenes(draw):
 def test_property_fused_equals_the_reference(
     scene, substeps, lookahead, max_centripetal_accel, search_window, position_step
 ):
-    """Forward to 1e-10 (float64) and gradients with respect to paths, accelerations and speed
-    to 1e-8 relative, for ptnet (no centripetal limit) and ptnet_plus, with either position
-    step; on ill-conditioned lanes to within the reference's own rounding sensitivity
-    (:func:`conditioning`). Not compared: scenes whose reference gradients reach float64's
-    overflow range (:data:`OVERFLOW_GRADIENT`)."""
+    """Forward to 1e-10 (float64, relative to the largest output) and gradients with respect
+    to paths, accelerations and speed to 1e-8 relative, for ptnet (no centripetal limit) and
+    ptnet_plus, with either position step; on ill-conditioned lanes to within the reference's
+    own rounding sensitivity (:func:`conditioning`). Not compared: scenes whose reference
+    gradients reach float64's overflow range (:data:`OVERFLOW_GRADIENT`)."""
     paths, accelerations, speed = scene
     kwargs = {
         "output_dt": 0.1 * substeps,

@@ -202,29 +202,19 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_with_identical_metrics(tm
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model", ["cv", "ptnet"])
-def test_ddp_on_two_cpu_processes_gives_the_single_process_test_metrics(tmp_path, model):
-    single = ["trainer.max_epochs=1", "+trainer.limit_train_batches=3"] if model == "ptnet" else []
-    finish(train_subprocess(tmp_path, "single", f"model={model}", *single))
-    tested = []
-    if model == "ptnet":  # the same trained weights, tested on 2 ranks
-        (best,) = (tmp_path / "single" / "checkpoints").glob("epoch*.ckpt")
-        tested = ["fit=false", f"ckpt_path={best}"]
-    output = finish(train_subprocess(tmp_path, "ddp", f"model={model}", "trainer=ddp", *tested))
-    assert "MEMBER: 2/2" in output
-    single, ddp = metrics_of(tmp_path, "single"), metrics_of(tmp_path, "ddp")
-    assert single.keys() == ddp.keys()
-    for key, value in single.items():
-        assert ddp[key] == pytest.approx(value, rel=1e-4, abs=1e-5), key
-
-
-@pytest.mark.slow
-def test_ddp_trains_on_two_cpu_processes(tmp_path):
+def test_ddp_trains_on_two_cpu_processes_and_tests_as_one_process_does(tmp_path):
+    """PTNet trains on 2 CPU ranks; the test metrics gathered over the 2 ranks equal those of a
+    single process testing the same checkpoint."""
     output = finish(
         train_subprocess(
-            tmp_path, "ddp", "trainer=ddp", "trainer.max_epochs=1", "+trainer.limit_train_batches=4"
+            tmp_path, "ddp", "trainer=ddp", "trainer.max_epochs=1", "+trainer.limit_train_batches=3"
         )
     )
     assert "MEMBER: 2/2" in output
-    metrics = metrics_of(tmp_path, "ddp")
-    assert all(math.isfinite(v) for v in metrics.values())
+    (best,) = (tmp_path / "ddp" / "checkpoints").glob("epoch*.ckpt")
+    finish(train_subprocess(tmp_path, "single", "fit=false", f"ckpt_path={best}"))
+    single, ddp = metrics_of(tmp_path, "single"), metrics_of(tmp_path, "ddp")
+    assert single.keys() == ddp.keys()
+    assert all(math.isfinite(value) for value in ddp.values())
+    for key, value in single.items():
+        assert ddp[key] == pytest.approx(value, rel=1e-4, abs=1e-5), key

@@ -16,7 +16,8 @@ targets are the issue's. What is timed:
 4. data: time to draw a training batch from the DataModule vs a PTNet training step; the
    synthetic town's generation rate;
 5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
-   load of its parquet and map (skipped without the AV2 samples or the ``av2`` package);
+   load of its parquet and map, then our time per stage (skipped without the AV2 samples or
+   the ``av2`` package);
 6. the trainer: iterations per second of the real Lightning ``Trainer`` loop on the default
    config (``python train.py``'s data, model and batch size), PTNet vs GoalNet, with the
    training time of the default job that follows, and the slowdown of a PTNet run next to a
@@ -24,10 +25,12 @@ targets are the issue's. What is timed:
 7. the fused rollout's first call in a fresh process: JIT compile with an empty numba cache,
    then the load from that cache by a second process;
 8. the sample cache: trainer iterations per second with the memory-mapped cache vs the same
-   cache read into RAM (default config, PTNet), and its bytes per sample on disk;
+   cache read into RAM (default config, PTNet), its bytes per sample on disk, and the cost
+   of its verification: the cheap check of every load and the full checksum pass, each
+   against the mapped load and the load into RAM;
 9. with ``scale_root=DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
    per scenario, our converter and sample builder vs av2's bare load of the same files, and
-   scenarios per second per core;
+   scenarios per second per core, and our time per stage;
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6), and what
 its layers beyond the paper cost (figure 1 without the map-free path, then without the lateral
 offsets as well).
@@ -303,7 +306,7 @@ def bench_models(repeats: int, memory: bool) -> None:
                 after_encoder(scaled_nets["goalnet"].net, scaled, scaled_embeddings),
                 repeats,
             ),
-            None,
+            1.2 if horizon == 12 else None,
         )
     for modes in (1, 3, 6):
         mode_nets = modules(temporal_modes=modes)
@@ -314,7 +317,7 @@ def bench_models(repeats: int, memory: bool) -> None:
                 after_encoder(mode_nets["goalnet"].net, batch, embeddings),
                 repeats,
             ),
-            None,
+            1.2 if modes == 6 else None,
         )
     nets = modules(temporal_modes=1)
     report(
@@ -322,7 +325,7 @@ def bench_models(repeats: int, memory: bool) -> None:
         *paired_median_seconds(
             training_step(nets["ptnet"], batch), training_step(nets["goalnet"], batch), repeats
         ),
-        1.3,
+        1.0,
     )
     filled = modules(temporal_modes=1, fill_modes=6)
     report(
@@ -337,7 +340,7 @@ def bench_models(repeats: int, memory: bool) -> None:
         *paired_median_seconds(
             inference(nets["ptnet"], batch), inference(nets["goalnet"], batch), repeats
         ),
-        1.2,
+        1.0,
     )
     if not memory:
         return
