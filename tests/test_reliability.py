@@ -124,9 +124,21 @@ DECODER = "model.module.net.decoder"
         ("model.temporal_modes=0", "temporal_modes must be >= 1, got 0", "model.module.net.head"),
         ("data.train_fraction=1.5", "train_fraction must be in (0, 1], got 1.5", "data"),
         ("data.train_fraction=0", "train_fraction must be in (0, 1], got 0", "data"),
-        ("model.decoder.lookahead=0", "lookahead must be > 0 m, got 0", DECODER),
-        ("model.decoder.lookahead=-5", "lookahead must be > 0 m, got -5", DECODER),
-        ("model.decoder.min_lookahead=12", "need 0 < min_lookahead <= lookahead", DECODER),
+        (
+            "model.decoder.lookahead=0",
+            "model.decoder.lookahead must be a finite distance > 0 m, got 0",
+            DECODER,
+        ),
+        (
+            "model.decoder.lookahead=-5",
+            "model.decoder.lookahead must be a finite distance > 0 m, got -5",
+            DECODER,
+        ),
+        (
+            "model.decoder.min_lookahead=12",
+            "need 0 < model.decoder.min_lookahead <= model.decoder.lookahead",
+            DECODER,
+        ),
         ("model.decoder.min_lookahead=null", "lookahead_time and min_lookahead go", DECODER),
     ],
 )
