@@ -104,10 +104,13 @@ def assert_same(results, paths: Tensor, conditioned: tuple[float, float] = (0.0,
 
 
 OVERFLOW_GRADIENT = 1e300
-"""Gradients this large are the overflow of an exponentially unstable lane (more than its
-lookahead travelled per sim step, as a 1.5 m lookahead at 33 m/s: README, tests/test_fast_actors),
-where the two implementations' last-bit differences end in a NaN on one side and 1e308 on the
-other; nothing is left to compare there."""
+"""Gradients this large are the overflow of an exponentially unstable lane, where the two
+implementations' last-bit differences end in a NaN on one side and 1e308 on the other; nothing
+is left to compare there. The lookahead floor (tests/test_rollout_stability) removed the cause
+it was written for (more than the lookahead travelled per sim step); what remains unstable is,
+e.g., a ``search_window`` shorter than a sim step's travel (2 segments, 1 m of path, at 29 m/s),
+where the target falls behind the actor and it circles. Path gradients of 1e12-2e13 occur in the
+examples drawn here and are compared."""
 
 
 @st.composite
