@@ -48,7 +48,8 @@ def sweep_overrides(sweep: str, quick: bool) -> list[str]:
     return [f"sweep={sweep}", "+sweep/variant=quick", f"sweep_name={sweep_name(sweep, quick)}"]
 
 
-def main(argv: list[str] | None = None) -> int:
+def argument_parser() -> argparse.ArgumentParser:
+    """The command line's parser: ``<name> [--quick] [--report-only] [overrides]``."""
     parser = argparse.ArgumentParser(
         description="Run a sweep (conf/sweep/<name>.yaml) as a Hydra multirun of train.py, "
         "skipping runs that already finished, then write <sweep dir>/report/report.md and log "
@@ -68,7 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "overrides", nargs="*", help="extra Hydra overrides, e.g. hydra/launcher=slurm"
     )
-    args = parser.parse_intermixed_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = argument_parser().parse_intermixed_args(argv)
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][sweep] %(message)s")
     root = Path(os.environ.get("PTNET_ROOT", os.getcwd()))
     root.mkdir(parents=True, exist_ok=True)  # the runs and the report go below it

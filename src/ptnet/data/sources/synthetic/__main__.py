@@ -15,11 +15,16 @@ from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import generate_scenarios, moving_vehicle_samples
 
 
-def main(argv: list[str] | None = None) -> None:
+def argument_parser() -> argparse.ArgumentParser:
+    """The command line's parser: ``--logs N [--seed S]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", type=int, default=SyntheticTownConfig.num_logs)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = argument_parser().parse_args(argv)
     config = replace(SyntheticTownConfig(), num_logs=args.logs)
     start = time.perf_counter()
     scenarios = generate_scenarios(config, args.seed)
