@@ -117,6 +117,7 @@ def compose_task(config_name: str, overrides: list[str]) -> None:
 def check_command(command: str) -> None:
     """Compose or parse ``command`` as the module docstring says; raises naming what fails."""
     words = arguments(command)
+    assert words, f"no entry point left in {command!r}"
     if words[0] == "-m":
         module, rest = words[1], words[2:]
         if module in NOT_OURS:
