@@ -4,9 +4,12 @@ The same sim-step law as the reference
 :func:`ptnet.models.decoders.pure_pursuit.pure_pursuit_rollout` (see there for the law, the units
 and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
 small tensor operations per step. The forward pass saves only what the backward pass needs: the
-state at the start of every sim step (x, y, the heading's cosine and sine, speed, the previous
-step's turn), the steering's tanh (the costliest function of a step, not evaluated twice) and
-the chosen target segment (with whether the lookahead circle was left on it).
+state at the start of every sim step (x, y, the heading's cosine and sine, speed), the cosine
+and sine of the half turns in the step's speed law (the previous step's turn and the turn
+bound) and the steering's tanh, so that the backward pass evaluates no transcendental function
+(they are most of a step's cost), and the chosen target segment (with whether the lookahead
+circle was left on it). The heading's cosine and sine follow each step's turn by a rotation
+through the half turn's cosine and sine, which the next step's speed law needs anyway.
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
 differentiated), floored per sim step at ``min_lookahead_steps`` travel bounds (not
 differentiated either). The backward pass recomputes each step from that state and runs the step's
@@ -36,9 +39,10 @@ from torch import Tensor
 COLUMNS = ("x", "y", "heading", "speed", "acceleration", "curvature")
 """The kernels' output columns, each ``[R, T]``."""
 
-STATE_COLUMNS = 7
+STATE_COLUMNS = 10
 """Values the forward pass saves per sim step: x, y, the heading's cosine and sine, speed, the
-previous step's turn and the steering's ``tanh(u)``."""
+cosine and sine of half the previous step's turn, the steering's ``tanh(u)`` and the cosine and
+sine of half the turn bound."""
 
 
 def _start_numba_threads() -> None:
@@ -188,19 +192,19 @@ def _saturate(limits, tanh_u):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _previous_turn_factor(previous_turn, law):
-    """``cos(previous_turn / 2)`` with the trapezoidal step, 1 with the Euler step."""
-    return cos(0.5 * previous_turn) if law.end_speed_weight > 0.0 else 1.0
+def _previous_turn_factor(cos_half_previous, law):
+    """``cos(previous_turn / 2)`` (given) with the trapezoidal step, 1 with the Euler step."""
+    return cos_half_previous if law.end_speed_weight > 0.0 else 1.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _advance(command, speed, curvature, turn_bound, previous_turn, law):
-    """The step's speed and motion: ``accel = command cos(turn_bound / 2)`` (times
-    ``cos(previous_turn / 2)`` with the trapezoidal step), ``new_speed = max(speed + accel dt,
-    0)``, ``travel = (speed + w (new_speed - speed)) dt`` with ``w = end_speed_weight`` (0.5: the
-    mean speed; 0: the start speed) and ``turn = travel curvature``; returns ``(new_speed,
-    travel, turn)``."""
-    accel = command * cos(0.5 * turn_bound) * _previous_turn_factor(previous_turn, law)
+def _advance(command, speed, curvature, cos_half_bound, cos_half_previous, law):
+    """The step's speed and motion from ``cos(turn_bound / 2)`` and ``cos(previous_turn / 2)``:
+    ``accel = command cos(turn_bound / 2)`` (times ``cos(previous_turn / 2)`` with the
+    trapezoidal step), ``new_speed = max(speed + accel dt, 0)``, ``travel = (speed + w
+    (new_speed - speed)) dt`` with ``w = end_speed_weight`` (0.5: the mean speed; 0: the start
+    speed) and ``turn = travel curvature``; returns ``(new_speed, travel, turn)``."""
+    accel = command * cos_half_bound * _previous_turn_factor(cos_half_previous, law)
     new_speed = max(speed + accel * law.sim_dt, 0.0)
     travel = (speed + law.end_speed_weight * (new_speed - speed)) * law.sim_dt
     return new_speed, travel, travel * curvature
@@ -217,7 +221,11 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
     x = 0.0
     y = 0.0
     heading = 0.0
-    turn = 0.0
+    cos_h = 1.0
+    sin_h = 0.0
+    # cos and sin of half the previous step's turn (none before the first step).
+    cos_half_turn = 1.0
+    sin_half_turn = 0.0
     segment = 0
     accel_sum = 0.0
     curvature_sum = 0.0
@@ -232,23 +240,34 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         start_y = paths[m, segment, 1]
         target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
         target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
-        cos_h = cos(heading)
-        sin_h = sin(heading)
         steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)
         curvature, turn_bound = steering[8], steering[9]
+        cos_half_bound = cos(0.5 * turn_bound)
         if save:
             state[r, step, 0] = x
             state[r, step, 1] = y
             state[r, step, 2] = cos_h
             state[r, step, 3] = sin_h
             state[r, step, 4] = speed
-            state[r, step, 5] = turn
-            state[r, step, 6] = steering[7]
+            state[r, step, 5] = cos_half_turn
+            state[r, step, 6] = sin_half_turn
+            state[r, step, 7] = steering[7]
+            state[r, step, 8] = cos_half_bound
+            state[r, step, 9] = sin(0.5 * turn_bound)
             segments[r, step] = segment if found else -1 - segment
-        new_speed, travel, turn = _advance(commands[r, k], speed, curvature, turn_bound, turn, law)
+        new_speed, travel, turn = _advance(
+            commands[r, k], speed, curvature, cos_half_bound, cos_half_turn, law
+        )
         x = x + cos_h * travel
         y = y + sin_h * travel
         heading = heading + turn
+        cos_half_turn = cos(0.5 * turn)
+        sin_half_turn = sin(0.5 * turn)
+        # Rotate the heading by the turn: cos(turn) = 1 - 2 sin^2(turn / 2), sin(turn) =
+        # 2 sin(turn / 2) cos(turn / 2).
+        cos_turn = 1.0 - 2.0 * sin_half_turn * sin_half_turn
+        sin_turn = 2.0 * sin_half_turn * cos_half_turn
+        cos_h, sin_h = cos_h * cos_turn - sin_h * sin_turn, sin_h * cos_turn + cos_h * sin_turn
         accel_sum = accel_sum + (new_speed - speed) / law.sim_dt
         curvature_sum = curvature_sum + curvature
         speed = new_speed
@@ -296,23 +315,25 @@ def _motion_adjoint(adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel,
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _speed_adjoint(
-    adj_new_speed, adj_accel_sum, adj_travel, command, turn_bound, previous_turn, law
+    adj_new_speed, adj_accel_sum, adj_travel, command, half_bound, half_previous, law
 ):  # fmt: skip
     """Adjoint of :func:`_advance`'s speed (the clamp's gradient passed straight through) and
-    travel, and of the output's sum of ``(new_speed - speed) / dt``: returns the adjoints of
-    the step's starting speed, of the command, of ``turn_bound`` and of ``previous_turn``."""
+    travel, and of the output's sum of ``(new_speed - speed) / dt``, given the cosine and sine
+    of half the turn bound and of half the previous turn (``half_bound``, ``half_previous``):
+    returns the adjoints of the step's starting speed, of the command, of ``turn_bound`` and of
+    ``previous_turn``."""
     dt = law.sim_dt
     weight = law.end_speed_weight
     adj_raw = adj_new_speed + adj_accel_sum / dt + weight * dt * adj_travel
     adj_speed = adj_raw - adj_accel_sum / dt + (1.0 - weight) * dt * adj_travel
     adj_accel = adj_raw * dt
-    cos_bound = cos(0.5 * turn_bound)
-    cos_previous = _previous_turn_factor(previous_turn, law)
+    cos_bound, sin_bound = half_bound
+    cos_previous = _previous_turn_factor(half_previous[0], law)
     adj_command = adj_accel * cos_bound * cos_previous
-    adj_turn_bound = -0.5 * adj_accel * command * sin(0.5 * turn_bound) * cos_previous
+    adj_turn_bound = -0.5 * adj_accel * command * sin_bound * cos_previous
     adj_previous_turn = 0.0
     if weight > 0.0:
-        adj_previous_turn = -0.5 * adj_accel * command * cos_bound * sin(0.5 * previous_turn)
+        adj_previous_turn = -0.5 * adj_accel * command * cos_bound * half_previous[1]
     return adj_speed, adj_command, adj_turn_bound, adj_previous_turn
 
 
@@ -445,7 +466,8 @@ def _lane_backward(
         cos_h = state[r, step, 2]
         sin_h = state[r, step, 3]
         speed = state[r, step, 4]
-        previous_turn = state[r, step, 5]
+        half_previous = (state[r, step, 5], state[r, step, 6])
+        half_bound = (state[r, step, 8], state[r, step, 9])
         code = segments[r, step]
         found = code >= 0
         j = code if found else -1 - code
@@ -456,9 +478,9 @@ def _lane_backward(
             curvature, turn_bound,
         ) = _saturate(
             _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law),
-            state[r, step, 6],
+            state[r, step, 7],
         )  # fmt: skip
-        travel = _advance(commands[r, k], speed, curvature, turn_bound, previous_turn, law)[1]
+        travel = _advance(commands[r, k], speed, curvature, half_bound[0], half_previous[0], law)[1]
 
         # heading += turn, and the next step's cosine factor of this turn.
         adj_turn = adj_heading + adj_previous_turn
@@ -466,7 +488,7 @@ def _lane_backward(
             adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
         )
         adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
-            adj_speed, adj_accel_sum, adj_travel, commands[r, k], turn_bound, previous_turn, law
+            adj_speed, adj_accel_sum, adj_travel, commands[r, k], half_bound, half_previous, law
         )
         grad_commands[r, k] += adj_command
         adj_curvature += adj_turn_bound * travel_bound
@@ -523,8 +545,9 @@ def _float64(tensor: Tensor) -> np.ndarray:
 def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
     """The forward kernel on numpy inputs (``sq_lookaheads [R]``, each lane's squared
     lookahead): ``[6, R, T]`` outputs, the saved state
-    ``[R, steps, STATE_COLUMNS]`` (x, y, cosine and sine of the heading, speed, the previous
-    step's turn, the steering's tanh) and segment codes
+    ``[R, steps, STATE_COLUMNS]`` (x, y, cosine and sine of the heading, speed, cosine and sine
+    of half the previous turn, the steering's tanh, cosine and sine of half the turn bound) and
+    segment codes
     ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
     ``save``) and the lane grouping."""
     lanes, num_steps = commands.shape
