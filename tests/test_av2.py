@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from ptnet.data.cache import file_listing
+from ptnet.data.cache.folder import file_listing
 from ptnet.data.geometry import project_onto_polylines, wrap_angle
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig

@@ -24,7 +24,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ptnet.data.cache import build_cache, load_cache
+from ptnet.data.cache.build import build_cache
+from ptnet.data.cache.load import load_cache
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.sources.av2.motion import Av2MotionSource

@@ -21,8 +21,10 @@ import numpy as np
 import pytest
 import torch
 
-from ptnet.data import cache
-from ptnet.data.cache import CacheDamaged, CacheOutdated, build_cache, load_cache
+from ptnet.data.cache import checks, claims, folder, layout, merge
+from ptnet.data.cache.build import build_cache
+from ptnet.data.cache.layout import CacheDamaged, CacheOutdated
+from ptnet.data.cache.load import load_cache
 from ptnet.data.datamodule import SampleDataset
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
@@ -216,14 +218,14 @@ def test_a_damaged_store_file_is_named_and_rebuilt(tmp_path, caplog, damage, why
 
 
 def _count_checksums(monkeypatch) -> list[Path]:
-    """Record the files :func:`cache.file_checksum` reads from now on."""
-    read, real_checksum = [], cache.file_checksum
+    """Record the files the checks of a load checksum from now on."""
+    read, real_checksum = [], checks.file_checksum
 
     def counted(path: Path) -> str:
         read.append(path)
         return real_checksum(path)
 
-    monkeypatch.setattr(cache, "file_checksum", counted)
+    monkeypatch.setattr(checks, "file_checksum", counted)
     return read
 
 
@@ -250,7 +252,7 @@ def test_the_first_load_after_the_machine_restarted_checks_every_checksum_once(
     build(ListSource(TURNS), tmp_path, records_per_shard=2)
     files = len(json.loads((tmp_path / "samples" / "meta.json").read_text())["files"])
     checksummed = _count_checksums(monkeypatch)
-    monkeypatch.setattr(cache, "_boot_id", lambda: "a later boot")
+    monkeypatch.setattr(checks, "boot_id", lambda: "a later boot")
     with caplog.at_level("INFO"):
         load_cache(tmp_path)
     assert len(checksummed) == files
@@ -258,18 +260,18 @@ def test_the_first_load_after_the_machine_restarted_checks_every_checksum_once(
     load_cache(tmp_path)
     assert len(checksummed) == files  # recorded: the next load is cheap again
     _flip_last_byte(tmp_path / "samples" / "scene.npy")
-    monkeypatch.setattr(cache, "_boot_id", lambda: "a crash later")
+    monkeypatch.setattr(checks, "boot_id", lambda: "a crash later")
     with pytest.raises(CacheDamaged, match="scene.npy: checksum differs"):
         load_cache(tmp_path)
 
 
 def test_a_merge_that_reads_back_other_bytes_than_it_wrote_fails_by_name(tmp_path, monkeypatch):
-    real_checksum = cache.file_checksum
+    real_checksum = merge.file_checksum
 
     def misread_store(path: Path) -> str:
         return "0" * 32 if path.parent.name.startswith("samples.partial") else real_checksum(path)
 
-    monkeypatch.setattr(cache, "file_checksum", misread_store)
+    monkeypatch.setattr(merge, "file_checksum", misread_store)
     misread = r"samples.partial-[^/]*/actor_features.npy: reads back other bytes than were written"
     with pytest.raises(CacheDamaged, match=misread):
         build(ListSource(TURNS), tmp_path, records_per_shard=2)
@@ -338,24 +340,24 @@ def test_a_cache_of_another_format_is_never_read(tmp_path, caplog):
     old = tmp_path / "list-0123456789abcdef"
     shutil.copytree(dm.cache_path, old)
     plan = json.loads((old / "index.json").read_text())
-    (old / "index.json").write_text(json.dumps(plan | {"format": cache.CACHE_FORMAT - 1}))
-    with pytest.raises(CacheOutdated, match=f"format {cache.CACHE_FORMAT - 1}, this code reads"):
+    (old / "index.json").write_text(json.dumps(plan | {"format": layout.CACHE_FORMAT - 1}))
+    with pytest.raises(CacheOutdated, match=f"format {layout.CACHE_FORMAT - 1}, this code reads"):
         load_cache(old)
     other = make_datamodule(tmp_path, ListSource(TURNS, tag="b"))
     with caplog.at_level("WARNING"):
         other.setup()
     (line,) = _warnings(caplog)
-    assert f"{old} (format {cache.CACHE_FORMAT - 1}, " in line and dm.cache_path.name not in line
-    assert f"writes format {cache.CACHE_FORMAT}, so it builds a new cache in " in line
+    assert f"{old} (format {layout.CACHE_FORMAT - 1}, " in line and dm.cache_path.name not in line
+    assert f"writes format {layout.CACHE_FORMAT}, so it builds a new cache in " in line
     assert "leaves them in place" in line
     index = dm.cache_path / "index.json"
-    index.write_text(json.dumps(plan | {"format": cache.CACHE_FORMAT - 1}))
+    index.write_text(json.dumps(plan | {"format": layout.CACHE_FORMAT - 1}))
     caplog.clear()
     again = make_datamodule(tmp_path, ListSource(TURNS))
     with caplog.at_level("WARNING"):
         again.setup()
     (line,) = _warnings(caplog)
-    assert f"it has format {cache.CACHE_FORMAT - 1}, this code reads" in line
+    assert f"it has format {layout.CACHE_FORMAT - 1}, this code reads" in line
     assert_same_samples(again.sample_set, dm.sample_set)
 
 
@@ -379,8 +381,8 @@ def test_changed_dataset_files_rebuild_the_cache_and_unchanged_ones_are_stat_onc
         (data / f"log{i}.parquet").write_text("x")
     build(FileSource(TURNS, data), tmp_path / "cache", records_per_shard=2)
     listed = []
-    real_listing = cache.file_listing
-    monkeypatch.setattr(cache, "file_listing", lambda s: listed.append(1) or real_listing(s))
+    real_listing = folder.file_listing
+    monkeypatch.setattr(folder, "file_listing", lambda s: listed.append(1) or real_listing(s))
     make_datamodule(tmp_path / "dm", FileSource(TURNS, data)).setup()
     dm = make_datamodule(tmp_path / "dm", FileSource(TURNS, data))
     dm.setup()
@@ -409,7 +411,7 @@ def test_builders_skip_live_claims_and_take_over_stopped_ones(tmp_path, caplog):
     other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         _claim_file(tmp_path, "00001", socket.gethostname(), other.pid)
-        _claim_file(tmp_path, "00002", "another-host", 1, age=cache.STALE_SECONDS + 5)
+        _claim_file(tmp_path, "00002", "another-host", 1, age=claims.STALE_SECONDS + 5)
         source = ListSource(TURNS)
         done = build_cache(
             source, builder(), tmp_path, records_per_shard=2, progress=False, merge=False

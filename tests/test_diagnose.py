@@ -14,8 +14,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, open_dict
 
+from ptnet.contracts.goal_frame import goal_frame
 from ptnet.data.batch import Batch
-from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.map_free_path import CurvatureProfile

@@ -24,18 +24,22 @@ from ptnet.data.scenario import Scenario  # noqa: E402
 from ptnet.data.sources.av2.motion import Av2MotionSource  # noqa: E402
 from ptnet.data.sources.synthetic import SyntheticTownConfig, generate_scenarios  # noqa: E402
 from ptnet.data.sources.synthetic.export_av2 import (  # noqa: E402
-    LANE_ID_BASE,
     MANIFEST,
-    SCORED_RADIUS,
-    _LogAssignment,
-    assign_logs,
-    av2_town_config,
     export_town,
-    focal_candidates,
     main,
     parse_settings,
-    split_targets,
+)
+from ptnet.data.sources.synthetic.export_av2_map import LANE_ID_BASE  # noqa: E402
+from ptnet.data.sources.synthetic.export_av2_scenarios import (  # noqa: E402
+    SCORED_RADIUS,
+    av2_town_config,
+    focal_candidates,
     track_categories,
+)
+from ptnet.data.sources.synthetic.export_av2_splits import (  # noqa: E402
+    LogAssignment,
+    assign_logs,
+    split_targets,
 )
 from tests.test_av2 import MOTION_ID, samples_root  # noqa: E402, F401 (a fixture)
 
@@ -436,11 +440,11 @@ def test_a_failing_worker_fails_the_export_with_its_error(tmp_path):
 
 def test_log_assignment_streams_assign_logs_and_doubles_num_logs():
     targets = {"train": 8, "val": 1, "test": 1}
-    assignment = _LogAssignment(targets, first_logs=3)
+    assignment = LogAssignment(targets, first_logs=3)
     taken = assignment.take(range(0, 4), [2, 2, 2, 2]) + assignment.take(range(4, 8), [2] * 4)
     assert taken == assign_logs([2] * 8, targets)
     assert assignment.full and assignment.num_logs == 6  # log 5 fills the splits: 3 -> 6
-    empty = _LogAssignment(targets, first_logs=3)
+    empty = LogAssignment(targets, first_logs=3)
     empty.take(range(0, 2), [0, 0])
     with pytest.raises(ValueError, match="no window of 3 logs"):
         empty.take(range(2, 4), [0, 2])

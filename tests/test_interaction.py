@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import torch
 
+from ptnet.contracts.leader import LeaderState
 from ptnet.data.batch import Batch
 from ptnet.data.features import (
     CONFLICT_FEATURES,
@@ -19,7 +20,6 @@ from ptnet.data.features import (
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene, track
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.interaction import LeaderState
 from ptnet.data.scenario import Scenario
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder

@@ -9,8 +9,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ptnet.data.samples import goal_frame as goal_frame_module
-from ptnet.data.samples.goal_frame import goal_frame
+from ptnet.contracts import goal_frame as goal_frame_module
+from ptnet.contracts.goal_frame import goal_frame
 from ptnet.models.decoders import pure_pursuit
 from ptnet.models.decoders.lateral_offset import (
     DEFAULT_STATIONS,

@@ -1,5 +1,6 @@
 """The shape of ``src/ptnet``: imports run down the layers only, no module imports itself back
-through others, and no function body is longer than a screen."""
+through others, no function body is longer than a screen, the contracts between the data and
+the models live in ``ptnet.contracts``, and a file over 600 lines says why it is one job."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "ptnet"
 LAYERS = (
     ("ptnet.config_checks",),
     ("ptnet.metrics",),
+    ("ptnet.contracts",),
     ("ptnet.data",),
     ("ptnet.models",),
     ("ptnet.losses",),
@@ -113,3 +115,80 @@ def test_no_function_body_is_longer_than_a_screen():
 def test_the_layer_rule_sees_upward_imports_also_inside_functions(source):
     names = imported(ast.parse(source))
     assert any(layer(name) > layer("ptnet.data.cache") for name in names)
+
+
+CONTRACTS = {
+    "GoalFrame": "ptnet.contracts.goal_frame",
+    "goal_frame": "ptnet.contracts.goal_frame",
+    "LeaderState": "ptnet.contracts.leader",
+    "no_leaders": "ptnet.contracts.leader",
+    "FALLBACK_REASONS": "ptnet.contracts.fallback",
+    "check_fallback_policy": "ptnet.contracts.fallback",
+}
+"""What the data builds and the models read, each in its one module of ``ptnet.contracts``."""
+
+
+def defined(tree: ast.Module) -> set[str]:
+    """The names a module defines at its top level: classes, functions, assignments."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names.update(n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name))
+    return names
+
+
+def contract_imports(tree: ast.Module) -> list[tuple[str, str]]:
+    """``(name, module)`` of each contract name a module imports from a ``ptnet`` module."""
+    return [
+        (alias.name, node.module)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+        for alias in node.names
+        if alias.name in CONTRACTS and f"{node.module}.{alias.name}" != CONTRACTS[alias.name]
+        if node.module == "ptnet" or node.module.startswith("ptnet.")
+    ]
+
+
+def test_the_contracts_are_defined_in_ptnet_contracts_only():
+    found = modules()
+    places = {
+        name: sorted(m for m, tree in found.items() if name in defined(tree)) for name in CONTRACTS
+    }
+    assert places == {name: [module] for name, module in CONTRACTS.items()}
+
+
+def test_the_models_import_the_contracts_from_ptnet_contracts():
+    found = modules()
+    wrong = [
+        f"{module}: {name} from {source}"
+        for module, tree in found.items()
+        for name, source in contract_imports(tree)
+        if source != CONTRACTS[name]
+    ]
+    assert wrong == []
+    read = {
+        name
+        for module, tree in found.items()
+        if module.startswith("ptnet.models.")
+        for name, _ in contract_imports(tree)
+    }
+    assert {"GoalFrame", "LeaderState", "FALLBACK_REASONS"} <= read
+
+
+MAX_FILE_LINES = 600
+ONE_JOB = "One job, one file"
+"""What the first paragraph of a longer file's module docstring says, with its reason."""
+
+
+def test_a_file_over_600_lines_says_in_its_first_lines_why_it_is_one_job():
+    long = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        lines = len(text.splitlines())
+        first = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0]
+        if lines > MAX_FILE_LINES and ONE_JOB not in first:
+            long.append(f"{path.relative_to(PACKAGE)}: {lines} lines")
+    assert long == []

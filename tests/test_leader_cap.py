@@ -8,12 +8,12 @@ import torch
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 
+from ptnet.contracts.leader import LeaderState
 from ptnet.data.batch import Batch
 from ptnet.data.features import feature_dims
 from ptnet.data.handbuilt import branch_goals, stopped_car_scene
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.interaction import LeaderState
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.decoders.leader_cap import LeaderCap, leader_cap, leader_travel
 from ptnet.models.decoders.pure_pursuit import (

@@ -11,17 +11,18 @@ import pytest
 import torch
 from omegaconf import open_dict
 
+from ptnet.contracts.fallback import FALLBACK_REASONS
 from ptnet.data.batch import Batch
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.population import FALLBACK_REASONS, PRIMARY, SECONDARY
+from ptnet.data.samples.population import PRIMARY, SECONDARY
 from ptnet.data.sources.synthetic.export_av2 import export_town
 from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.nets.constant_velocity import ConstantVelocity
 from ptnet.tasks.predict import SUBMISSIONS
 from ptnet.tasks.predict import run as predict
-from ptnet.tasks.submission import (
+from ptnet.tasks.submission_scores import (
     score_av2_multi_agent_submission,
     score_av2_submission,
     score_nuscenes_submission,

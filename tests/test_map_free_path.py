@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from ptnet.contracts.goal_frame import goal_frame
 from ptnet.data.features import feature_dims
 from ptnet.data.goal_paths import PathConfig, map_free_path
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.goal_frame import goal_frame
 from ptnet.losses.goal_modes import GoalModeLoss
 from ptnet.metrics.feasibility import feasibility_violations
 from ptnet.models.decoders.lateral_offset import LateralOffset

@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("nuscenes")
 
-from ptnet.data.cache import file_listing
+from ptnet.data.cache.folder import file_listing
 from ptnet.data.geometry import from_frame, wrap_angle  # noqa: E402
 from ptnet.data.samples.builder import SampleBuilder  # noqa: E402
 from ptnet.data.samples.config import SampleConfig  # noqa: E402

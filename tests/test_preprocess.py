@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from ptnet.data.cache import load_cache
+from ptnet.data.cache.load import load_cache
 
 REPO = Path(__file__).resolve().parents[1]
 TOWN = [

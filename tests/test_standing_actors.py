@@ -7,12 +7,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ptnet.contracts.fallback import FALLBACK_REASONS
 from ptnet.data.batch import Batch
 from ptnet.data.handbuilt import TURN_RADIUS, t_junction_lanes, track
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS
-from ptnet.data.samples.population import FALLBACK_REASONS, PRIMARY
+from ptnet.data.samples.population import PRIMARY
 from ptnet.data.scenario import Scenario
 from ptnet.models.fallback import Fallbacks
 from ptnet.models.nets.constant_velocity import ConstantVelocity

@@ -7,8 +7,8 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
-from ptnet.data.samples.goal_frame import GoalFrame
-from ptnet.data.samples.interaction import LeaderState
+from ptnet.contracts.goal_frame import GoalFrame
+from ptnet.contracts.leader import LeaderState
 
 GOAL_FIELDS = (
     "goal_paths",
@@ -53,18 +53,18 @@ class Batch:
         goal_is_map_free: ``[B, G]`` True for the map-free path.
         goal_lane_width: ``[B, G]`` float32 metres, the mean width of each map path's lanes over
             the actor's reach (for a lane-change path, of the lanes it changes into; see
-            :meth:`ptnet.data.samples.builder.SampleBuilder._lane_width`);
+            :func:`ptnet.data.samples.goals.lane_width`);
             ``data.samples.default_lane_width`` where the map gives none, for the map-free path
             and for padding.
         goal_normals: ``[B, G, P, 2]`` unit left normals of the goal paths' points (zero where
             padded), goal_stations: ``[B, G, P]`` their arc length from the actor's projection
             (metres), goal_start_offset: ``[B, G]`` the actor's signed offset from each path
-            (metres, left +): the paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame`.
+            (metres, left +): the paths' :class:`~ptnet.contracts.goal_frame.GoalFrame`.
         leader_gap / leader_speed / leader_accel / leader_present: ``[B, G]`` the nearest other
             actor ahead on each goal path at the current step
             (:func:`ptnet.data.samples.interaction.leaders_on_paths`): the gap along the path
             (float32 metres), its speed and acceleration along the path (float32 m/s, m/s^2),
-            present (bool); the :class:`~ptnet.data.samples.interaction.LeaderState`
+            present (bool); the :class:`~ptnet.contracts.leader.LeaderState`
             :attr:`leader`. Where there is none (padding too, and every path without
             ``data.samples.interaction``): gap ``data.samples.leader_reach``, speed and
             acceleration 0, not present.
@@ -75,7 +75,7 @@ class Batch:
         population: ``[B]`` int8, the evaluated population the actor belongs to
             (:mod:`ptnet.data.samples.population`: 1 primary, 2 secondary only, 0 none).
         fallback: ``[B]`` int8, why the model may not serve the actor (an index into
-            :data:`~ptnet.data.samples.population.FALLBACK_REASONS`, 0: it does).
+            :data:`~ptnet.contracts.fallback.FALLBACK_REASONS`, 0: it does).
         has_future: ``[B]`` bool, the ground-truth fields hold a recorded future.
     """
 
@@ -133,7 +133,7 @@ class Batch:
 
     @property
     def goal_frame(self) -> GoalFrame:
-        """The goal paths' :class:`~ptnet.data.samples.goal_frame.GoalFrame` (``[B, G, ...]``)."""
+        """The goal paths' :class:`~ptnet.contracts.goal_frame.GoalFrame` (``[B, G, ...]``)."""
         return GoalFrame(self.goal_normals, self.goal_stations, self.goal_start_offset)
 
     @property

@@ -14,23 +14,14 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from ptnet.contracts.fallback import FALLBACK_REASONS
 from ptnet.data.batch import Batch
-from ptnet.data.cache import (
-    CACHE_FORMAT,
-    VERIFY_LEVELS,
-    CacheUnusable,
-    build_cache,
-    load_cache,
-    save_atomically,
-)
+from ptnet.data.cache.build import build_cache
+from ptnet.data.cache.layout import CACHE_FORMAT, VERIFY_LEVELS, CacheUnusable, save_atomically
+from ptnet.data.cache.load import load_cache
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.population import (
-    FALLBACK_REASONS,
-    NOT_EVALUATED,
-    PRIMARY,
-    primary_and_secondary,
-)
+from ptnet.data.samples.population import NOT_EVALUATED, PRIMARY, primary_and_secondary
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.sources.base import ScenarioSource
 
@@ -211,9 +202,10 @@ class TrajectoryDataModule(L.LightningDataModule):
             second split's metrics would not be held-out figures.
         cache_in_memory: read the cached samples into RAM instead of memory-mapping them
             (the default keeps them on disk and in the page cache, shared by every process).
-        cache_verify: what a load of the cache checks (:data:`ptnet.data.cache.VERIFY_LEVELS`):
-            ``cheap`` sizes and headers (and every checksum once after this machine restarted),
-            ``full`` every checksum at every load.
+        cache_verify: what a load of the cache checks
+            (:data:`ptnet.data.cache.layout.VERIFY_LEVELS`): ``cheap`` sizes and headers (and
+            every checksum once after this machine restarted), ``full`` every checksum at every
+            load.
 
     Training batches hold the training actors of the train split; validation and test
     batches the evaluated actors (``samples.population``) with a recorded future. A val or
@@ -333,7 +325,7 @@ class TrajectoryDataModule(L.LightningDataModule):
 
     def build_cache(self, merge: bool = True) -> bool:
         """Build the shards of the sample cache that no other builder holds and, with
-        ``merge``, wait for the rest and merge them (:func:`ptnet.data.cache.build_cache`);
+        ``merge``, wait for the rest and merge them (:func:`ptnet.data.cache.build.build_cache`);
         returns whether the cache is complete."""
         path = self.cache_path
         if self.root is not None:

@@ -9,9 +9,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ptnet.contracts.leader import LeaderState
 from ptnet.data.geometry import polyline_curvature
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.interaction import LeaderState
 
 NO_STOP_DISTANCE = -1.0
 """Stop distance (metres) of a path with no stop control ahead (its ``has_stop`` flag is 0)."""

@@ -15,8 +15,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ptnet.contracts.fallback import FALLBACK_REASONS, check_fallback_policy
 from ptnet.data.batch import Batch
-from ptnet.data.samples.population import FALLBACK_REASONS, check_fallback_policy
 from ptnet.models.prediction import Prediction
 
 DEFAULT_POLICY = {

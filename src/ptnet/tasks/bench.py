@@ -1,5 +1,5 @@
 """Speed benchmarks that print ratios: ``python -m ptnet.tasks.bench [figures=[1,6]] [...]``
-(``conf/bench.yaml``; the figures: :mod:`ptnet.tools.bench`)."""
+(``conf/bench.yaml``; the figures: :mod:`ptnet.tools.bench`, :mod:`ptnet.tools.bench_data`)."""
 
 from __future__ import annotations
 
@@ -12,16 +12,8 @@ import torch
 from omegaconf import DictConfig
 
 from ptnet.runtime import hydra_entry, set_threads
-from ptnet.tools.bench import (
-    bench_av2,
-    bench_cache,
-    bench_config,
-    bench_data,
-    bench_jit,
-    bench_models,
-    bench_scale,
-    bench_trainer,
-)
+from ptnet.tools.bench import bench_config, bench_jit, bench_models, bench_trainer
+from ptnet.tools.bench_data import bench_av2, bench_cache, bench_data, bench_scale
 
 FIGURES = tuple(range(1, 10))
 

@@ -15,7 +15,7 @@ nets that predict positions only), ``origin_x``, ``origin_y``, ``yaw`` (the acto
 pose), ``category`` (``"focal"``, ``"scored"`` or ``""``: the track's role in its dataset,
 :data:`~ptnet.data.samples.population.CATEGORIES`) and ``fallback`` (``""`` where the model
 predicted the actor, else the reason a fallback predictor did:
-:data:`~ptnet.data.samples.population.FALLBACK_REASONS`). Invalid (padded) modes are left out.
+:data:`~ptnet.contracts.fallback.FALLBACK_REASONS`). Invalid (padded) modes are left out.
 
 The actors are the evaluated population of the data (``data.samples.population``) whether
 their future is recorded or not, so a split whose futures are withheld is predicted too;
@@ -39,10 +39,11 @@ from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
 from ptnet.checkpoint import load_checkpoint, use_checkpoint_samples
+from ptnet.contracts.fallback import FALLBACK_REASONS
 from ptnet.data.datamodule import ordered_loader
 from ptnet.data.geometry import from_frame, to_frame
 from ptnet.data.samples.builder import build_samples
-from ptnet.data.samples.population import CATEGORIES, FALLBACK_REASONS
+from ptnet.data.samples.population import CATEGORIES
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.scenario import Scenario
 from ptnet.lit_module import TrajectoryModule

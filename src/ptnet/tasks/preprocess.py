@@ -17,7 +17,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from ptnet.data.cache import is_complete
+from ptnet.data.cache.layout import is_complete
 from ptnet.runtime import hydra_entry, open_task
 
 log = logging.getLogger(__name__)

@@ -87,8 +87,8 @@ def av2_load_stages() -> dict[str, list[tuple[Any, str]]]:
         "lane graph": [(motion, "lanes_from_map"), (motion, "drivable_areas_from_map")],
         "scenario check": [(scenario.Scenario, "__post_init__")],
         "lane index/areas": [(LaneIndex, "__init__")],
-        "goal paths": [(sample_builder, "_goal_paths")],
-        "labels": [(sample_builder, "_labels")],
+        "goal paths": [(builder, "goal_paths")],
+        "labels": [(builder, "goal_labels")],
         "features": [
             (sample_builder, "_goal_features"),
             (sample_builder, "_edge_features"),

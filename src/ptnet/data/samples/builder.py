@@ -3,43 +3,37 @@
 One sample is one actor of one scenario, expressed in its actor frame (origin at its current
 position, x along its current heading, y to its left). Everything an actor needs is stored as
 fixed-shape arrays, goals padded to ``paths.max_paths`` with a mask, so a batch is one indexing
-operation on stacked tensors. The labels follow :mod:`ptnet.data.samples.labels`, the features
-:mod:`ptnet.data.features`.
+operation on stacked tensors. The goal paths and their labels are built by
+:mod:`ptnet.data.samples.goals` (the labels follow :mod:`ptnet.data.samples.labels`), the
+features follow :mod:`ptnet.data.features`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import NamedTuple
 
 import numpy as np
 import torch
 
+from ptnet.contracts.fallback import FALLBACK_REASONS
+from ptnet.contracts.goal_frame import goal_frame
+from ptnet.contracts.leader import LeaderState, no_leaders
 from ptnet.data.features import (
     FEATURE_SCALE,
-    NO_STOP_DISTANCE,
     goal_node_features,
     interaction_columns,
 )
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
-from ptnet.data.goal_paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
+from ptnet.data.goal_paths import LaneIndex
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.goal_frame import goal_frame
+from ptnet.data.samples.goals import Goals, goal_labels, goal_paths
 from ptnet.data.samples.interaction import (
-    LeaderState,
     conflicts_on_paths,
     leaders_on_paths,
-    no_leaders,
     project_onto_paths,
 )
-from ptnet.data.samples.labels import (
-    END_SECONDS,
-    LABEL_KINDS,
-    future_off_map,
-    label_goals,
-)
+from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.population import (
-    FALLBACK_REASONS,
     NOT_EVALUATED,
     PRIMARY,
     benchmark_group,
@@ -55,10 +49,6 @@ from ptnet.data.samples.summary import PreprocessSummary
 from ptnet.data.scenario import Scenario
 from ptnet.metrics.feasibility import feasibility_violations
 
-MAP_FREE_MIN_SPEED = 2.0
-"""m/s: the map-free arc's curvature is the yaw rate over the speed, the speed taken at least
-this (a slow actor's yaw rate says little about its path)."""
-
 
 def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Constant-acceleration rollouts ``[A, T, 2]`` along +x of the actor frame.
@@ -69,49 +59,6 @@ def zero_jerk_rollout(speed: np.ndarray, accel: np.ndarray, times: np.ndarray) -
     t = np.minimum(times[None, :], stop_time[:, None])
     x = speed[:, None] * t + 0.5 * accel[:, None] * t**2
     return np.stack([x, np.zeros_like(x)], axis=-1)
-
-
-class _Goals(NamedTuple):
-    """The goal paths of A actors, padded to G = ``paths.max_paths``, in each actor's frame.
-
-    Attributes:
-        paths: ``[A, G, P, 2]`` polylines, metres (zeros for padding).
-        mask: ``[A, G]`` True for real paths.
-        map_free / lane_change / entry: ``[A, G]`` the path leaves the lane graph / changes
-            lanes / enters a lane from off it (not a sample field).
-        stop_distance: ``[A, G]`` metres along the path to the next stop control ahead
-            (:data:`NO_STOP_DISTANCE` for none).
-        speed_limit: ``[A, G]`` m/s of the path's first lane (NaN where unknown or map-free).
-        lane_width: ``[A, G]`` metres, the mean width of the path's lanes over the actor's
-            reach (:meth:`SampleBuilder._lane_width`); ``default_lane_width`` for the map-free
-            path and padding.
-        conflict_area: ``[A, G, 2]`` start and end (metres along the path from its first
-            point) of its first stretch over intersection lanes that ends ahead of the actor and
-            starts within ``leader_reach``; NaN where there is none or interaction is off.
-        lane_ids: ``[A]`` lists of each path's lane sequence (empty for the map-free path and
-            padding; not a sample field).
-    """
-
-    paths: np.ndarray
-    mask: np.ndarray
-    map_free: np.ndarray
-    lane_change: np.ndarray
-    entry: np.ndarray
-    stop_distance: np.ndarray
-    speed_limit: np.ndarray
-    lane_width: np.ndarray
-    conflict_area: np.ndarray
-    lane_ids: list[list[tuple[str, ...]]]
-
-
-def _stop_distance(stops: np.ndarray, path: np.ndarray, behind: float) -> float:
-    """Metres along ``path [P, 2]`` (which starts ``behind`` metres behind the actor) from the
-    actor to the nearest of the stop controls ``stops [S, 2]`` ahead of it, both in the actor
-    frame; :data:`NO_STOP_DISTANCE` when none is ahead."""
-    along, _, _ = project_onto_polylines(stops, path)
-    ahead = along - behind
-    ahead = ahead[ahead > 1e-6]  # float noise: a control at the actor is behind it
-    return ahead.min() if len(ahead) else NO_STOP_DISTANCE
 
 
 class SampleBuilder:
@@ -333,7 +280,9 @@ class SampleBuilder:
             for name in ("position", "heading", "velocity")
         )
         origin, yaw, speed, yaw_rate = self._current_state(position, heading, velocity)
-        goals = self._goal_paths(scenario, index, actors, origin, yaw, speed, yaw_rate)
+        goals = goal_paths(
+            scenario, index, actors, origin, yaw, speed, yaw_rate, self.config, t * dt, self.summary
+        )
         no_lane = ~(goals.mask & ~goals.map_free).any(-1)
         lane_fallback(fallback, no_lane, standing_now)
         local = to_frame(position, origin[:, None], yaw[:, None])
@@ -345,14 +294,10 @@ class SampleBuilder:
         rollout = zero_jerk_rollout(speed, accel, dt * np.arange(1, t + 1))
         travelled = np.linalg.norm(np.diff(local[:, h:], axis=1), axis=-1).sum(-1)
         frame = goal_frame(torch.from_numpy(goals.paths.astype(np.float32)))
-        match, label_kind = self._labels(
-            index,
-            position[:, h + 1 :],
-            future,
-            future_heading,
-            self._near_paths(goals.paths, np.maximum(travelled, rollout[:, -1, 0])),
-            goals,
-            has_future,
+        near = self._near_paths(goals.paths, np.maximum(travelled, rollout[:, -1, 0]))
+        future_world = position[:, h + 1 :]
+        match, label_kind = goal_labels(
+            index, future_world, future, future_heading, near, goals, has_future, self.config, dt
         )
         self.summary.map_free_labels += int(
             (label_kind[trainable] >= LABEL_KINDS.index("off_map")).sum()
@@ -407,113 +352,6 @@ class SampleBuilder:
         yaw_rate = wrap_angle(yaw - heading[:, h - k]) / (k * self.dt)
         return position[:, h], yaw, np.linalg.norm(velocity[:, h], axis=-1), yaw_rate
 
-    def _goal_paths(
-        self,
-        scenario: Scenario,
-        index: LaneIndex,
-        actors: list,
-        origin: np.ndarray,
-        yaw: np.ndarray,
-        speed: np.ndarray,
-        yaw_rate: np.ndarray,
-    ) -> _Goals:
-        """The goal paths of every actor (current state ``origin [A, 2]``, ``yaw``, ``speed``,
-        ``yaw_rate [A]``) in its frame, padded to ``paths.max_paths``, with their attributes."""
-        cfg, c = self.config.paths, scenario.current_index
-        stops: dict[str, list[np.ndarray]] = {}
-        for control in scenario.traffic_controls:
-            stops.setdefault(control.lane_id, []).append(np.asarray(control.position, float))
-        shape = (len(actors), cfg.max_paths)
-        goals = _Goals(
-            paths=np.zeros((*shape, cfg.num_points, 2)),
-            mask=np.zeros(shape, bool),
-            map_free=np.zeros(shape, bool),
-            lane_change=np.zeros(shape, bool),
-            entry=np.zeros(shape, bool),
-            stop_distance=np.full(shape, NO_STOP_DISTANCE),
-            speed_limit=np.full(shape, np.nan),
-            lane_width=np.full(shape, self.config.default_lane_width),
-            conflict_area=np.full((*shape, 2), np.nan),
-            lane_ids=[[()] * cfg.max_paths for _ in actors],
-        )
-        for i, actor in enumerate(actors):
-            vel = actor.velocity[c]
-            direction = np.arctan2(vel[1], vel[0]) if speed[i] > 1.0 else yaw[i]
-            goal_paths, counts = generate_goal_paths(
-                index,
-                origin[i],
-                yaw[i],
-                direction,
-                speed[i],
-                self.future_steps * self.dt,
-                cfg,
-                curvature=yaw_rate[i] / max(speed[i], MAP_FREE_MIN_SPEED),
-            )
-            self.summary.paths.add(counts)
-            reach = actor_reach(speed[i], self.future_steps * self.dt, cfg)
-            for j, goal in enumerate(goal_paths):
-                goals.paths[i, j] = to_frame(goal.points, origin[i], yaw[i])
-                goals.mask[i, j] = True
-                goals.map_free[i, j] = goal.is_map_free
-                goals.lane_change[i, j] = goal.is_lane_change
-                goals.entry[i, j] = goal.is_entry
-                goals.lane_ids[i][j] = goal.lane_ids
-                if goal.lane_ids:
-                    goals.lane_width[i, j] = self._lane_width(index, goal, reach)
-                    limit = scenario.lanes[goal.lane_ids[0]].speed_limit
-                    goals.speed_limit[i, j] = np.nan if limit is None else limit
-                    positions = [p for lane in goal.lane_ids for p in stops.get(lane, [])]
-                    if positions:
-                        local = to_frame(np.stack(positions), origin[i], yaw[i])
-                        goals.stop_distance[i, j] = _stop_distance(
-                            local, goals.paths[i, j], cfg.behind
-                        )
-                    if self.config.interaction:
-                        goals.conflict_area[i, j] = self._conflict_area(
-                            scenario, goal.lane_ids, goals.paths[i, j], origin[i], yaw[i]
-                        )
-        return goals
-
-    def _lane_width(self, index: LaneIndex, goal: GoalPath, reach: float) -> float:
-        """The width (metres) of a map path's lanes over its first stretch ahead of the actor:
-        from the actor's projection onto the path's first lane (for a lane-change path, onto
-        the lane it changes into) to ``reach`` (:func:`~ptnet.data.goal_paths.actor_reach`, metres)
-        along its lane sequence, each lane weighted by its length there;
-        ``default_lane_width`` stands in for a lane the map gives no width, counted in the
-        summary (``paths_without_lane_width``)."""
-        width, known = index.mean_width(
-            goal.lane_ids, goal.start_along, reach, self.config.default_lane_width
-        )
-        self.summary.paths_without_lane_width += int(not known)
-        return width
-
-    def _conflict_area(
-        self,
-        scenario: Scenario,
-        lane_ids: tuple[str, ...],
-        path: np.ndarray,
-        origin: np.ndarray,
-        yaw: float,
-    ) -> np.ndarray:
-        """``[2]`` start and end (metres along ``path [P, 2]``, actor frame, from its first
-        point) of the first run of consecutive intersection lanes of ``lane_ids`` that ends
-        ahead of the actor and starts within ``leader_reach`` of it; NaN for none."""
-        behind, reach = self.config.paths.behind, self.config.leader_reach
-        run: list[float] = []
-        for lane_id in lane_ids:
-            lane = scenario.lanes[lane_id]
-            if not lane.in_intersection:
-                if run and run[1] > behind:
-                    break
-                run = []
-                continue
-            ends = to_frame(lane.centerline[[0, -1]], origin, yaw)
-            along, _, _ = project_onto_polylines(ends, path)
-            run = [run[0] if run else along[0], along[1]]
-        if run and run[1] > behind and run[0] - behind <= reach:
-            return np.array(run)
-        return np.full(2, np.nan)
-
     def _window(self, track, name: str, c: int, future: bool) -> np.ndarray:
         """History, current step ``c`` and future of one of ``track``'s fields ``[T, ...]``.
         A history step the track was not observed at holds the next observed state; without
@@ -540,76 +378,6 @@ class SampleBuilder:
         points = np.minimum(cfg.num_points, np.ceil(reach / cfg.spacing).astype(int) + 2)
         return paths[:, :, : points.max()], points[:, None]
 
-    def _labels(
-        self,
-        index: LaneIndex,
-        future_world: np.ndarray,
-        future: np.ndarray,
-        future_heading: np.ndarray,
-        near: tuple[np.ndarray, np.ndarray],
-        goals: _Goals,
-        has_future: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Goal match ``[A, G]`` and label kind ``[A]`` (:mod:`ptnet.data.samples.labels`) of
-        the future (``[A, T, 2]`` world and actor frame, metres; heading ``[A, T]`` radians)
-        against the ``near`` goal paths (:meth:`_near_paths`); for actors without a future
-        (``has_future [A]`` False), no match and "no_future"."""
-        a_count, num_goals = goals.mask.shape
-        match = np.zeros_like(goals.mask)
-        label_kind = np.full(a_count, LABEL_KINDS.index("no_future"))
-        rows = np.flatnonzero(has_future)
-        if not len(rows):
-            return match, label_kind
-        cfg = self.config
-        mask, map_free = goals.mask[rows], goals.map_free[rows]
-        steps = future.shape[1]
-        paths, num_points = near
-        _, cross, path_heading = project_onto_polylines(
-            np.broadcast_to(future[rows, None], (len(rows), num_goals, steps, 2)),
-            paths[rows],
-            num_points[rows],
-        )
-        heading_error = np.abs(wrap_angle(future_heading[rows, None] - path_heading))
-        lane_paths = mask & ~map_free
-        on_lanes = lane_paths & ~goals.entry[rows]  # an entry path starts off the lanes
-        near_lane = ((np.abs(cross) <= cfg.off_map_margin) & on_lanes[..., None]).any(1)
-        rows_match, label_kind[rows] = label_goals(
-            cross,
-            heading_error,
-            lane_paths,
-            goals.lane_change[rows],
-            goals.lane_width[rows],
-            *future_off_map(index, future_world[rows], near_lane, cfg.off_map_margin),
-            cfg,
-            max(1, int(round(END_SECONDS / self.dt))),
-            lambda candidates: self._inside_lane_areas(
-                index, future_world[rows], goals, rows, candidates & on_lanes
-            ),
-        )
-        match[rows] = rows_match | (map_free & ~rows_match.any(-1, keepdims=True))
-        return match, label_kind
-
-    def _inside_lane_areas(
-        self,
-        index: LaneIndex,
-        future_world: np.ndarray,
-        goals: _Goals,
-        rows: np.ndarray,
-        candidates: np.ndarray,
-    ) -> np.ndarray:
-        """``[R, G]`` True for the ``candidates [R, G]`` (paths of the actors ``rows``) whose
-        lanes' areas (:attr:`LaneIndex.lane_areas`, their real boundaries where the map has
-        them) hold every point of the future ``future_world [R, T, 2]`` (world, metres) within
-        ``match_allowance``: a lane wider on one side than its mean width says (a turn pocket,
-        a merge, a ring lanelet) holds a future that its centreline corridor does not."""
-        inside = np.zeros_like(candidates)
-        polygon = {lane_id: k for k, lane_id in enumerate(index.lane_ids)}
-        for r, g in zip(*np.nonzero(candidates), strict=True):
-            lanes = np.array([polygon[lane_id] for lane_id in goals.lane_ids[rows[r]][g]])
-            gaps = index.lane_areas.distances(future_world[r], lanes)  # [T, L]
-            inside[r, g] = gaps.min(-1).max() <= self.config.match_allowance
-        return inside
-
     def _edge_features(
         self, rollout: np.ndarray, near: tuple[np.ndarray, np.ndarray], mask: np.ndarray
     ) -> np.ndarray:
@@ -627,7 +395,7 @@ class SampleBuilder:
         return edge * mask[..., None, None] / FEATURE_SCALE
 
     def _interaction(
-        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
+        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: Goals
     ) -> tuple[LeaderState, np.ndarray]:
         """The nearest other actor ahead on every goal path (:func:`leaders_on_paths`, ``[A, G]``
         each) and ``[A, G, 4]`` the actors about to enter its junction conflict area
@@ -687,7 +455,7 @@ class SampleBuilder:
         return leaders, conflicts
 
     def _goal_features(
-        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: _Goals
+        self, scenario: Scenario, actors: list, origin: np.ndarray, yaw: np.ndarray, goals: Goals
     ) -> dict[str, np.ndarray]:
         """``goal_features [A, G, F_g]`` (:func:`goal_node_features`, zero for padding; with
         ``config.interaction`` the interaction columns of :meth:`_interaction`) and the leader

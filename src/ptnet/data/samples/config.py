@@ -61,7 +61,7 @@ class SampleConfig:
             focal track of every scenario (AV2's single-agent benchmark), with the focal and
             scored tracks together as a second population (``scored``, the multi-agent one).
             An evaluated actor the model cannot serve is counted under a fallback reason
-            (:data:`ptnet.data.samples.population.FALLBACK_REASONS`).
+            (:data:`ptnet.contracts.fallback.FALLBACK_REASONS`).
         stationary_speed: m/s; an actor slower than this at the current step whose observed
             history stays within ``min_motion`` of its current position is standing (fallback
             reason ``stationary``; population ``"moving"`` leaves it out).

@@ -3,11 +3,11 @@
 The paper's inputs hold the actor, its past and the map; no other actor. These features add,
 per goal path:
 
-* the leader (:func:`leaders_on_paths`, a :class:`LeaderState`): the tracked actor nearest
-  ahead along the path, its gap (metres along the path from the actor), its speed and
-  acceleration along the path, and whether there is one. An actor is on a path when its current
-  position lies within ``leader_lateral`` of it, ahead of the actor and within ``leader_reach``
-  along it.
+* the leader (:func:`leaders_on_paths`, a :class:`~ptnet.contracts.leader.LeaderState`): the
+  tracked actor nearest ahead along the path, its gap (metres along the path from the actor),
+  its speed and acceleration along the path, and whether there is one. An actor is on a path
+  when its current position lies within ``leader_lateral`` of it, ahead of the actor and
+  within ``leader_reach`` along it.
 * the junction conflict (:func:`conflicts_on_paths`): where the map marks intersection lanes
   (:attr:`ptnet.data.scenario.Lane.in_intersection`), the path's conflict area is its first
   stretch over them ahead of the actor. The features are the distance to it, whether there is
@@ -21,33 +21,12 @@ so a sample built from a scenario whose future is unknown gets the same features
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
+from ptnet.contracts.leader import LeaderState, no_leaders
 from ptnet.data.geometry import project_onto_polylines
-
-if TYPE_CHECKING:
-    from torch import Tensor
-
-
-class LeaderState(NamedTuple):
-    """The nearest other actor ahead on each goal path at the current step (``[..., G]`` each;
-    numpy arrays in the builder, tensors in a :class:`~ptnet.data.batch.Batch`): gap along the
-    path from the actor (metres), its speed and acceleration along the path (m/s, m/s^2),
-    present (bool). Without a leader (:func:`no_leaders`): gap ``leader_reach``, speed and
-    acceleration 0, not present."""
-
-    gap: np.ndarray | Tensor
-    speed: np.ndarray | Tensor
-    accel: np.ndarray | Tensor
-    present: np.ndarray | Tensor
-
-
-def no_leaders(shape: tuple[int, ...], reach: float) -> LeaderState:
-    """``shape`` goal paths without a leader: gap ``reach`` metres, speed and acceleration 0."""
-    zeros = np.zeros(shape)
-    return LeaderState(np.full(shape, reach), zeros, zeros.copy(), np.zeros(shape, bool))
 
 
 class OnPaths(NamedTuple):

@@ -10,8 +10,9 @@ logs) the history-only rule :func:`moving_exclusion`, and never looks at the fut
   population), :data:`NOT_EVALUATED` for a training-only sample;
 * ``category``: the track's role in its dataset, an index into :data:`CATEGORIES` (the
   submission files keep the focal track);
-* ``fallback``: an index into :data:`FALLBACK_REASONS`, 0 where nothing stops the model from
-  serving the actor; the LightningModule maps each reason to a predictor
+* ``fallback``: an index into :data:`~ptnet.contracts.fallback.FALLBACK_REASONS`, 0 where
+  nothing stops the model from serving the actor (:func:`history_fallback`,
+  :func:`lane_fallback`); the LightningModule maps each reason to a predictor
   (``model.module.fallback``);
 * ``has_future``: whether its whole future is recorded (scored only then; the others are
   predicted, e.g. a test split whose futures are withheld).
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ptnet.contracts.fallback import FALLBACK_REASONS
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.scenario import Track
 
@@ -29,18 +31,6 @@ NOT_EVALUATED, PRIMARY, SECONDARY = 0, 1, 2
 
 CATEGORIES = ("", "focal", "scored")
 """A sample's ``category``: a context track, the focal track, another track to predict."""
-
-FALLBACK_REASONS = ("", "other_type", "short_history", "teleport", "stationary", "no_lane")
-"""Why the model may not serve an evaluated actor (index 0: it does), checked in this order:
-a type outside ``actor_types``; a history not observed at every step (the missing steps hold
-the first observed state); a jump faster than ``max_step_speed`` in the history; then, decided
-with the goal paths (:func:`lane_fallback`), no lane path (only the map-free path): ``stationary``
-for an actor standing there (:func:`standing`: no lane and no direction of travel), ``no_lane``
-for a moving one. A standing actor with a lane path is the model's: its goal paths and
-profiles predict whether it starts from rest or stays."""
-
-PREDICTORS = ("model", "constant_velocity", "stationary")
-"""What a fallback reason can be mapped to (``model.module.fallback``)."""
 
 
 def primary_and_secondary(population: str) -> tuple[str, str]:
@@ -127,26 +117,3 @@ def lane_fallback(fallback: np.ndarray, no_lane: np.ndarray, standing_now: np.nd
     unset = (fallback == 0) & no_lane
     fallback[unset & standing_now] = FALLBACK_REASONS.index("stationary")
     fallback[unset & ~standing_now] = FALLBACK_REASONS.index("no_lane")
-
-
-def check_fallback_policy(policy: dict[str, str]) -> dict[str, str]:
-    """``policy`` (fallback reason -> predictor) as a plain dict, every reason mapped.
-
-    Raises:
-        ValueError: a reason or a predictor is unknown, or a reason is missing.
-    """
-    checked = {str(k): str(v) for k, v in dict(policy).items()}
-    reasons = set(FALLBACK_REASONS[1:])
-    unknown = sorted(set(checked) - reasons)
-    missing = sorted(reasons - set(checked))
-    if unknown or missing:
-        raise ValueError(
-            f"model.module.fallback must map each of {sorted(reasons)} to a predictor; "
-            f"unknown: {unknown}, missing: {missing}"
-        )
-    bad = {k: v for k, v in checked.items() if v not in PREDICTORS}
-    if bad:
-        raise ValueError(
-            f"model.module.fallback: predictors must be one of {list(PREDICTORS)}, got {bad}"
-        )
-    return checked

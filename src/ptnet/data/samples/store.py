@@ -42,7 +42,7 @@ SAMPLE_FIELDS = (
 )
 """The fields a built sample holds (every :class:`~ptnet.data.batch.Batch` field and those the
 DataModule and the tools read): a cache whose samples hold others is of another layout. Change
-it with the sample builder's output, and bump :data:`ptnet.data.cache.CACHE_FORMAT`."""
+it with the sample builder's output, and bump :data:`ptnet.data.cache.layout.CACHE_FORMAT`."""
 
 FLOAT64_KEYS = ("origin", "yaw", "future_exact")
 """Fields kept in float64: the world pose (city frames reach 10 km, where float32 rounds to a

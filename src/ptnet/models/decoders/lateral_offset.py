@@ -8,7 +8,7 @@ goal path over arc length, and Pure Pursuit tracks the offset path:
     q_i = p_i + d(s_i) n_i
 
 with ``p_i`` the path points, ``n_i`` their unit left normals, ``s_i`` their arc length from the
-actor's projection onto the path (the sample's :class:`~ptnet.data.samples.goal_frame.GoalFrame`,
+actor's projection onto the path (the sample's :class:`~ptnet.contracts.goal_frame.GoalFrame`,
 stored with the goal paths) and ``d`` piecewise linear between knots at fixed ``stations``
 (metres; flat before the first and after the last). The first knot, at station 0, is the actor's
 measured offset ``d_0`` (its signed distance from the path at its projection, positive to the
@@ -36,7 +36,7 @@ import torch
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.data.samples.goal_frame import GoalFrame, goal_frame
+from ptnet.contracts.goal_frame import GoalFrame, goal_frame
 from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
 from ptnet.models.layers import MLP
 
@@ -116,7 +116,7 @@ class OffsetProfile(nn.Module):
     ) -> Tensor:
         """Offset paths ``[..., N, P, 2]`` of ``paths [..., P, 2]`` (actor frame, metres) for
         raw values ``raw [..., N, K]`` and ``lane_width [...]`` (metres); ``frame``, the paths'
-        :func:`~ptnet.data.samples.goal_frame.goal_frame` (computed here where not given)."""
+        :func:`~ptnet.contracts.goal_frame.goal_frame` (computed here where not given)."""
         if raw.shape[-1] != self.knots or raw.shape[:-2] != paths.shape[:-2]:
             raise ValueError(
                 f"expected raw offsets [..., N, {self.knots}] for paths {tuple(paths.shape)}, "

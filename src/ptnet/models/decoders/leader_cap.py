@@ -46,7 +46,7 @@ import torch
 from torch import Tensor
 
 from ptnet.config_checks import require_at_least
-from ptnet.data.samples.interaction import LeaderState
+from ptnet.contracts.leader import LeaderState
 from ptnet.models.decoders.pure_pursuit import DEFAULT_ACCEL_MARGIN, end_speed_weight
 
 

@@ -1,4 +1,8 @@
 """Differentiable Pure Pursuit path tracking: the PTNet decoder.
+One job, one file (about 850 lines, a hundred of them this docstring): the reference rollout,
+the checks of its inputs and the decoder module that runs it (or the fused rollout of the same
+law) hold the guarantees this docstring derives, and a change to the law changes all three;
+``conf/model/ptnet.yaml`` and every checkpoint name the decoder by this module's path.
 
 PTNet predicts, per goal path, a longitudinal acceleration profile and executes it with a Pure
 Pursuit path tracker. Every trajectory is therefore the rollout of a kinematic vehicle with

@@ -1,4 +1,8 @@
 """Fused CPU Pure Pursuit rollout: compiled loops for the forward pass and its hand-derived adjoint.
+One job, one file (about 660 lines): the forward kernel and its adjoint are one derivation, step
+by step (the backward pass reads what the forward one saves, in its layout, and runs the adjoint
+of each of its steps in reverse order), so a change to either changes both; numba caches the
+kernels by this file.
 
 The same sim-step law as the reference
 :func:`ptnet.models.decoders.pure_pursuit.pure_pursuit_rollout` (see there for the law, the units

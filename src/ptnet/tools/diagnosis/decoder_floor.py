@@ -38,8 +38,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from ptnet.contracts.goal_frame import GoalFrame
 from ptnet.data.batch import Batch
-from ptnet.data.samples.goal_frame import GoalFrame
 from ptnet.metrics.trajectory import along_cross_track_errors
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.map_free_path import CurvatureProfile

@@ -38,35 +38,8 @@ on the log's clock, ``city_name`` :data:`CITY_NAME`, ``map_id`` the town, ``slic
 share of ``N`` (``round(val N)`` val, ``round(test N)`` test, the rest train), a log's windows
 all to one split (the last log of a split may give only some); so no log is in two splits.
 
-Tracks keep the town's ids, positions (rear-axle midpoints, not box centres as in AV2), headings
-and velocities; every town vehicle is :class:`ObjectType` VEHICLE. There is no AV track: the
-town has no recording vehicle. Categories (the av2 package gives the meaning, no numbers; the
-thresholds follow the real sample beside the repo):
-
-* FOCAL_TRACK: one per scenario, drawn with ``default_rng([seed, l, start])`` among the vehicles
-  valid at all 110 steps that move at least :data:`FOCAL_MIN_TRAVEL` from their current position
-  in the future; a window without one is not exported.
-* TRACK_FRAGMENT: a track valid at fewer than all 110 steps (in the sample every such track,
-  up to 98 steps, is a fragment). The town's tracks are valid throughout, so none arise.
-* SCORED_TRACK: any other track within :data:`SCORED_RADIUS` of the focal at every step (AV2:
-  "relevant to the AV"; in the sample the scored track is the one fully observed track within
-  30 m of the AV at every step; the town has no AV, so the focal stands in); UNSCORED_TRACK: the
-  rest.
-
-Map (the whole town, in its frame; z = 0): each town lane is a chain of AV2 lane segments
-(:func:`town_map`) with boundaries at +/- ``lane_width / 2`` along the vertex normals, cut so
-that av2's recomputed centreline (the midpoint ladder of the boundaries resampled to 10 points)
-and the town's centreline lie within :data:`SEGMENT_TOLERANCE` of each other; coordinates are
-rounded to the millimetre. Segment ``s`` of the ``i``-th lane of ``Town.lanes`` has id
-``LANE_ID_BASE * (i + 1) + s``; successors / predecessors chain the segments of a lane and join
-the last (first) segment of a lane to the first (last) of its town successors (predecessors);
-neighbours (same-direction only, as in the town) join abreast segments, which neighbouring
-lanes share because they are cut at the same vertices. ``is_intersection`` is
-``Lane.in_intersection``, ``lane_type`` VEHICLE, marks DASHED_WHITE between neighbours,
-DOUBLE_SOLID_YELLOW on the road's centre line, SOLID_WHITE at the kerb, NONE in intersections.
-Drivable areas (ids 1, 2, ...): per road, the outline of its two outermost lanes' right
-boundaries; per intersection, the bounding rectangle of its connectors' boundaries (the boxes
-are axis-aligned). No pedestrian crossings.
+The tracks and their categories: :mod:`.export_av2_scenarios`; the map: :mod:`.export_av2_map`; the
+assignment of logs to splits: :mod:`.export_av2_splits`.
 
 Not exported: the town's stop signs (AV2 maps have none; the drivers still stop at them), speed
 limits, lane kinds and conflicts, vehicle sizes, and the noise-free history.
@@ -77,7 +50,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import re
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -91,486 +63,31 @@ from typing import Any, get_type_hints
 import numpy as np
 
 from ptnet.data.scenario import VEHICLE, Lane, Scenario
-from ptnet.data.sources.av2.common import AV2_DT, import_av2
-from ptnet.data.sources.av2.motion import MOTION_CURRENT_INDEX
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig, parse_value
+from ptnet.data.sources.synthetic.export_av2_map import TownMap, town_map
+from ptnet.data.sources.synthetic.export_av2_scenarios import (
+    CITY_NAME,
+    OBSERVED_STEPS,
+    SCENARIO_STEPS,
+    av2_town_config,
+    focal_candidates,
+    scenario_frame,
+    track_categories,
+)
+from ptnet.data.sources.synthetic.export_av2_splits import (
+    SPLITS,
+    LogAssignment,
+    log_chunks,
+    split_targets,
+)
 from ptnet.data.sources.synthetic.generate import generate_scenarios
-from ptnet.data.sources.synthetic.town import polyline_normals
 
-schema = import_av2("datasets.motion_forecasting.data_schema")
-serialization = import_av2("datasets.motion_forecasting.scenario_serialization")
-constants = import_av2("datasets.motion_forecasting.constants")
-interpolate = import_av2("geometry.interpolate")
-
-SCENARIO_STEPS = constants.AV2_SCENARIO_TOTAL_TIMESTEPS
-OBSERVED_STEPS = constants.AV2_SCENARIO_OBS_TIMESTEPS
-STEP_NS = 100_000_000
-"""Nanoseconds per 0.1 s step."""
 WINDOW_STRIDE = 11.0
 """Default seconds between window starts: disjoint 11 s scenarios (2 per 30 s log)."""
-FOCAL_MIN_TRAVEL = 1.0
-"""Metres a focal candidate must get from its current position in the future (the rule of
-:func:`~ptnet.data.sources.synthetic.generate.moving_vehicle_samples`)."""
-SCORED_RADIUS = 30.0
-"""Metres from the focal a scored track stays within at every step."""
-SEGMENT_TOLERANCE = 0.008
-"""Metres av2's recomputed centreline of a segment may lie from the town's, either way."""
-COORDINATE_DECIMALS = 3
-"""Map coordinates are rounded to this many decimals (millimetres)."""
-LANE_ID_BASE = 1000
-"""Segment ids are ``LANE_ID_BASE * (lane index + 1) + segment index``."""
-CITY_NAME = "ptnet_town"
-OBJECT_TYPES = {member.value: member for member in schema.ObjectType}
-"""av2 ``ObjectType`` by track type; the town's ``"vehicle"`` is VEHICLE."""
-SPLITS = ("train", "val", "test")
 FULL_TEST = "test_full"
 MANIFEST = "town_export.json"
 FIXED_FIELDS = ("num_logs", "history_steps", "future_steps", "dt")
 """Town fields the exporter sets itself."""
-
-_ROAD_ID = re.compile(r"([hv]\d+\.\d+)[ewns]\d+$")
-_CONNECTOR_ID = re.compile(r"(x\d+\.\d+):")
-
-
-def av2_town_config(config: SyntheticTownConfig, num_logs: int) -> SyntheticTownConfig:
-    """``config`` with ``num_logs`` logs on AV2's grid: 49 history steps, 60 future steps.
-
-    Raises:
-        ValueError: if ``config.dt`` is not AV2's 0.1 s.
-    """
-    if abs(config.dt - AV2_DT) > 1e-9:
-        raise ValueError(f"dt: AV2 scenarios are at {AV2_DT} s per step, got {config.dt}")
-    return replace(
-        config,
-        num_logs=num_logs,
-        history_steps=MOTION_CURRENT_INDEX,
-        future_steps=SCENARIO_STEPS - 1 - MOTION_CURRENT_INDEX,
-    )
-
-
-def focal_candidates(
-    position: np.ndarray, valid: np.ndarray, vehicle: np.ndarray, current: int
-) -> np.ndarray:
-    """``[N]`` True for vehicles valid at all ``T`` steps that get at least
-    :data:`FOCAL_MIN_TRAVEL` metres from their position at step ``current`` after it.
-
-    Args:
-        position: ``[N, T, 2]`` metres.
-        valid: ``[N, T]`` bool.
-        vehicle: ``[N]`` bool, True for vehicles.
-        current: index of the current step.
-    """
-    travel = np.linalg.norm(position[:, current:] - position[:, current : current + 1], axis=-1)
-    return vehicle & valid.all(axis=1) & (travel.max(axis=1) >= FOCAL_MIN_TRAVEL)
-
-
-def track_categories(position: np.ndarray, valid: np.ndarray, focal: int) -> list[Any]:
-    """AV2 ``TrackCategory`` of each of ``N`` tracks by the rules of the module docstring.
-
-    Args:
-        position: ``[N, T, 2]`` metres.
-        valid: ``[N, T]`` bool.
-        focal: index of the focal track.
-    """
-    category = schema.TrackCategory
-    full = valid.all(axis=1)
-    gap = np.linalg.norm(position - position[focal], axis=-1)  # [N, T]
-    near = np.where(valid & valid[focal], gap, 0.0).max(axis=1) <= SCORED_RADIUS
-    return [
-        category.FOCAL_TRACK
-        if i == focal
-        else category.TRACK_FRAGMENT
-        if not full[i]
-        else category.SCORED_TRACK
-        if near[i]
-        else category.UNSCORED_TRACK
-        for i in range(len(valid))
-    ]
-
-
-def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
-    """``[N]`` metres from each of ``points`` ``[N, 2]`` to the polyline ``line`` ``[M, 2]``."""
-    start, step = line[:-1], np.diff(line, axis=0)  # [M - 1, 2]
-    along = np.einsum("nmk,mk->nm", points[:, None] - start, step)
-    along = np.clip(along / np.maximum((step**2).sum(1), 1e-12), 0.0, 1.0)
-    nearest = start + along[..., None] * step  # [N, M - 1, 2]
-    return np.linalg.norm(points[:, None] - nearest, axis=-1).min(axis=1)
-
-
-def _boundaries(centerline: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right boundaries ``[P, 2]`` (metres, rounded) at ``half_width`` from the
-    centreline ``[P, 2]`` along its vertex normals."""
-    _, right = polyline_normals(np.asarray(centerline, float))
-    return (
-        np.round(centerline - half_width * right, COORDINATE_DECIMALS),
-        np.round(centerline + half_width * right, COORDINATE_DECIMALS),
-    )
-
-
-def _fit_error(centerline: np.ndarray, left: np.ndarray, right: np.ndarray) -> float:
-    """Metres between av2's centreline of the segment with boundaries ``left`` / ``right``
-    and the town's ``centerline`` piece ``[P, 2]``, the larger of both directions."""
-    recomputed, _ = interpolate.compute_midpoint_line(
-        left, right, interpolate.NUM_CENTERLINE_INTERP_PTS
-    )
-    return float(
-        max(
-            _distance_to_polyline(centerline, recomputed).max(),
-            _distance_to_polyline(recomputed, centerline).max(),
-        )
-    )
-
-
-def _cuts(pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[int]:
-    """Vertex indices ``[S + 1]`` cutting lanes of equal point count (each ``(centerline, left,
-    right)``) greedily from the start into the longest segments that every lane fits within
-    :data:`SEGMENT_TOLERANCE` (one edge always fits: its midpoints are the centreline's).
-
-    The fit is not monotonic in the length (on a curve, 9 edges of even spacing fit exactly,
-    as av2's 10 points are then the town's vertices, while 8 do not), so every end is tried,
-    the longest first."""
-    last = len(pieces[0][0]) - 1
-    cuts = [0]
-    while cuts[-1] < last:
-        start = cuts[-1]
-        cuts.append(
-            next(
-                (
-                    end
-                    for end in range(last, start + 1, -1)
-                    if all(
-                        _fit_error(c[start : end + 1], l[start : end + 1], r[start : end + 1])
-                        <= SEGMENT_TOLERANCE
-                        for c, l, r in pieces
-                    )
-                ),
-                start + 1,
-            )
-        )
-    return cuts
-
-
-def _neighbour_groups(lanes: dict[str, Lane]) -> list[list[str]]:
-    """The lanes in groups of same-direction neighbours (each group right to left as linked,
-    one lane where it has none), in the order of their first lane in ``lanes``."""
-    grouped: set[str] = set()
-    groups = []
-    for lane_id in lanes:
-        if lane_id in grouped:
-            continue
-        rightmost = lane_id
-        while lanes[rightmost].right_neighbours:
-            rightmost = lanes[rightmost].right_neighbours[0]
-        group = [rightmost]
-        while lanes[group[-1]].left_neighbours:
-            group.append(lanes[group[-1]].left_neighbours[0])
-        grouped.update(group)
-        groups.append(group)
-    return groups
-
-
-@dataclass(frozen=True)
-class TownMap:
-    """One town as an AV2 map.
-
-    Attributes:
-        archive: the ``log_map_archive_*.json`` content (AV2 map schema).
-        segment_ids: town lane id -> its AV2 segment ids in driving order.
-    """
-
-    archive: dict[str, Any]
-    segment_ids: dict[str, list[int]]
-
-
-def _points(line: np.ndarray) -> list[dict[str, float]]:
-    """A ``[P, 2]`` polyline as AV2 JSON points (z = 0, rounded)."""
-    rounded = np.round(line, COORDINATE_DECIMALS).tolist()
-    return [{"x": x, "y": y, "z": 0.0} for x, y in rounded]
-
-
-def town_map(lanes: dict[str, Lane], lane_width: float) -> TownMap:
-    """The AV2 map of a town's ``lanes`` (rules in the module docstring).
-
-    Raises:
-        ValueError: if neighbouring lanes differ in point count, or a lane id follows neither
-            the town's road nor its connector id format.
-    """
-    index = {lane_id: i for i, lane_id in enumerate(lanes)}
-    bounds = {
-        lane_id: _boundaries(lane.centerline, lane_width / 2) for lane_id, lane in lanes.items()
-    }
-    cuts: dict[str, list[int]] = {}
-    for group in _neighbour_groups(lanes):
-        counts = {len(lanes[lane_id].centerline) for lane_id in group}
-        if len(counts) > 1:
-            raise ValueError(f"neighbouring lanes {group} differ in point count {sorted(counts)}")
-        group_cuts = _cuts([(lanes[i].centerline, *bounds[i]) for i in group])
-        cuts.update(dict.fromkeys(group, group_cuts))
-    ids = {
-        lane_id: [LANE_ID_BASE * (index[lane_id] + 1) + s for s in range(len(cuts[lane_id]) - 1)]
-        for lane_id in lanes
-    }
-
-    def marks(lane: Lane, side: str) -> str:
-        if getattr(lane, f"{side}_neighbours"):
-            return "DASHED_WHITE"
-        if lane.in_intersection:
-            return "NONE"
-        return "DOUBLE_SOLID_YELLOW" if side == "left" else "SOLID_WHITE"
-
-    segments: dict[str, dict[str, Any]] = {}
-    for lane_id, lane in lanes.items():
-        left, right = bounds[lane_id]
-        own = ids[lane_id]
-        for s, (start, end) in enumerate(zip(cuts[lane_id][:-1], cuts[lane_id][1:], strict=True)):
-            piece = slice(start, end + 1)
-            neighbours = {
-                side: ids[others[0]][s] if others else None
-                for side, others in (
-                    ("left", lane.left_neighbours),
-                    ("right", lane.right_neighbours),
-                )
-            }
-            segments[str(own[s])] = {
-                "centerline": _points(lane.centerline[piece]),
-                "id": own[s],
-                "is_intersection": bool(lane.in_intersection),
-                "lane_type": "VEHICLE",
-                "left_lane_boundary": _points(left[piece]),
-                "left_lane_mark_type": marks(lane, "left"),
-                "left_neighbor_id": neighbours["left"],
-                "predecessors": [own[s - 1]] if s else [ids[p][-1] for p in lane.predecessors],
-                "right_lane_boundary": _points(right[piece]),
-                "right_lane_mark_type": marks(lane, "right"),
-                "right_neighbor_id": neighbours["right"],
-                "successors": [own[s + 1]]
-                if s < len(own) - 1
-                else [ids[n][0] for n in lane.successors],
-            }
-    archive = {
-        "drivable_areas": _drivable_areas(lanes, bounds),
-        "lane_segments": segments,
-        "pedestrian_crossings": {},
-    }
-    return TownMap(archive=archive, segment_ids=ids)
-
-
-def _drivable_areas(
-    lanes: dict[str, Lane], bounds: dict[str, tuple[np.ndarray, np.ndarray]]
-) -> dict[str, dict[str, Any]]:
-    """AV2 drivable areas: per road the ring of the right boundaries of its two outermost
-    (kerb) lanes, per intersection the bounding rectangle of its connectors' boundaries."""
-    kerbs: dict[str, list[np.ndarray]] = {}
-    boxes: dict[str, list[np.ndarray]] = {}
-    for lane_id, lane in lanes.items():
-        road, connector = _ROAD_ID.match(lane_id), _CONNECTOR_ID.match(lane_id)
-        if connector:
-            boxes.setdefault(connector.group(1), []).extend(bounds[lane_id])
-        elif road:
-            if not lane.right_neighbours:
-                kerbs.setdefault(road.group(1), []).append(bounds[lane_id][1])
-        else:
-            raise ValueError(f"lane {lane_id!r}: neither a town road nor a connector id")
-    rings = []
-    for road, sides in kerbs.items():
-        if len(sides) != 2:
-            raise ValueError(f"road {road!r}: expected two directions, got {len(sides)}")
-        rings.append(np.concatenate(sides))
-    for points in boxes.values():
-        low, high = np.concatenate(points).min(0), np.concatenate(points).max(0)
-        rings.append(np.array([low, [high[0], low[1]], high, [low[0], high[1]]]))
-    return {
-        str(i): {"area_boundary": _points(ring), "id": i} for i, ring in enumerate(rings, start=1)
-    }
-
-
-def scenario_frame(
-    scenario: Scenario,
-    scenario_id: str,
-    categories: Sequence[Any],
-    start: int,
-    steps: int,
-    map_id: int,
-    slice_id: str,
-) -> Any:
-    """The ``pandas.DataFrame`` that av2's ``serialize_argoverse_scenario_parquet`` writes for
-    the first ``steps`` steps of a town ``scenario``: a row per track and valid step, track by
-    track, with av2's columns and dtypes (so the parquet bytes are av2's), built column-wise (av2
-    builds a DataFrame per track: a 110-step scenario takes 85 ms to write that way, 6 ms so).
-    The timestamps are float64 ns (av2's loader gives ``timestamps_ns`` as floats) and
-    ``map_id`` is uint64, as in AV2's own parquets.
-
-    Args:
-        scenario: a town scenario on AV2's grid (110 steps).
-        scenario_id: the AV2 scenario id.
-        categories: ``TrackCategory`` of each of ``scenario.tracks``, one FOCAL_TRACK.
-        start: recording step of the log at the scenario's first step (timestamps).
-        steps: 110, or 50 to withhold the future; tracks with no valid step among them are left
-            out.
-        map_id / slice_id: AV2's bookkeeping fields (the town, the log).
-
-    Raises:
-        ValueError: if a track's type is none of av2's ``ObjectType`` values.
-    """
-    import pandas as pd  # av2's dependency: imported here, after av2, to keep its install hint
-
-    tracks = scenario.tracks
-    for track in tracks:
-        if track.type not in OBJECT_TYPES:
-            raise ValueError(
-                f"scenario {scenario.id!r}: track {track.id!r}: type {track.type!r} is none of "
-                f"av2's ObjectType values {sorted(OBJECT_TYPES)}"
-            )
-    row_track, timestep = np.nonzero(np.stack([t.valid[:steps] for t in tracks]))  # [R] each
-    position = np.stack([t.position for t in tracks], dtype=np.float64)[row_track, timestep]
-    heading = np.stack([t.heading for t in tracks], dtype=np.float64)[row_track, timestep]
-    velocity = np.stack([t.velocity for t in tracks], dtype=np.float64)[row_track, timestep]
-    focal = list(categories).index(schema.TrackCategory.FOCAL_TRACK)
-    return pd.DataFrame(
-        {
-            "observed": timestep < OBSERVED_STEPS,
-            "track_id": np.array([t.id for t in tracks], dtype=object)[row_track],
-            "object_type": np.array([OBJECT_TYPES[t.type].value for t in tracks], dtype=object)[
-                row_track
-            ],
-            "object_category": np.array([c.value for c in categories], dtype=np.int64)[row_track],
-            "timestep": timestep.astype(np.int64),
-            "position_x": position[:, 0],
-            "position_y": position[:, 1],
-            "heading": heading,
-            "velocity_x": velocity[:, 0],
-            "velocity_y": velocity[:, 1],
-            "scenario_id": scenario_id,
-            "start_timestamp": float(start * STEP_NS),
-            "end_timestamp": float((start + steps - 1) * STEP_NS),
-            "num_timestamps": steps,
-            "focal_track_id": tracks[focal].id,
-            "city": CITY_NAME,
-            "map_id": np.uint64(map_id),
-            "slice_id": slice_id,
-        }
-    )
-
-
-def split_targets(num_scenarios: int, val: float, test: float) -> dict[str, int]:
-    """Scenarios per split: ``round(val N)`` val, ``round(test N)`` test, the rest train.
-
-    Raises:
-        ValueError: if the fractions are outside [0, 1) or leave no training scenario.
-    """
-    if num_scenarios < 1:
-        raise ValueError(f"scenarios must be a positive integer, got {num_scenarios}")
-    for name, fraction in (("val", val), ("test", test)):
-        if not 0.0 <= fraction < 1.0:
-            raise ValueError(f"{name} must be a fraction in [0, 1), got {fraction}")
-    targets = {"val": round(val * num_scenarios), "test": round(test * num_scenarios)}
-    targets["train"] = num_scenarios - targets["val"] - targets["test"]
-    if targets["train"] < 1:
-        raise ValueError(f"val={val} and test={test} leave no training scenario")
-    return {split: targets[split] for split in SPLITS}
-
-
-class _SplitFiller:
-    """The greedy of :func:`assign_logs`, one log at a time."""
-
-    def __init__(self, targets: dict[str, int]) -> None:
-        self.targets = targets
-        self.remaining = dict(targets)
-
-    @property
-    def full(self) -> bool:
-        """True once every split has its scenarios."""
-        return not any(self.remaining.values())
-
-    def take(self, windows: int) -> tuple[str, int]:
-        """Split and number of windows taken of the next log, which has ``windows`` usable."""
-        open_splits = [s for s in SPLITS if self.remaining[s] > 0]
-        if not open_splits or windows == 0:
-            return "", 0
-        split = max(open_splits, key=lambda s: self.remaining[s] / self.targets[s])
-        take = min(windows, self.remaining[split])
-        self.remaining[split] -= take
-        return split, take
-
-
-def assign_logs(windows: Sequence[int], targets: dict[str, int]) -> list[tuple[str, int]]:
-    """Split and number of windows taken of each log, in order, until every split is full.
-
-    Each log goes to the split with the largest remaining share (remaining / target, ties to
-    the first of :data:`SPLITS`) and gives it ``min(windows, remaining)`` windows; logs after
-    all splits are full get ``("", 0)``. Log ``l``'s share depends on logs ``0 .. l`` only, so
-    the logs can be assigned chunk by chunk.
-
-    Args:
-        windows: usable windows of each log.
-        targets: scenarios per split.
-    """
-    filler = _SplitFiller(targets)
-    return [filler.take(count) for count in windows]
-
-
-class _LogAssignment:
-    """:func:`assign_logs` over the logs chunk by chunk, in order, as they are generated.
-
-    ``first_logs`` is the number of logs the splits are expected to need (the exporter first
-    generated that many and doubled it until the splits were full, which fixes the manifest's
-    ``num_logs`` and the error for a town without focal vehicles).
-    """
-
-    def __init__(self, targets: dict[str, int], first_logs: int) -> None:
-        self.filler = _SplitFiller(targets)
-        self.first_logs = first_logs
-        self.assigned_logs = 0
-        self.first_logs_usable = False
-        self.filling_log = -1
-
-    @property
-    def full(self) -> bool:
-        """True once every split has its scenarios."""
-        return self.filler.full
-
-    def take(self, logs: range, windows: Sequence[int]) -> list[tuple[str, int]]:
-        """Split and number of windows taken of each of ``logs`` (the next logs in order, with
-        ``windows`` usable windows each), ``("", 0)`` once the splits are full.
-
-        Raises:
-            ValueError: once the first ``first_logs`` logs are assigned, if none of them has a
-                window with a focal candidate.
-        """
-        taken = []
-        for log, count in zip(logs, windows, strict=True):
-            self.first_logs_usable |= log < self.first_logs and count > 0
-            was_full = self.filler.full
-            taken.append(self.filler.take(count))
-            if self.filler.full and not was_full:
-                self.filling_log = log
-        self.assigned_logs = logs.stop
-        if self.assigned_logs >= self.first_logs and not self.first_logs_usable:
-            raise ValueError(
-                f"no window of {self.first_logs} logs has a vehicle that moves to be focal"
-            )
-        return taken
-
-    @property
-    def num_logs(self) -> int:
-        """``first_logs`` doubled until the log that filled the splits is among them (once
-        :attr:`full`)."""
-        num_logs = self.first_logs
-        while num_logs <= self.filling_log:
-            num_logs *= 2
-        return num_logs
-
-
-def _log_chunks(first_logs: int, chunk_logs: int) -> Iterator[range]:
-    """Consecutive ranges of at most ``chunk_logs`` logs from log 0, one of them ending at
-    ``first_logs`` (the logs the splits are expected to need)."""
-    start = 0
-    while True:
-        stop = start + chunk_logs
-        if start < first_logs < stop:
-            stop = first_logs
-        yield range(start, stop)
-        start = stop
 
 
 @dataclass(frozen=True)
@@ -711,7 +228,7 @@ def _export_in_workers(
     workers: int,
     writer_args: tuple[Any, ...],
     chunks: Iterator[range],
-    assignment: _LogAssignment,
+    assignment: LogAssignment,
 ) -> list[tuple[list[ExportedScenario], SegmentIds]]:
     """:meth:`_ChunkWriter.write`'s result for each chunk, in order, from ``workers`` spawned
     processes: each generates a chunk, the parent assigns the chunks' logs in order and the
@@ -842,8 +359,8 @@ def export_town(
         else replace(SyntheticTownConfig(), window_stride=WINDOW_STRIDE)
     )
     per_log = len(av2_town_config(base, 1).window_starts)
-    assignment = _LogAssignment(targets, first_logs=-(-num_scenarios // per_log) + 3)
-    chunks = _log_chunks(assignment.first_logs, chunk_logs)
+    assignment = LogAssignment(targets, first_logs=-(-num_scenarios // per_log) + 3)
+    chunks = log_chunks(assignment.first_logs, chunk_logs)
     for split in SPLITS:
         (out / split).mkdir(parents=True, exist_ok=True)
     writer_args = (out, seed, base, withhold_test_futures)
