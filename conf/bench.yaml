@@ -1,5 +1,5 @@
 # Speed benchmarks that print ratios: `python -m ptnet.tasks.bench [figures=[1,6]] [repeats=7]`
-# (the figures: src/ptnet/tools/bench.py). Timed on the default training config.
+# (the figures: src/ptnet/tools/bench.py and bench_data.py). Timed on the default training config.
 defaults:
   - _self_
   - paths: default

@@ -18,6 +18,6 @@ array:
   folder: ${paths.output_dir}/submitit   # the tasks' logs
   timeout_min: 240
   cpus_per_task: ${data.preprocess_workers}
-  mem_gb: 8             # per task: a shard's scenarios and samples (README, Full scale)
+  mem_gb: 8             # per task: a shard's scenarios and samples (docs/datasets.md, Full scale)
   partition: null
   parallelism: 64       # tasks running at once (Slurm)

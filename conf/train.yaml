@@ -18,7 +18,7 @@ task_name: train   # the run dir: outputs/<task_name>/<date_time> (sweeps set th
 seed: 0
 # torch's (and the fused rollout's numba) intra-op threads; null: torch's default (all cores).
 # On 2 cores 1 trains within about 20 % of 2 and does not slow down next to a busy core, where
-# 2 threads slow down 3-5x (README, Performance); give each of n parallel sweep jobs cores / n.
+# 2 threads slow down 3-5x (docs/performance.md); give each of n parallel sweep jobs cores / n.
 threads: 1
 # Resume training from a checkpoint: a path, or `last` for the run dir's last.ckpt (rerun a
 # killed run with `hydra.run.dir=<its dir> ckpt_path=last`: it continues the run dir's wandb

@@ -22,7 +22,7 @@ LAYERS = (
     ("ptnet.tools",),
     ("ptnet.tasks",),
 )
-"""Lowest first: a module may import its own layer and the ones below (README, Layout)."""
+"""Lowest first: a module may import its own layer and the ones below (docs/design.md, Layout)."""
 
 MAX_FUNCTION_LINES = 80
 

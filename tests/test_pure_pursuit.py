@@ -395,9 +395,9 @@ def scenes(draw):
     """A smooth-ish random path (curvature knots interpolated over 401 points at 1 m spacing,
     starting behind the actor, sometimes offset sideways), a speed and an acceleration profile.
 
-    The path is longer than the farthest the actor gets in 6 s (40 m/s and 8 m/s^2: 384 m):
-    past a path's end the target falls back to a point behind the actor, and the gradient of
-    that unstable tracking can overflow (README, known limitations)."""
+    The path is longer than the farthest the actor gets in 6 s (40 m/s and 8 m/s^2: 384 m),
+    so every rollout stays on the drawn path (past a path's end the target runs along its last
+    segment's extension, which tests/test_rollout_stability.py covers)."""
     knots = torch.tensor(draw(st.lists(st.floats(-0.4, 0.4), min_size=6, max_size=6)))
     curvature = torch.nn.functional.interpolate(
         knots[None, None], size=401, mode="linear", align_corners=True

@@ -27,7 +27,7 @@ source:
     stop_sign_probability: 0.35
     off_map_probability: 0.15
     halt_probability: 0.0    # vehicles halting in their lane; 0.35 matches real stopped-leader
-                             # persistence (python -m ptnet.tasks.calibrate, README "Town calibration")
+                             # persistence (python -m ptnet.tasks.calibrate, docs/town.md, "Town calibration")
     history_steps: ${data.history_steps}
     future_steps: ${data.future_steps}
     dt: ${data.dt}

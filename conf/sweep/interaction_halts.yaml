@@ -1,6 +1,6 @@
 # @package _global_
 # The leader cap (model.leader_cap, beyond the paper) on the town with the in-lane halts at the
-# rate calibrated on the real sensor logs (halt_probability 0.35; README, Town calibration):
+# rate calibrated on the real sensor logs (halt_probability 0.35; docs/town.md, Town calibration):
 # PTNet-1T with the interaction features, without and with the cap, 3 seeds, full training data.
 defaults:
   - base/multirun

@@ -13,7 +13,7 @@ cpus_per_task: 8
 tasks_per_node: ${trainer.devices}
 nodes: 1
 # Per node: the peak resident memory of a training process times the tasks, with room; the
-# samples are memory-mapped and shared, so it does not grow with the dataset (README, Full
+# samples are memory-mapped and shared, so it does not grow with the dataset (docs/datasets.md, Full
 # scale: measured peaks).
 mem_gb: 8
 gpus_per_node: null

@@ -49,7 +49,7 @@ DIAGNOSTIC_METRICS = (
     ("GT jerk [m/s³]", "gt/jerk"),
     ("GT jerk over limit", "gt/jerk_over_limit"),
 )
-"""Goal classification, oracle-goal errors and comfort (README, Metrics), per variant."""
+"""Goal classification, oracle-goal errors and comfort (docs/metrics.md), per variant."""
 
 VIOLATION_METRICS = (
     ("Curvature", "viol_curvature"),
@@ -478,8 +478,8 @@ def suite_sentence(records: list[RunRecord]) -> str:
     suites = sorted({r.metric_suite for r in records})
     if len(suites) == 1:
         return (
-            f"Top-k metrics (`*_k<k>`) follow the **{suites[0]}** suite's rules (README, "
-            f"Metrics); numbers from different suites are not comparable."
+            f"Top-k metrics (`*_k<k>`) follow the **{suites[0]}** suite's rules "
+            f"(docs/metrics.md); numbers from different suites are not comparable."
         )
     counts = ", ".join(
         f"{suite} ({sum(r.metric_suite == suite for r in records)} runs)" for suite in suites
@@ -523,7 +523,7 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
         "Goal accuracy: share of actors whose most probable mode belongs to a labelled goal. "
         "Oracle-goal: the most probable mode among the labelled goals' modes (a perfect goal "
         "classifier). Jerk: mean absolute longitudinal jerk of the most probable mode and the "
-        "share of trajectories above the comfort limit (README, Metrics).",
+        "share of trajectories above the comfort limit (docs/metrics.md).",
         tables["diagnostics"].markdown(),
     ]
     horizon = horizon_figure(records, out_dir / "horizon.png")

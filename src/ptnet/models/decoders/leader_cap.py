@@ -35,7 +35,7 @@ through ``min`` to the command where the cap does not bind and, where it binds, 
 earlier commands through the speed and distance they set.
 
 What it costs: a leader standing now that moves off within the horizon (the town's stop-sign
-queues; README, Interaction features) is predicted to stay, so the follower waits behind it.
+queues; docs/models.md, Interaction features) is predicted to stay, so the follower waits behind it.
 """
 
 from __future__ import annotations

@@ -13,14 +13,14 @@ end through it.
 Two implementations of the same law (``implementation=``, see :data:`IMPLEMENTATIONS`): the
 torch operations below, the reference, which runs on any device under autograd; and the fused
 CPU rollout of :mod:`ptnet.models.decoders.pure_pursuit_fused`, compiled loops with a hand-derived
-adjoint, about 6x faster (README, Performance). They agree to float64 rounding in outputs and
+adjoint, about 6x faster (docs/performance.md). They agree to float64 rounding in outputs and
 gradients (property-tested), and every guarantee below is tested on both.
 
 The lookahead is the paper's fixed L (10 m), or, beyond the paper, adapts to the actor's speed:
 ``L = clip(lookahead_time v_0, min_lookahead, lookahead)`` from its initial speed ``v_0``, one
 per rollout. A fixed 10 m lookahead cuts tight, slow turns: on the town's right turns the
 decoder floor with fitted lateral offsets was 0.25 m with it and 0.15 m with ``clip(1 s v_0,
-5 m, 10 m)`` (README, Decoder floor). The lookahead is data, like the path: nothing is
+5 m, 10 m)`` (docs/samples.md, Decoder floor). The lookahead is data, like the path: nothing is
 differentiated through it, and the guarantees below hold for any L > 0.
 
 Lookahead floor: each sim step j tracks with ``L_j = max(L, MIN_LOOKAHEAD_STEPS t_hat_j)``, at
@@ -81,7 +81,7 @@ How the guarantees are kept (the known traps):
   travels ``t_j = (v_j + v_{j+1}) dt / 2``, at the mean of its two speeds (trapezoidal; a step
   at its starting speed lags an accelerating actor by ``a t dt / 2``: executing the ground
   truth's profile along its labelled path left 0.059 m of along-track error at 1 s that way,
-  README, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded before the
+  docs/samples.md, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded before the
   step's acceleration is known: ``t_j <= t_hat_j = v_hat_j dt`` with ``v_hat_j = v_j +
   half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``. With
   ``position_step="euler"`` (the paper's update) the step travels ``t_j = v_j dt``, so
