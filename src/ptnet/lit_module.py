@@ -69,7 +69,8 @@ class TrajectoryModule(L.LightningModule):
         dt: seconds between future steps.
         future_steps: T.
         metrics: the benchmark suite of the top-k keys (the ``metrics=`` config group); None
-            is :class:`~ptnet.metrics.leaderboards.Av2Suite`, the documented choice for the town (docs/metrics.md).
+            is :class:`~ptnet.metrics.leaderboards.Av2Suite`, the documented choice for the town
+            (docs/metrics.md).
             Checkpoints are selected on its ``monitor`` key.
         population: the data's evaluation population (``data.samples.population``): the
             ``test/`` keys score its primary actors, and for ``"focal"`` the suite's keys of

@@ -1,9 +1,9 @@
 """Lateral offset profiles: where in its lane each mode drives (beyond the paper).
 
 Pure Pursuit with a 10 m lookahead pulls every trajectory onto its goal path's centreline, while
-drivers hold an offset in their lanes, drift and cut corners (docs/samples.md, Decoder floor). PTNet's head
-therefore predicts, per mode, besides the acceleration profile, a smooth lateral offset from the
-goal path over arc length, and Pure Pursuit tracks the offset path:
+drivers hold an offset in their lanes, drift and cut corners (docs/samples.md, Decoder floor).
+PTNet's head therefore predicts, per mode, besides the acceleration profile, a smooth lateral
+offset from the goal path over arc length, and Pure Pursuit tracks the offset path:
 
     q_i = p_i + d(s_i) n_i
 

@@ -81,9 +81,9 @@ How the guarantees are kept (the known traps):
   travels ``t_j = (v_j + v_{j+1}) dt / 2``, at the mean of its two speeds (trapezoidal; a step
   at its starting speed lags an accelerating actor by ``a t dt / 2``: executing the ground
   truth's profile along its labelled path left 0.059 m of along-track error at 1 s that way,
-  docs/samples.md, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded before the
-  step's acceleration is known: ``t_j <= t_hat_j = v_hat_j dt`` with ``v_hat_j = v_j +
-  half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``. With
+  docs/samples.md, Decoder floor), and turns by ``d_j = t_j kappa_j``. The travel is bounded
+  before the step's acceleration is known: ``t_j <= t_hat_j = v_hat_j dt`` with ``v_hat_j =
+  v_j + half_step_gain`` and ``half_step_gain = (accel_bounds[1] - accel_margin) dt / 2``. With
   ``position_step="euler"`` (the paper's update) the step travels ``t_j = v_j dt``, so
   ``half_step_gain = 0``, ``t_hat_j = t_j`` and the metric's acceleration between steps j and
   j + 1 is ``e_j`` alone: the previous turn's factor below is dropped.
