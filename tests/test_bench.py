@@ -6,6 +6,7 @@ from ptnet.tools.bench import report
 
 def test_a_zero_or_missing_reference_prints_n_a_and_goes_on(capsys):
     assert "ratio   n/a" in report("peak memory", 12.0, 0.0, None, unit="MiB")
+    assert "ratio   n/a" in report("peak memory", 5.46, 0.0039, None, unit="MiB")  # prints 0.00
     assert "ratio   n/a" in report("peak memory", None, 3.0, 1.3, unit="MiB")
     line = report("missing", 1.0, None, 1.3)
     assert "n/a" in line and "MISSES" not in line

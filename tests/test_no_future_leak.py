@@ -24,6 +24,7 @@ from ptnet.data.batch import Batch
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.population import NOT_EVALUATED
+from ptnet.data.samples.scene import SceneConfig
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.sources.av2.motion import MOTION_CURRENT_INDEX, Av2MotionSource
 from ptnet.data.sources.av2.sensor import Av2SensorSource
@@ -49,6 +50,10 @@ INPUTS = tuple(
 )
 """Every other field a net reads (``scene`` is an index into the scenario list, no content;
 ``population`` and ``fallback`` are compared as the evaluated population)."""
+
+SCENE = SceneConfig(enabled=True)
+"""Every source builds the scene context too (the neighbours' histories and the lanes), so
+that those inputs are checked as well."""
 
 Actor = tuple[str, str]
 """(scenario id, track id): one sample."""
@@ -114,7 +119,7 @@ def fastest_evaluated(samples: SampleSet, scene: str | None = None) -> Actor:
 
 def test_the_town_inputs_and_population_ignore_an_actors_future():
     scenarios = generate_scenarios(dataclasses.replace(SMALL_TOWN, num_logs=2), seed=0)
-    config = SampleConfig(interaction=True)  # the leader fields too
+    config = SampleConfig(interaction=True, scene=SCENE)  # the leader fields too
     before = build_samples(scenarios, config, HISTORY, FUTURE, DT)
     for scenario in scenarios:
         changed = fastest_evaluated(before, scenario.id)
@@ -139,7 +144,7 @@ def test_the_av2_motion_inputs_and_population_ignore_the_focal_future(samples_ro
     root = _copy_tree(samples_root / "motion_forecasting", tmp_path / "motion")
     parquet = root / "val" / MOTION_ID / f"scenario_{MOTION_ID}.parquet"
     source = Av2MotionSource(root, splits=ALL_VAL)
-    config = SampleConfig(population="focal")
+    config = SampleConfig(population="focal", scene=SCENE)
     (scenario,) = source.load(f"val/{MOTION_ID}")
     before = build_samples([scenario], config, 49, FUTURE, DT)
     focal = next(track.id for track in scenario.tracks if track.focal)
@@ -157,7 +162,7 @@ def test_the_av2_sensor_inputs_and_population_ignore_an_actors_later_sweeps(samp
     root = _copy_tree(samples_root / "sensor", tmp_path / "sensor")
     log = root / "val" / SENSOR_LOGS[0]
     source = Av2SensorSource(root, HISTORY, FUTURE, DT, splits=ALL_VAL)
-    config = SampleConfig()
+    config = SampleConfig(scene=SCENE)
     scenarios = list(source.load(f"val/{SENSOR_LOGS[0]}"))
     window = scenarios[3]  # current step 50 of the log (1 s between windows)
     now = int(window.id[-4:]) + window.current_index
@@ -185,7 +190,7 @@ def test_the_nuscenes_inputs_and_population_ignore_an_instances_future(tmp_path)
     from tests.nuscenes_fixture import write_nuscenes_fixture
 
     now = 4  # the first challenge keyframe
-    config = SampleConfig(population="predict")
+    config = SampleConfig(population="predict", scene=SCENE)
     built = []
     for name, change in (("before", False), ("after", True)):
         dataset = write_nuscenes_fixture(tmp_path / name)  # a root per devkit instance

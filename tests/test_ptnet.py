@@ -162,7 +162,20 @@ def test_reserve_profiles_fill_k_distinct_modes_for_an_actor_with_one_path():
     )
 
 
-def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero():
+@pytest.fixture
+def one_thread():
+    """torch on one intra-op thread for the test, restored after it."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_overfitting_a_handful_of_samples_drives_the_loss_near_zero(one_thread):
+    """On one thread: 300 Adam steps amplify the matmuls' rounding, and at 2 threads this
+    fit ends in another optimum (regression 0.21 with the fused rollout, 0.0016 with the
+    reference one), already so at commit eaae12f; the order of the suite used to
+    hide it (an earlier test left torch on 1 thread)."""
     # straight futures with distinct accelerations: the profile is the only thing to learn
     scenarios = [
         stem_scenario(speed, accel)

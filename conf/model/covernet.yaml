@@ -1,7 +1,7 @@
 # CoverNet, static set (Phan-Minh et al. 2020): classification over a fixed epsilon-coverage
 # set of the training futures, from the pooled, goal-free scene context.
 defaults:
-  - encoder@module.net.context.encoder: goal_graph   # first: its weights drawn before the rest
+  - encoder: goal_graph   # model.encoder; model/encoder=scene swaps it
   - _self_
   - optim@module: adamw_cosine
   - module: default
@@ -17,6 +17,7 @@ module:
     _target_: ptnet.models.nets.covernet.CoverNet
     context:
       _target_: ptnet.models.encoders.pooled_context.PooledContext
+      encoder: ${model.encoder}   # first: its weights drawn before the rest
     hidden_dim: ${model.hidden_dim}
     future_steps: ${data.future_steps}
     epsilon: ${model.epsilon}

@@ -1,6 +1,6 @@
 # GoalNet-NT: PTNet's encoder and goal paths, N trajectories per goal regressed in the path frame.
 defaults:
-  - encoder@module.net.encoder: goal_graph   # first: built, and its weights drawn, before the head
+  - encoder: goal_graph   # model.encoder; model/encoder=scene swaps it
   - _self_
   - optim@module: adamw_cosine
   - module: default
@@ -14,6 +14,7 @@ separate_mode_network: true   # as PTNet's head; false: logits from the trajecto
 module:
   net:
     _target_: ptnet.models.nets.goalnet.GoalNet
+    encoder: ${model.encoder}   # first: built, and its weights drawn, before the head
     head:
       _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
       hidden_dim: ${model.hidden_dim}

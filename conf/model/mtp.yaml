@@ -1,7 +1,7 @@
 # MTP (Cui et al. 2019): M free-form trajectories with independent headings and mode logits
 # from the pooled, goal-free scene context; trained on the mode matched by endpoint angle.
 defaults:
-  - encoder@module.net.context.encoder: goal_graph   # first: its weights drawn before the rest
+  - encoder: goal_graph   # model.encoder; model/encoder=scene swaps it
   - _self_
   - optim@module: adamw_cosine
   - module: default
@@ -15,6 +15,7 @@ module:
     _target_: ptnet.models.nets.mtp.MTP
     context:
       _target_: ptnet.models.encoders.pooled_context.PooledContext
+      encoder: ${model.encoder}   # first: its weights drawn before the rest
     hidden_dim: ${model.hidden_dim}
     future_steps: ${data.future_steps}
     num_modes: ${model.num_modes}

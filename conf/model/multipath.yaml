@@ -1,7 +1,7 @@
 # MultiPath (Chai et al. 2019): K k-means anchors of the training futures; per anchor a logit
 # and a per-step Gaussian offset, from the pooled, goal-free scene context.
 defaults:
-  - encoder@module.net.context.encoder: goal_graph   # first: its weights drawn before the rest
+  - encoder: goal_graph   # model.encoder; model/encoder=scene swaps it
   - _self_
   - optim@module: adamw_cosine
   - module: default
@@ -16,6 +16,7 @@ module:
     _target_: ptnet.models.nets.multipath.MultiPath
     context:
       _target_: ptnet.models.encoders.pooled_context.PooledContext
+      encoder: ${model.encoder}   # first: its weights drawn before the rest
     hidden_dim: ${model.hidden_dim}
     future_steps: ${data.future_steps}
     num_anchors: ${model.num_anchors}

@@ -1,6 +1,6 @@
 # PTNet: goal-graph encoder, N acceleration profiles per goal, differentiable Pure Pursuit.
 defaults:
-  - encoder@module.net.encoder: goal_graph   # first: built, and its weights drawn, before the head
+  - encoder: goal_graph   # model.encoder; model/encoder=scene swaps it
   - _self_
   - optim@module: adamw_cosine
   - module: default
@@ -40,6 +40,7 @@ map_free_path:         # src/ptnet/models/decoders/map_free_path.py (beyond the 
 module:
   net:
     _target_: ptnet.models.nets.ptnet.PTNet
+    encoder: ${model.encoder}   # first: built, and its weights drawn, before the head
     head:
       _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
       hidden_dim: ${model.hidden_dim}

@@ -31,6 +31,17 @@ leader_reach: 60.0     # m along a path within which an actor ahead (or a confli
 leader_lateral: 1.5    # m, largest distance of that actor from the path
 conflict_horizon: 3.0  # s of constant-velocity motion within which an actor entering the area counts
 conflict_radius: 2.0   # m from the path's centerline within the area that count as in it
+# Scene context (src/ptnet/data/samples/scene.py): per actor, the other actors' histories and the
+# lane pieces within scene_lane_radius, in its frame, for the scene encoder (model/encoder=scene
+# turns it on). false: the samples hold no scene fields.
+scene:
+  _target_: ptnet.data.samples.scene.SceneConfig
+  enabled: false
+  agent_radius: 50.0       # m: a neighbour whose last observed position is this close counts
+  max_agents: 16           # the nearest neighbours kept
+  max_lanes: 32            # the nearest lane pieces kept
+  lane_piece_length: 20.0  # m: lane centrelines are cut into pieces at most this long
+  lane_points: 10          # points per piece
 paths:
   _target_: ptnet.data.goal_paths.PathConfig
   search_radius: 0.25  # m from a lane's area: its start lanes (2 m from a 3.5 m lane's centreline, the paper's r)

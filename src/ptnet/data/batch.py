@@ -10,6 +10,15 @@ from torch import Tensor
 from ptnet.contracts.goal_frame import GoalFrame
 from ptnet.contracts.leader import LeaderState
 
+SCENE_FIELDS = (
+    "neighbours",
+    "neighbour_valid",
+    "neighbour_type",
+    "lane_pieces",
+    "lane_piece_valid",
+)
+"""The optional :class:`Batch` fields of the scene context (``data.samples.scene``)."""
+
 GOAL_FIELDS = (
     "goal_paths",
     "goal_features",
@@ -77,6 +86,12 @@ class Batch:
         fallback: ``[B]`` int8, why the model may not serve the actor (an index into
             :data:`~ptnet.contracts.fallback.FALLBACK_REASONS`, 0: it does).
         has_future: ``[B]`` bool, the ground-truth fields hold a recorded future.
+        neighbours / neighbour_valid / neighbour_type / lane_pieces / lane_piece_valid: the
+            scene context (:func:`ptnet.data.samples.scene.scene_context`, in the actor's frame):
+            ``[B, N, H+1, 5]`` the other actors' histories (x, y, heading, velocity x, y),
+            ``[B, N, H+1]`` their usable steps, ``[B, N]`` int8 their types, ``[B, L, S, 2]`` the
+            lane pieces near the actor and ``[B, L]`` which are real; None without
+            ``data.samples.scene.enabled``.
     """
 
     history: Tensor
@@ -107,11 +122,23 @@ class Batch:
     population: Tensor
     fallback: Tensor
     has_future: Tensor
+    neighbours: Tensor | None = None
+    neighbour_valid: Tensor | None = None
+    neighbour_type: Tensor | None = None
+    lane_pieces: Tensor | None = None
+    lane_piece_valid: Tensor | None = None
 
     @classmethod
     def from_tensors(cls, tensors: dict[str, Tensor], index: Tensor | slice) -> Batch:
-        """The samples ``index`` of stacked per-sample ``tensors`` (one indexing op a field)."""
-        return cls(**{f.name: tensors[f.name][index] for f in fields(cls)})
+        """The samples ``index`` of stacked per-sample ``tensors`` (one indexing op a field;
+        the scene fields None where ``tensors`` holds none)."""
+        return cls(
+            **{
+                f.name: tensors[f.name][index]
+                for f in fields(cls)
+                if f.name not in SCENE_FIELDS or f.name in tensors
+            }
+        )
 
     def trim_goals(self) -> Batch:
         """Drop the goal slots no actor of the batch uses (real goals are packed first)."""
@@ -123,10 +150,19 @@ class Batch:
 
     def select(self, rows: Tensor) -> Batch:
         """The actors at ``rows`` (``[B]`` bool or ``[K]`` indices) of this batch."""
-        return Batch(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+        return self._map(lambda value: value[rows])
 
     def to(self, device: torch.device | str) -> Batch:
-        return Batch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        return self._map(lambda value: value.to(device))
+
+    def _map(self, function) -> Batch:
+        """This batch with ``function`` applied to every field that is not None."""
+        return Batch(
+            **{
+                f.name: None if (value := getattr(self, f.name)) is None else function(value)
+                for f in fields(self)
+            }
+        )
 
     def __len__(self) -> int:
         return len(self.history)

@@ -12,10 +12,10 @@ import torch
 from omegaconf import DictConfig
 
 from ptnet.runtime import hydra_entry, set_threads
-from ptnet.tools.bench import bench_config, bench_jit, bench_models, bench_trainer
+from ptnet.tools.bench import bench_config, bench_jit, bench_models, bench_scene, bench_trainer
 from ptnet.tools.bench_data import bench_av2, bench_cache, bench_data, bench_scale
 
-FIGURES = tuple(range(1, 10))
+FIGURES = tuple(range(1, 11))
 
 
 def run(cfg: DictConfig) -> None:
@@ -28,10 +28,13 @@ def run(cfg: DictConfig) -> None:
     print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {cfg.repeats}")
     start = time.perf_counter()
     trainer_cache = None if cfg.trainer_cache_dir is None else Path(cfg.trainer_cache_dir)
-    if figures & {1, 2, 3}:
+    if figures & {1, 2, 3, 10}:
         for position, threads in enumerate(cfg.figure_threads):
             print(f"--- {set_threads(threads)} intra-op threads", flush=True)
-            bench_models(cfg.repeats, memory=position == 0)
+            if figures & {1, 2, 3}:
+                bench_models(cfg.repeats, memory=position == 0)
+            if 10 in figures:
+                bench_scene(cfg.repeats)
     set_threads(bench_config().threads)
     if 4 in figures:
         bench_data(cfg.repeats, Path(cfg.cache_dir))

@@ -31,6 +31,8 @@ targets are the issue's. What is timed:
 9. with ``scale_root=DIR`` (an AV2-format dataset, e.g. the exported town): preprocessing
    per scenario, our converter and sample builder vs av2's bare load of the same files, and
    scenarios per second per core, and our time per stage;
+10. the scene encoder: its forward + backward against the goal graph's, PTNet's training step
+    with each, and the propose-and-refine net's step (at each of ``figure_threads``);
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6), and what
 its layers beyond the paper cost (figure 1 without the map-free path, then without the lateral
 offsets as well).
@@ -65,6 +67,7 @@ from hydra.utils import instantiate
 from ptnet.data.batch import GOAL_FIELDS, Batch
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
+from ptnet.data.samples.scene import SceneConfig
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.runtime import config_dir, set_threads
@@ -110,14 +113,17 @@ def report(
     at_least: bool = False,
 ) -> str:
     """One line: the figure, its reference, the ratio and whether it meets ``target`` (at
-    most; ``at_least``: at least). A missing or non-positive figure or reference prints
-    "n/a" for the ratio and the run goes on."""
+    most; ``at_least``: at least). A missing or negative figure, or a missing reference or
+    one that prints as 0.00, prints "n/a" for the ratio and the run goes on."""
     scale = 1e3 if unit == "ms" else 1.0
 
     def shown(figure: float | None) -> str:
         return "      n/a" if figure is None else f"{figure * scale:9.2f}"
 
-    measured = value is not None and reference is not None and value >= 0 and reference > 0
+    # a reference that prints as 0.00 (e.g. a peak already reached before the step) has no ratio
+    measured = (
+        value is not None and reference is not None and value >= 0 and reference * scale >= 0.005
+    )
     ratio = value / reference if measured else None
     goal = "" if target is None else f" (target {'>=' if at_least else '<='} {target})"
     verdict = ""
@@ -141,8 +147,9 @@ def bench_config(*overrides: str):
         return compose(config_name="train", overrides=list(overrides))
 
 
-def scene_batch(future_steps: int = 60) -> Batch:
-    """64 actors with 6 goal paths each from a small synthetic town (goals cycled to fill 6)."""
+def scene_batch(future_steps: int = 60, scene: bool = False) -> Batch:
+    """64 actors with 6 goal paths each from a small synthetic town (goals cycled to fill 6);
+    with ``scene``, their scene context too (``data.samples.scene``'s defaults)."""
     config = SyntheticTownConfig(
         num_logs=4,
         log_duration=4.0 + 0.1 * future_steps,
@@ -150,7 +157,13 @@ def scene_batch(future_steps: int = 60) -> Batch:
         towns=2,
         future_steps=future_steps,
     )
-    samples = build_samples(generate_scenarios(config, 0), SampleConfig(), 20, future_steps, 0.1)
+    samples = build_samples(
+        generate_scenarios(config, 0),
+        SampleConfig(scene=SceneConfig(enabled=scene)),
+        20,
+        future_steps,
+        0.1,
+    )
     batch = Batch.from_tensors(samples.tensors, slice(0, ACTORS))
     counts = batch.goal_mask.sum(-1)
     cycle = torch.arange(GOALS)[None] % counts[:, None]  # [B, 6] goal slots to copy
@@ -279,6 +292,45 @@ def decoder_breakdown(nets: dict, batch: Batch, embeddings, repeats: int) -> Non
             ),
             None,
         )
+
+
+def bench_scene(repeats: int) -> None:
+    """Figure 10: the scene encoder against the goal graph on the same 64 actors (their scene
+    context built): encoder forward + backward, PTNet's training step with each (the cost of
+    an epoch), and the propose-and-refine net's step against PTNet-graph's."""
+    batch = scene_batch(scene=True)
+    steps = {}
+    for name, overrides in (
+        ("graph", ("model=ptnet", "data.samples.scene.enabled=true")),
+        ("scene", ("model=ptnet", "model/encoder=scene")),
+        ("propose_refine", ("model=propose_refine",)),
+    ):
+        torch.manual_seed(0)
+        steps[name] = instantiate(bench_config(*overrides).model.module)
+
+    def encoder_step(module) -> Callable[[], None]:
+        def run() -> None:
+            actor, edges, goals = module.net.encoder(batch)
+            (actor.sum() + edges.sum() + goals.sum()).backward()
+
+        return run
+
+    report(
+        "10. scene encoder fwd+bwd (64 actors) vs the goal graph's",
+        *paired_median_seconds(encoder_step(steps["scene"]), encoder_step(steps["graph"]), repeats),
+        None,
+    )
+    graph_step = training_step(steps["graph"], batch)
+    report(
+        "    PTNet training step, scene vs graph encoder (an epoch's cost)",
+        *paired_median_seconds(training_step(steps["scene"], batch), graph_step, repeats),
+        3.0,
+    )
+    report(
+        "    propose_refine training step vs PTNet-graph's",
+        *paired_median_seconds(training_step(steps["propose_refine"], batch), graph_step, repeats),
+        None,
+    )
 
 
 def bench_models(repeats: int, memory: bool) -> None:

@@ -27,6 +27,14 @@ data:
     leader_lateral: 1.5
     conflict_horizon: 3.0
     conflict_radius: 2.0
+    scene:
+      _target_: ptnet.data.samples.scene.SceneConfig
+      enabled: false
+      agent_radius: 50.0
+      max_agents: 16
+      max_lanes: 32
+      lane_piece_length: 20.0
+      lane_points: 10
     paths:
       _target_: ptnet.data.goal_paths.PathConfig
       search_radius: 0.25

@@ -27,6 +27,14 @@ data:
     leader_lateral: 1.5
     conflict_horizon: 3.0
     conflict_radius: 2.0
+    scene:
+      _target_: ptnet.data.samples.scene.SceneConfig
+      enabled: false
+      agent_radius: 50.0
+      max_agents: 16
+      max_lanes: 32
+      lane_piece_length: 20.0
+      lane_points: 10
     paths:
       _target_: ptnet.data.goal_paths.PathConfig
       search_radius: 0.25
@@ -85,18 +93,25 @@ metrics:
   mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
+  encoder:
+    _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
+    dims:
+      _target_: ptnet.data.features.feature_dims
+      samples: ${data.samples}
+      history_steps: ${data.history_steps}
+      future_steps: ${data.future_steps}
+    hidden_dim: ${model.hidden_dim}
+    num_layers: 2
+  name: goalnet
+  temporal_modes: 1
+  fill_modes: ${metrics.modes}
+  hidden_dim: 128
+  lr: 0.001
+  separate_mode_network: true
   module:
     net:
-      encoder:
-        _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
-        dims:
-          _target_: ptnet.data.features.feature_dims
-          samples: ${data.samples}
-          history_steps: ${data.history_steps}
-          future_steps: ${data.future_steps}
-        hidden_dim: ${model.hidden_dim}
-        num_layers: 2
       _target_: ptnet.models.nets.goalnet.GoalNet
+      encoder: ${model.encoder}
       head:
         _target_: ptnet.models.heads.path_frame_regression.PathFrameHead
         hidden_dim: ${model.hidden_dim}
@@ -132,12 +147,6 @@ model:
       teleport: constant_velocity
       stationary: stationary
       no_lane: model
-  name: goalnet
-  temporal_modes: 1
-  fill_modes: ${metrics.modes}
-  hidden_dim: 128
-  lr: 0.001
-  separate_mode_network: true
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

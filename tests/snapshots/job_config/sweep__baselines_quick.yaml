@@ -27,6 +27,14 @@ data:
     leader_lateral: 1.5
     conflict_horizon: 3.0
     conflict_radius: 2.0
+    scene:
+      _target_: ptnet.data.samples.scene.SceneConfig
+      enabled: false
+      agent_radius: 50.0
+      max_agents: 16
+      max_lanes: 32
+      lane_piece_length: 20.0
+      lane_points: 10
     paths:
       _target_: ptnet.data.goal_paths.PathConfig
       search_radius: 0.25
@@ -98,18 +106,66 @@ metrics:
   mode_separation: 1.0
   monitor: brier_min_fde_k6
 model:
+  encoder:
+    _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
+    dims:
+      _target_: ptnet.data.features.feature_dims
+      samples: ${data.samples}
+      history_steps: ${data.history_steps}
+      future_steps: ${data.future_steps}
+    hidden_dim: ${model.hidden_dim}
+    num_layers: 2
+  name: ptnet
+  temporal_modes: 1
+  fill_modes: ${metrics.modes}
+  hidden_dim: 128
+  max_accel: 8.0
+  profile_knots: 13
+  lr: 0.001
+  separate_mode_network: true
+  decoder:
+    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
+    output_dt: ${data.dt}
+    sim_dt: 0.1
+    lookahead: 10.0
+    lookahead_time: 1.0
+    min_lookahead: 5.0
+    max_curvature: 0.3
+    max_centripetal_accel: null
+    accel_bounds:
+    - -8.0
+    - 8.0
+    implementation: auto
+    position_step: trapezoid
+  leader_cap:
+    enabled: false
+    standoff: 6.0
+    braking: 4.0
+  lateral_offset:
+    enabled: true
+    stations:
+    - 0.0
+    - 10.0
+    - 20.0
+    - 35.0
+    - 55.0
+    - 80.0
+    allowance: ${data.samples.match_allowance}
+  map_free_path:
+    enabled: true
+    stations:
+    - 0.0
+    - 5.0
+    - 10.0
+    - 20.0
+    - 35.0
+    - 55.0
+    - 80.0
+    max_curvature: 0.2
   module:
     net:
-      encoder:
-        _target_: ptnet.models.encoders.goal_graph.GoalGraphEncoder
-        dims:
-          _target_: ptnet.data.features.feature_dims
-          samples: ${data.samples}
-          history_steps: ${data.history_steps}
-          future_steps: ${data.future_steps}
-        hidden_dim: ${model.hidden_dim}
-        num_layers: 2
       _target_: ptnet.models.nets.ptnet.PTNet
+      encoder: ${model.encoder}
       head:
         _target_: ptnet.models.heads.temporal_profile.TemporalProfileHead
         hidden_dim: ${model.hidden_dim}
@@ -172,53 +228,6 @@ model:
       teleport: constant_velocity
       stationary: stationary
       no_lane: model
-  name: ptnet
-  temporal_modes: 1
-  fill_modes: ${metrics.modes}
-  hidden_dim: 128
-  max_accel: 8.0
-  profile_knots: 13
-  lr: 0.001
-  separate_mode_network: true
-  decoder:
-    _target_: ptnet.models.decoders.pure_pursuit.PurePursuitDecoder
-    output_dt: ${data.dt}
-    sim_dt: 0.1
-    lookahead: 10.0
-    lookahead_time: 1.0
-    min_lookahead: 5.0
-    max_curvature: 0.3
-    max_centripetal_accel: null
-    accel_bounds:
-    - -8.0
-    - 8.0
-    implementation: auto
-    position_step: trapezoid
-  leader_cap:
-    enabled: false
-    standoff: 6.0
-    braking: 4.0
-  lateral_offset:
-    enabled: true
-    stations:
-    - 0.0
-    - 10.0
-    - 20.0
-    - 35.0
-    - 55.0
-    - 80.0
-    allowance: ${data.samples.match_allowance}
-  map_free_path:
-    enabled: true
-    stations:
-    - 0.0
-    - 5.0
-    - 10.0
-    - 20.0
-    - 35.0
-    - 55.0
-    - 80.0
-    max_curvature: 0.2
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

@@ -10,6 +10,7 @@ import math
 import socket
 from pathlib import Path
 
+from ptnet.data.batch import SCENE_FIELDS
 from ptnet.data.cache.layout import (
     CACHE_FORMAT,
     VERIFY_LEVELS,
@@ -126,7 +127,8 @@ def check_cache(directory: Path, verify: str = "cheap") -> tuple[dict, dict]:
         ValueError: ``verify`` is not one of :data:`VERIFY_LEVELS`.
         RuntimeError: the cache is incomplete.
         CacheOutdated: its ``index.json`` or ``meta.json`` has another format, or its samples
-            other fields than :data:`~ptnet.data.samples.store.SAMPLE_FIELDS`.
+            other fields than :data:`~ptnet.data.samples.store.SAMPLE_FIELDS` (and the optional
+            :data:`~ptnet.data.batch.SCENE_FIELDS`).
         CacheDamaged: a file fails its checks (the message names it).
     """
     if verify not in VERIFY_LEVELS:
@@ -149,7 +151,7 @@ def check_cache(directory: Path, verify: str = "cheap") -> tuple[dict, dict]:
             f"{CACHE_FORMAT}"
         )
     missing = sorted(set(SAMPLE_FIELDS) - set(meta["fields"]))
-    unknown = sorted(set(meta["fields"]) - set(SAMPLE_FIELDS))
+    unknown = sorted(set(meta["fields"]) - set(SAMPLE_FIELDS) - set(SCENE_FIELDS))
     if meta["samples"] and (missing or unknown):
         raise CacheOutdated(
             f"{store / 'meta.json'}: the samples lack the fields {missing} and hold {unknown} "

@@ -44,6 +44,7 @@ from ptnet.data.samples.population import (
     primary_and_secondary,
     standing,
 )
+from ptnet.data.samples.scene import scene_context
 from ptnet.data.samples.store import SampleSet, SampleShard, stack_shards
 from ptnet.data.samples.summary import PreprocessSummary
 from ptnet.data.scenario import Scenario
@@ -129,6 +130,18 @@ class SampleBuilder:
         arrays["population"] = population
         arrays["has_future"] = has_future
         arrays["category"] = np.array([category(track) for track in rows], np.int8)
+        if self.config.scene.enabled:
+            scene_fields, counts = scene_context(
+                scenario,
+                rows,
+                arrays["origin"],
+                arrays["yaw"],
+                h,
+                self.config.scene_lane_radius,
+                self.config.scene,
+            )
+            arrays.update(scene_fields)
+            self.summary.scene.update(counts)
         self._count_population(scenario, arrays, standing_now)
         return arrays, self._scene_lanes(scenario, rows)
 

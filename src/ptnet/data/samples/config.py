@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ptnet.data.goal_paths import PathConfig
+from ptnet.data.samples.scene import SceneConfig
 
 POPULATIONS = ("moving", "predict", "focal")
 """Evaluation populations (:attr:`SampleConfig.population`)."""
@@ -36,7 +37,8 @@ class SampleConfig:
         default_lane_width: metres; the ``goal_lane_width`` of the map-free path, of padded
             goals, and of a map path's lanes the map gives no width (counted in the summary).
         goal_feature_stride: every this many path points enter the goal-node features.
-        scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots.
+        scene_lane_radius: lanes within this distance of a scenario's actors are kept for plots,
+            and the lane pieces within it of an actor enter its scene context.
         drop_infeasible_ground_truth: drop (and count) actors whose ground-truth future
             violates a feasibility limit (:data:`ptnet.metrics.feasibility.DEFAULT_LIMITS`), as
             the paper did for noisy real tracks; the rates are counted in the summary either way.
@@ -66,6 +68,9 @@ class SampleConfig:
             history stays within ``min_motion`` of its current position is standing (fallback
             reason ``stationary``; population ``"moving"`` leaves it out).
         paths: goal-path generation.
+        scene: the scene context of each actor (:mod:`ptnet.data.samples.scene`: the other
+            actors' histories and the lane pieces within ``scene_lane_radius``), for the scene
+            encoder; off by default.
     """
 
     actor_types: tuple[str, ...] = ("vehicle",)
@@ -88,6 +93,7 @@ class SampleConfig:
     population: str = "moving"
     stationary_speed: float = 0.5
     paths: PathConfig = field(default_factory=PathConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "actor_types", tuple(self.actor_types))

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import torch
 
-from ptnet.data.batch import Batch
+from ptnet.data.batch import SCENE_FIELDS, Batch
 from ptnet.data.samples.summary import PreprocessSummary
 
 
@@ -34,14 +34,15 @@ class SampleShard:
 
 
 SAMPLE_FIELDS = (
-    *(f.name for f in fields(Batch)),
+    *(f.name for f in fields(Batch) if f.name not in SCENE_FIELDS),
     "trainable",
     "category",
     "label_kind",
     "goal_is_lane_change",
 )
 """The fields a built sample holds (every :class:`~ptnet.data.batch.Batch` field and those the
-DataModule and the tools read): a cache whose samples hold others is of another layout. Change
+DataModule and the tools read; the scene fields only with ``data.samples.scene.enabled``): a
+cache whose samples hold others is of another layout. Change
 it with the sample builder's output, and bump :data:`ptnet.data.cache.layout.CACHE_FORMAT`."""
 
 FLOAT64_KEYS = ("origin", "yaw", "future_exact")

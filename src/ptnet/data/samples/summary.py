@@ -65,6 +65,7 @@ class PreprocessSummary:
     not_evaluated: Counter = field(default_factory=Counter)
     population_problems: Counter = field(default_factory=Counter)
     population_names: list[str] = field(default_factory=list)
+    scene: Counter = field(default_factory=Counter)
 
     def merge(self, other: PreprocessSummary) -> None:
         """Add the counts of ``other`` (from another worker) into this summary: numbers are
@@ -178,6 +179,8 @@ class PreprocessSummary:
                     "scenarios whose map marks no intersection lanes (no conflict areas): "
                     f"{self.scenarios_without_intersections}"
                 )
+        if self.scene:
+            out.append(self.scene_line())
         out.append(self.population_line())
         out += [f"skipped {name}" for name in self.skipped_names[:20]]
         if len(self.skipped_names) > 20:
@@ -190,6 +193,17 @@ class PreprocessSummary:
         if len(details) > 20:
             out.append(f"... and {len(details) - 20} more repairs")
         return out
+
+    def scene_line(self) -> str:
+        """The scene context's counts (:func:`ptnet.data.samples.scene.scene_context`)."""
+        scene = self.scene
+        return (
+            f"scene context: neighbours kept {scene['neighbours']}, beyond the cap "
+            f"{scene['neighbours_beyond_cap']}; history steps of the kept neighbours unusable "
+            f"(gaps, non-finite; masked) {scene['neighbour_steps_missing']}; steps of any "
+            f"track not finite (zeroed and masked) {scene['neighbour_steps_not_finite']}; "
+            f"actors with no neighbour and no lane in range {scene['actors_alone']}"
+        )
 
     def population_line(self) -> str:
         """The evaluated actors by group, the fallback uses by reason, those without a

@@ -7,15 +7,17 @@ from torch import Tensor, nn
 
 from ptnet.data.batch import Batch
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.encoders.scene import SceneEncoder
 from ptnet.models.layers import masked_mean
 
 
 class PooledContext(nn.Module):
-    """The goal-graph encoder's actor embedding next to a masked mean of its goal-path
-    embeddings: the same actor encoding and map information PTNet sees, without anchoring any
-    output to a goal. Output ``[B, 2 D]`` with ``D = encoder.hidden_dim``."""
+    """The encoder's actor embedding next to a masked mean of its goal-path embeddings: the
+    same actor encoding and map information PTNet sees (the goal graph's, or the scene
+    encoder's), without anchoring any output to a goal. Output ``[B, 2 D]`` with
+    ``D = encoder.hidden_dim``."""
 
-    def __init__(self, encoder: GoalGraphEncoder):
+    def __init__(self, encoder: GoalGraphEncoder | SceneEncoder):
         super().__init__()
         self.encoder = encoder
         self.out_dim = 2 * encoder.hidden_dim

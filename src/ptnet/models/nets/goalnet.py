@@ -12,6 +12,7 @@ from torch import Tensor, nn
 from ptnet.data.batch import Batch
 from ptnet.models.decoders.path_frame import cartesian_to_path, path_to_cartesian
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.encoders.scene import SceneEncoder
 from ptnet.models.heads.path_frame_regression import PathFrameHead
 from ptnet.models.prediction import Prediction
 
@@ -25,12 +26,12 @@ class GoalNet(nn.Module):
     constant-speed motion; the head predicts the residuals.
 
     Args:
-        encoder: the goal-graph encoder.
+        encoder: the goal-graph encoder, or the scene encoder (``model/encoder=scene``).
         head: the path-frame head.
         dt: seconds between future steps.
     """
 
-    def __init__(self, encoder: GoalGraphEncoder, head: PathFrameHead, dt: float):
+    def __init__(self, encoder: GoalGraphEncoder | SceneEncoder, head: PathFrameHead, dt: float):
         super().__init__()
         self.encoder = encoder
         self.head = head

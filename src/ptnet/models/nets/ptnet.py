@@ -10,6 +10,7 @@ from ptnet.models.decoders.leader_cap import LeaderCap
 from ptnet.models.decoders.map_free_path import MapFreePath
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.encoders.scene import SceneEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
 from ptnet.models.prediction import Prediction
 
@@ -32,7 +33,7 @@ class PTNet(nn.Module):
 
     def __init__(
         self,
-        encoder: GoalGraphEncoder,
+        encoder: GoalGraphEncoder | SceneEncoder,
         head: TemporalProfileHead,
         decoder: PurePursuitDecoder,
         leader_cap: LeaderCap | None = None,

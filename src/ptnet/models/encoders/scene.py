@@ -1,0 +1,267 @@
+"""A scene encoder: the goal graph, then relative-pose attention over neighbours and lanes.
+
+The goal-graph encoder (:mod:`ptnet.models.encoders.goal_graph`) sees one actor and its goal
+paths. :class:`SceneEncoder` runs it, then lets the actor, its neighbours, the lane pieces
+near it and its goal paths attend to each other (the scene fields of
+:mod:`ptnet.data.samples.scene`), and returns the same three embeddings, so every net that
+takes an encoder takes this one (``model/encoder=scene``).
+
+Every token has a pose (x, y, heading in the actor's frame) and is encoded in its own frame: a
+neighbour's history relative to its last observed pose, a lane piece's points relative to its
+midpoint and direction. What ties tokens together is the relative pose of each pair in the
+query's frame (position of the key, the heading difference, the distance), embedded by an MLP
+and added to the key and the value, as QCNet and HPTR do; so the scene's encoding does not
+depend on where the actor stands, only on what surrounds it. The attention stages, each a
+pre-norm residual block with a feed-forward layer:
+
+1. lane <- lanes (the ``lane_neighbours`` nearest pieces): the map's own context;
+2. agents <- lanes (the ``lane_neighbours`` nearest to each agent), agents being the actor
+   (pose 0) and its neighbours;
+3. agents <- agents (the ``lane_neighbours`` nearest);
+4. goals <- agents and lanes (the ``2 lane_neighbours`` nearest), the goal path's pose its
+   point ``goal_pose_station`` metres ahead of the actor.
+
+Each query sees only its nearest keys where a stage names a count: the pair embeddings are
+most of the encoder's cost, and far keys carry the least.
+
+Masked tokens (padding, a neighbour without a usable step) take no part; a query with no key
+gets nothing from the attention (only its feed-forward update), so an actor alone is still
+encoded. The edges of the goal graph pass unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from ptnet.data.batch import Batch
+from ptnet.data.features import FEATURE_SCALE
+from ptnet.data.samples.scene import AGENT_TYPES
+from ptnet.models.encoders.goal_graph import GoalGraphEncoder
+from ptnet.models.layers import MLP
+
+AGENT_STEP_FEATURES = 7
+"""Per history step of a neighbour: x, y (10 m), cos and sin of the heading, velocity x, y
+(10 m/s), all in the neighbour's own last pose, and whether the step is usable."""
+
+POSE_FEATURES = 5
+"""Relative pose of a key in its query's frame: x, y (10 m), cos and sin of the heading
+difference, distance (10 m)."""
+
+
+POSE_HIDDEN = 32
+"""Hidden size of the relative-pose MLP (it runs once per query-key pair)."""
+
+
+def relative_pose(query: Tensor, key: Tensor) -> Tensor:
+    """``[..., 5]`` the poses ``key [..., 3]`` (x, y, heading) seen from ``query [..., 3]``
+    (broadcast): :data:`POSE_FEATURES`."""
+    dx, dy = key[..., 0] - query[..., 0], key[..., 1] - query[..., 1]
+    cos, sin = torch.cos(query[..., 2]), torch.sin(query[..., 2])
+    along, across = cos * dx + sin * dy, -sin * dx + cos * dy
+    turn = key[..., 2] - query[..., 2]
+    distance = torch.sqrt(dx * dx + dy * dy + 1e-12)
+    return torch.stack(
+        [along, across, torch.cos(turn), torch.sin(turn), distance], -1
+    ) / torch.tensor([FEATURE_SCALE, FEATURE_SCALE, 1.0, 1.0, FEATURE_SCALE], device=key.device)
+
+
+def to_pose_frame(points: Tensor, pose: Tensor) -> Tensor:
+    """``points [..., S, 2]`` in the frame of ``pose [..., 3]``."""
+    rel = points - pose[..., None, :2]
+    cos, sin = torch.cos(pose[..., 2:3]), torch.sin(pose[..., 2:3])
+    return torch.stack(
+        [cos * rel[..., 0] + sin * rel[..., 1], -sin * rel[..., 0] + cos * rel[..., 1]], -1
+    )
+
+
+class RelativePoseAttention(nn.Module):
+    """Queries attend to keys with each pair's relative pose added to the key and the value:
+    ``q + W_o softmax(q_h . (k_j + r_ij)_h / sqrt(d_h)) (v_j + r_ij)``, then a feed-forward
+    residual; pre-norm. The attention runs at half the embedding size (the pair tensors are
+    most of the cost). ``nearest``: each query sees only its this many nearest valid keys."""
+
+    def __init__(self, dim: int, heads: int, nearest: int | None = None):
+        super().__init__()
+        if dim % (2 * heads):
+            raise ValueError(
+                f"model.encoder.hidden_dim {dim} must be a multiple of twice the heads {heads}"
+            )
+        self.heads, self.nearest, self.inner = heads, nearest, dim // 2
+        self.query_norm, self.key_norm, self.out_norm = (nn.LayerNorm(dim) for _ in range(3))
+        self.query, self.key, self.value = (nn.Linear(dim, self.inner) for _ in range(3))
+        self.pose = MLP(POSE_FEATURES, POSE_HIDDEN, self.inner)
+        self.out = nn.Linear(self.inner, dim)
+        self.feed_forward = MLP(dim, 2 * dim, dim)
+
+    def forward(
+        self, query: Tensor, query_pose: Tensor, key: Tensor, key_pose: Tensor, key_mask: Tensor
+    ) -> Tensor:
+        """``query [B, Q, D]`` (poses ``[B, Q, 3]``) after attending to ``key [B, K, D]``
+        (poses ``[B, K, 3]``, valid where ``key_mask [B, Q, K]`` or ``[B, K]``)."""
+        b, q_count = query.shape[:2]
+        dim = self.inner
+        mask = key_mask if key_mask.ndim == 3 else key_mask[:, None].expand(-1, q_count, -1)
+        rel = relative_pose(query_pose[:, :, None], key_pose[:, None])  # [B, Q, K, 5]
+        normed = self.key_norm(key)
+        keys, values = self.key(normed), self.value(normed)  # [B, K, D]
+        if self.nearest is not None and key.shape[1] > self.nearest:
+            distance = rel[..., 4].masked_fill(~mask, math.inf)
+            index = distance.topk(self.nearest, dim=-1, largest=False).indices  # [B, Q, k]
+            rel = rel.gather(2, index[..., None].expand(-1, -1, -1, POSE_FEATURES))
+            mask = mask.gather(2, index)
+            # rows of the flattened [B K, D] keys: a row copy (and its backward a row sum)
+            rows = index + key.shape[1] * torch.arange(b, device=index.device)[:, None, None]
+            rows = rows.flatten()
+            keys = keys.flatten(0, 1).index_select(0, rows).view(b, q_count, -1, dim)
+            values = values.flatten(0, 1).index_select(0, rows).view(b, q_count, -1, dim)
+        else:
+            keys, values = keys[:, None], values[:, None]
+        pose = self.pose(rel)  # [B, Q, k, D]
+        heads, width = self.heads, dim // self.heads
+        q = self.query(self.query_norm(query)).view(b, q_count, 1, heads, width)
+        k = (keys + pose).view(b, q_count, -1, heads, width)
+        v = (values + pose).view(b, q_count, -1, heads, width)
+        logits = (q * k).sum(-1) / math.sqrt(width)  # [B, Q, k, h]
+        logits = logits.masked_fill(~mask[..., None], -math.inf)
+        weights = torch.softmax(logits, dim=2).nan_to_num(0.0)  # a query with no key: zeros
+        attended = (weights[..., None] * v).sum(2).flatten(-2)
+        updated = query + self.out(attended)
+        return updated + self.feed_forward(self.out_norm(updated))
+
+
+class SceneEncoder(nn.Module):
+    """The goal graph, then attention over the scene (module docstring).
+
+    Args:
+        graph: the goal-graph encoder whose actor, edge and goal embeddings this refines.
+        hidden_dim: embedding size (the graph's).
+        history_steps: ``data.history_steps``: a neighbour has ``history_steps + 1`` steps.
+        lane_points: points per lane piece (``data.samples.scene.lane_points``).
+        heads: attention heads.
+        lane_neighbours: lane pieces each lane piece and each agent attends to, and agents
+            each agent attends to (nearest first); a goal path attends to twice as many tokens
+            of the scene.
+        goal_pose_station: metres along a goal path to its pose.
+    """
+
+    def __init__(
+        self,
+        graph: GoalGraphEncoder,
+        hidden_dim: int,
+        history_steps: int,
+        lane_points: int,
+        heads: int = 4,
+        lane_neighbours: int = 8,
+        goal_pose_station: float = 20.0,
+    ):
+        super().__init__()
+        if hidden_dim != graph.hidden_dim:
+            raise ValueError(
+                f"model.encoder.hidden_dim {hidden_dim} must equal the goal graph's "
+                f"{graph.hidden_dim}"
+            )
+        self.graph, self.hidden_dim = graph, hidden_dim
+        agent_steps = history_steps + 1
+        self.goal_pose_station = goal_pose_station
+        self.agent_in = MLP(agent_steps * AGENT_STEP_FEATURES, hidden_dim, hidden_dim)
+        self.agent_type = nn.Embedding(len(AGENT_TYPES), hidden_dim)
+        self.lane_in = MLP(2 * lane_points, hidden_dim, hidden_dim)
+        self.lane_lane = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
+        self.agent_lane = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
+        self.agent_agent = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
+        self.goal_scene = RelativePoseAttention(hidden_dim, heads, 2 * lane_neighbours)
+
+    def forward(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
+        """Returns actor ``[B, D]``, edge ``[B, G, D]`` and goal ``[B, G, D]`` embeddings."""
+        return self.encode_scene(batch)[:3]
+
+    def encode_scene(self, batch: Batch) -> tuple[Tensor, ...]:
+        """:meth:`forward`'s three embeddings, then the scene memory for decoders that attend
+        to it themselves: tokens ``[B, 1 + N + L + G, D]`` (the actor, its neighbours, the lane
+        pieces, the goal paths), their poses ``[B, 1 + N + L + G, 3]`` and masks."""
+        if batch.neighbours is None:
+            raise ValueError(
+                "model/encoder=scene needs the scene fields: set data.samples.scene.enabled=true"
+            )
+        actor, edges, goals = self.graph(batch)
+        agents, agent_pose, agent_mask = self._agents(batch)
+        lanes, lane_pose, lane_mask = self._lanes(batch)
+        lanes = self.lane_lane(lanes, lane_pose, lanes, lane_pose, lane_mask)
+        origin = torch.zeros_like(agent_pose[:, :1])
+        tokens = torch.cat([actor[:, None], agents], 1)
+        poses = torch.cat([origin, agent_pose], 1)
+        masks = torch.cat([torch.ones_like(agent_mask[:, :1]), agent_mask], 1)
+        tokens = self.agent_lane(tokens, poses, lanes, lane_pose, lane_mask)
+        tokens = self.agent_agent(tokens, poses, tokens, poses, masks)
+        memory = torch.cat([tokens, lanes], 1)
+        memory_pose = torch.cat([poses, lane_pose], 1)
+        memory_mask = torch.cat([masks, lane_mask], 1)
+        goal_pose = self._goal_pose(batch)
+        goals = self.goal_scene(goals, goal_pose, memory, memory_pose, memory_mask)
+        goals = goals * batch.goal_mask[..., None]
+        return (
+            tokens[:, 0],
+            edges,
+            goals,
+            torch.cat([memory, goals], 1),
+            torch.cat([memory_pose, goal_pose], 1),
+            torch.cat([memory_mask, batch.goal_mask], 1),
+        )
+
+    def _agents(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
+        """Neighbour tokens ``[B, N, D]``, their last usable poses ``[B, N, 3]`` and masks."""
+        states, valid = batch.neighbours, batch.neighbour_valid  # [B, N, H, 5], [B, N, H]
+        steps = valid.shape[-1]
+        last = steps - 1 - valid.flip(-1).to(torch.int8).argmax(-1)  # [B, N]
+        pose = states.gather(2, last[..., None, None].expand(-1, -1, 1, 5))[:, :, 0, :3]
+        mask = valid.any(-1)
+        local = to_pose_frame(states[..., :2], pose)
+        turn = states[..., 2] - pose[..., 2:3]
+        cos, sin = torch.cos(pose[..., 2:3]), torch.sin(pose[..., 2:3])
+        vx, vy = states[..., 3], states[..., 4]
+        velocity = torch.stack([cos * vx + sin * vy, -sin * vx + cos * vy], -1)
+        features = (
+            torch.cat(
+                [
+                    local / FEATURE_SCALE,
+                    torch.stack([torch.cos(turn), torch.sin(turn)], -1),
+                    velocity / FEATURE_SCALE,
+                    valid[..., None].to(states.dtype),
+                ],
+                -1,
+            )
+            * valid[..., None]
+        )
+        tokens = self.agent_in(features.flatten(-2)) + self.agent_type(batch.neighbour_type.long())
+        return tokens * mask[..., None], pose * mask[..., None], mask
+
+    def _lanes(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
+        """Lane tokens ``[B, L, D]``, poses ``[B, L, 3]`` (midpoint, first-to-last direction)
+        and masks."""
+        points, mask = batch.lane_pieces, batch.lane_piece_valid  # [B, L, S, 2], [B, L]
+        middle = points[:, :, points.shape[2] // 2]
+        direction = points[:, :, -1] - points[:, :, 0]
+        pose = torch.cat([middle, torch.atan2(direction[..., 1], direction[..., 0])[..., None]], -1)
+        local = to_pose_frame(points, pose) / FEATURE_SCALE
+        tokens = self.lane_in(local.flatten(-2)) * mask[..., None]
+        return tokens, pose * mask[..., None], mask
+
+    def _goal_pose(self, batch: Batch) -> Tensor:
+        """``[B, G, 3]`` each goal path's point ``goal_pose_station`` metres ahead of the
+        actor's projection and the path's direction there."""
+        stations = batch.goal_stations  # [B, G, P]
+        index = (stations - self.goal_pose_station).abs().argmin(-1)  # [B, G]
+        last = batch.goal_paths.shape[2] - 1
+        at = batch.goal_paths.gather(2, index[..., None, None].expand(-1, -1, 1, 2))[:, :, 0]
+        ahead = batch.goal_paths.gather(
+            2, index.clamp(max=last - 1)[..., None, None].expand(-1, -1, 1, 2) + 1
+        )[:, :, 0]
+        behind = batch.goal_paths.gather(
+            2, index.clamp(max=last - 1)[..., None, None].expand(-1, -1, 1, 2)
+        )[:, :, 0]
+        direction = ahead - behind
+        heading = torch.atan2(direction[..., 1], direction[..., 0])
+        return torch.cat([at, heading[..., None]], -1) * batch.goal_mask[..., None]
