@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ptnet.config_checks import require_at_least
 from ptnet.data.batch import Batch
 from ptnet.metrics.trajectory import mean_displacement
 from ptnet.models.nets.propose_refine import ProposeRefinePrediction
@@ -34,8 +35,7 @@ class ProposeRefineLoss(nn.Module):
             ("refinement_weight", refinement_weight),
             ("classification_weight", classification_weight),
         ):
-            if not value >= 0:
-                raise ValueError(f"model.module.loss.{name} must be >= 0, got {value}")
+            require_at_least(f"model.module.loss.{name}", value, 0)
         self.weights = (proposal_weight, refinement_weight, classification_weight)
 
     def forward(self, prediction: ProposeRefinePrediction, batch: Batch) -> dict[str, Tensor]:

@@ -151,8 +151,9 @@ def scene_context(
     last = np.where(has_history, steps - 1 - np.argmax(usable[:, ::-1], axis=-1), 0)
     last_position = position[np.arange(len(tracks)), last]  # [K, 2]
     distance = np.linalg.norm(last_position[None] - origin[:, None], axis=-1)  # [A, K]
-    is_self = np.array([[track is actor for track in tracks] for actor in actors])
-    distance = np.where(has_history[None] & ~is_self, distance, np.inf)
+    distance = np.where(has_history[None], distance, np.inf)
+    row_of = {id(track): k for k, track in enumerate(tracks)}
+    distance[np.arange(a_count), [row_of[id(actor)] for actor in actors]] = np.inf  # not itself
     types = np.array([agent_type(track) for track in tracks], np.int8)
     for i in range(a_count):
         near = np.flatnonzero(distance[i] <= config.agent_radius)

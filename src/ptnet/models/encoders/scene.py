@@ -59,8 +59,7 @@ def relative_pose(query: Tensor, key: Tensor) -> Tensor:
     """``[..., 5]`` the poses ``key [..., 3]`` (x, y, heading) seen from ``query [..., 3]``
     (broadcast): :data:`POSE_FEATURES`."""
     dx, dy = key[..., 0] - query[..., 0], key[..., 1] - query[..., 1]
-    cos, sin = torch.cos(query[..., 2]), torch.sin(query[..., 2])
-    along, across = cos * dx + sin * dy, -sin * dx + cos * dy
+    along, across = rotate_into(dx, dy, query[..., 2])
     turn = key[..., 2] - query[..., 2]
     distance = torch.sqrt(dx * dx + dy * dy + 1e-12)
     return torch.stack(
@@ -71,10 +70,14 @@ def relative_pose(query: Tensor, key: Tensor) -> Tensor:
 def to_pose_frame(points: Tensor, pose: Tensor) -> Tensor:
     """``points [..., S, 2]`` in the frame of ``pose [..., 3]``."""
     rel = points - pose[..., None, :2]
-    cos, sin = torch.cos(pose[..., 2:3]), torch.sin(pose[..., 2:3])
-    return torch.stack(
-        [cos * rel[..., 0] + sin * rel[..., 1], -sin * rel[..., 0] + cos * rel[..., 1]], -1
-    )
+    return torch.stack(rotate_into(rel[..., 0], rel[..., 1], pose[..., 2:3]), -1)
+
+
+def rotate_into(x: Tensor, y: Tensor, heading: Tensor) -> tuple[Tensor, Tensor]:
+    """The vectors ``(x, y)`` in a frame turned by ``heading`` (radians, broadcast): their
+    components along and across it."""
+    cos, sin = torch.cos(heading), torch.sin(heading)
+    return cos * x + sin * y, -sin * x + cos * y
 
 
 class RelativePoseAttention(nn.Module):
@@ -220,9 +223,7 @@ class SceneEncoder(nn.Module):
         mask = valid.any(-1)
         local = to_pose_frame(states[..., :2], pose)
         turn = states[..., 2] - pose[..., 2:3]
-        cos, sin = torch.cos(pose[..., 2:3]), torch.sin(pose[..., 2:3])
-        vx, vy = states[..., 3], states[..., 4]
-        velocity = torch.stack([cos * vx + sin * vy, -sin * vx + cos * vy], -1)
+        velocity = torch.stack(rotate_into(states[..., 3], states[..., 4], pose[..., 2:3]), -1)
         features = (
             torch.cat(
                 [
