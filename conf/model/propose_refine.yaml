@@ -16,8 +16,10 @@ module:
     encoder: ${model.encoder}   # first: built, and its weights drawn, before the decoder
     hidden_dim: ${model.hidden_dim}
     future_steps: ${data.future_steps}
+    dt: ${data.dt}
     num_modes: ${model.num_modes}
     heads: 4
+    controls: 13   # control points per mode of the smooth displacement from constant velocity
   loss:
     _target_: ptnet.losses.propose_refine.ProposeRefineLoss
     proposal_weight: 1.0

@@ -133,8 +133,10 @@ model:
       encoder: ${model.encoder}
       hidden_dim: ${model.hidden_dim}
       future_steps: ${data.future_steps}
+      dt: ${data.dt}
       num_modes: ${model.num_modes}
       heads: 4
+      controls: 13
     loss:
       _target_: ptnet.losses.propose_refine.ProposeRefineLoss
       proposal_weight: 1.0
