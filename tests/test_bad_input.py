@@ -54,7 +54,8 @@ GOOD_ACTORS = "actors seen: 116, kept: 1"
 """Start of the actors line when the broken motion copy loses its focal track (the good copy
 keeps it); both copies drop 30 context tracks, 26 other types and the parked scored track."""
 GOOD_PATHS = (
-    "map-based paths: 3 (lane changes: 1, entry paths of actors without a start lane: 0), "
+    "map-based paths: 4 (lane changes: 2, of them at junction exits: 1; entry paths of actors "
+    "without a start lane: 0), "
     "capped: 0, degenerate dropped: 0"
 )
 """Start of the paths line of the good motion copy alone."""
@@ -424,7 +425,8 @@ def nuscenes_map_without_lanes(d: Dataset) -> Expected:
     _edit_json(d.files["map"], lambda m: m.update(lane=[], lane_connector=[]))
     # both moving cars of the 4 challenge samples of the scene on the emptied map
     paths = (
-        "map-based paths: 32 (lane changes: 0, entry paths of actors without a start lane: 0), "
+        "map-based paths: 32 (lane changes: 0, of them at junction exits: 0; entry paths of actors "
+        "without a start lane: 0), "
         "capped: 0, degenerate dropped: 0, actors with "
         "no lane nearby (map-free path only): 8, map-free labels: 8, ..."
     )

@@ -9,7 +9,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ptnet.data.goal_paths import MAX_LANES_PER_SEQUENCE, LaneIndex, PathConfig
+from ptnet.data.geometry import arc_length, resample_polyline
+from ptnet.data.goal_paths import (
+    MAX_LANES_PER_SEQUENCE,
+    LaneIndex,
+    PathConfig,
+    generate_goal_paths,
+)
 from ptnet.data.handbuilt import arc, straight, track
 from ptnet.data.lane_areas import Areas, lane_polygon
 from ptnet.data.samples.builder import build_samples
@@ -309,3 +315,75 @@ def test_a_lane_wider_on_one_side_than_its_mean_width_holds_a_future_in_its_wide
         _scenario([dataclasses.replace(lane, left_boundary=None, right_boundary=None)], positions)
     )
     assert _kind(without_area) == "off_map"  # 3.5 m past the centreline +/- width / 2
+
+
+def _junction_exit_lanes(exit_neighbour: bool = True) -> list[Lane]:
+    """An eastbound approach (y = 0, to x = 100), a left-turn connector (radius 15 m, the
+    junction) onto a northbound exit lane at x = 115 and, with ``exit_neighbour``, a second
+    northbound lane 3.5 m to its right (x = 118.5)."""
+    turn = arc((100.0, 15.0), 15.0, -np.pi / 2, 0.0)
+    lanes = [
+        Lane("in", straight((0.0, 0.0), (100.0, 0.0)), successors=("turn",), width=3.5),
+        Lane("turn", turn, ("exit",), ("in",), width=3.5, in_intersection=True),
+        Lane(
+            "exit",
+            straight((115.0, 15.0), (115.0, 300.0)),
+            predecessors=("turn",),
+            right_neighbours=("exit_right",) if exit_neighbour else (),
+            width=3.5,
+        ),
+    ]
+    if exit_neighbour:
+        far = straight((118.5, 15.0), (118.5, 300.0))
+        lanes.append(Lane("exit_right", far, left_neighbours=("exit",), width=3.5))
+    return lanes
+
+
+def _turn_into_the_far_lane() -> np.ndarray:
+    """Positions at TIMES: 8 m/s along the approach, the connector and the exit lane, from
+    x = 95 now; past the junction a 20 m quintic shift 3.5 m to the right, into x = 118.5."""
+    lanes = {lane.id: lane for lane in _junction_exit_lanes()}
+    route = np.concatenate(
+        [lanes[k].centerline[i:] for k, i in (("in", 0), ("turn", 1), ("exit", 1))]
+    )
+    along = 95.0 + 8.0 * TIMES
+    positions = resample_polyline(route, along)
+    exit_station = arc_length(
+        np.concatenate([lanes["in"].centerline, lanes["turn"].centerline[1:]])
+    )[-1]
+    u = np.clip((along - exit_station) / 20.0, 0.0, 1.0)
+    positions[:, 0] += 3.5 * u**3 * (10.0 + u * (-15.0 + 6.0 * u))
+    return positions
+
+
+def test_a_turn_into_the_far_lane_of_a_two_lane_exit_is_labelled_with_the_exit_lane_change():
+    """The connector ends in the near lane; the driver turns into the far one. The exit's lane
+    change (the connector, then a transition into the neighbour from where the path leaves the
+    junction) labels it; without exit lane changes the future fits no lane path."""
+    positions = _turn_into_the_far_lane()
+    scenario = _scenario(_junction_exit_lanes(), positions)
+    paths, counts = generate_goal_paths(
+        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, PathConfig()
+    )
+    assert counts.exit_change_paths == 1 and counts.lane_change_paths == 1
+    change = next(p for p in paths if p.is_lane_change)
+    assert change.lane_ids == ("in", "turn", "exit_right")
+    assert np.abs(np.diff(change.points, axis=0)).max() < 1.01  # continuous, 1 m apart
+    sample = _sample(scenario)
+    assert _kind(sample) == "lane_change"
+    labelled = _labelled_lanes(sample)
+    assert len(labelled) == 1 and sample["goal_is_lane_change"][labelled[0]]
+    end = sample["goal_paths"][labelled[0], -1]  # actor frame: x east, y north
+    assert end[0] == pytest.approx(118.5 - 95.0, abs=0.1)
+    config = SampleConfig(paths=PathConfig(exit_lane_changes=False))
+    without = build_samples([scenario], config, HISTORY, FUTURE, DT).tensors
+    assert LABEL_KINDS[int(without["label_kind"][0])] == "lateral"
+
+
+def test_an_exit_lane_without_a_neighbour_adds_no_lane_change():
+    positions = _turn_into_the_far_lane()
+    scenario = _scenario(_junction_exit_lanes(exit_neighbour=False), positions)
+    paths, counts = generate_goal_paths(
+        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, PathConfig()
+    )
+    assert counts.exit_change_paths == 0 and not any(p.is_lane_change for p in paths)

@@ -13,6 +13,10 @@ Beyond the paper, two kinds of goal paths cover what drivers do besides followin
   sequences, reached from the start lane's own path by a smooth (quintic) lateral transition over
   ``lane_change_duration`` seconds of travel, so that Pure Pursuit changes lanes the way drivers
   do instead of swerving onto a centreline 3.5 m away;
+* junction-exit lane changes: a lane path that crosses a junction within reach also continues,
+  by the same transition from where it leaves the junction, into each same-direction neighbour
+  of the lane it exits into (:func:`exit_lane_changes`): drivers turn into the far lane of a
+  multi-lane road, or swing wide into it, as often as into the lane the connector ends in;
 * entry paths: an actor without a start lane (leaving a driveway or a parking area, cutting
   across a ring, between lanes) gets paths into the lanes its line ahead reaches within
   ``entry_reach``, their direction within ``entry_max_heading`` of its heading, turning onto
@@ -72,6 +76,7 @@ class PathConfig:
         lane_change_duration: seconds of travel (at the current speed) of the lateral
             transition of a lane-change path, within ``lane_change_length``.
         lane_change_length: ``(shortest, longest)`` transition length, metres.
+        exit_lane_changes: add the junction-exit lane changes (module docstring).
         map_free_max_curvature: cap on the map-free arc's curvature, 1/m.
         map_free_max_turn: the map-free arc turns at most this much, radians, then runs
             straight.
@@ -99,6 +104,7 @@ class PathConfig:
     lane_changes: bool = True
     lane_change_duration: float = 4.0
     lane_change_length: tuple[float, float] = (20.0, 60.0)
+    exit_lane_changes: bool = True
     map_free_max_curvature: float = 0.1
     map_free_max_turn: float = np.pi / 2
     entry_reach: float = 30.0
@@ -165,7 +171,8 @@ class PathCounts:
     """What path generation did for one or more actors (added into the preprocessing summary).
 
     ``entry_paths`` counts the kept entry paths (of actors without a start lane, into the lanes
-    their line ahead reaches); ``actors_without_lane`` the actors left with the map-free path
+    their line ahead reaches); ``exit_change_paths`` the kept lane changes at junction exits
+    (among ``lane_change_paths``); ``actors_without_lane`` the actors left with the map-free path
     alone. ``map_edge_paths`` counts the kept map paths (lane, lane-change, entry) whose lane graph
     ends (last lane without a successor) within the actor's reach at the decoder's largest
     acceleration, ``v0 T + decoder_max_accel T^2 / 2``: a fast actor can drive past the map's
@@ -175,6 +182,7 @@ class PathCounts:
     map_paths: int = 0
     lane_change_paths: int = 0
     entry_paths: int = 0
+    exit_change_paths: int = 0
     capped_paths: int = 0
     degenerate_paths: int = 0
     actors_without_lane: int = 0
@@ -406,14 +414,62 @@ def lane_change_length(speed: float, config: PathConfig) -> float:
 
 
 def blend_into(
-    own: np.ndarray, target: np.ndarray, stations: np.ndarray, length: float
+    own: np.ndarray, target: np.ndarray, stations: np.ndarray, length: float, start: float = 0.0
 ) -> np.ndarray:
-    """``[P, 2]``: ``own`` until the actor (station 0), then a quintic lateral transition over
-    ``length`` metres into ``target`` (both ``[P, 2]`` at the same ``stations`` ``[P]``),
-    which it follows from there on. Zero slope and curvature change at both ends."""
-    u = np.clip(stations / length, 0.0, 1.0)[:, None]
+    """``[P, 2]``: ``own`` until station ``start`` (metres; 0: the actor), then a quintic
+    lateral transition over ``length`` metres into ``target`` (both ``[P, 2]`` at the same
+    ``stations`` ``[P]``), which it follows from there on. Zero slope and curvature change at
+    both ends."""
+    u = np.clip((stations - start) / length, 0.0, 1.0)[:, None]
     weight = u**3 * (10.0 + u * (-15.0 + 6.0 * u))
     return (1.0 - weight) * own + weight * target
+
+
+def exit_lane_changes(
+    index: LaneIndex,
+    sequence: tuple[str, ...],
+    along: float,
+    own: np.ndarray,
+    reach: float,
+    length: float,
+    config: PathConfig,
+) -> list[tuple[np.ndarray, tuple[str, ...]]]:
+    """The junction-exit lane changes ``(points [P, 2], lane sequence)`` of the lane path
+    ``own`` (``[P, 2]`` at ``config.stations``) of ``sequence``, whose actor projects to arc
+    length ``along`` on its first lane: where the sequence leaves a junction (an intersection
+    lane followed by one outside) no more than ``reach`` metres ahead, one path into each lane
+    sequence from each same-direction neighbour of the exit lane, ``own`` up to the exit and a
+    quintic transition of ``length`` metres into the neighbour from there
+    (:func:`blend_into`). Their sequence is ``sequence`` up to the exit, then the neighbour's
+    lanes. None where the sequence crosses no junction within reach or its exit lane has no
+    neighbour."""
+    lanes = index.scenario.lanes
+    exit_station = index.lengths[sequence[0]][-1] - along  # the start of lane k, ahead
+    for k in range(1, len(sequence)):
+        if exit_station > reach:
+            return []
+        if lanes[sequence[k - 1]].in_intersection and not lanes[sequence[k]].in_intersection:
+            break
+        exit_station += index.lengths[sequence[k]][-1]
+    else:
+        return []
+    exit_lane = lanes[sequence[k]]
+    changes = []
+    for neighbour in exit_lane.left_neighbours + exit_lane.right_neighbours:
+        if neighbour not in lanes:
+            continue
+        neighbour_along = index.project(neighbour, exit_lane.centerline[0])
+        rest = max(config.length - exit_station, config.spacing)
+        for target_sequence in index.lane_sequences(
+            neighbour, neighbour_along, max(reach - exit_station, 0.0), rest
+        ):
+            target = resample_polyline(
+                index.sequence_polyline(target_sequence),
+                neighbour_along + config.stations - exit_station,
+            )
+            points = blend_into(own, target, config.stations, length, exit_station)
+            changes.append((points, sequence[:k] + target_sequence))
+    return changes
 
 
 def entry_path(
@@ -504,6 +560,7 @@ def generate_goal_paths(
     edge_reach = speed * horizon + 0.5 * config.decoder_max_accel * horizon**2
     at_edge: set[tuple[str, ...]] = set()  # sequences whose lane graph ends within edge_reach
     kept_by_kind: dict[str, list[GoalPath]] = {"lane": [], "change": [], "entry": []}
+    exit_changes: list[GoalPath] = []
 
     def add(points: np.ndarray, sequence: tuple[str, ...], kind: str, along: float) -> None:
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
@@ -517,8 +574,10 @@ def generate_goal_paths(
             return
         if index.ends_within(sequence, along, edge_reach):
             at_edge.add(sequence)
-        path = GoalPath(points, sequence, False, kind == "change", along, kind == "entry")
-        kept_by_kind[kind].append(path)
+        path = GoalPath(points, sequence, False, kind in ("change", "exit"), along, kind == "entry")
+        kept_by_kind["change" if kind == "exit" else kind].append(path)
+        if kind == "exit":
+            exit_changes.append(path)
 
     map_free = map_free_path(position, travel_direction, config, curvature)
     starts = index.nearby_lanes(position, heading, config)
@@ -526,10 +585,17 @@ def generate_goal_paths(
     change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
         own = None
+        exits = []
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
             own = points if own is None else own
             add(points, sequence, "lane", along)
+            if config.exit_lane_changes:
+                exits += exit_lane_changes(
+                    index, sequence, along, points, reach, change_length, config
+                )
+        for points, sequence in exits:
+            add(points, sequence, "exit", along)
         if not config.lane_changes or own is None:
             continue
         lane = index.scenario.lanes[lane_id]
@@ -555,6 +621,7 @@ def generate_goal_paths(
     counts.map_edge_paths = sum(p.lane_ids in at_edge for p in kept)
     counts.lane_change_paths = sum(p.is_lane_change for p in kept)
     counts.entry_paths = sum(p.is_entry for p in kept)
+    counts.exit_change_paths = sum(any(p is e for e in exit_changes) for p in kept)
     counts.actors_without_lane = int(not kept)
     kept.append(map_free)
     return kept, counts

@@ -145,7 +145,8 @@ class PreprocessSummary:
             f"actors seen: {self.actors_seen}, kept: {self.actors_kept}"
             + "".join(f", dropped {k}: {v}" for k, v in sorted(self.actors_dropped.items())),
             f"map-based paths: {self.paths.map_paths} (lane changes: "
-            f"{self.paths.lane_change_paths}, entry paths of actors without a start lane: "
+            f"{self.paths.lane_change_paths}, of them at junction exits: "
+            f"{self.paths.exit_change_paths}; entry paths of actors without a start lane: "
             f"{self.paths.entry_paths}), capped: {self.paths.capped_paths}, "
             f"degenerate dropped: {self.paths.degenerate_paths}, actors with no lane nearby "
             f"(map-free path only): {self.paths.actors_without_lane}, "
