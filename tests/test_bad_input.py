@@ -54,7 +54,7 @@ GOOD_ACTORS = "actors seen: 116, kept: 1"
 """Start of the actors line when the broken motion copy loses its focal track (the good copy
 keeps it); both copies drop 30 context tracks, 26 other types and the parked scored track."""
 GOOD_PATHS = (
-    "map-based paths: 4 (lane changes: 2, of them at junction exits: 1; entry paths of actors "
+    "map-based paths: 3 (lane changes: 1, of them at junction exits: 0; entry paths of actors "
     "without a start lane: 0), "
     "capped: 0, degenerate dropped: 0"
 )

@@ -317,6 +317,9 @@ def test_a_lane_wider_on_one_side_than_its_mean_width_holds_a_future_in_its_wide
     assert _kind(without_area) == "off_map"  # 3.5 m past the centreline +/- width / 2
 
 
+EXIT_CHANGES = PathConfig(exit_lane_changes=True)
+
+
 def _junction_exit_lanes(exit_neighbour: bool = True) -> list[Lane]:
     """An eastbound approach (y = 0, to x = 100), a left-turn connector (radius 15 m, the
     junction) onto a northbound exit lane at x = 115 and, with ``exit_neighbour``, a second
@@ -359,31 +362,31 @@ def _turn_into_the_far_lane() -> np.ndarray:
 def test_a_turn_into_the_far_lane_of_a_two_lane_exit_is_labelled_with_the_exit_lane_change():
     """The connector ends in the near lane; the driver turns into the far one. The exit's lane
     change (the connector, then a transition into the neighbour from where the path leaves the
-    junction) labels it; without exit lane changes the future fits no lane path."""
+    junction) labels it; without exit lane changes (the default) the future fits no lane path."""
     positions = _turn_into_the_far_lane()
     scenario = _scenario(_junction_exit_lanes(), positions)
     paths, counts = generate_goal_paths(
-        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, PathConfig()
+        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, EXIT_CHANGES
     )
     assert counts.exit_change_paths == 1 and counts.lane_change_paths == 1
     change = next(p for p in paths if p.is_lane_change)
     assert change.lane_ids == ("in", "turn", "exit_right")
     assert np.abs(np.diff(change.points, axis=0)).max() < 1.01  # continuous, 1 m apart
-    sample = _sample(scenario)
+    config = SampleConfig(paths=EXIT_CHANGES)
+    tensors = build_samples([scenario], config, HISTORY, FUTURE, DT).tensors
+    sample = {k: v[0].numpy() for k, v in tensors.items() if hasattr(v, "numpy")}
     assert _kind(sample) == "lane_change"
     labelled = _labelled_lanes(sample)
     assert len(labelled) == 1 and sample["goal_is_lane_change"][labelled[0]]
     end = sample["goal_paths"][labelled[0], -1]  # actor frame: x east, y north
     assert end[0] == pytest.approx(118.5 - 95.0, abs=0.1)
-    config = SampleConfig(paths=PathConfig(exit_lane_changes=False))
-    without = build_samples([scenario], config, HISTORY, FUTURE, DT).tensors
-    assert LABEL_KINDS[int(without["label_kind"][0])] == "lateral"
+    assert _kind(_sample(scenario)) == "lateral"
 
 
 def test_an_exit_lane_without_a_neighbour_adds_no_lane_change():
     positions = _turn_into_the_far_lane()
     scenario = _scenario(_junction_exit_lanes(exit_neighbour=False), positions)
     paths, counts = generate_goal_paths(
-        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, PathConfig()
+        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, EXIT_CHANGES
     )
     assert counts.exit_change_paths == 0 and not any(p.is_lane_change for p in paths)

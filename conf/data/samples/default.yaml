@@ -57,7 +57,7 @@ paths:
   lane_changes: true   # lane-change paths into same-direction neighbour lanes
   lane_change_duration: 4.0      # s of travel of a lane-change path's lateral transition
   lane_change_length: [20.0, 60.0]  # m, bounds of that transition
-  exit_lane_changes: true  # also into the exit lane's neighbours, from where a path leaves a junction
+  exit_lane_changes: false  # also into the exit lane's neighbours, from where a path leaves a junction
   map_free_max_curvature: 0.1    # 1/m, cap of the map-free arc (yaw rate / speed)
   map_free_max_turn: 1.5708      # rad, the arc turns at most this much, then runs straight
   # Entry paths (actors without a start lane: driveways, parking areas, across rings): into the

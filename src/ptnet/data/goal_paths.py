@@ -13,10 +13,12 @@ Beyond the paper, two kinds of goal paths cover what drivers do besides followin
   sequences, reached from the start lane's own path by a smooth (quintic) lateral transition over
   ``lane_change_duration`` seconds of travel, so that Pure Pursuit changes lanes the way drivers
   do instead of swerving onto a centreline 3.5 m away;
-* junction-exit lane changes: a lane path that crosses a junction within reach also continues,
-  by the same transition from where it leaves the junction, into each same-direction neighbour
-  of the lane it exits into (:func:`exit_lane_changes`): drivers turn into the far lane of a
-  multi-lane road, or swing wide into it, as often as into the lane the connector ends in;
+* junction-exit lane changes (``exit_lane_changes``, off by default): a lane path that crosses
+  a junction within reach also continues, by the same transition from where it leaves the
+  junction, into each same-direction neighbour of the lane it exits into
+  (:func:`exit_lane_changes`), for drivers who turn into the far lane of a multi-lane road or
+  swing wide into it. On the default town they add a fifth to the paths and cost 1-6 % of the
+  goal nets' brier-minFDE for the 0.4 % of the futures they fit (docs/samples.md);
 * entry paths: an actor without a start lane (leaving a driveway or a parking area, cutting
   across a ring, between lanes) gets paths into the lanes its line ahead reaches within
   ``entry_reach``, their direction within ``entry_max_heading`` of its heading, turning onto
@@ -76,7 +78,8 @@ class PathConfig:
         lane_change_duration: seconds of travel (at the current speed) of the lateral
             transition of a lane-change path, within ``lane_change_length``.
         lane_change_length: ``(shortest, longest)`` transition length, metres.
-        exit_lane_changes: add the junction-exit lane changes (module docstring).
+        exit_lane_changes: add the junction-exit lane changes (module docstring; off by
+            default).
         map_free_max_curvature: cap on the map-free arc's curvature, 1/m.
         map_free_max_turn: the map-free arc turns at most this much, radians, then runs
             straight.
@@ -104,7 +107,7 @@ class PathConfig:
     lane_changes: bool = True
     lane_change_duration: float = 4.0
     lane_change_length: tuple[float, float] = (20.0, 60.0)
-    exit_lane_changes: bool = True
+    exit_lane_changes: bool = False
     map_free_max_curvature: float = 0.1
     map_free_max_turn: float = np.pi / 2
     entry_reach: float = 30.0

@@ -52,7 +52,7 @@ data:
       lane_change_length:
       - 20.0
       - 60.0
-      exit_lane_changes: true
+      exit_lane_changes: false
       map_free_max_curvature: 0.1
       map_free_max_turn: 1.5708
       entry_reach: 30.0
