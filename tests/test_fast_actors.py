@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from ptnet.data.goal_paths import LaneIndex, PathConfig, generate_goal_paths
+from ptnet.data.goal_paths import LaneIndex, generate_goal_paths
+from ptnet.data.path_config import PathConfig
 from ptnet.data.scenario import Scenario
 from ptnet.models.decoders.pure_pursuit import (
     DEFAULT_ACCEL_MARGIN,

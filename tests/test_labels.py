@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import polyline_curvature, to_frame
-from ptnet.data.goal_paths import LaneIndex, PathConfig, generate_goal_paths, map_free_path
+from ptnet.data.goal_paths import LaneIndex, generate_goal_paths, map_free_path
 from ptnet.data.handbuilt import track
+from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS

@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from ptnet.data.batch import Batch
-from ptnet.data.goal_paths import PathConfig, actor_reach
+from ptnet.data.goal_paths import actor_reach
 from ptnet.data.handbuilt import straight, track
+from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS, label_goals, lane_corridor

@@ -6,7 +6,8 @@ import torch
 
 from ptnet.contracts.goal_frame import goal_frame
 from ptnet.data.features import feature_dims
-from ptnet.data.goal_paths import PathConfig, map_free_path
+from ptnet.data.goal_paths import map_free_path
+from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.config import SampleConfig
 from ptnet.losses.goal_modes import GoalModeLoss
 from ptnet.metrics.feasibility import feasibility_violations

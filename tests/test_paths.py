@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import project_onto_polylines, to_frame
-from ptnet.data.goal_paths import LaneIndex, PathConfig, generate_goal_paths
+from ptnet.data.goal_paths import LaneIndex, generate_goal_paths
 from ptnet.data.handbuilt import t_junction_lanes
+from ptnet.data.path_config import PathConfig
 from ptnet.data.scenario import Scenario
 
 CONFIG = PathConfig()

@@ -195,7 +195,7 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     assert module_config["metrics"]["_target_"] == "ptnet.metrics.leaderboards.Av2Suite"
     module_config["metrics"]["_target_"] = "ptnet.metrics.benchmarks.Av2Suite"
     paths = old[CONFIG_KEY]["data"]["samples"]["paths"]
-    assert paths["_target_"] == "ptnet.data.goal_paths.PathConfig"
+    assert paths["_target_"] == "ptnet.data.path_config.PathConfig"
     paths["_target_"] = "ptnet.data.paths.PathConfig"
     old[CONFIG_KEY]["data"]["samples"]["population"] = "training"
     module_config["population"] = "training"
@@ -209,10 +209,12 @@ def test_a_checkpoint_stored_before_modules_moved_loads_and_predicts(trained, tm
     samples = {"_target_": "ptnet.data.samples.config.SampleConfig", "off_map_distance": 4.0}
     assert _with_moved_targets(samples) == {"_target_": "ptnet.data.samples.config.SampleConfig"}
     samples["paths"] = {"_target_": "ptnet.data.goal_paths.PathConfig", "search_radius": 2.0}
-    assert _with_moved_targets(samples)["paths"]["search_radius"] == 0.25  # from the lane area
+    moved = _with_moved_targets(samples)["paths"]
+    assert moved["_target_"] == "ptnet.data.path_config.PathConfig"
+    assert moved["search_radius"] == 0.25  # from the lane area
     del samples["off_map_distance"]  # stored since: measured from the lane area already
     assert _with_moved_targets(samples)["paths"]["search_radius"] == 2.0
-    assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.goal_paths.PathConfig"
+    assert config["data"]["samples"]["paths"]["_target_"] == "ptnet.data.path_config.PathConfig"
     assert type(module.suite).__module__ == "ptnet.metrics.leaderboards"
     assert predict(predict_config(make_config, tmp_path / "moved.ckpt")).is_file()
 

@@ -10,14 +10,10 @@ import numpy as np
 import pytest
 
 from ptnet.data.geometry import arc_length, resample_polyline
-from ptnet.data.goal_paths import (
-    MAX_LANES_PER_SEQUENCE,
-    LaneIndex,
-    PathConfig,
-    generate_goal_paths,
-)
+from ptnet.data.goal_paths import MAX_LANES_PER_SEQUENCE, LaneIndex, generate_goal_paths
 from ptnet.data.handbuilt import arc, straight, track
 from ptnet.data.lane_areas import Areas, lane_polygon
+from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.builder import build_samples
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS, future_off_map

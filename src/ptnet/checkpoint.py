@@ -33,10 +33,12 @@ GRID_KEYS = SAMPLE_KEYS[1:]
 """The time grid among them, which prediction data must share with the checkpoint."""
 MOVED_MODULES = {
     "ptnet.data.paths.": "ptnet.data.goal_paths.",
+    "ptnet.data.goal_paths.PathConfig": "ptnet.data.path_config.PathConfig",
     "ptnet.metrics.benchmarks.": "ptnet.metrics.leaderboards.",
 }
-"""Module prefixes of ``_target_`` names in configs stored before a module moved -> where the
-target lives now, so that older checkpoints keep loading."""
+"""Module prefixes (or whole names of moved classes) of ``_target_`` names in configs stored
+before a module or class moved -> where the target lives now, applied in this order, so that
+older checkpoints keep loading."""
 
 SAMPLE_CONFIG = "ptnet.data.samples.config.SampleConfig"
 """The ``_target_`` of stored sample settings."""
@@ -126,8 +128,8 @@ def _with_moved_targets(node):
     moved = {key: _with_moved_targets(value) for key, value in node.items()}
     if moved.get("population") in RENAMED_POPULATIONS:
         moved["population"] = RENAMED_POPULATIONS[moved["population"]]
-    target = moved.get("_target_")
     for old, new in MOVED_MODULES.items():
+        target = moved.get("_target_")
         if isinstance(target, str) and target.startswith(old):
             moved["_target_"] = new + target[len(old) :]
     if moved.get("_target_") == SAMPLE_CONFIG and "off_map_distance" in moved:

@@ -43,7 +43,7 @@ scene:
   lane_piece_length: 20.0  # m: lane centrelines are cut into pieces at most this long
   lane_points: 10          # points per piece
 paths:
-  _target_: ptnet.data.goal_paths.PathConfig
+  _target_: ptnet.data.path_config.PathConfig
   search_radius: 0.25  # m from a lane's area: its start lanes (2 m from a 3.5 m lane's centreline, the paper's r)
   max_heading_difference: 0.8
   behind: 5.0

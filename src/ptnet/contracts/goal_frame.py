@@ -23,8 +23,8 @@ as Pure Pursuit's (:data:`ptnet.models.decoders.pure_pursuit.MIN_SEGMENT_LENGTH`
 
 START_SEGMENTS = 32
 """Segments searched for the actor's projection, from the path's start: goal paths start
-``behind`` (5 m) behind the actor at 1 m spacing (:class:`ptnet.data.goal_paths.PathConfig`), so the
-projection lies in the first few, and a path that comes back near the actor later (around a
+``behind`` (5 m) behind the actor at 1 m spacing (:class:`ptnet.data.path_config.PathConfig`),
+so the projection lies in the first few, and a path that comes back near the actor later (around a
 block: 7 of the default town's paths) is still projected near its start. A path whose nearest
 segment is the window's last (one starting farther behind) is searched whole."""
 

@@ -36,7 +36,7 @@ data:
       lane_piece_length: 20.0
       lane_points: 10
     paths:
-      _target_: ptnet.data.goal_paths.PathConfig
+      _target_: ptnet.data.path_config.PathConfig
       search_radius: 0.25
       max_heading_difference: 0.8
       behind: 5.0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ptnet.data.goal_paths import PathConfig
+from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.scene import SceneConfig
 
 POPULATIONS = ("moving", "predict", "focal")

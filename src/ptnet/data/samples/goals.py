@@ -12,7 +12,8 @@ import numpy as np
 
 from ptnet.data.features import NO_STOP_DISTANCE
 from ptnet.data.geometry import project_onto_polylines, to_frame, wrap_angle
-from ptnet.data.goal_paths import GoalPath, LaneIndex, actor_reach, generate_goal_paths
+from ptnet.data.goal_paths import LaneIndex, actor_reach, generate_goal_paths
+from ptnet.data.path_config import GoalPath
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import END_SECONDS, LABEL_KINDS, future_off_map, label_goals
 from ptnet.data.samples.summary import PreprocessSummary

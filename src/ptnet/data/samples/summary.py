@@ -7,7 +7,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields
 
-from ptnet.data.goal_paths import PathCounts
+from ptnet.data.path_config import PathCounts
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.scenario import Repair
 from ptnet.metrics.feasibility import VIOLATION_KEYS
