@@ -285,34 +285,41 @@ def blend_into(
     return (1.0 - weight) * own + weight * target
 
 
+def junction_exit(
+    index: LaneIndex, sequence: tuple[str, ...], along: float, reach: float
+) -> tuple[int, float] | None:
+    """Where lane ``sequence`` (its actor at arc length ``along`` on the first lane) first
+    leaves a junction, an intersection lane followed by one outside: the exit lane's position
+    in the sequence and its start's distance ahead of the actor (metres); None where that lies
+    beyond ``reach`` or the sequence leaves no junction."""
+    lanes = index.scenario.lanes
+    station = index.lengths[sequence[0]][-1] - along  # the start of lane k, ahead
+    for k in range(1, len(sequence)):
+        if station > reach:
+            return None
+        if lanes[sequence[k - 1]].in_intersection and not lanes[sequence[k]].in_intersection:
+            return k, station
+        station += index.lengths[sequence[k]][-1]
+    return None
+
+
 def exit_lane_changes(
     index: LaneIndex,
     sequence: tuple[str, ...],
-    along: float,
+    exit: tuple[int, float],
     own: np.ndarray,
     reach: float,
     length: float,
     config: PathConfig,
 ) -> list[tuple[np.ndarray, tuple[str, ...]]]:
     """The junction-exit lane changes ``(points [P, 2], lane sequence)`` of the lane path
-    ``own`` (``[P, 2]`` at ``config.stations``) of ``sequence``, whose actor projects to arc
-    length ``along`` on its first lane: where the sequence leaves a junction (an intersection
-    lane followed by one outside) no more than ``reach`` metres ahead, one path into each lane
-    sequence from each same-direction neighbour of the exit lane, ``own`` up to the exit and a
-    quintic transition of ``length`` metres into the neighbour from there
-    (:func:`blend_into`). Their sequence is ``sequence`` up to the exit, then the neighbour's
-    lanes. None where the sequence crosses no junction within reach or its exit lane has no
-    neighbour."""
+    ``own`` (``[P, 2]`` at ``config.stations``) of ``sequence``, which leaves a junction at
+    ``exit`` (:func:`junction_exit`): one path into each lane sequence from each same-direction
+    neighbour of the exit lane, ``own`` up to the exit and a quintic transition of ``length``
+    metres into the neighbour from there (:func:`blend_into`). Their sequence is ``sequence``
+    up to the exit, then the neighbour's lanes; none where the exit lane has no neighbour."""
     lanes = index.scenario.lanes
-    exit_station = index.lengths[sequence[0]][-1] - along  # the start of lane k, ahead
-    for k in range(1, len(sequence)):
-        if exit_station > reach:
-            return []
-        if lanes[sequence[k - 1]].in_intersection and not lanes[sequence[k]].in_intersection:
-            break
-        exit_station += index.lengths[sequence[k]][-1]
-    else:
-        return []
+    k, exit_station = exit
     exit_lane = lanes[sequence[k]]
     changes = []
     for neighbour in exit_lane.left_neighbours + exit_lane.right_neighbours:
@@ -420,7 +427,6 @@ def generate_goal_paths(
     edge_reach = speed * horizon + 0.5 * config.decoder_max_accel * horizon**2
     at_edge: set[tuple[str, ...]] = set()  # sequences whose lane graph ends within edge_reach
     kept_by_kind: dict[str, list[GoalPath]] = {"lane": [], "change": [], "entry": []}
-    exit_changes: list[GoalPath] = []
 
     def add(points: np.ndarray, sequence: tuple[str, ...], kind: str, along: float) -> None:
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
@@ -434,10 +440,11 @@ def generate_goal_paths(
             return
         if index.ends_within(sequence, along, edge_reach):
             at_edge.add(sequence)
-        path = GoalPath(points, sequence, False, kind in ("change", "exit"), along, kind == "entry")
+        lane_change = kind in ("change", "exit")
+        path = GoalPath(
+            points, sequence, False, lane_change, along, kind == "entry", kind == "exit"
+        )
         kept_by_kind["change" if kind == "exit" else kind].append(path)
-        if kind == "exit":
-            exit_changes.append(path)
 
     map_free = map_free_path(position, travel_direction, config, curvature)
     starts = index.nearby_lanes(position, heading, config)
@@ -445,14 +452,18 @@ def generate_goal_paths(
     change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
         own = None
-        exits = []
+        exits, exit_prefixes = [], set()  # sequences through the same exit share its changes
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
             own = points if own is None else own
             add(points, sequence, "lane", along)
-            if config.exit_lane_changes:
+            exit = (
+                junction_exit(index, sequence, along, reach) if config.exit_lane_changes else None
+            )
+            if exit is not None and sequence[: exit[0] + 1] not in exit_prefixes:
+                exit_prefixes.add(sequence[: exit[0] + 1])
                 exits += exit_lane_changes(
-                    index, sequence, along, points, reach, change_length, config
+                    index, sequence, exit, points, reach, change_length, config
                 )
         for points, sequence in exits:
             add(points, sequence, "exit", along)
@@ -481,7 +492,7 @@ def generate_goal_paths(
     counts.map_edge_paths = sum(p.lane_ids in at_edge for p in kept)
     counts.lane_change_paths = sum(p.is_lane_change for p in kept)
     counts.entry_paths = sum(p.is_entry for p in kept)
-    counts.exit_change_paths = sum(any(p is e for e in exit_changes) for p in kept)
+    counts.exit_change_paths = sum(p.is_exit_change for p in kept)
     counts.actors_without_lane = int(not kept)
     kept.append(map_free)
     return kept, counts

@@ -113,6 +113,7 @@ class GoalPath:
             ``lane_ids`` (0 for the map-free path; for an entry path, onto the lane's tangent
             where the actor's line ahead reaches it).
         is_entry: True for an entry path (from the actor's line ahead into a lane it reaches).
+        is_exit_change: True for a junction-exit lane change (also ``is_lane_change``).
     """
 
     points: np.ndarray
@@ -121,6 +122,7 @@ class GoalPath:
     is_lane_change: bool = False
     start_along: float = 0.0
     is_entry: bool = False
+    is_exit_change: bool = False
 
 
 @dataclass
