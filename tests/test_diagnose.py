@@ -31,6 +31,7 @@ from ptnet.tools.diagnosis.floor_report import (
     FLOOR_FIELDS,
     LABEL_GROUPS,
     floor_rows,
+    format_table,
     label_groups,
 )
 from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
@@ -298,6 +299,26 @@ def test_summary_of_actors_without_labels_has_no_floor_but_counts_them():
     )
 
 
+def test_speed_rows_split_the_actors_by_current_speed():
+    lane = LABEL_GROUPS.index("lane")
+    actors = {
+        "manoeuvre": torch.zeros(4, dtype=torch.long),
+        "speed": torch.tensor([0.0, 4.0, 5.0, 12.0]),
+        "label": torch.full((4,), lane),
+        "label_kind": torch.full((4,), LABEL_KINDS.index("lane")),
+        **{name: torch.tensor([1.0, 2.0, 4.0, 8.0]) for name in FLOOR_FIELDS},
+    }
+    rows = floor_rows(actors, (3.0, 6.0))
+    assert [rows[f"speed {band}"]["actors"] for band in ("0-3", "3-6", "6-inf")] == [1, 2, 1]
+    assert rows["speed 3-6"]["ade_mean"] == pytest.approx(3.0)
+    assert rows["speed 6-inf"]["fde_mean"] == pytest.approx(8.0)
+    table = format_table(rows)
+    rules = [line for line in table.splitlines() if set(line) == {"-"}]
+    assert "speed 3-6" in table and len(rules) == 3  # under the header, above all, above speeds
+    with pytest.raises(ValueError, match="model.module.speed_bands"):
+        floor_rows(actors, (6.0, 3.0))
+
+
 QUICK_TOWN = [
     "data=synthetic_quick",
     "data.source.config.num_logs=4",
@@ -334,7 +355,11 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
     report = run(cfg)
     written = json.loads((Path(cfg.paths.output_dir) / "diagnose.json").read_text())
     assert written == report
-    assert list(written["rows"]) == [*MANOEUVRES, "all", "lane_labelled"]
+    speeds = [f"speed {band}" for band in ("0-0.5", "0.5-3", "3-6", "6-20", "20-inf")]
+    assert list(written["rows"]) == [*MANOEUVRES, "all", "lane_labelled", *speeds]
+    assert (
+        sum(written["rows"][name]["actors"] for name in speeds) == written["rows"]["all"]["actors"]
+    )
     assert set(written) == {
         "split",
         "profile",

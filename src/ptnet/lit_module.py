@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import lightning as L
 import torch
@@ -21,6 +21,7 @@ from ptnet.metrics.accumulators import (
 )
 from ptnet.metrics.leaderboards import Av2Suite, BenchmarkSuite
 from ptnet.metrics.multi_agent import MultiAgentMetrics
+from ptnet.metrics.speed_bands import DEFAULT_EDGES, SpeedBandMetrics
 from ptnet.metrics.trajectory import nearest_goal, rank_modes
 from ptnet.models.fallback import Fallbacks, fill_to_k
 from ptnet.models.prediction import Prediction
@@ -81,6 +82,8 @@ class TrajectoryModule(L.LightningModule):
         fallback: fallback reason -> predictor for the evaluated actors the model cannot
             serve (:mod:`ptnet.models.fallback`; None: its default policy), applied in
             validation, test and prediction.
+        speed_bands: m/s, the edges of the current-speed bands of ``test/by_speed/<band>/<key>``
+            (:mod:`ptnet.metrics.speed_bands`).
 
     Validation and test losses are those of the actors the model serves.
     """
@@ -96,6 +99,7 @@ class TrajectoryModule(L.LightningModule):
         metrics: BenchmarkSuite | None = None,
         population: str = "moving",
         fallback: dict[str, str] | None = None,
+        speed_bands: Sequence[float] = DEFAULT_EDGES,
     ):
         super().__init__()
         self.save_hyperparameters(logger=False, ignore=["net", "loss", "metrics"])
@@ -116,6 +120,7 @@ class TrajectoryModule(L.LightningModule):
                 "off_road": OffRoadRate(),
                 "errors_secondary": TrajectoryErrorMetrics(dt, future_steps, self.suite),
                 "filled": MeanMetric(),
+                "by_speed": SpeedBandMetrics(speed_bands, dt, future_steps, self.suite),
             }
         )
         if population == "focal":
@@ -303,6 +308,9 @@ class TrajectoryModule(L.LightningModule):
             return {"prediction": everyone}
         prediction, batch, served = everyone.select(primary), batch.select(primary), served[primary]
         self._update_errors(metrics["errors"], prediction, batch)
+        by_speed = metrics["by_speed"]
+        for band, rows in by_speed.bands(batch.current_speed):
+            self._update_errors(by_speed.errors[band], prediction.select(rows), batch.select(rows))
         metrics["feasibility"].update(
             prediction.trajectories,
             prediction.headings,
@@ -318,7 +326,12 @@ class TrajectoryModule(L.LightningModule):
             batch.start_heading,
         )
         if bool(served.any()):
-            self._update_goals(prediction.select(served), batch.select(served))
+            prediction_served, batch_served = prediction.select(served), batch.select(served)
+            self._update_goals(metrics["goals"], prediction_served, batch_served)
+            for band, rows in by_speed.bands(batch_served.current_speed):
+                self._update_goals(
+                    by_speed.goals[band], prediction_served.select(rows), batch_served.select(rows)
+                )
         metrics["jerk"].update(
             prediction.trajectories,
             prediction.log_probs,
@@ -336,14 +349,14 @@ class TrajectoryModule(L.LightningModule):
             self._update_off_road(prediction, batch)
         return {"prediction": everyone}
 
-    def _update_goals(self, prediction: Prediction, batch: Batch) -> None:
+    def _update_goals(self, metric: GoalMetrics, prediction: Prediction, batch: Batch) -> None:
         nearest = nearest_goal(prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask)
         mode_goal = prediction.goal_index
         # a net without goals, or a filler mode of fill_to_k: the goal nearest its end
         mode_goal = (
             nearest if mode_goal is None else torch.where(mode_goal >= 0, mode_goal, nearest)
         )
-        self.test_metrics["goals"].update(
+        metric.update(
             prediction.trajectories,
             prediction.log_probs,
             prediction.mode_mask,
@@ -391,8 +404,8 @@ class TrajectoryModule(L.LightningModule):
             return f"test/{self.secondary}/" if self.secondary else None
         if name == "off_road":
             return "test/" if self.drivable_area is not None else None
-        if name == "multi_agent":
-            return "test/multi_agent/"
+        if name in ("multi_agent", "by_speed"):
+            return f"test/{name}/"
         return "gt/" if name.startswith("gt_") else "test/"
 
     def on_test_epoch_end(self) -> None:

@@ -7,6 +7,10 @@ metrics: ${metrics}
 # The evaluated population (data.samples.population): test/<key> scores its primary actors;
 # for AV2's focal population test/scored/<key> scores the focal + scored tracks too.
 population: ${data.samples.population}
+# m/s, the edges of the current-speed bands of test/by_speed/<band>/<key> (src/ptnet/metrics/
+# speed_bands.py): each band's actor count, ade, fde, the suite's keys at its largest k and the
+# goal metrics.
+speed_bands: [0.5, 3.0, 6.0, 20.0]
 # Who predicts the evaluated actors the model cannot serve, per reason (src/ptnet/models/
 # fallback.py): model, constant_velocity (the current speed along the current heading) or
 # stationary. Counted per reason in summary.txt and test_metrics.json (population/fallback/*).

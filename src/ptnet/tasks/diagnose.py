@@ -74,7 +74,7 @@ def run(cfg: DictConfig) -> dict:
     actors = floor_report.actor_diagnostics(
         decoder, samples, cfg.data.eval_batch_size, offsets, map_free
     )
-    rows = floor_report.floor_rows(actors)
+    rows = floor_report.floor_rows(actors, tuple(cfg.model.module.speed_bands))
     if rows["all"]["labelled"] == 0:
         log.warning(
             "none of the %d actors has a labelled goal path (goal_match & goal_mask): the "

@@ -155,6 +155,11 @@ model:
     future_steps: ${data.future_steps}
     metrics: ${metrics}
     population: ${data.samples.population}
+    speed_bands:
+    - 0.5
+    - 3.0
+    - 6.0
+    - 20.0
     fallback:
       other_type: constant_velocity
       short_history: constant_velocity

@@ -8,7 +8,9 @@ and the floor ADE / FDE (mean and 90th percentile, metres, over the labelled act
 and its cross-track share, then the same floor with fitted lateral offsets (the profile of
 ``model.lateral_offset`` fitted to the ground truth per labelled path; skipped for a model
 without lateral offsets), plus an ``all`` row and a ``lane_labelled`` row (actors with a lane
-or lane-change label).
+or lane-change label), then one row per band of the actors' current speed (``speed <band>``, the
+bands of ``test/by_speed/``, :mod:`ptnet.metrics.speed_bands`): whether the decoder can follow
+the futures of fast actors is what their floor says.
 Then, per log, the shares of the label kinds and the lane-label share of the actors whose future
 stays on the map; and ``label_audit.png``, ``audit_samples`` random samples with their goal paths
 and labels. The map-free labels' floors are those of the map-free path family the model uses
@@ -28,6 +30,7 @@ from ptnet.data.batch import Batch
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.samples.summary import lane_label_share_on_map
+from ptnet.metrics.speed_bands import DEFAULT_EDGES, band_names, check_edges
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.map_free_path import CurvatureProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
@@ -36,6 +39,9 @@ from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
 from ptnet.viz.plots import LabelledSample, plot_label_audit
 
 log = logging.getLogger(__name__)
+
+SPEED_ROW = "speed "
+"""The prefix of the rows of a current-speed band (:func:`floor_rows`)."""
 
 LABEL_GROUPS = ("lane", "lane_change", "map_free", "none")
 """The report's label columns: a lane path of the actor's own lanes, a lane-change path, the
@@ -86,11 +92,11 @@ def actor_diagnostics(
     offsets: OffsetProfile | None = None,
     map_free: CurvatureProfile | None = None,
 ) -> dict[str, torch.Tensor]:
-    """Per actor ``[N]``: manoeuvre class, label kind and the floor's :data:`FLOOR_FIELDS`
-    (NaN when unlabelled), with ``offsets`` also those of the floor with fitted offsets
-    (prefixed ``fit_``), in batches of ``batch_size`` actors; with ``map_free`` (the model's
-    learned map-free path) the map-free labels' floors are its fitted member's."""
-    names = ["manoeuvre", "label", "label_kind", *FLOOR_FIELDS]
+    """Per actor ``[N]``: manoeuvre class, current speed (m/s), label kind and the floor's
+    :data:`FLOOR_FIELDS` (NaN when unlabelled), with ``offsets`` also those of the floor with
+    fitted offsets (prefixed ``fit_``), in batches of ``batch_size`` actors; with ``map_free``
+    (the model's learned map-free path) the map-free labels' floors are its fitted member's."""
+    names = ["manoeuvre", "speed", "label", "label_kind", *FLOOR_FIELDS]
     if offsets is not None:
         names += [f"fit_{name}" for name in FLOOR_FIELDS]
     parts: dict[str, list[torch.Tensor]] = {name: [] for name in names}
@@ -101,6 +107,7 @@ def actor_diagnostics(
         kinds = label_groups(kind)
         parts["label"].append(kinds)
         parts["label_kind"].append(kind)
+        parts["speed"].append(batch.current_speed)
         parts["manoeuvre"].append(
             classify_manoeuvres(
                 batch.future,
@@ -165,13 +172,22 @@ def summary_row(actors: dict[str, torch.Tensor], rows: torch.Tensor) -> dict:
     return row
 
 
-def floor_rows(actors: dict[str, torch.Tensor]) -> dict[str, dict]:
-    """Report rows: one per manoeuvre class, then ``all`` and ``lane_labelled``."""
+def floor_rows(
+    actors: dict[str, torch.Tensor], speed_edges: tuple[float, ...] = DEFAULT_EDGES
+) -> dict[str, dict]:
+    """Report rows: one per manoeuvre class, then ``all`` and ``lane_labelled``, then (where
+    ``actors`` has their ``speed``) ``speed <band>`` for the bands between ``speed_edges``
+    (m/s)."""
     classes = actors["manoeuvre"]
     rows = {name: summary_row(actors, classes == i) for i, name in enumerate(MANOEUVRES)}
     rows["all"] = summary_row(actors, torch.ones_like(actors["label"], dtype=torch.bool))
     lane = torch.tensor([LABEL_GROUPS.index("lane"), LABEL_GROUPS.index("lane_change")])
     rows["lane_labelled"] = summary_row(actors, torch.isin(actors["label"], lane))
+    if "speed" in actors:
+        edges = check_edges(speed_edges)
+        band = torch.bucketize(actors["speed"], torch.tensor(edges).to(actors["speed"]), right=True)
+        for i, name in enumerate(band_names(edges)):
+            rows[f"{SPEED_ROW}{name}"] = summary_row(actors, band == i)
     return rows
 
 
@@ -193,8 +209,9 @@ def format_table(rows: dict[str, dict], family: str = "fixed_arc") -> str:
         f"{'fit ADE':>9}{'fit FDE':>9}{'CTE%':>6}"
     )
     lines = [f"map-free labels: {MAP_FREE_FAMILIES[family]} ({family})", header, "-" * len(header)]
+    speed_rows = [name for name in rows if name.startswith(SPEED_ROW)]
     for name, row in rows.items():
-        if name == "all":
+        if name == "all" or speed_rows[:1] == [name]:
             lines.append("-" * len(header))
         shares = row["label_share"]
         fitted = row.get("fitted_offsets", {})
