@@ -51,6 +51,15 @@ DIAGNOSTIC_METRICS = (
 )
 """Goal classification, oracle-goal errors and comfort (docs/metrics.md), per variant."""
 
+SPEED_PREFIX = "test/by_speed/"
+SPEED_METRICS = (
+    ("ADE [m]", "ade"),
+    ("CTE [m]", "cte"),
+    ("Oracle-goal ADE [m]", "oracle_goal_ade"),
+    ("brier-minFDE6 [m]", "brier_min_fde_k6"),
+)
+"""The by-speed table's columns per variant and band (``test/by_speed/<band>/<key>``)."""
+
 VIOLATION_METRICS = (
     ("Curvature", "viol_curvature"),
     ("Lateral speed", "viol_lateral_speed"),
@@ -251,6 +260,29 @@ def diagnostics_table(records: list[RunRecord]) -> Table:
         for variant, runs in group_runs(full, lambda r: r.variant).items()
     ]
     return Table(["Model", "Runs"] + [name for name, _ in DIAGNOSTIC_METRICS], rows)
+
+
+def speed_table(records: list[RunRecord]) -> Table | None:
+    """Per variant and current-speed band (full training data): its actors (the first run's)
+    and the :data:`SPEED_METRICS`, mean ± std over seeds, for the variants whose runs wrote the
+    bands; None when none did."""
+    full = [r for r in records if r.train_fraction == 1.0] or records
+    bands = {k.split("/")[2]: None for r in full for k in r.metrics if k.startswith(SPEED_PREFIX)}
+    if not bands:
+        return None
+    rows = []
+    for variant, runs in group_runs(full, lambda r: r.variant).items():
+        if not any(k.startswith(SPEED_PREFIX) for r in runs for k in r.metrics):
+            continue
+        for band in sorted(bands, key=lambda band: float(band.split("-")[0])):
+            key = f"{SPEED_PREFIX}{band}/"
+            actors = runs[0].metrics.get(key + "actors", math.nan)
+            rows.append(
+                [variant, band, "n/a" if math.isnan(actors) else f"{actors:.0f}"]
+                + [str(seed_spread(r.metrics.get(key + k) for r in runs)) for _, k in SPEED_METRICS]
+            )
+    header = ["Model", "Speed [m/s]", "Actors"] + [name for name, _ in SPEED_METRICS]
+    return Table(header, rows)
 
 
 def horizon_seconds(records: list[RunRecord]) -> list[int]:
@@ -526,6 +558,15 @@ def write_report(sweep_dir: Path, out_dir: Path | None = None) -> Report:
         "share of trajectories above the comfort limit (docs/metrics.md).",
         tables["diagnostics"].markdown(),
     ]
+    speeds = speed_table(records)
+    if speeds:
+        tables["by_speed"] = speeds
+        sections += [
+            "## By current speed (full training data)",
+            "The test actors split by their speed at the current step "
+            "(`model.module.speed_bands`); each band's keys are means over its own actors.",
+            speeds.markdown(),
+        ]
     horizon = horizon_figure(records, out_dir / "horizon.png")
     if horizon:
         figures["horizon"] = horizon
