@@ -284,7 +284,8 @@ def test_the_interaction_table_pairs_the_runs_by_seed_and_states_the_gain(tmp_pa
 def test_the_report_tables_the_speed_bands_of_runs_that_wrote_them(tmp_path):
     def banded(ade_slow: float, ade_fast: float) -> dict:
         values = metrics(2.0)
-        for band, ade, actors in (("0-3", ade_slow, 10.0), ("3-inf", ade_fast, 30.0)):
+        bands = (("0-3", ade_slow, 10.0), ("3-6", ade_fast, 30.0), ("6-inf", 0.0, 0.0))
+        for band, ade, actors in bands:
             values |= {
                 f"test/by_speed/{band}/actors": actors,
                 f"test/by_speed/{band}/ade": ade,
@@ -300,10 +301,10 @@ def test_the_report_tables_the_speed_bands_of_runs_that_wrote_them(tmp_path):
     assert rows[:2] == [
         ["ptnet-1T", "0-3", "10", f"1.500 ± {np.std([1, 2], ddof=1):.3f}", "n/a"]
         + [f"0.750 ± {np.std([0.5, 1], ddof=1):.3f}", "n/a"],
-        ["ptnet-1T", "3-inf", "30", f"4.000 ± {np.std([3, 5], ddof=1):.3f}", "n/a"]
+        ["ptnet-1T", "3-6", "30", f"4.000 ± {np.std([3, 5], ddof=1):.3f}", "n/a"]
         + [f"2.000 ± {np.std([1.5, 2.5], ddof=1):.3f}", "n/a"],
     ]
-    assert len(rows) == 2  # mtp's run wrote no bands
+    assert len(rows) == 2  # no row for the empty band, none for mtp, whose run wrote no bands
     assert "## By current speed" in report.path.read_text()
     fake_free = tmp_path / "without"
     fake_run(fake_free, "a", "ptnet", 1, 1.0, 0, metrics(2.0))

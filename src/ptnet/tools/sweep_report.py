@@ -265,7 +265,7 @@ def diagnostics_table(records: list[RunRecord]) -> Table:
 def speed_table(records: list[RunRecord]) -> Table | None:
     """Per variant and current-speed band (full training data): its actors (the first run's)
     and the :data:`SPEED_METRICS`, mean ± std over seeds, for the variants whose runs wrote the
-    bands; None when none did."""
+    bands and the bands with actors; None when no run wrote them."""
     full = [r for r in records if r.train_fraction == 1.0] or records
     bands = {k.split("/")[2]: None for r in full for k in r.metrics if k.startswith(SPEED_PREFIX)}
     if not bands:
@@ -277,6 +277,8 @@ def speed_table(records: list[RunRecord]) -> Table | None:
         for band in sorted(bands, key=lambda band: float(band.split("-")[0])):
             key = f"{SPEED_PREFIX}{band}/"
             actors = runs[0].metrics.get(key + "actors", math.nan)
+            if actors == 0:
+                continue
             rows.append(
                 [variant, band, "n/a" if math.isnan(actors) else f"{actors:.0f}"]
                 + [str(seed_spread(r.metrics.get(key + k) for r in runs)) for _, k in SPEED_METRICS]
