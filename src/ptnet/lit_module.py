@@ -327,10 +327,14 @@ class TrajectoryModule(L.LightningModule):
         )
         if bool(served.any()):
             prediction_served, batch_served = prediction.select(served), batch.select(served)
-            self._update_goals(metrics["goals"], prediction_served, batch_served)
+            mode_goal = self._mode_goals(prediction_served, batch_served)
+            self._update_goals(metrics["goals"], prediction_served, batch_served, mode_goal)
             for band, rows in by_speed.bands(batch_served.current_speed):
                 self._update_goals(
-                    by_speed.goals[band], prediction_served.select(rows), batch_served.select(rows)
+                    by_speed.goals[band],
+                    prediction_served.select(rows),
+                    batch_served.select(rows),
+                    mode_goal[rows],
                 )
         metrics["jerk"].update(
             prediction.trajectories,
@@ -349,13 +353,17 @@ class TrajectoryModule(L.LightningModule):
             self._update_off_road(prediction, batch)
         return {"prediction": everyone}
 
-    def _update_goals(self, metric: GoalMetrics, prediction: Prediction, batch: Batch) -> None:
+    def _mode_goals(self, prediction: Prediction, batch: Batch) -> torch.Tensor:
+        """``[B, M]`` the goal of each mode: the net's ``goal_index``, or for a net without
+        goals and a filler mode of fill_to_k the goal path nearest the mode's end."""
         nearest = nearest_goal(prediction.trajectories[:, :, -1], batch.goal_paths, batch.goal_mask)
-        mode_goal = prediction.goal_index
-        # a net without goals, or a filler mode of fill_to_k: the goal nearest its end
-        mode_goal = (
-            nearest if mode_goal is None else torch.where(mode_goal >= 0, mode_goal, nearest)
-        )
+        if prediction.goal_index is None:
+            return nearest
+        return torch.where(prediction.goal_index >= 0, prediction.goal_index, nearest)
+
+    def _update_goals(
+        self, metric: GoalMetrics, prediction: Prediction, batch: Batch, mode_goal: torch.Tensor
+    ) -> None:
         metric.update(
             prediction.trajectories,
             prediction.log_probs,

@@ -56,6 +56,12 @@ def band_names(edges: tuple[float, ...]) -> list[str]:
     return [f"{low:g}-{high:g}" for low, high in zip(bounds, bounds[1:], strict=False)]
 
 
+def band_index(speed: Tensor, edges: tuple[float, ...]) -> Tensor:
+    """``[B]`` long: the band (0 .. len(edges)) of each speed of ``speed [B]`` (m/s), the lower
+    edge in the band."""
+    return torch.bucketize(speed, torch.tensor(edges, device=speed.device).to(speed), right=True)
+
+
 class SpeedBandMetrics(nn.Module):
     """Error and goal metrics of the test actors by current speed (module docstring).
 
@@ -74,7 +80,6 @@ class SpeedBandMetrics(nn.Module):
         super().__init__()
         self.edges = check_edges(edges)
         self.names = band_names(self.edges)
-        self.register_buffer("edge_speeds", torch.tensor(self.edges), persistent=False)
         self.errors = nn.ModuleList(
             TrajectoryErrorMetrics(dt, future_steps, suite) for _ in self.names
         )
@@ -86,7 +91,7 @@ class SpeedBandMetrics(nn.Module):
     def bands(self, speed: Tensor) -> list[tuple[int, Tensor]]:
         """``(band, rows [B] bool)`` of every band holding one of the actors of ``speed [B]``
         (m/s)."""
-        index = torch.bucketize(speed, self.edge_speeds.to(speed), right=True)
+        index = band_index(speed, self.edges)
         return [(band, index == band) for band in index.unique().tolist()]
 
     def compute(self) -> dict[str, Tensor]:

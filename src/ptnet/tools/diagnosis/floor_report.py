@@ -30,7 +30,7 @@ from ptnet.data.batch import Batch
 from ptnet.data.samples.labels import LABEL_KINDS
 from ptnet.data.samples.store import SampleSet
 from ptnet.data.samples.summary import lane_label_share_on_map
-from ptnet.metrics.speed_bands import DEFAULT_EDGES, band_names, check_edges
+from ptnet.metrics.speed_bands import DEFAULT_EDGES, band_index, band_names, check_edges
 from ptnet.models.decoders.lateral_offset import OffsetProfile
 from ptnet.models.decoders.map_free_path import CurvatureProfile
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
@@ -185,7 +185,7 @@ def floor_rows(
     rows["lane_labelled"] = summary_row(actors, torch.isin(actors["label"], lane))
     if "speed" in actors:
         edges = check_edges(speed_edges)
-        band = torch.bucketize(actors["speed"], torch.tensor(edges).to(actors["speed"]), right=True)
+        band = band_index(actors["speed"], edges)
         for i, name in enumerate(band_names(edges)):
             rows[f"{SPEED_ROW}{name}"] = summary_row(actors, band == i)
     return rows
