@@ -280,3 +280,54 @@ def test_model_configs_build_the_nets(make_config):
         instantiate(tight.model.module)
     reference = make_config("model=ptnet", "model.decoder.implementation=reference", tiny=False)
     assert instantiate(reference.model.module).net.decoder.implementation == "reference"
+
+
+@pytest.mark.parametrize("implementation", ["fused", "reference"])
+def test_training_rolls_out_only_the_scored_goals_with_the_same_loss_and_gradients(
+    make_config, implementation
+):
+    """The default PTNet (reserve profiles, lateral offsets, the learned map-free path) rolls
+    out only the goals its loss scores in a training step: the same loss and weight gradients
+    as rolling out every goal, the scored goals' trajectories equal, the others' zero."""
+    cfg = make_config("model=ptnet", f"model.decoder.implementation={implementation}", tiny=False)
+    torch.manual_seed(0)
+    module = instantiate(cfg.model.module)
+    net = module.net
+    with torch.no_grad():  # profiles, offsets and curvatures away from their zero start
+        for parameter in net.parameters():
+            parameter.add_(0.02 * torch.randn_like(parameter))
+    batch = junction_batch()
+    batch.goal_is_map_free[0, -1] = True  # a map-free goal among the scored ones
+    batch.goal_match[0, -1] = True
+    scored = module.loss.scored_goals(batch)
+    assert scored.any() and (batch.goal_mask & ~scored).any()
+    decoded = []
+
+    def count_pairs(_, inputs, __):  # the (actor, goal) pairs of the decoder's paths
+        decoded.append(inputs[0].shape[0] * inputs[0].shape[1])
+
+    net.decoder.register_forward_hook(count_pairs)
+    results = {}
+    for name, rollout_goals in (("every goal", None), ("training", scored)):
+        prediction = net(batch, rollout_goals=rollout_goals)
+        losses = module.loss(prediction, batch)
+        net.zero_grad()
+        losses["loss"].backward()
+        gradients = {n: p.grad.clone() for n, p in net.named_parameters() if p.grad is not None}
+        results[name] = prediction, losses, gradients
+    assert decoded == [int(batch.goal_mask.sum()), int(scored.sum())]
+    (every, every_losses, every_gradients), (trained, losses, gradients) = results.values()
+    for key, value in every_losses.items():
+        torch.testing.assert_close(losses[key], value, msg=key)
+    assert every_gradients.keys() == gradients.keys()
+    for name, gradient in every_gradients.items():
+        torch.testing.assert_close(gradients[name], gradient, rtol=1e-4, atol=1e-6, msg=name)
+    per_mode = scored.repeat_interleave(trained.trajectories.shape[1] // scored.shape[1], 1)
+    torch.testing.assert_close(trained.trajectories[per_mode], every.trajectories[per_mode])
+    assert not trained.trajectories[~per_mode].any() and not trained.speeds[~per_mode].any()
+    torch.testing.assert_close(trained.log_probs, every.log_probs)
+
+    module.model_step(batch)  # the LightningModule's training step passes the scored goals
+    assert decoded[-1] == int(scored.sum())
+    nothing = net(batch, rollout_goals=torch.zeros_like(scored))  # no goal scored: no rollout
+    assert decoded[-1] == 0 and not nothing.trajectories.any()

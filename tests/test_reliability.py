@@ -85,9 +85,9 @@ def test_a_non_finite_loss_stops_training_naming_the_batch(make_config, tmp_path
     def nan_on_batch_3(net):
         forward, calls = net.forward, []
 
-        def broken(batch):
+        def broken(batch, **kwargs):
             calls.append(1)
-            prediction = forward(batch)
+            prediction = forward(batch, **kwargs)
             if len(calls) == 4:
                 prediction.log_probs = prediction.log_probs * math.nan
             return prediction

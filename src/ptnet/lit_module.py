@@ -12,6 +12,7 @@ from torchmetrics import MeanMetric, MinMetric
 from ptnet.data.batch import Batch
 from ptnet.data.geometry import from_frame
 from ptnet.data.samples.population import PRIMARY, primary_and_secondary
+from ptnet.losses.goal_modes import GoalModeLoss
 from ptnet.metrics.accumulators import (
     FeasibilityMetrics,
     GoalMetrics,
@@ -24,6 +25,7 @@ from ptnet.metrics.multi_agent import MultiAgentMetrics
 from ptnet.metrics.speed_bands import DEFAULT_EDGES, SpeedBandMetrics
 from ptnet.metrics.trajectory import nearest_goal, rank_modes
 from ptnet.models.fallback import Fallbacks, fill_to_k
+from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
 
 
@@ -182,8 +184,14 @@ class TrajectoryModule(L.LightningModule):
         )
 
     def model_step(self, batch: Batch) -> tuple[Prediction, dict[str, torch.Tensor]]:
-        """The training step: predict, then score the loss."""
-        prediction = self.net(batch)
+        """The training step: predict, then score the loss. PTNet with the goal-mode loss
+        rolls out only the goals the loss scores
+        (:meth:`~ptnet.models.nets.ptnet.PTNet.decode`): the same loss and gradients as
+        rolling out every goal, at a fraction of the rollout's cost."""
+        if isinstance(self.net, PTNet) and isinstance(self.loss, GoalModeLoss):
+            prediction = self.net(batch, rollout_goals=self.loss.scored_goals(batch))
+        else:
+            prediction = self.net(batch)
         losses = self.loss(prediction, batch) if self.loss is not None else {}
         return prediction, losses
 

@@ -56,7 +56,7 @@ def goal_mode_targets(
         )
     distance = mean_displacement(prediction.trajectories, batch.future).detach()
     distance = distance.reshape(b, g, per_goal)
-    match = (batch.goal_match & batch.goal_mask).to(distance.dtype)
+    match = GoalModeLoss.scored_goals(batch).to(distance.dtype)
     spatial = (match / match.sum(-1, keepdim=True).clamp_min(1.0))[:, :, None]
     closest_temporal = _closest_one_hot(distance, 0, temporal)
     probability = spatial * (
@@ -116,6 +116,13 @@ class GoalModeLoss(nn.Module):
         self.regression_weight = regression_weight
         self.heading_weight = heading_weight
         self.speed_weight = speed_weight
+
+    @staticmethod
+    def scored_goals(batch: Batch) -> Tensor:
+        """``[B, G]`` bool: the goals whose modes' trajectories the loss reads, those the
+        future matches (``goal_match`` of the real goals); every other mode's target and
+        regression weight is zero (:func:`goal_mode_targets`)."""
+        return batch.goal_match & batch.goal_mask
 
     def forward(self, prediction: Prediction, batch: Batch) -> dict[str, Tensor]:
         target, weights = goal_mode_targets(

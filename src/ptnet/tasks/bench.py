@@ -12,7 +12,14 @@ import torch
 from omegaconf import DictConfig
 
 from ptnet.runtime import hydra_entry, set_threads
-from ptnet.tools.bench import bench_config, bench_jit, bench_models, bench_scene, bench_trainer
+from ptnet.tools.bench import (
+    bench_config,
+    bench_jit,
+    bench_models,
+    bench_scene,
+    bench_trainer,
+    town_test_batch,
+)
 from ptnet.tools.bench_data import bench_av2, bench_cache, bench_data, bench_scale
 
 FIGURES = tuple(range(1, 11))
@@ -29,10 +36,11 @@ def run(cfg: DictConfig) -> None:
     start = time.perf_counter()
     trainer_cache = None if cfg.trainer_cache_dir is None else Path(cfg.trainer_cache_dir)
     if figures & {1, 2, 3, 10}:
+        town_batch = town_test_batch(trainer_cache) if 3 in figures else None
         for position, threads in enumerate(cfg.figure_threads):
             print(f"--- {set_threads(threads)} intra-op threads", flush=True)
             if figures & {1, 2, 3}:
-                bench_models(cfg.repeats, memory=position == 0)
+                bench_models(cfg.repeats, memory=position == 0, town_batch=town_batch)
             if 10 in figures:
                 bench_scene(cfg.repeats)
     set_threads(bench_config().threads)

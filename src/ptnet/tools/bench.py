@@ -9,10 +9,13 @@ targets are the issue's. What is timed:
 1. decoder: everything after the encoder (``net.decode``), forward + backward, on the same
    embeddings: PTNet's temporal-profile head and Pure Pursuit rollout vs GoalNet's path-frame
    head and path-to-Cartesian conversion (64 actors x 6 goals x 3 temporal modes, 6 s at
-   10 Hz);
+   10 Hz), every goal rolled out and, *as trained*, only the goals the loss scores (those the
+   future matches, half of them here as in the default town's training batches);
 2. training step: a whole PTNet step (forward, loss, backward, optimizer) vs GoalNet's, same
    batch, same encoder;
-3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet;
+3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet; then the first test
+   batch of the default town (padded goal slots as the test loop sees them; PTNet rolls out
+   only the real goals), 1T and the default layout;
 4. data: time to draw a training batch from the DataModule vs a PTNet training step; the
    synthetic town's generation rate;
 5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
@@ -70,6 +73,8 @@ from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.scene import SceneConfig
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig
 from ptnet.data.sources.synthetic.generate import generate_scenarios
+from ptnet.losses.goal_modes import GoalModeLoss
+from ptnet.models.nets.ptnet import PTNet
 from ptnet.runtime import config_dir, set_threads
 
 ACTORS, GOALS, MODES = 64, 6, 3
@@ -196,12 +201,17 @@ def modules(temporal_modes: int = 1, future_steps: int = 60, fill_modes: int | N
     return nets
 
 
-def after_encoder(net, batch: Batch, embeddings) -> Callable[[], None]:
-    """Forward + backward of ``net.decode`` (all after the encoder) on fixed embeddings."""
+def after_encoder(net, batch: Batch, embeddings, as_trained: bool = False) -> Callable[[], None]:
+    """Forward + backward of ``net.decode`` (all after the encoder) on fixed embeddings; with
+    ``as_trained``, PTNet rolls out only the goals its loss scores, as in its training step
+    (:meth:`~ptnet.models.nets.ptnet.PTNet.decode`; other nets decode every goal)."""
+    goals_rolled = {}
+    if as_trained and isinstance(net, PTNet):
+        goals_rolled = {"rollout_goals": GoalModeLoss.scored_goals(batch)}
 
     def run() -> None:
         actor, edges, goals = (e.detach().requires_grad_() for e in embeddings)
-        prediction = net.decode(batch, actor, edges, goals)
+        prediction = net.decode(batch, actor, edges, goals, **goals_rolled)
         real = prediction.mode_mask
         total = prediction.trajectories[real].sum() + prediction.headings[real].sum()
         (total + prediction.log_probs[real].sum()).backward()
@@ -333,44 +343,64 @@ def bench_scene(repeats: int) -> None:
     )
 
 
-def bench_models(repeats: int, memory: bool) -> None:
+def town_test_batch(cache_dir: Path | None) -> Batch:
+    """The first test batch of the default config (256 actors of the default town, their goal
+    slots padded as the trainer and the test loop see them)."""
+    return next(iter(default_datamodule(cache_dir).test_dataloader()))
+
+
+def decoder_rows(
+    name: str,
+    nets: dict,
+    batch: Batch,
+    embeddings,
+    repeats: int,
+    target: float | None,
+    as_trained_too: bool = True,
+) -> None:
+    """Figure 1's line ``name``: ``nets``' PTNet decoder, every goal rolled out, against
+    GoalNet's, then (``as_trained_too``) PTNet's as trained, against the same."""
+    for as_trained in (False, True) if as_trained_too else (False,):
+        report(
+            f"{name}{', as trained' if as_trained else ''}: PTNet vs GoalNet",
+            *paired_median_seconds(
+                after_encoder(nets["ptnet"].net, batch, embeddings, as_trained),
+                after_encoder(nets["goalnet"].net, batch, embeddings),
+                repeats,
+            ),
+            target,
+        )
+
+
+def bench_models(repeats: int, memory: bool, town_batch: Batch | None = None) -> None:
+    """Figures 1-3 (and, with ``town_batch``, inference on it) at the current threads."""
     batch = scene_batch()
     nets = modules(temporal_modes=MODES)
     embeddings = nets["ptnet"].net.encoder(batch)
-    report(
-        "1. decoder fwd+bwd (64x6x3, 6 s): PTNet vs GoalNet",
-        *paired_median_seconds(
-            after_encoder(nets["ptnet"].net, batch, embeddings),
-            after_encoder(nets["goalnet"].net, batch, embeddings),
-            repeats,
-        ),
-        1.0,
-    )
+    decoder_rows("1. decoder fwd+bwd (64x6x3, 6 s)", nets, batch, embeddings, repeats, 1.0)
     decoder_breakdown(nets, batch, embeddings, repeats)
     for horizon in (3, 6, 12):
         steps = 10 * horizon
         scaled = scene_batch(steps) if steps != 60 else batch
         scaled_nets = modules(temporal_modes=MODES, future_steps=steps)
-        scaled_embeddings = scaled_nets["ptnet"].net.encoder(scaled)
-        report(
-            f"   decoder at {horizon:2d} s horizon, 3 modes: PTNet vs GoalNet",
-            *paired_median_seconds(
-                after_encoder(scaled_nets["ptnet"].net, scaled, scaled_embeddings),
-                after_encoder(scaled_nets["goalnet"].net, scaled, scaled_embeddings),
-                repeats,
-            ),
+        decoder_rows(
+            f"   decoder at {horizon:2d} s horizon, 3 modes",
+            scaled_nets,
+            scaled,
+            scaled_nets["ptnet"].net.encoder(scaled),
+            repeats,
             1.2 if horizon == 12 else None,
+            as_trained_too=horizon == 12,
         )
     for modes in (1, 3, 6):
-        mode_nets = modules(temporal_modes=modes)
-        report(
-            f"   decoder with {modes} temporal modes, 6 s: PTNet vs GoalNet",
-            *paired_median_seconds(
-                after_encoder(mode_nets["ptnet"].net, batch, embeddings),
-                after_encoder(mode_nets["goalnet"].net, batch, embeddings),
-                repeats,
-            ),
+        decoder_rows(
+            f"   decoder with {modes} temporal modes, 6 s",
+            modules(temporal_modes=modes),
+            batch,
+            embeddings,
+            repeats,
             1.2 if modes == 6 else None,
+            as_trained_too=modes == 6,
         )
     nets = modules(temporal_modes=1)
     report(
@@ -395,8 +425,25 @@ def bench_models(repeats: int, memory: bool) -> None:
         ),
         1.0,
     )
-    if not memory:
-        return
+    if town_batch is not None:
+        for layout, town_nets in (("1T", nets), ("the default", filled)):
+            report(
+                f"   inference, a default-town test batch ({len(town_batch)} actors, padded goal "
+                f"slots), {layout}: PTNet vs GoalNet",
+                *paired_median_seconds(
+                    inference(town_nets["ptnet"], town_batch),
+                    inference(town_nets["goalnet"], town_batch),
+                    repeats,
+                ),
+                1.0,
+            )
+    if memory:
+        memory_figures(nets, batch)
+
+
+def memory_figures(nets: dict, batch: Batch) -> None:
+    """The bytes autograd saves in a training step of ``nets`` on ``batch`` and (Linux) the
+    peak resident memory of a step, PTNet vs GoalNet."""
     ptnet_bytes, goalnet_bytes = (saved_bytes(nets[m], batch) for m in ("ptnet", "goalnet"))
     report(
         "   memory saved for backward per step: PTNet vs GoalNet",

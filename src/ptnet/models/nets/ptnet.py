@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
+from ptnet.contracts.goal_frame import GoalFrame
 from ptnet.data.batch import Batch
 from ptnet.models.decoders.lateral_offset import LateralOffset
 from ptnet.models.decoders.leader_cap import LeaderCap
@@ -48,36 +49,82 @@ class PTNet(nn.Module):
         self.lateral_offset = lateral_offset
         self.map_free_path = map_free_path
 
-    def forward(self, batch: Batch) -> Prediction:
-        return self.decode(batch, *self.encoder(batch))
+    def forward(self, batch: Batch, rollout_goals: Tensor | None = None) -> Prediction:
+        return self.decode(batch, *self.encoder(batch), rollout_goals=rollout_goals)
 
-    def decode(self, batch: Batch, actor: Tensor, edges: Tensor, goals: Tensor) -> Prediction:
+    def decode(
+        self,
+        batch: Batch,
+        actor: Tensor,
+        edges: Tensor,
+        goals: Tensor,
+        rollout_goals: Tensor | None = None,
+    ) -> Prediction:
         """Everything after the encoder (head and Pure Pursuit): ``actor [B, D]``,
-        ``edges``/``goals [B, G, D]`` embeddings -> the prediction."""
+        ``edges``/``goals [B, G, D]`` embeddings -> the prediction.
+
+        Only the real goals (``batch.goal_mask``) are rolled out, and of them, with
+        ``rollout_goals [B, G]`` (bool), only those: training passes the goals its loss scores
+        (:meth:`ptnet.losses.goal_modes.GoalModeLoss.scored_goals`), whose modes are the only
+        trajectories it reads. The modes of the other goals keep their probabilities and get
+        zero trajectories, headings, speeds and accelerations. The rollout, the lateral offsets
+        and the map-free paths run on the rolled-out (actor, goal) pairs alone, so their cost
+        follows those pairs, not the padded goal slots."""
         accelerations, logits = self.head(actor, edges, goals)
         if self.leader_cap is not None:
             accelerations = self.leader_cap(accelerations, batch.current_speed, batch.leader)
-        paths = batch.goal_paths
+        rolled = batch.goal_mask if rollout_goals is None else rollout_goals & batch.goal_mask
+        pairs = RolledPairs(rolled)
+        actor_rows, edge_rows, goal_rows = pairs.of_actors(actor), pairs(edges), pairs(goals)
+        paths = pairs(batch.goal_paths)
         if self.lateral_offset is not None:
+            frame = GoalFrame(*(pairs(field) for field in batch.goal_frame))
             paths = self.lateral_offset(
-                paths, batch.goal_frame, batch.goal_lane_width, actor, edges, goals
+                paths, frame, pairs(batch.goal_lane_width), actor_rows, edge_rows, goal_rows
             )
         if self.map_free_path is not None:
             paths = self.map_free_path(
                 paths,
-                batch.goal_paths,
-                batch.goal_is_map_free & batch.goal_mask,
-                batch.goal_stations,
-                actor,
-                edges,
-                goals,
+                pairs(batch.goal_paths),
+                pairs(batch.goal_is_map_free),
+                pairs(batch.goal_stations),
+                actor_rows,
+                edge_rows,
+                goal_rows,
             )
-        rollout = self.decoder(paths, accelerations, batch.current_speed)
+        rollout = self.decoder(paths, pairs(accelerations), pairs.of_actors(batch.current_speed))
         return Prediction.from_goal_modes(
-            rollout.positions,
+            pairs.placed(rollout.positions),
             logits,
             batch.goal_mask,
-            headings=rollout.headings,
-            speeds=rollout.speeds,
-            accelerations=rollout.accelerations,
+            headings=pairs.placed(rollout.headings),
+            speeds=pairs.placed(rollout.speeds),
+            accelerations=pairs.placed(rollout.accelerations),
         )
+
+
+class RolledPairs:
+    """The (actor, goal) pairs a decode rolls out, ``rolled [B, G]`` (bool), and the moves
+    between the batch's layout ``[B, G, ...]`` and theirs, ``[S, 1, ...]`` (S pairs, each
+    one "actor" with one goal for the modules after the head). Where every pair is rolled out
+    the batch's own layout serves, with no copies."""
+
+    def __init__(self, rolled: Tensor):
+        self.shape = rolled.shape
+        self.every = bool(rolled.all())
+        self.actor, self.goal = (None, None) if self.every else rolled.nonzero(as_tuple=True)
+
+    def __call__(self, value: Tensor) -> Tensor:
+        """The pairs' rows ``[S, 1, ...]`` of a per-goal ``value [B, G, ...]``."""
+        return value if self.every else value[self.actor, self.goal][:, None]
+
+    def of_actors(self, value: Tensor) -> Tensor:
+        """The pairs' actors' rows ``[S, ...]`` of a per-actor ``value [B, ...]``."""
+        return value if self.every else value[self.actor]
+
+    def placed(self, value: Tensor) -> Tensor:
+        """``[B, G, ...]``: the pairs' ``value [S, 1, ...]`` in their rows, zero elsewhere."""
+        if self.every:
+            return value
+        full = value.new_zeros(*self.shape, *value.shape[2:])
+        return full.index_put((self.actor, self.goal), value[:, 0])
