@@ -99,6 +99,25 @@ def test_a_key_beyond_the_nearest_is_not_seen():
     torch.testing.assert_close(before, attention(query, query_pose, key, key_pose, mask))
 
 
+@pytest.mark.parametrize("nearest", [None, 2])
+def test_only_valid_queries_attend_with_the_outputs_of_attending_all(nearest):
+    """A query mask updates the valid queries exactly as attending with every query does, and
+    passes the masked ones unchanged; their gradients are those of the full attention."""
+    torch.manual_seed(0)
+    attention = RelativePoseAttention(D, 4, nearest=nearest)
+    query = torch.randn(B, 4, D, requires_grad=True)
+    key, key_pose = torch.randn(B, 5, D), torch.randn(B, 5, 3) * 10
+    query_pose, key_mask = torch.randn(B, 4, 3) * 10, torch.rand(B, 5) > 0.2
+    query_mask = torch.tensor([[True, False, True, True], [False] * 4, [True, True, False, True]])
+    every = attention(query, query_pose, key, key_pose, key_mask)
+    valid = attention(query, query_pose, key, key_pose, key_mask, query_mask)
+    torch.testing.assert_close(valid[query_mask], every[query_mask])
+    torch.testing.assert_close(valid[~query_mask], query[~query_mask])
+    (grad_every,) = torch.autograd.grad(every[query_mask].square().sum(), query)
+    (grad_valid,) = torch.autograd.grad(valid[query_mask].square().sum(), query)
+    torch.testing.assert_close(grad_valid, grad_every)
+
+
 def test_an_empty_scene_is_encoded_finite_with_finite_gradients():
     encoder, batch = _encoder(), _batch()
     batch.neighbour_valid[:] = False

@@ -24,9 +24,10 @@ pre-norm residual block with a feed-forward layer:
 Each query sees only its nearest keys where a stage names a count: the pair embeddings are
 most of the encoder's cost, and far keys carry the least.
 
-Masked tokens (padding, a neighbour without a usable step) take no part; a query with no key
-gets nothing from the attention (only its feed-forward update), so an actor alone is still
-encoded. The edges of the goal graph pass unchanged.
+Masked tokens (padding, a neighbour without a usable step) take no part, as keys or as
+queries (they pass every stage unchanged, so the pair tensors are built for the valid queries
+alone); a query with no key gets nothing from the attention (only its feed-forward update), so
+an actor alone is still encoded. The edges of the goal graph pass unchanged.
 """
 
 from __future__ import annotations
@@ -100,39 +101,52 @@ class RelativePoseAttention(nn.Module):
         self.feed_forward = MLP(dim, 2 * dim, dim)
 
     def forward(
-        self, query: Tensor, query_pose: Tensor, key: Tensor, key_pose: Tensor, key_mask: Tensor
+        self,
+        query: Tensor,
+        query_pose: Tensor,
+        key: Tensor,
+        key_pose: Tensor,
+        key_mask: Tensor,
+        query_mask: Tensor | None = None,
     ) -> Tensor:
         """``query [B, Q, D]`` (poses ``[B, Q, 3]``) after attending to ``key [B, K, D]``
-        (poses ``[B, K, 3]``, valid where ``key_mask [B, Q, K]`` or ``[B, K]``)."""
+        (poses ``[B, K, 3]``, valid where ``key_mask [B, Q, K]`` or ``[B, K]``). With
+        ``query_mask [B, Q]`` only those queries are updated and the others pass unchanged
+        (padding that no valid token reads): the pair tensors, most of the cost, are built for
+        the valid queries alone."""
         b, q_count = query.shape[:2]
         dim = self.inner
-        mask = key_mask if key_mask.ndim == 3 else key_mask[:, None].expand(-1, q_count, -1)
-        rel = relative_pose(query_pose[:, :, None], key_pose[:, None])  # [B, Q, K, 5]
+        if query_mask is None:
+            query_mask = torch.ones(b, q_count, dtype=torch.bool, device=query.device)
+        batch_row, query_row = query_mask.nonzero(as_tuple=True)  # [S] each
+        mask = key_mask[batch_row, query_row] if key_mask.ndim == 3 else key_mask[batch_row]
+        rel = relative_pose(query_pose[batch_row, query_row][:, None], key_pose[batch_row])
         normed = self.key_norm(key)
-        keys, values = self.key(normed), self.value(normed)  # [B, K, D]
+        keys, values = self.key(normed), self.value(normed)  # [B, K, D / 2]
         if self.nearest is not None and key.shape[1] > self.nearest:
             distance = rel[..., 4].masked_fill(~mask, math.inf)
-            index = distance.topk(self.nearest, dim=-1, largest=False).indices  # [B, Q, k]
-            rel = rel.gather(2, index[..., None].expand(-1, -1, -1, POSE_FEATURES))
-            mask = mask.gather(2, index)
-            # rows of the flattened [B K, D] keys: a row copy (and its backward a row sum)
-            rows = index + key.shape[1] * torch.arange(b, device=index.device)[:, None, None]
-            rows = rows.flatten()
-            keys = keys.flatten(0, 1).index_select(0, rows).view(b, q_count, -1, dim)
-            values = values.flatten(0, 1).index_select(0, rows).view(b, q_count, -1, dim)
+            index = distance.topk(self.nearest, dim=-1, largest=False).indices  # [S, k]
+            rel = rel.gather(1, index[..., None].expand(-1, -1, POSE_FEATURES))
+            mask = mask.gather(1, index)
+            # rows of the flattened [B K, D / 2] keys: a row copy (and its backward a row sum)
+            rows = (index + key.shape[1] * batch_row[:, None]).flatten()
+            keys = keys.flatten(0, 1).index_select(0, rows).view(*index.shape, dim)
+            values = values.flatten(0, 1).index_select(0, rows).view(*index.shape, dim)
         else:
-            keys, values = keys[:, None], values[:, None]
-        pose = self.pose(rel)  # [B, Q, k, D]
-        heads, width = self.heads, dim // self.heads
-        q = self.query(self.query_norm(query)).view(b, q_count, 1, heads, width)
-        k = (keys + pose).view(b, q_count, -1, heads, width)
-        v = (values + pose).view(b, q_count, -1, heads, width)
-        logits = (q * k).sum(-1) / math.sqrt(width)  # [B, Q, k, h]
+            keys, values = keys[batch_row], values[batch_row]
+        pose = self.pose(rel)  # [S, k, D / 2]
+        pairs, heads, width = rel.shape[:2], self.heads, dim // self.heads
+        selected = query[batch_row, query_row]  # [S, D]
+        q = self.query(self.query_norm(selected)).view(-1, 1, heads, width)
+        k = (keys + pose).view(*pairs, heads, width)
+        v = (values + pose).view(*pairs, heads, width)
+        logits = (q * k).sum(-1) / math.sqrt(width)  # [S, k, h]
         logits = logits.masked_fill(~mask[..., None], -math.inf)
-        weights = torch.softmax(logits, dim=2).nan_to_num(0.0)  # a query with no key: zeros
-        attended = (weights[..., None] * v).sum(2).flatten(-2)
-        updated = query + self.out(attended)
-        return updated + self.feed_forward(self.out_norm(updated))
+        weights = torch.softmax(logits, dim=1).nan_to_num(0.0)  # a query with no key: zeros
+        attended = (weights[..., None] * v).sum(1).flatten(-2)
+        updated = selected + self.out(attended)
+        updated = updated + self.feed_forward(self.out_norm(updated))
+        return query.index_put((batch_row, query_row), updated)
 
 
 class SceneEncoder(nn.Module):
@@ -192,18 +206,18 @@ class SceneEncoder(nn.Module):
         actor, edges, goals = self.graph(batch)
         agents, agent_pose, agent_mask = self._agents(batch)
         lanes, lane_pose, lane_mask = self._lanes(batch)
-        lanes = self.lane_lane(lanes, lane_pose, lanes, lane_pose, lane_mask)
+        lanes = self.lane_lane(lanes, lane_pose, lanes, lane_pose, lane_mask, lane_mask)
         origin = torch.zeros_like(agent_pose[:, :1])
         tokens = torch.cat([actor[:, None], agents], 1)
         poses = torch.cat([origin, agent_pose], 1)
         masks = torch.cat([torch.ones_like(agent_mask[:, :1]), agent_mask], 1)
-        tokens = self.agent_lane(tokens, poses, lanes, lane_pose, lane_mask)
-        tokens = self.agent_agent(tokens, poses, tokens, poses, masks)
+        tokens = self.agent_lane(tokens, poses, lanes, lane_pose, lane_mask, masks)
+        tokens = self.agent_agent(tokens, poses, tokens, poses, masks, masks)
         memory = torch.cat([tokens, lanes], 1)
         memory_pose = torch.cat([poses, lane_pose], 1)
         memory_mask = torch.cat([masks, lane_mask], 1)
         goal_pose = self._goal_pose(batch)
-        goals = self.goal_scene(goals, goal_pose, memory, memory_pose, memory_mask)
+        goals = self.goal_scene(goals, goal_pose, memory, memory_pose, memory_mask, batch.goal_mask)
         goals = goals * batch.goal_mask[..., None]
         return (
             tokens[:, 0],
