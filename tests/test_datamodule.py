@@ -104,6 +104,12 @@ def test_datamodule_serves_batches_and_keeps_the_test_set_fixed(tmp_path):
     batch = next(iter(full.train_dataloader()))
     assert isinstance(batch, Batch) and len(batch) == 3
     assert batch.goal_paths.shape[1] == 3  # trimmed from 8 slots to the 3 goals used
+    unfetched = make_datamodule(tmp_path, ListSource(turns), prefetch_batches=0)
+    unfetched.setup()
+    for prefetched, plain in zip(
+        full.train_dataloader(), unfetched.train_dataloader(), strict=True
+    ):  # the same batches in the same order, drawn ahead or not
+        torch.testing.assert_close(prefetched.future, plain.future)
 
 
 def test_cache_is_reused_and_its_key_follows_the_config(tmp_path, caplog):
@@ -128,6 +134,8 @@ def test_cache_is_reused_and_its_key_follows_the_config(tmp_path, caplog):
         ("val_fraction", 1.0, r"^val_fraction must be in \[0, 1\)"),
         ("dt", 0.0, "^dt must be > 0"),
         ("batch_size", 0, "^batch_size and eval_batch_size must be >= 1"),
+        ("prefetch_batches", -1, "^data.prefetch_batches must be a batch count >= 0"),
+        ("prefetch_batches", 1.5, "^data.prefetch_batches must be a batch count >= 0"),
     ],
 )
 def test_bad_data_config_names_the_parameter(tmp_path, key, value, message):

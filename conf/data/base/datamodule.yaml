@@ -17,6 +17,7 @@ train_fraction: 1.0
 fraction_seed: ${seed}
 shuffle_seed: ${seed}   # order of the training batches, reseeded every epoch
 num_workers: 0
+prefetch_batches: 2   # batches drawn ahead on a background thread while a step runs (num_workers 0); 0: none
 preprocess_workers: 2   # processes building samples (0: in-process)
 # false: the cached samples stay memory-mapped (on disk and in the page cache, shared by every
 # process: DDP ranks, sweep jobs); true reads them into this process's RAM.

@@ -130,15 +130,17 @@ class Batch:
 
     @classmethod
     def from_tensors(cls, tensors: dict[str, Tensor], index: Tensor | slice) -> Batch:
-        """The samples ``index`` of stacked per-sample ``tensors`` (one indexing op a field;
-        the scene fields None where ``tensors`` holds none)."""
-        return cls(
-            **{
-                f.name: tensors[f.name][index]
-                for f in fields(cls)
-                if f.name not in SCENE_FIELDS or f.name in tensors
-            }
-        )
+        """The samples ``index`` (a slice, or ``[K]`` indices or a ``[N]`` mask) of stacked
+        per-sample ``tensors`` (one indexing op a field; the scene fields None where
+        ``tensors`` holds none). Indices are gathered with ``index_select``, which releases the
+        GIL, so a batch drawn on a background thread from memory-mapped samples
+        (:mod:`ptnet.data.prefetch`) takes its page faults beside the step, not inside it."""
+        if isinstance(index, Tensor) and index.dtype == torch.bool:
+            index = index.nonzero().squeeze(-1)
+        names = [f.name for f in fields(cls) if f.name not in SCENE_FIELDS or f.name in tensors]
+        if isinstance(index, Tensor):
+            return cls(**{name: tensors[name].index_select(0, index) for name in names})
+        return cls(**{name: tensors[name][index] for name in names})
 
     def trim_goals(self) -> Batch:
         """Drop the goal slots no actor of the batch uses (real goals are packed first)."""

@@ -19,6 +19,7 @@ from ptnet.data.batch import Batch
 from ptnet.data.cache.build import build_cache
 from ptnet.data.cache.layout import CACHE_FORMAT, VERIFY_LEVELS, CacheUnusable, save_atomically
 from ptnet.data.cache.load import load_cache
+from ptnet.data.prefetch import PrefetchingLoader, prefetch_depth
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.population import NOT_EVALUATED, PRIMARY, primary_and_secondary
@@ -77,17 +78,19 @@ def _already_collated(batch: Batch) -> Batch:
 
 
 def sample_loader(
-    dataset: SampleDataset, batches: Sampler[list[int]], num_workers: int = 0
+    dataset: SampleDataset, batches: Sampler[list[int]], num_workers: int = 0, prefetch: int = 0
 ) -> DataLoader:
     """Loads one :class:`Batch` of ``dataset`` per list of positions ``batches`` yields, in
-    its order."""
-    return DataLoader(
+    its order; ``prefetch`` batches ahead on a background thread
+    (:class:`~ptnet.data.prefetch.PrefetchingLoader`)."""
+    return PrefetchingLoader(
         dataset,
         sampler=batches,
         batch_size=None,
         collate_fn=_already_collated,
         num_workers=num_workers,
         persistent_workers=num_workers > 0,
+        prefetch=prefetch,
     )
 
 
@@ -194,6 +197,8 @@ class TrajectoryDataModule(L.LightningDataModule):
             subset and of the training batches' order (per epoch, see
             :class:`EpochSeededBatchSampler`).
         num_workers: DataLoader workers (batches are one indexing op; 0 is usually fastest).
+        prefetch_batches: batches drawn ahead on a background thread while a step runs, with
+            ``num_workers=0`` (:mod:`ptnet.data.prefetch`); 0: none.
         preprocess_workers: processes that build samples from scenarios (0 or 1: in-process).
         records_per_shard: source records per cache shard (the unit an interrupted
             preprocessing resumes from).
@@ -232,6 +237,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         fraction_seed: int = 0,
         shuffle_seed: int = 0,
         num_workers: int = 0,
+        prefetch_batches: int = 2,
         preprocess_workers: int = 2,
         records_per_shard: int = 32,
         allow_split_overlap: tuple[str, ...] = (),
@@ -272,6 +278,7 @@ class TrajectoryDataModule(L.LightningDataModule):
         self.fraction_seed = fraction_seed
         self.shuffle_seed = shuffle_seed
         self.num_workers = num_workers
+        self.prefetch_batches = prefetch_depth(prefetch_batches)
         self.preprocess_workers = preprocess_workers
         self.records_per_shard = records_per_shard
         unknown = sorted(set(allow_split_overlap) - set(SPLIT_PAIRS))
@@ -507,7 +514,7 @@ class TrajectoryDataModule(L.LightningDataModule):
             rank=trainer.global_rank if trainer is not None else 0,
             world=trainer.world_size if trainer is not None else 1,
         )
-        return sample_loader(dataset, batches, self.num_workers)
+        return sample_loader(dataset, batches, self.num_workers, self.prefetch_batches)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

@@ -4,6 +4,7 @@ sample cache's load and verification, and preprocessing at scale."""
 
 from __future__ import annotations
 
+import statistics
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -23,6 +24,10 @@ from ptnet.tools.bench import (
     trainer_seconds_per_batch,
     training_step,
 )
+
+TRAINER_ROUNDS = 3
+"""Runs of each trainer loop in figure 8, in turns (one run's it/s moves by 5-10 % on this
+shared machine, more than the figure's margin)."""
 
 
 def bench_data(repeats: int, cache_dir: Path) -> None:
@@ -112,7 +117,8 @@ def folder_bytes(folder: Path) -> int:
 
 def bench_cache(batches: int, cache_dir: Path | None) -> None:
     """8. The memory-mapped sample cache against the same cache read into RAM: trainer
-    iterations per second on the default config (PTNet), and the cache's bytes per sample;
+    iterations per second on the default config (PTNet; the medians of
+    :data:`TRAINER_ROUNDS` runs of each, in turns), and the cache's bytes per sample;
     the cost of each verification level (:data:`ptnet.data.cache.layout.VERIFY_LEVELS`) as a share
     of the cache's load, memory-mapped (the default) and into RAM (its files warm in the page
     cache: a cold disk makes the full check and the load into RAM slower alike)."""
@@ -125,8 +131,15 @@ def bench_cache(batches: int, cache_dir: Path | None) -> None:
     in_ram = default_datamodule(cache_dir, in_memory=True)
     samples = len(mapped.sample_set)
     per_sample = folder_bytes(mapped.cache_path) / samples
-    ram_seconds = trainer_seconds_per_batch("ptnet", in_ram, batches)
-    mapped_seconds = trainer_seconds_per_batch("ptnet", mapped, batches)
+    rounds = [
+        (
+            trainer_seconds_per_batch("ptnet", in_ram, batches),
+            trainer_seconds_per_batch("ptnet", mapped, batches),
+        )
+        for _ in range(TRAINER_ROUNDS)
+    ]
+    ram_seconds = statistics.median(ram for ram, _ in rounds)
+    mapped_seconds = statistics.median(mapped for _, mapped in rounds)
     report(
         "8. trainer it/s, memory-mapped vs in-RAM cache (PTNet)",
         1 / mapped_seconds,

@@ -69,6 +69,7 @@ data:
   fraction_seed: ${seed}
   shuffle_seed: ${seed}
   num_workers: 0
+  prefetch_batches: 2
   preprocess_workers: 2
   cache_in_memory: false
   cache_verify: cheap

@@ -289,7 +289,7 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
             sub = 0
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _forward_kernel(
     paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, outputs, state,
     segments, save,
@@ -517,7 +517,7 @@ def _lane_backward(
     grad_speed[r] = adj_speed
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _backward_kernel(
     paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments, grads,
     grad_paths, grad_commands, grad_speed,

@@ -1,0 +1,115 @@
+"""Batches drawn ahead on a background thread while the training step runs.
+
+A batch of the memory-mapped cache costs a few milliseconds to draw: its rows are gathered
+from the mapped files, and the loader drops the mapped pages after every batch so that the
+cache does not grow in the process's resident set (:class:`ptnet.data.datamodule.SampleDataset`),
+so every row read is a minor page fault. Worker processes would hide that but send every batch
+through shared memory, which costs as much as it saves here. :class:`PrefetchingLoader` instead
+draws the next ``prefetch`` batches on one thread of the same process: the gathers and page
+faults release the GIL and run on another core while the step computes. The batches, their
+order and their epochs are those of the plain loader; an error while drawing one is raised
+where that batch would have been returned.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+from collections.abc import Iterator
+
+from torch.utils.data import DataLoader
+
+PUT_TIMEOUT = 0.1
+"""Seconds the drawing thread waits for room in the queue before it checks whether the
+iterator was abandoned (closed, or collected before its end)."""
+
+
+def prefetch_depth(value) -> int:
+    """``data.prefetch_batches`` as a batch count; a ``ValueError`` naming the setting unless
+    it is a whole number >= 0."""
+    whole = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (whole and math.isfinite(value) and value == int(value) and value >= 0):
+        raise ValueError(f"data.prefetch_batches must be a batch count >= 0, got {value!r}")
+    return int(value)
+
+
+class PrefetchingLoader(DataLoader):
+    """A :class:`~torch.utils.data.DataLoader` whose iterator draws ``prefetch`` batches ahead
+    on a background thread (module docstring); ``prefetch=0``, or worker processes
+    (``num_workers > 0``, which prefetch themselves), iterate as the plain loader does."""
+
+    def __init__(self, *args, prefetch: int = 0, **kwargs):
+        self.prefetch = prefetch_depth(prefetch)
+        super().__init__(*args, **kwargs)
+
+    def __iter__(self) -> Iterator:
+        batches = super().__iter__()
+        if self.prefetch == 0 or self.num_workers > 0:
+            return batches
+        return PrefetchedBatches(batches, self.prefetch)
+
+
+class PrefetchedBatches:
+    """Iterates ``batches`` with up to ``depth`` of them drawn ahead on a daemon thread,
+    started by the first :meth:`__next__`.
+
+    The thread stops at the end of ``batches``, on an error (raised by :meth:`__next__` in
+    turn, with its traceback) or once :meth:`close` is called (also when the iterator is
+    collected), within :data:`PUT_TIMEOUT`.
+    """
+
+    _END = object()
+
+    def __init__(self, batches: Iterator, depth: int):
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._finished = False
+        self._thread = threading.Thread(
+            target=self._draw, args=(batches,), name="ptnet-batch-prefetch", daemon=True
+        )
+
+    def _draw(self, batches: Iterator) -> None:
+        try:
+            for batch in batches:
+                if not self._put(batch):
+                    return
+            self._put(self._END)
+        except BaseException as error:  # raised in the consumer's thread by __next__
+            self._put(error)
+
+    def _put(self, item) -> bool:
+        """Queue ``item``; False once the iterator was closed."""
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=PUT_TIMEOUT)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def __iter__(self) -> PrefetchedBatches:
+        return self
+
+    def __next__(self):
+        if self._finished:
+            raise StopIteration
+        if self._thread.ident is None:
+            # Started at the first request, not at iter(): the sampler reads its epoch
+            # (Lightning's set_epoch may come after iter()) when the plain loader's would.
+            self._thread.start()
+        item = self._queue.get()
+        if item is self._END or isinstance(item, BaseException):
+            self._finished = True
+            self.close()
+            if isinstance(item, BaseException):
+                raise item
+            raise StopIteration
+        return item
+
+    def close(self) -> None:
+        """Stop the drawing thread (the batches it drew and did not hand out are dropped)."""
+        self._stop.set()
+
+    def __del__(self) -> None:
+        self.close()
