@@ -4,6 +4,8 @@ iterator's thread stopped."""
 
 from __future__ import annotations
 
+import gc
+
 import pytest
 import torch
 from torch.utils.data import Dataset
@@ -55,6 +57,14 @@ def test_an_abandoned_iterator_stops_its_thread():
     thread = batches._thread
     assert thread.is_alive()  # blocked on the full queue
     batches.close()
+    thread.join(timeout=10 * PUT_TIMEOUT + 1.0)
+    assert not thread.is_alive()
+
+    dropped = iter(PrefetchingLoader(Squares(1000), batch_size=1, prefetch=2))
+    next(dropped)
+    thread = dropped._thread
+    del dropped  # collected: the thread holds no reference to its iterator
+    gc.collect()
     thread.join(timeout=10 * PUT_TIMEOUT + 1.0)
     assert not thread.is_alive()
 

@@ -59,34 +59,18 @@ class PrefetchedBatches:
     collected), within :data:`PUT_TIMEOUT`.
     """
 
-    _END = object()
-
     def __init__(self, batches: Iterator, depth: int):
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
         self._stop = threading.Event()
         self._finished = False
+        # The thread holds the queue and the event, not this iterator, so that an abandoned
+        # iterator is collected (and its __del__ stops the thread).
         self._thread = threading.Thread(
-            target=self._draw, args=(batches,), name="ptnet-batch-prefetch", daemon=True
+            target=_draw,
+            args=(batches, self._queue, self._stop),
+            name="ptnet-batch-prefetch",
+            daemon=True,
         )
-
-    def _draw(self, batches: Iterator) -> None:
-        try:
-            for batch in batches:
-                if not self._put(batch):
-                    return
-            self._put(self._END)
-        except BaseException as error:  # raised in the consumer's thread by __next__
-            self._put(error)
-
-    def _put(self, item) -> bool:
-        """Queue ``item``; False once the iterator was closed."""
-        while not self._stop.is_set():
-            try:
-                self._queue.put(item, timeout=PUT_TIMEOUT)
-                return True
-            except queue.Full:
-                continue
-        return False
 
     def __iter__(self) -> PrefetchedBatches:
         return self
@@ -99,7 +83,7 @@ class PrefetchedBatches:
             # (Lightning's set_epoch may come after iter()) when the plain loader's would.
             self._thread.start()
         item = self._queue.get()
-        if item is self._END or isinstance(item, BaseException):
+        if item is _END or isinstance(item, BaseException):
             self._finished = True
             self.close()
             if isinstance(item, BaseException):
@@ -113,3 +97,30 @@ class PrefetchedBatches:
 
     def __del__(self) -> None:
         self.close()
+
+
+_END = object()
+"""Queued after the last batch."""
+
+
+def _draw(batches: Iterator, ready: queue.Queue, stop: threading.Event) -> None:
+    """The drawing thread: every batch of ``batches`` into ``ready``, then :data:`_END`, or
+    the error that stopped it (raised in the consumer's thread by ``__next__``)."""
+    try:
+        for batch in batches:
+            if not _put(ready, stop, batch):
+                return
+        _put(ready, stop, _END)
+    except BaseException as error:
+        _put(ready, stop, error)
+
+
+def _put(ready: queue.Queue, stop: threading.Event, item) -> bool:
+    """Queue ``item``; False once ``stop`` is set (the iterator was closed)."""
+    while not stop.is_set():
+        try:
+            ready.put(item, timeout=PUT_TIMEOUT)
+            return True
+        except queue.Full:
+            continue
+    return False
