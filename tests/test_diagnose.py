@@ -30,12 +30,17 @@ from ptnet.tools.diagnosis.decoder_floor import (
 from ptnet.tools.diagnosis.floor_report import (
     FLOOR_FIELDS,
     LABEL_GROUPS,
+    LANE_MISS_KINDS,
     floor_rows,
     format_table,
     label_groups,
 )
 from ptnet.tools.diagnosis.manoeuvres import MANOEUVRES, classify_manoeuvres
 from tests.conftest import CONF_DIR
+from tests.test_av2 import samples_root  # noqa: F401 (fixture: skips without the recordings)
+from tests.test_real_data import real_data_overrides
+
+# ruff: noqa: F811 (the imported fixture is a parameter of the tests)
 
 DT = 0.1
 STEPS = 60
@@ -331,15 +336,16 @@ QUICK_TOWN = [
 
 @pytest.fixture(scope="module")
 def diagnose_config(tmp_path_factory):
-    """Composes the diagnose config with outputs and a shared sample cache in a temporary
-    folder; each call gets its own output dir."""
+    """Composes the diagnose config (on the ``data`` overrides, the quick town's by default)
+    with outputs and a shared sample cache in a temporary folder; each call gets its own
+    output dir."""
     root = tmp_path_factory.mktemp("diagnose")
     runs = iter(range(1000))
 
-    def make(*overrides: str) -> DictConfig:
+    def make(*overrides: str, data: list[str] = QUICK_TOWN) -> DictConfig:
         GlobalHydra.instance().clear()
         with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-            cfg = compose(config_name="diagnose", overrides=[*QUICK_TOWN, *overrides])
+            cfg = compose(config_name="diagnose", overrides=[*data, *overrides])
         with open_dict(cfg):
             cfg.paths.root_dir = str(root)
             cfg.paths.output_dir = str(root / f"run{next(runs)}")
@@ -369,7 +375,9 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
         "thresholds",
         "rows",
         "logs",
+        "lane_misses",
     }
+    assert_lane_misses_match_the_log_shares(written, Path(cfg.paths.output_dir))
     fitted = written["rows"]["lane_labelled"]["fitted_offsets"]
     assert fitted["ade_mean"] <= written["rows"]["lane_labelled"]["ade_mean"]
     assert 0 <= fitted["cte_share"] <= 1
@@ -385,6 +393,39 @@ def test_command_on_the_quick_town_writes_every_class_and_the_table(diagnose_con
     assert "lane_labelled" in table and "map_free" in table
     assert written["map_free_path"]["family"] == "learned" and "(learned)" in table
     assert written["map_free_path"]["settings"]["max_curvature"] == 0.2
+
+
+def assert_lane_misses_match_the_log_shares(report: dict, output_dir: Path) -> None:
+    """The listed lane misses are the futures on the lanes without a lane label that the
+    per-log shares count, and they are drawn where there are any."""
+    misses = report["lane_misses"]
+    for log_id, row in report["logs"].items():
+        mine = [miss for miss in misses if miss["log"] == log_id]
+        shares = row["label_kind_share"]
+        for reason in LANE_MISS_KINDS:
+            listed = sum(miss["reason"] == reason for miss in mine)
+            assert listed == round(shares[reason] * row["actors"])
+        on_lanes = 1 - shares["off_map"] - shares["off_lane"] - shares["no_future"]
+        lane = shares["lane"] + shares["lane_change"]
+        assert len(mine) == round((on_lanes - lane) * row["actors"])
+    assert all(miss["speed"] >= 0 and miss["scene"] and miss["track"] for miss in misses)
+    assert (output_dir / "lane_misses.png").exists() == bool(misses)
+
+
+def test_on_the_shared_sensor_logs_the_lane_labels_hold_and_the_misses_are_listed(
+    diagnose_config, samples_root
+):
+    """The shared AV2 sensor logs (issue 36's acceptance figures, measured 2026-12-24: 97.4 %
+    and 94.6 % of the futures on the lanes lane-labelled, map-free floor 0.160 m): guards
+    against a change that labels fewer real futures or loses the learned map-free fit."""
+    cfg = diagnose_config(data=real_data_overrides("av2_sensor", samples_root))
+    report = run(cfg)
+    assert_lane_misses_match_the_log_shares(report, Path(cfg.paths.output_dir))
+    assert len(report["logs"]) == 2
+    for row in report["logs"].values():
+        assert row["lane_label_share_on_lanes"] >= 0.94
+    assert report["rows"]["map_free"]["ade_mean"] <= 0.87
+    assert {miss["reason"] for miss in report["lane_misses"]} <= set(LANE_MISS_KINDS)
 
 
 def test_without_the_learned_map_free_path_the_floor_is_the_fixed_arcs(diagnose_config):

@@ -63,8 +63,9 @@ def _map_free_profile(cfg: DictConfig, decoder: PurePursuitDecoder) -> Curvature
 
 def run(cfg: DictConfig) -> dict:
     """Build the samples, measure the decoder floor per manoeuvre class, print the table and
-    write ``diagnose.json`` / ``diagnose.txt`` into ``cfg.paths.output_dir``; returns the JSON
-    content."""
+    write ``diagnose.json`` / ``diagnose.txt`` and the figures (``label_audit.png``, and
+    ``lane_misses.png`` where a future on the lanes follows no lane path) into
+    ``cfg.paths.output_dir``; returns the JSON content."""
     open_task(cfg)
     decoder = _decoder(cfg)
     samples = _samples(cfg)
@@ -88,6 +89,26 @@ def run(cfg: DictConfig) -> dict:
         samples, cfg.audit_samples, cfg.seed, output_dir / "label_audit.png"
     )
     log.info("label audit figure of %d samples: %s", cfg.audit_samples, audit)
+    misses = floor_report.lane_misses(samples)
+    if misses:
+        drawn = floor_report.audit_figure(
+            samples,
+            cfg.audit_samples,
+            cfg.seed,
+            output_dir / "lane_misses.png",
+            among=[miss["sample"] for miss in misses],
+        )
+        log.info(
+            "%d futures stay on the lanes but follow no lane path (reasons: %s); up to %d of "
+            "them drawn in %s, all listed under lane_misses in diagnose.json",
+            len(misses),
+            ", ".join(
+                f"{reason} {sum(m['reason'] == reason for m in misses)}"
+                for reason in floor_report.LANE_MISS_KINDS
+            ),
+            cfg.audit_samples,
+            drawn,
+        )
     report = {
         "split": cfg.get("split"),
         "profile": "a_t = (v_t - v_{t-1}) / dt, v_0 = current speed",
@@ -109,6 +130,7 @@ def run(cfg: DictConfig) -> dict:
         "thresholds": {name: getattr(manoeuvres, name) for name in floor_report.THRESHOLDS},
         "rows": rows,
         "logs": per_log,
+        "lane_misses": misses,
     }
     table = (
         floor_report.format_table(rows, family) + "\n\n" + floor_report.format_log_shares(per_log)

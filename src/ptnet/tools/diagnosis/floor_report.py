@@ -12,11 +12,14 @@ or lane-change label), then one row per band of the actors' current speed (``spe
 bands of ``test/by_speed/``, :mod:`ptnet.metrics.speed_bands`): whether the decoder can follow
 the futures of fast actors is what their floor says.
 Then, per log, the shares of the label kinds and the lane-label share of the actors whose future
-stays on the map; and ``label_audit.png``, ``audit_samples`` random samples with their goal paths
-and labels. The map-free labels' floors are those of the map-free path family the model uses
+stays on the map; ``label_audit.png``, ``audit_samples`` random samples with their goal paths
+and labels; and the *lane misses* (:func:`lane_misses`), the futures that stay on the lanes but
+follow no lane path, listed in the JSON and drawn (up to ``audit_samples``) in
+``lane_misses.png``, so that what keeps a log's lane-label share down can be looked at. The
+map-free labels' floors are those of the map-free path family the model uses
 (:data:`MAP_FREE_FAMILIES`): the fixed arc, or with a learned map-free path the family's member
 fitted to the ground truth. Prints the tables and writes ``diagnose.json``, ``diagnose.txt``
-and the figure into the run's output dir.
+and the figures into the run's output dir.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ptnet.data.batch import Batch
@@ -246,10 +250,40 @@ def log_label_shares(samples: SampleSet) -> dict[str, dict]:
     return shares
 
 
-def audit_figure(samples: SampleSet, count: int, seed: int, path: Path) -> Path:
-    """:func:`~ptnet.viz.plots.plot_label_audit` of ``count`` random samples (seeded)."""
+LANE_MISS_KINDS = ("no_lane", "heading", "lateral")
+"""The label kinds of the futures that stay on the lanes but follow no lane path: the ones
+the per-log lane-label share of the futures on the lanes counts against."""
+
+
+def lane_misses(samples: SampleSet) -> list[dict]:
+    """Every sample whose future stays on the lanes and follows no lane path
+    (:data:`LANE_MISS_KINDS`): its index, log, scene, track, reason and current speed (m/s)."""
+    tensors = samples.tensors
+    kinds = tensors["label_kind"].numpy()
+    missed = np.flatnonzero(np.isin(kinds, [LABEL_KINDS.index(k) for k in LANE_MISS_KINDS]))
+    logs = samples.sample_logs()
+    scenes = tensors["scene"].numpy()
+    return [
+        {
+            "sample": int(i),
+            "log": str(logs[i]),
+            "scene": samples.scene_ids[scenes[i]],
+            "track": samples.track_ids[i],
+            "reason": LABEL_KINDS[kinds[i]],
+            "speed": round(float(tensors["current_speed"][i]), 2),
+        }
+        for i in missed
+    ]
+
+
+def audit_figure(
+    samples: SampleSet, count: int, seed: int, path: Path, among: list[int] | None = None
+) -> Path:
+    """:func:`~ptnet.viz.plots.plot_label_audit` of ``count`` random samples (seeded), drawn
+    from the sample indices ``among`` (None: every sample)."""
+    pool = torch.arange(len(samples)) if among is None else torch.tensor(among, dtype=torch.long)
     generator = torch.Generator().manual_seed(seed)
-    chosen = torch.randperm(len(samples), generator=generator)[:count].sort().values
+    chosen = pool[torch.randperm(len(pool), generator=generator)[:count]].sort().values
     logs = samples.sample_logs()
     tensors = samples.tensors
     panels = []
