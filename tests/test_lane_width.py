@@ -14,7 +14,12 @@ from ptnet.data.handbuilt import straight, track
 from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.builder import SampleBuilder, build_samples
 from ptnet.data.samples.config import SampleConfig
-from ptnet.data.samples.labels import LABEL_KINDS, label_goals, lane_corridor
+from ptnet.data.samples.labels import (
+    LABEL_KINDS,
+    label_goals,
+    lane_change_end_reach,
+    lane_corridor,
+)
 from ptnet.data.scenario import Lane, Scenario, ScenarioError
 from ptnet.data.sources.synthetic import SyntheticTownConfig, generate_scenarios
 
@@ -197,6 +202,49 @@ def test_a_future_2_8_m_off_the_centreline_keeps_a_5_m_lane_but_not_a_3_5_m_one(
     )
     assert LABEL_KINDS[label_kind[0]] == kind
     assert match[0, 0] == (kind == "lane")
+
+
+def one_path_label(cross, heading_error, lane_change: bool, width: float) -> str:
+    """The label kind of one actor with one real lane path (a lane-change path with
+    ``lane_change``) ``width`` metres wide, the future ``cross`` / ``heading_error`` ``[T]``
+    from it, on the map and the lanes."""
+    _, label_kind = label_goals(
+        np.asarray(cross, float)[None, None],
+        np.asarray(heading_error, float)[None, None],
+        np.ones((1, 1), bool),
+        np.full((1, 1), lane_change),
+        np.full((1, 1), width),
+        np.zeros(1, bool),
+        np.zeros(1, bool),
+        SampleConfig(),
+        10,
+    )
+    return LABEL_KINDS[label_kind[0]]
+
+
+def test_the_lane_change_end_reach_grows_with_lanes_wider_than_4_5_m():
+    reach = lane_change_end_reach(np.array([3.0, 3.5, 4.5, 6.0, 9.0, 17.0]), SampleConfig())
+    np.testing.assert_allclose(reach, [1.5, 1.5, 1.5, 2.25, 3.75, 7.75])
+
+
+@pytest.mark.parametrize("width, kind", [(6.0, "lane_change"), (4.5, "lateral"), (3.5, "lateral")])
+def test_a_lane_change_that_ends_2_m_off_the_centre_ends_on_a_6_m_lane_only(width, kind):
+    """A driver who ends a lane change straddling into the target lane, 2 m from its
+    centreline: inside a 6 m lane by 1 m, on the edge of a 4.5 m one."""
+    cross = np.linspace(-4.0, -2.0, 60)
+    assert one_path_label(cross, np.zeros(60), True, width) == kind
+
+
+@pytest.mark.parametrize("lane_change, kind", [(True, "lane_change"), (False, "heading")])
+def test_a_lane_change_into_a_lane_at_an_angle_counts_the_heading_where_it_ends(lane_change, kind):
+    """The target lane of a merge runs 0.7 rad off the actor's heading where the lane change
+    starts and along it over the last second: a lane-change path fits, a path of the actor's
+    own lanes with that heading does not."""
+    heading_error = np.concatenate([np.full(30, 0.7), np.linspace(0.7, 0.1, 20), np.full(10, 0.1)])
+    cross = np.concatenate([np.linspace(-1.5, 0.0, 50), np.zeros(10)])
+    assert one_path_label(cross, heading_error, lane_change, 3.5) == kind
+    turned_away = heading_error[::-1]  # along the lane at the start, 0.7 rad off at the end
+    assert one_path_label(cross, turned_away, True, 3.5) == "heading"
 
 
 @pytest.mark.parametrize("width, kind", [(5.0, "lane"), (3.5, "lateral"), (None, "lateral")])

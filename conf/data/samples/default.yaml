@@ -13,7 +13,8 @@ stationary_speed: 0.5  # m/s; slower now and within min_motion over the history:
 match_allowance: 0.75  # m; lane corridor (largest distance of a future from a fitting own-lane
                        # path) = the path's lane width / 2 + this: 2.5 m on a 3.5 m lane
 match_heading: 0.6     # rad, largest heading difference from a fitting path
-lane_change_end_distance: 1.5  # m, largest end offset from a fitting lane-change path
+lane_change_end_distance: 1.5  # m, largest end offset from a fitting lane-change path (on lanes
+                               # wider than 4.5 m: match_allowance inside the lane's edge)
 match_margin: 0.5      # m, labels: fitting paths whose end offset is within this of the best
 off_map_margin: 2.25   # m, a future point this far outside every lane area and drivable area has
                        # left the map (4 m from the centreline of a 3.5 m lane)

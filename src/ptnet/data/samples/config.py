@@ -26,8 +26,11 @@ class SampleConfig:
             a fitting path of the actor's own lanes, is half the path's lane width plus this
             (:func:`ptnet.data.samples.labels.lane_corridor`; 2.5 m on a 3.5 m lane).
         match_heading: largest heading difference of the future from a fitting path.
-        lane_change_end_distance: largest end offset of the future from a fitting
-            lane-change path.
+        lane_change_end_distance: metres; largest end offset of the future from a fitting
+            lane-change path, on lanes up to ``2 (lane_change_end_distance +
+            match_allowance)`` wide; on wider ones the future need only end
+            ``match_allowance`` inside the lane's edge
+            (:func:`ptnet.data.samples.labels.lane_change_end_reach`).
         match_margin: the labels are the fitting paths whose end offset is within this of the
             best fitting path's.
         off_map_margin: metres; a future point outside every lane area and every drivable

@@ -4,15 +4,21 @@ Labels (the paper takes GoalNet's labelling; this rule deviates from a plain lat
 so that it fits how real drivers keep their lanes, see ``python -m ptnet.tasks.calibrate``): a
 lane path *fits* the future when
 
-* the future heading agrees with the path's direction within ``match_heading`` at every step,
+* the future heading agrees with the path's direction within ``match_heading`` at every step
+  (on a lane-change path: over the last second, see below),
 * and, for a path of the actor's own lanes, every future point stays within the path's lane
   areas (between its lanes' boundaries, ``match_allowance`` past them) or within its lane
   corridor (:func:`lane_corridor`: half the path's lane width plus ``match_allowance``;
   2.5 m on a 3.5 m lane, wide enough for a driver who cuts a corner by 2 m or drifts within the
   lane, narrower than the lane width to the next lane's centreline; no cap, 9.25 m on a 17 m
-  ring lanelet), or, for a lane-change
-  path, the future ends on it: its mean distance over the last second is within
-  ``lane_change_end_distance``.
+  ring lanelet), or, for a lane-change path, the future ends on it: over the last second its
+  mean distance is within the path's lane-change end reach (:func:`lane_change_end_reach`:
+  ``lane_change_end_distance``, or on a lane wider than 2 (``lane_change_end_distance`` +
+  ``match_allowance``), 6 m by default, at least ``match_allowance`` inside the lane's edge, so
+  that a driver who ends a lane change off the centre of a wide lane, straddling into it, still
+  ends on it). A lane-change path's heading counts over that last second only: the target lane
+  of a merge or a branch runs at an angle to the actor's own lane where the lane change
+  starts, and only where the future ends on it must the two agree.
 
 The labels are the fitting paths whose end offset (mean distance over the last second) is within
 ``match_margin`` of the best fitting path's: branches that share their geometry over the horizon
@@ -63,6 +69,16 @@ def lane_corridor(lane_width: np.ndarray, config: SampleConfig) -> np.ndarray:
     return 0.5 * np.asarray(lane_width) + config.match_allowance
 
 
+def lane_change_end_reach(lane_width: np.ndarray, config: SampleConfig) -> np.ndarray:
+    """The largest end offset (metres, same shape as ``lane_width``) of a future from a fitting
+    lane-change path: ``max(lane_change_end_distance, lane_width / 2 - match_allowance)``
+    (``lane_width`` the path's lane width in metres; 1.5 m up to 4.5 m lanes, 2.25 m on a 6 m
+    lane)."""
+    return np.maximum(
+        config.lane_change_end_distance, 0.5 * np.asarray(lane_width) - config.match_allowance
+    )
+
+
 def label_goals(
     cross: np.ndarray,
     heading_error: np.ndarray,
@@ -80,11 +96,12 @@ def label_goals(
 
     Args:
         cross: ``[A, G, T]`` signed distance of every future point from every path, metres.
-        heading_error: ``[A, G, T]`` absolute heading difference, radians.
+        heading_error: ``[A, G, T]`` absolute heading difference, radians (of a lane-change
+            path only the last ``end_steps`` count).
         lane_mask: ``[A, G]`` the real lane paths (no padding, no map-free path).
         lane_change: ``[A, G]`` the lane-change paths among them.
         lane_width: ``[A, G]`` metres, each path's lane width (its corridor's, see
-            :func:`lane_corridor`).
+            :func:`lane_corridor`, and its lane-change end reach, :func:`lane_change_end_reach`).
         off_map: ``[A]`` the futures that leave the map.
         off_lane: ``[A]`` the futures that leave the lanes (for the drivable area, or the map).
         config: the thresholds.
@@ -99,13 +116,16 @@ def label_goals(
         ``label_kind [A]`` indices into :data:`LABEL_KINDS`.
     """
     distance = np.abs(cross)
-    heading_fits = (heading_error.max(-1) <= config.match_heading) & lane_mask
+    heading_span = np.where(
+        lane_change, heading_error[..., -end_steps:].max(-1), heading_error.max(-1)
+    )
+    heading_fits = (heading_span <= config.match_heading) & lane_mask
     end_offset = distance[..., -end_steps:].mean(-1)
     corridor_fits = distance.max(-1) <= lane_corridor(lane_width, config)
     if inside_lanes is not None:
         corridor_fits |= inside_lanes(heading_fits & ~lane_change & ~corridor_fits)
     lateral_fits = np.where(
-        lane_change, end_offset <= config.lane_change_end_distance, corridor_fits
+        lane_change, end_offset <= lane_change_end_reach(lane_width, config), corridor_fits
     )
     fits = heading_fits & lateral_fits
     best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)
