@@ -151,13 +151,13 @@ def _search_from_lane_areas(samples: dict) -> None:
     paths["search_radius"] = max(float(paths["search_radius"]) - half_width, 0.0)
 
 
-def _differences(ours, theirs, key: str) -> list[str]:
+def config_differences(ours, theirs, key: str) -> list[str]:
     """The leaf keys (dotted, below ``key``) where two plain configs differ."""
     if isinstance(ours, dict) and isinstance(theirs, dict):
         return [
             difference
             for name in sorted(ours.keys() | theirs.keys())
-            for difference in _differences(ours.get(name), theirs.get(name), f"{key}.{name}")
+            for difference in config_differences(ours.get(name), theirs.get(name), f"{key}.{name}")
         ]
     return [] if ours == theirs else [key]
 
@@ -177,7 +177,7 @@ def use_checkpoint_samples(data: DictConfig, stored: Mapping) -> None:
             f"data with the grid the model was trained on"
         )
     own = OmegaConf.to_container(data.samples, resolve=True)
-    changed = _differences(own, stored["samples"], "data.samples")
+    changed = config_differences(own, stored["samples"], "data.samples")
     if changed:
         log.warning("the checkpoint's sample settings replace the data config's: %s", changed)
     with open_dict(data):
