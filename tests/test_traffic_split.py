@@ -78,6 +78,8 @@ def test_checkpoints_on_other_samples_are_refused_naming_the_setting():
     other = {"samples": {"match_heading": 0.6, "scene": scene_on}, "dt": 0.1}
     shared = shared_samples([base, other], ["graph.ckpt", "scene.ckpt"])
     assert shared["scene"] == scene_on and shared["match_heading"] == 0.6
+    older = {"samples": {"match_heading": 0.6}, "dt": 0.1}  # written before the scene context
+    assert shared_samples([older], ["older.ckpt"])["scene"] == {"enabled": True}
     changed = {"samples": {"match_heading": 0.5, "scene": scene_on}, "dt": 0.1}
     with pytest.raises(ValueError, match=r"changed.ckpt .*data.samples.match_heading"):
         shared_samples([base, changed], ["graph.ckpt", "changed.ckpt"])

@@ -68,10 +68,15 @@ def shared_samples(stored: Sequence[Mapping], names: Sequence[str]) -> dict:
                 "the checkpoints must share every sample setting but data.samples.scene to be "
                 "compared actor by actor"
             )
-    scenes = [data["samples"]["scene"] for data in stored if data["samples"]["scene"]["enabled"]]
+    scenes = [_scene(data) for data in stored if _scene(data).get("enabled")]
     samples = dict(first["samples"])
-    samples["scene"] = {**(scenes[0] if scenes else first["samples"]["scene"]), "enabled": True}
+    samples["scene"] = {**(scenes[0] if scenes else _scene(first)), "enabled": True}
     return samples
+
+
+def _scene(data: Mapping) -> dict:
+    """A checkpoint's scene settings (none in one written before the scene context)."""
+    return dict(data["samples"].get("scene") or {})
 
 
 def served_actors(samples: SampleSet) -> tuple[np.ndarray, int]:

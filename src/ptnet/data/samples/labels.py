@@ -14,7 +14,7 @@ lane path *fits* the future when
   ring lanelet), or, for a lane-change path, the future ends on it: over the last second its
   mean distance is within the path's lane-change end reach (:func:`lane_change_end_reach`:
   ``lane_change_end_distance``, or on a lane wider than 2 (``lane_change_end_distance`` +
-  ``match_allowance``), 6 m by default, at least ``match_allowance`` inside the lane's edge, so
+  ``match_allowance``), 4.5 m by default, at least ``match_allowance`` inside the lane's edge, so
   that a driver who ends a lane change off the centre of a wide lane, straddling into it, still
   ends on it). A lane-change path's heading counts over that last second only: the target lane
   of a merge or a branch runs at an angle to the actor's own lane where the lane change
