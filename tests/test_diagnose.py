@@ -415,15 +415,16 @@ def assert_lane_misses_match_the_log_shares(report: dict, output_dir: Path) -> N
 def test_on_the_shared_sensor_logs_the_lane_labels_hold_and_the_misses_are_listed(
     diagnose_config, samples_root
 ):
-    """The shared AV2 sensor logs (issue 36's acceptance figures, measured 2026-12-24: 97.4 %
-    and 94.6 % of the futures on the lanes lane-labelled, map-free floor 0.160 m): guards
-    against a change that labels fewer real futures or loses the learned map-free fit."""
+    """The shared AV2 sensor logs (issue 36's acceptance: at least 95 % of each log's futures
+    on the lanes lane-labelled, measured 100 % and 97.3 % on 2026-12-24, and the map-free floor
+    at most 0.87 m, measured 0.187 m): guards against a change that labels fewer real futures
+    or loses the learned map-free fit."""
     cfg = diagnose_config(data=real_data_overrides("av2_sensor", samples_root))
     report = run(cfg)
     assert_lane_misses_match_the_log_shares(report, Path(cfg.paths.output_dir))
     assert len(report["logs"]) == 2
     for row in report["logs"].values():
-        assert row["lane_label_share_on_lanes"] >= 0.94
+        assert row["lane_label_share_on_lanes"] >= 0.95
     assert report["rows"]["map_free"]["ade_mean"] <= 0.87
     assert {miss["reason"] for miss in report["lane_misses"]} <= set(LANE_MISS_KINDS)
 

@@ -204,10 +204,12 @@ def test_a_future_2_8_m_off_the_centreline_keeps_a_5_m_lane_but_not_a_3_5_m_one(
     assert match[0, 0] == (kind == "lane")
 
 
-def one_path_label(cross, heading_error, lane_change: bool, width: float) -> str:
+def one_path_label(
+    cross, heading_error, lane_change: bool, width: float, entry: bool = False
+) -> str:
     """The label kind of one actor with one real lane path (a lane-change path with
-    ``lane_change``) ``width`` metres wide, the future ``cross`` / ``heading_error`` ``[T]``
-    from it, on the map and the lanes."""
+    ``lane_change``, an entry path with ``entry``) ``width`` metres wide, the future ``cross`` /
+    ``heading_error`` ``[T]`` from it, on the map and the lanes."""
     _, label_kind = label_goals(
         np.asarray(cross, float)[None, None],
         np.asarray(heading_error, float)[None, None],
@@ -218,6 +220,7 @@ def one_path_label(cross, heading_error, lane_change: bool, width: float) -> str
         np.zeros(1, bool),
         SampleConfig(),
         10,
+        entry=np.full((1, 1), entry),
     )
     return LABEL_KINDS[label_kind[0]]
 
@@ -245,6 +248,17 @@ def test_a_lane_change_into_a_lane_at_an_angle_counts_the_heading_where_it_ends(
     assert one_path_label(cross, heading_error, lane_change, 3.5) == kind
     turned_away = heading_error[::-1]  # along the lane at the start, 0.7 rad off at the end
     assert one_path_label(cross, turned_away, True, 3.5) == "heading"
+
+
+@pytest.mark.parametrize("entry, kind", [(True, "lane"), (False, "lateral")])
+def test_an_entry_path_is_judged_by_where_the_future_ends(entry, kind):
+    """An actor without a start lane that keeps to the next lane for a while and ends on the
+    lane its entry path enters, 3.5 m from it midway: an entry path fits (a lane label), a path
+    of its own lanes would not."""
+    cross = np.concatenate([np.linspace(0.0, 3.5, 25), np.linspace(3.5, 0.5, 25), np.full(10, 0.5)])
+    heading_error = np.concatenate([np.full(40, 0.3), np.full(20, 0.1)])
+    assert one_path_label(cross, heading_error, False, 3.5, entry=entry) == kind
+    assert one_path_label(cross + 1.5, heading_error, False, 3.5, entry=True) == "lateral"
 
 
 @pytest.mark.parametrize("width, kind", [(5.0, "lane"), (3.5, "lateral"), (None, "lateral")])

@@ -99,8 +99,8 @@ def run(cfg: DictConfig) -> dict:
             among=[miss["sample"] for miss in misses],
         )
         log.info(
-            "%d futures stay on the lanes but follow no lane path (reasons: %s); up to %d of "
-            "them drawn in %s, all listed under lane_misses in diagnose.json",
+            "futures that stay on the lanes but follow no lane path: %d (reasons: %s); up to "
+            "%d of them drawn in %s, all listed under lane_misses in diagnose.json",
             len(misses),
             ", ".join(
                 f"{reason} {sum(m['reason'] == reason for m in misses)}"

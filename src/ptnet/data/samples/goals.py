@@ -226,6 +226,7 @@ def goal_labels(
         lambda candidates: _inside_lane_areas(
             index, future_world[rows], goals, rows, candidates & on_lanes, config.match_allowance
         ),
+        entry=goals.entry[rows],
     )
     match[rows] = rows_match | (map_free & ~rows_match.any(-1, keepdims=True))
     return match, label_kind

@@ -18,7 +18,10 @@ lane path *fits* the future when
   that a driver who ends a lane change off the centre of a wide lane, straddling into it, still
   ends on it). A lane-change path's heading counts over that last second only: the target lane
   of a merge or a branch runs at an angle to the actor's own lane where the lane change
-  starts, and only where the future ends on it must the two agree.
+  starts, and only where the future ends on it must the two agree. An *entry path* (of an actor
+  without a start lane, onto a lane ahead) is judged as a lane-change path is: its way onto the
+  lane is a guess (straight, then an arc), and the actor need only end on that lane; it labels
+  the actor ``lane``.
 
 The labels are the fitting paths whose end offset (mean distance over the last second) is within
 ``match_margin`` of the best fitting path's: branches that share their geometry over the horizon
@@ -90,6 +93,7 @@ def label_goals(
     config: SampleConfig,
     end_steps: int,
     inside_lanes: Callable[[np.ndarray], np.ndarray] | None = None,
+    entry: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The lane-path labels of A actors with G goals by the module's rule, and what labels
     each actor.
@@ -110,22 +114,23 @@ def label_goals(
             heading but not the corridor, returns ``[A, G]`` those whose lane areas hold the
             whole future within ``match_allowance`` (their boundaries, where the corridor's
             mean width does not reach); they fit laterally too. None: the corridor alone.
+        entry: ``[A, G]`` the entry paths among the lane paths (judged by where the future
+            ends, like the lane-change paths; module docstring). None: none.
 
     Returns:
         ``match [A, G]`` (lane paths only; the caller adds the map-free label) and
         ``label_kind [A]`` indices into :data:`LABEL_KINDS`.
     """
     distance = np.abs(cross)
-    heading_span = np.where(
-        lane_change, heading_error[..., -end_steps:].max(-1), heading_error.max(-1)
-    )
+    by_end = lane_change if entry is None else lane_change | entry
+    heading_span = np.where(by_end, heading_error[..., -end_steps:].max(-1), heading_error.max(-1))
     heading_fits = (heading_span <= config.match_heading) & lane_mask
     end_offset = distance[..., -end_steps:].mean(-1)
     corridor_fits = distance.max(-1) <= lane_corridor(lane_width, config)
     if inside_lanes is not None:
-        corridor_fits |= inside_lanes(heading_fits & ~lane_change & ~corridor_fits)
+        corridor_fits |= inside_lanes(heading_fits & ~by_end & ~corridor_fits)
     lateral_fits = np.where(
-        lane_change, end_offset <= lane_change_end_reach(lane_width, config), corridor_fits
+        by_end, end_offset <= lane_change_end_reach(lane_width, config), corridor_fits
     )
     fits = heading_fits & lateral_fits
     best = np.where(fits, end_offset, np.inf).min(-1, keepdims=True)
