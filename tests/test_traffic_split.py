@@ -116,7 +116,11 @@ def test_the_command_compares_a_graph_and_a_scene_checkpoint_on_the_same_actors(
 
 @pytest.mark.parametrize(
     "override, message",
-    [("radius=0", "radius must be > 0 m"), ("ckpt_paths=[]", "ckpt_paths must be a non-empty")],
+    [
+        ("radius=0", "radius must be > 0 m"),
+        ("ahead_reach=far", "ahead_reach must be > 0 m, got 'far'"),
+        ("ckpt_paths=[]", "ckpt_paths must be a non-empty"),
+    ],
 )
 def test_a_bad_setting_is_refused_naming_it(tmp_path, override, message):
     cfg = _config(tmp_path, "ckpt_paths=[none.ckpt]", override)

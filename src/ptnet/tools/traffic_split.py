@@ -42,7 +42,8 @@ def check_distances(radius: float, ahead_reach: float, ahead_lateral: float) -> 
         ("ahead_reach", ahead_reach),
         ("ahead_lateral", ahead_lateral),
     ):
-        if isinstance(value, bool) or not (math.isfinite(value) and value > 0):
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (number and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be > 0 m, got {value!r}")
 
 
