@@ -30,6 +30,7 @@ from ptnet.checkpoint import config_differences
 from ptnet.data.batch import Batch
 from ptnet.data.samples.store import SampleSet
 from ptnet.lit_module import TrajectoryModule
+from ptnet.metrics.trajectory import displacement_errors, most_probable_mode
 
 GROUPS = ("all", "alone", "1-2 near", "3+ near", "leader", "no leader")
 """The report's rows, in order (module docstring)."""
@@ -91,7 +92,7 @@ def served_actors(samples: SampleSet) -> tuple[np.ndarray, int]:
 
 def most_probable_ade(module: TrajectoryModule, samples: SampleSet, batch_size: int) -> np.ndarray:
     """``[N]`` metres, each sample's most probable mode's average displacement error (the net's
-    prediction, no fallback)."""
+    prediction, no fallback; the mode ``test/ade`` scores, :func:`most_probable_mode`)."""
     errors = np.empty(len(samples))
     module.eval()
     for start in range(0, len(samples), batch_size):
@@ -99,9 +100,9 @@ def most_probable_ade(module: TrajectoryModule, samples: SampleSet, batch_size: 
         batch = Batch.from_tensors(samples.tensors, rows).trim_goals()
         with torch.no_grad():
             prediction = module.net(batch)
-        best = prediction.log_probs.argmax(-1)
-        chosen = prediction.trajectories[torch.arange(len(batch)), best]
-        errors[rows] = (chosen - batch.future).norm(dim=-1).mean(-1).double().numpy()
+        best = most_probable_mode(prediction.log_probs, prediction.mode_mask)
+        ade = displacement_errors(prediction.trajectories, batch.future).mean(-1)
+        errors[rows] = ade.gather(1, best[:, None])[:, 0].double().numpy()
     return errors
 
 
