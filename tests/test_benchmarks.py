@@ -213,9 +213,9 @@ def test_tied_probabilities_rank_the_lower_mode_index_first():
     "make, message",
     [
         (lambda: Av2Suite(monitor="min_ade_k5"), "monitor='min_ade_k5' is not a key"),
-        (lambda: NuScenesSuite(top_k=()), "top_k must be mode counts >= 1"),
-        (lambda: Av2Suite(top_k=(0, 6)), "top_k must be mode counts >= 1"),
-        (lambda: Av2Suite(top_k=(1.5,), monitor="min_fde_k1"), "top_k must be"),
+        (lambda: NuScenesSuite(top_k=()), "top_k must list mode counts >= 1"),
+        (lambda: Av2Suite(top_k=(0, 6)), "top_k[0] must be a mode count >= 1, got 0"),
+        (lambda: Av2Suite(top_k=(1.5,), monitor="min_fde_k1"), "top_k[0] must be a mode count"),
         (lambda: Av2Suite(miss_threshold=0.0), "miss_threshold must be > 0"),
     ],
 )

@@ -336,9 +336,9 @@ def test_export_refuses_a_folder_that_is_not_empty(tmp_path):
 
 
 def test_export_refuses_fewer_than_one_worker_or_log_per_chunk(tmp_path):
-    with pytest.raises(ValueError, match="workers must be a positive integer"):
+    with pytest.raises(ValueError, match="workers must be a worker count >= 1"):
         export_town(tmp_path, 2, config=SMALL_TOWN, workers=0)
-    with pytest.raises(ValueError, match="chunk_logs must be a positive integer"):
+    with pytest.raises(ValueError, match="chunk_logs must be a log count >= 1"):
         export_town(tmp_path, 2, config=SMALL_TOWN, chunk_logs=0)
 
 

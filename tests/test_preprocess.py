@@ -123,8 +123,8 @@ def test_the_submitit_array_build_equals_the_single_process_build(tmp_path, refe
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("array.tasks=-1", "array.tasks must be a non-negative integer, got -1"),
-        ("array.tasks=true", "array.tasks must be a non-negative integer, got True"),
+        ("array.tasks=-1", "array.tasks must be a task count >= 0, got -1"),
+        ("array.tasks=true", "array.tasks must be a task count >= 0, got True"),
         ("array.cluster=pbs", r"array.cluster must be one of \['slurm', 'local'\], got 'pbs'"),
     ],
 )

@@ -11,7 +11,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from ptnet.config_checks import require_at_least
+from ptnet.config_checks import require_count
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +50,7 @@ def set_threads(threads: int | None) -> int:
     """Set torch's intra-op thread count (and numba's, for the fused Pure Pursuit rollout) to
     ``threads``, or keep torch's default (all cores) for None; returns the count in force."""
     if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, int):
-            raise ValueError(f"threads must be a positive integer or null, got {threads!r}")
-        require_at_least("threads", threads, 1)
+        threads = require_count("threads", threads, 1, noun="thread count")
     count = torch.get_num_threads() if threads is None else threads
     try:
         import numba

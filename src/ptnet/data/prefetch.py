@@ -13,12 +13,13 @@ where that batch would have been returned.
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
 from collections.abc import Iterator
 
 from torch.utils.data import DataLoader
+
+from ptnet.config_checks import require_count
 
 PUT_TIMEOUT = 0.1
 """Seconds the drawing thread waits for room in the queue before it checks whether the
@@ -28,10 +29,7 @@ iterator was abandoned (closed, or collected before its end)."""
 def prefetch_depth(value) -> int:
     """``data.prefetch_batches`` as a batch count; a ``ValueError`` naming the setting unless
     it is a whole number >= 0."""
-    whole = isinstance(value, int | float) and not isinstance(value, bool)
-    if not (whole and math.isfinite(value) and value == int(value) and value >= 0):
-        raise ValueError(f"data.prefetch_batches must be a batch count >= 0, got {value!r}")
-    return int(value)
+    return require_count("data.prefetch_batches", value, 0, noun="batch count")
 
 
 class PrefetchingLoader(DataLoader):

@@ -42,6 +42,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from ptnet.config_checks import require_count
+
 
 def _top_k(order: Tensor, mode_mask: Tensor, k: int) -> tuple[Tensor, Tensor]:
     """The first ``min(k, M)`` ranked mode indices ``[B, k']`` and whether each is valid."""
@@ -74,9 +76,11 @@ class BenchmarkSuite(ABC):
         modes: int | None = None,
         mode_separation: float = 1.0,
     ):
-        if not top_k or any(isinstance(k, bool) or int(k) != k or k < 1 for k in top_k):
-            raise ValueError(f"top_k must be mode counts >= 1, got {list(top_k)}")
-        self.top_k = tuple(int(k) for k in top_k)
+        if not top_k:
+            raise ValueError("top_k must list mode counts >= 1, got none")
+        self.top_k = tuple(
+            require_count(f"top_k[{i}]", k, 1, noun="mode count") for i, k in enumerate(top_k)
+        )
         if not miss_threshold > 0:
             raise ValueError(f"miss_threshold must be > 0 metres, got {miss_threshold}")
         self.miss_threshold = float(miss_threshold)

@@ -17,6 +17,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ptnet.config_checks import require_count
 from ptnet.data.cache.layout import is_complete
 from ptnet.runtime import hydra_entry, open_task
 
@@ -76,9 +77,7 @@ def _run_array(cfg: DictConfig) -> None:
 
 def check_array(array: DictConfig) -> None:
     """Raises ValueError naming the first bad ``array`` setting."""
-    tasks = array.tasks
-    if isinstance(tasks, bool) or not isinstance(tasks, int) or tasks < 0:
-        raise ValueError(f"array.tasks must be a non-negative integer, got {tasks!r}")
+    require_count("array.tasks", array.tasks, 0, noun="task count")
     if array.cluster not in CLUSTERS:
         raise ValueError(f"array.cluster must be one of {list(CLUSTERS)}, got {array.cluster!r}")
 

@@ -56,7 +56,6 @@ import json
 import logging
 from collections import Counter
 from collections.abc import Collection, Mapping
-from numbers import Integral
 from pathlib import Path
 from typing import NamedTuple
 
@@ -66,6 +65,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import torch
 
+from ptnet.config_checks import require_count
 from ptnet.data.sources.av2.common import import_av2
 from ptnet.data.sources.base import install_hint
 from ptnet.data.sources.nuscenes.source import KEYFRAME_DT
@@ -136,9 +136,7 @@ def _check_dt(name: str, dt: float | None, step: float) -> None:
 
 def _check_count(setting: str, value: int, limit: int) -> int:
     """``value`` as an int, if it is a mode count from 1 to ``limit``."""
-    if isinstance(value, bool) or not isinstance(value, Integral) or not 1 <= value <= limit:
-        raise ValueError(f"{setting} must be a mode count from 1 to {limit}, got {value!r}")
-    return int(value)
+    return require_count(setting, value, 1, limit, "mode count")
 
 
 def ranked_modes(

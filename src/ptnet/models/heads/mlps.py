@@ -23,7 +23,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ptnet.config_checks import require_at_least
+from ptnet.config_checks import require_at_least, require_count
 from ptnet.models.fallback import acceleration_ladder
 from ptnet.models.layers import MLP
 
@@ -34,9 +34,8 @@ def profiles_per_goal(temporal_modes: int, fill_modes: int | None) -> int:
     require_at_least("temporal_modes", temporal_modes, 1)
     if fill_modes is None:
         return temporal_modes
-    if isinstance(fill_modes, bool) or int(fill_modes) != fill_modes or fill_modes < 0:
-        raise ValueError(f"fill_modes must be a mode count >= 0 or null, got {fill_modes!r}")
-    return max(temporal_modes, int(fill_modes))
+    fill_modes = require_count("fill_modes", fill_modes, 0, noun="mode count")
+    return max(temporal_modes, fill_modes)
 
 
 def reserve_ladder(temporal_modes: int, modes: int) -> list[float]:

@@ -62,6 +62,7 @@ from typing import Any, get_type_hints
 
 import numpy as np
 
+from ptnet.config_checks import require_count
 from ptnet.data.scenario import VEHICLE, Lane, Scenario
 from ptnet.data.sources.synthetic.config import SyntheticTownConfig, parse_value
 from ptnet.data.sources.synthetic.export_av2_map import TownMap, town_map
@@ -349,9 +350,8 @@ def export_town(
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"out: {out} is not empty; give a new or empty folder")
-    for name, value in (("workers", workers), ("chunk_logs", chunk_logs)):
-        if value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value}")
+    workers = require_count("workers", workers, 1, noun="worker count")
+    chunk_logs = require_count("chunk_logs", chunk_logs, 1, noun="log count")
     targets = split_targets(num_scenarios, val, test)
     base = (
         config

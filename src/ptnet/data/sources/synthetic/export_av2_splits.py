@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 
+from ptnet.config_checks import require_count
+
 SPLITS = ("train", "val", "test")
 
 
@@ -15,8 +17,7 @@ def split_targets(num_scenarios: int, val: float, test: float) -> dict[str, int]
     Raises:
         ValueError: if the fractions are outside [0, 1) or leave no training scenario.
     """
-    if num_scenarios < 1:
-        raise ValueError(f"scenarios must be a positive integer, got {num_scenarios}")
+    num_scenarios = require_count("scenarios", num_scenarios, 1, noun="scenario count")
     for name, fraction in (("val", val), ("test", test)):
         if not 0.0 <= fraction < 1.0:
             raise ValueError(f"{name} must be a fraction in [0, 1), got {fraction}")
