@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from ptnet.data.geometry import polyline_curvature, to_frame
 from ptnet.data.goal_paths import LaneIndex, generate_goal_paths, map_free_path
-from ptnet.data.handbuilt import track
+from ptnet.data.handbuilt import arc, straight, track
 from ptnet.data.path_config import PathConfig
 from ptnet.data.samples.builder import SampleBuilder
 from ptnet.data.samples.config import SampleConfig
 from ptnet.data.samples.labels import LABEL_KINDS
-from ptnet.data.scenario import Scenario
-from tests.lane_graphs import LANE_WIDTH, t_junction_scenario, two_lane_scenario
+from ptnet.data.scenario import Lane, Scenario
+from tests.lane_graphs import (
+    LANE_WIDTH,
+    t_junction_scenario,
+    two_lane_road_lanes,
+    two_lane_scenario,
+)
 
 
 def build(scenario: Scenario, config: SampleConfig | None = None):
@@ -55,6 +62,26 @@ def test_lane_change_path_blends_smoothly_into_the_neighbour_lane():
         LaneIndex(scenario), position, 0.0, 0.0, 10.0, 6.0, PathConfig(lane_changes=False)
     )
     assert not any(p.is_lane_change for p in without)
+
+
+def test_a_lane_change_blends_from_the_own_path_that_runs_beside_the_target_lane():
+    """The right lane splits 10 m ahead into a right turn (listed first) and a lane straight
+    on; the change into the left lane, which runs straight on, starts from the straight own
+    path, not from the turn, so it never swings right of the own lane on its way."""
+    lanes = two_lane_road_lanes()
+    lanes["right"] = replace(
+        lanes["right"], centerline=straight((0, 0), (60, 0)), successors=("turn", "on")
+    )
+    lanes["turn"] = Lane("turn", arc((60, -10), 10.0, np.pi / 2, 0.0), predecessors=("right",))
+    lanes["on"] = Lane("on", straight((60, 0), (300, 0)), predecessors=("right",))
+    scenario = Scenario("split", "log0", 0.1, 0, lanes, [])
+    position = np.array([50.0, 0.0])
+    paths, _ = generate_goal_paths(LaneIndex(scenario), position, 0.0, 0.0, 12.0, 6.0, PathConfig())
+    (change,) = [p for p in paths if p.is_lane_change and p.lane_ids == ("left",)]
+    local = to_frame(change.points, position, 0.0)
+    assert local[:, 1].min() > -1e-6  # never right of the own lane
+    np.testing.assert_allclose(local[PathConfig().stations >= 48.0, 1], LANE_WIDTH, atol=1e-9)
+    assert np.abs(polyline_curvature(change.points)).max() < 0.02
 
 
 def test_a_vehicle_that_changes_lanes_is_labelled_with_the_lane_it_enters():

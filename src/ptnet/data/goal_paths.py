@@ -12,7 +12,8 @@ Beyond the paper, two kinds of goal paths cover what drivers do besides followin
 * lane-change paths: for every start lane with a same-direction neighbour, the neighbour's lane
   sequences, reached from the start lane's own path by a smooth (quintic) lateral transition over
   ``lane_change_duration`` seconds of travel, so that Pure Pursuit changes lanes the way drivers
-  do instead of swerving onto a centreline 3.5 m away;
+  do instead of swerving onto a centreline 3.5 m away; where the own lane splits within the
+  transition, from the own path that runs beside the target (:func:`beside`);
 * junction-exit lane changes (``exit_lane_changes``, off by default): a lane path that crosses
   a junction within reach also continues, by the same transition from where it leaves the
   junction, into each same-direction neighbour of the lane it exits into
@@ -285,6 +286,17 @@ def blend_into(
     return (1.0 - weight) * own + weight * target
 
 
+def beside(owns: list[np.ndarray], target: np.ndarray, stations: np.ndarray, length: float):
+    """The own-lane path of ``owns`` (each ``[P, 2]`` at ``stations``) a lane change into
+    ``target`` (``[P, 2]``) blends from (:func:`blend_into`): the one nearest the target over
+    the transition (stations 0 to ``length`` metres, mean distance), the first of equals. Own
+    paths part where the own lane splits; blended from one that turns away from the target
+    lane (a junction's turn within the transition), the change would swing out with it."""
+    window = (stations >= 0.0) & (stations <= length)
+    distances = [np.linalg.norm(own[window] - target[window], axis=1).mean() for own in owns]
+    return owns[int(np.argmin(distances))]
+
+
 def junction_exit(
     index: LaneIndex, sequence: tuple[str, ...], along: float, reach: float
 ) -> tuple[int, float] | None:
@@ -451,11 +463,11 @@ def generate_goal_paths(
     start_ids = {lane_id for lane_id, _, _ in starts}
     change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
-        own = None
+        owns = []
         exits, exit_prefixes = [], set()  # sequences through the same exit share its changes
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
-            own = points if own is None else own
+            owns.append(points)
             add(points, sequence, "lane", along)
             exit = (
                 junction_exit(index, sequence, along, reach) if config.exit_lane_changes else None
@@ -467,7 +479,7 @@ def generate_goal_paths(
                 )
         for points, sequence in exits:
             add(points, sequence, "exit", along)
-        if not config.lane_changes or own is None:
+        if not config.lane_changes or not owns:
             continue
         lane = index.scenario.lanes[lane_id]
         for neighbour in lane.left_neighbours + lane.right_neighbours:
@@ -478,6 +490,7 @@ def generate_goal_paths(
                 target = resample_polyline(
                     index.sequence_polyline(sequence), neighbour_along + config.stations
                 )
+                own = beside(owns, target, config.stations, change_length)
                 points = blend_into(own, target, config.stations, change_length)
                 add(points, sequence, "change", neighbour_along)
     if not starts and config.entry_reach > 0:

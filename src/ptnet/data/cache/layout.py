@@ -14,7 +14,7 @@ from typing import BinaryIO
 import numpy as np
 import torch
 
-CACHE_FORMAT = 18
+CACHE_FORMAT = 19
 """Version of the cache layout and sample fields: bump it when either changes, so that caches
 of another version are rebuilt (it is part of the cache folder's hash and of ``index.json``)."""
 
