@@ -13,9 +13,9 @@ targets are the issue's. What is timed:
    future matches, half of them here as in the default town's training batches);
 2. training step: a whole PTNet step (forward, loss, backward, optimizer) vs GoalNet's, same
    batch, same encoder;
-3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet; then the first test
-   batch of the default town (padded goal slots as the test loop sees them; PTNet rolls out
-   only the real goals), 1T and the default layout;
+3. inference: the 64 actors of one scene, no grad, PTNet vs GoalNet; then inference and a
+   training step on the first test batch of the default town (its goal counts, padded goal
+   slots as the loops see them; PTNet rolls out only the real goals), 1T and the default layout;
 4. data: time to draw a training batch from the DataModule vs a PTNet training step; the
    synthetic town's generation rate;
 5. preprocessing: one AV2 scenario through our converter and sample builder vs the bare ``av2``
@@ -426,17 +426,19 @@ def bench_models(repeats: int, memory: bool, town_batch: Batch | None = None) ->
         1.0,
     )
     if town_batch is not None:
+        town_rows = (("inference", inference, 1.0), ("training step", training_step, None))
         for layout, town_nets in (("1T", nets), ("the default", filled)):
-            report(
-                f"   inference, a default-town test batch ({len(town_batch)} actors, padded goal "
-                f"slots), {layout}: PTNet vs GoalNet",
-                *paired_median_seconds(
-                    inference(town_nets["ptnet"], town_batch),
-                    inference(town_nets["goalnet"], town_batch),
-                    repeats,
-                ),
-                1.0,
-            )
+            for kind, run, goal in town_rows:
+                report(
+                    f"   {kind}, a default-town test batch ({len(town_batch)} actors, padded goal "
+                    f"slots), {layout}: PTNet vs GoalNet",
+                    *paired_median_seconds(
+                        run(town_nets["ptnet"], town_batch),
+                        run(town_nets["goalnet"], town_batch),
+                        repeats,
+                    ),
+                    goal,
+                )
     if memory:
         memory_figures(nets, batch)
 
