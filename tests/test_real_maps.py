@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ptnet.data.geometry import arc_length, resample_polyline
+from ptnet.data.geometry import arc_length, polyline_curvature, resample_polyline
 from ptnet.data.goal_paths import MAX_LANES_PER_SEQUENCE, LaneIndex, generate_goal_paths
 from ptnet.data.handbuilt import arc, straight, track
 from ptnet.data.lane_areas import Areas, lane_polygon
@@ -377,6 +377,32 @@ def test_a_turn_into_the_far_lane_of_a_two_lane_exit_is_labelled_with_the_exit_l
     end = sample["goal_paths"][labelled[0], -1]  # actor frame: x east, y north
     assert end[0] == pytest.approx(118.5 - 95.0, abs=0.1)
     assert _kind(_sample(scenario)) == "lateral"
+
+
+def test_an_exit_lane_change_blends_from_the_own_path_that_runs_beside_its_target():
+    """The exit lane splits 10 m past the junction into a left turn (listed first) and a lane
+    straight on; the exit's lane change into the right-hand neighbour, straight on, follows the
+    straight own path through the transition, never left of the exit lane."""
+    lanes = {lane.id: lane for lane in _junction_exit_lanes()}
+    lanes["exit"] = dataclasses.replace(
+        lanes["exit"],
+        centerline=straight((115.0, 15.0), (115.0, 25.0)),
+        successors=("exit_west", "exit_on"),
+    )
+    lanes["exit_west"] = Lane("exit_west", arc((105.0, 25.0), 10.0, 0.0, np.pi / 2), (), ("exit",))
+    lanes["exit_on"] = Lane("exit_on", straight((115.0, 25.0), (115.0, 300.0)), (), ("exit",))
+    positions = _turn_into_the_far_lane()
+    scenario = _scenario(list(lanes.values()), positions)
+    paths, counts = generate_goal_paths(
+        LaneIndex(scenario), positions[HISTORY], 0.0, 0.0, 8.0, 6.0, EXIT_CHANGES
+    )
+    (change,) = [p for p in paths if p.is_exit_change]
+    assert change.lane_ids == ("in", "turn", "exit_right") and counts.exit_change_paths == 1
+    past_exit = change.points[:, 1] > 16.0
+    assert change.points[past_exit, 0].min() > 115.0 - 1e-6
+    assert change.points[-1, 0] == pytest.approx(118.5)
+    # a 3.5 m quintic over 32 m peaks at 0.02 1/m; blended from the turn it reached 0.048
+    assert np.abs(polyline_curvature(change.points)[past_exit]).max() < 0.025
 
 
 def test_an_exit_lane_without_a_neighbour_adds_no_lane_change():

@@ -286,13 +286,19 @@ def blend_into(
     return (1.0 - weight) * own + weight * target
 
 
-def beside(owns: list[np.ndarray], target: np.ndarray, stations: np.ndarray, length: float):
+def beside(
+    owns: list[np.ndarray],
+    target: np.ndarray,
+    stations: np.ndarray,
+    length: float,
+    start: float = 0.0,
+) -> np.ndarray:
     """The own-lane path of ``owns`` (each ``[P, 2]`` at ``stations``) a lane change into
     ``target`` (``[P, 2]``) blends from (:func:`blend_into`): the one nearest the target over
-    the transition (stations 0 to ``length`` metres, mean distance), the first of equals. Own
-    paths part where the own lane splits; blended from one that turns away from the target
-    lane (a junction's turn within the transition), the change would swing out with it."""
-    window = (stations >= 0.0) & (stations <= length)
+    the transition (stations ``start`` to ``start + length`` metres, mean distance), the first
+    of equals. Own paths part where the own lane splits; blended from one that turns away from
+    the target lane (a turn within the transition), the change would swing out with it."""
+    window = (stations >= start) & (stations <= start + length)
     distances = [np.linalg.norm(own[window] - target[window], axis=1).mean() for own in owns]
     return owns[int(np.argmin(distances))]
 
@@ -319,17 +325,19 @@ def exit_lane_changes(
     index: LaneIndex,
     sequence: tuple[str, ...],
     exit: tuple[int, float],
-    own: np.ndarray,
+    owns: list[np.ndarray],
     reach: float,
     length: float,
     config: PathConfig,
 ) -> list[tuple[np.ndarray, tuple[str, ...]]]:
-    """The junction-exit lane changes ``(points [P, 2], lane sequence)`` of the lane path
-    ``own`` (``[P, 2]`` at ``config.stations``) of ``sequence``, which leaves a junction at
-    ``exit`` (:func:`junction_exit`): one path into each lane sequence from each same-direction
-    neighbour of the exit lane, ``own`` up to the exit and a quintic transition of ``length``
-    metres into the neighbour from there (:func:`blend_into`). Their sequence is ``sequence``
-    up to the exit, then the neighbour's lanes; none where the exit lane has no neighbour."""
+    """The junction-exit lane changes ``(points [P, 2], lane sequence)`` of the lane paths
+    ``owns`` (each ``[P, 2]`` at ``config.stations``) of the lane sequences that leave a
+    junction at ``exit`` (:func:`junction_exit`) of ``sequence``, the first of them: one path
+    into each lane sequence from each same-direction neighbour of the exit lane, the own path
+    up to the exit and a quintic transition of ``length`` metres into the neighbour from there
+    (:func:`blend_into`; from the own path beside the neighbour, :func:`beside`). Their
+    sequence is ``sequence`` up to the exit, then the neighbour's lanes; none where the exit
+    lane has no neighbour."""
     lanes = index.scenario.lanes
     k, exit_station = exit
     exit_lane = lanes[sequence[k]]
@@ -346,6 +354,7 @@ def exit_lane_changes(
                 index.sequence_polyline(target_sequence),
                 neighbour_along + config.stations - exit_station,
             )
+            own = beside(owns, target, config.stations, length, exit_station)
             points = blend_into(own, target, config.stations, length, exit_station)
             changes.append((points, sequence[:k] + target_sequence))
     return changes
@@ -464,7 +473,7 @@ def generate_goal_paths(
     change_length = lane_change_length(speed, config)
     for lane_id, _, along in starts:
         owns = []
-        exits, exit_prefixes = [], set()  # sequences through the same exit share its changes
+        through_exit: dict[tuple[str, ...], tuple] = {}  # sequences through one exit share it
         for sequence in index.lane_sequences(lane_id, along, reach, config.length):
             points = resample_polyline(index.sequence_polyline(sequence), along + config.stations)
             owns.append(points)
@@ -472,13 +481,13 @@ def generate_goal_paths(
             exit = (
                 junction_exit(index, sequence, along, reach) if config.exit_lane_changes else None
             )
-            if exit is not None and sequence[: exit[0] + 1] not in exit_prefixes:
-                exit_prefixes.add(sequence[: exit[0] + 1])
-                exits += exit_lane_changes(
-                    index, sequence, exit, points, reach, change_length, config
-                )
-        for points, sequence in exits:
-            add(points, sequence, "exit", along)
+            if exit is not None:
+                prefix = sequence[: exit[0] + 1]
+                through_exit.setdefault(prefix, (sequence, exit, []))[2].append(points)
+        for sequence, exit, shared in through_exit.values():
+            changes = exit_lane_changes(index, sequence, exit, shared, reach, change_length, config)
+            for points, change_sequence in changes:
+                add(points, change_sequence, "exit", along)
         if not config.lane_changes or not owns:
             continue
         lane = index.scenario.lanes[lane_id]
