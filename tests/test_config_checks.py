@@ -25,3 +25,16 @@ def test_without_an_upper_bound_the_message_gives_the_minimum():
     assert require_count("workers", 10**9, 1) == 10**9
     with pytest.raises(ValueError, match=r"^workers must be a whole number >= 1, got 0$"):
         require_count("workers", 0, 1)
+
+
+def test_an_upper_bound_of_zero_is_a_bound():
+    assert require_count("retries", 0, 0, 0) == 0
+    with pytest.raises(ValueError, match=r"^retries must be a whole number from 0 to 0, got 1$"):
+        require_count("retries", 1, 0, 0)
+
+
+def test_ranked_modes_must_be_a_whole_count():
+    from ptnet.metrics.leaderboards import Av2Suite
+
+    with pytest.raises(ValueError, match=r"^modes must be a mode count >= 1, got 6.5$"):
+        Av2Suite(modes=6.5)

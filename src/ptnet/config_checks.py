@@ -20,7 +20,8 @@ def require_count(
     ``maximum`` (None: no upper bound): an int, or a float without a fraction (a YAML ``3.0``),
     never a bool."""
     whole = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
-    if not (whole and value == int(value) and minimum <= value <= (maximum or math.inf)):
+    top = math.inf if maximum is None else maximum
+    if not (whole and value == int(value) and minimum <= value <= top):
         span = f">= {minimum}" if maximum is None else f"from {minimum} to {maximum}"
         raise ValueError(f"{name} must be a {noun} {span}, got {value!r}")
     return int(value)

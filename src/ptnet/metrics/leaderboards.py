@@ -90,8 +90,10 @@ class BenchmarkSuite(ABC):
                 f"choose one of {list(self.keys)}"
             )
         self.monitor = monitor
-        self.modes = max(self.top_k) if modes is None else int(modes)
-        if isinstance(modes, bool) or self.modes < max(self.top_k):
+        self.modes = max(self.top_k)
+        if modes is not None:
+            self.modes = require_count("modes", modes, 1, noun="mode count")
+        if self.modes < max(self.top_k):
             raise ValueError(
                 f"modes (the ranked modes every actor is given) must be a count >= the largest "
                 f"top_k {max(self.top_k)}, got {modes}"

@@ -134,11 +134,6 @@ def _check_dt(name: str, dt: float | None, step: float) -> None:
         raise ValueError(f"{name}: dt={dt} s, the challenge needs data.dt={step} s")
 
 
-def _check_count(setting: str, value: int, limit: int) -> int:
-    """``value`` as an int, if it is a mode count from 1 to ``limit``."""
-    return require_count(setting, value, 1, limit, "mode count")
-
-
 def ranked_modes(
     table: pa.Table,
     name: str,
@@ -320,7 +315,7 @@ def write_av2_submission(
     """
     constants = import_av2("datasets.motion_forecasting.constants")
     submission = import_av2("datasets.motion_forecasting.eval.submission")
-    modes = _check_count("modes", modes, AV2_MAX_MODES)
+    modes = require_count("modes", modes, 1, AV2_MAX_MODES, "mode count")
     table, name = _open(table)
     _check_dt(name, dt, 1 / constants.AV2_SCENARIO_STEP_HZ)
     focal: dict[str, set[str]] = {scene: set() for scene in table["scene_id"].to_pylist()}
@@ -371,7 +366,7 @@ def write_av2_multi_agent_submission(
     """
     constants = import_av2("datasets.motion_forecasting.constants")
     submission = import_av2("datasets.motion_forecasting.eval.submission")
-    modes = _check_count("modes", modes, AV2_MAX_MODES)
+    modes = require_count("modes", modes, 1, AV2_MAX_MODES, "mode count")
     table, name = _open(table)
     _check_dt(name, dt, 1 / constants.AV2_SCENARIO_STEP_HZ)
     submitted = ranked_modes(
@@ -428,7 +423,7 @@ def write_nuscenes_submission(
         raise ImportError(
             f"the nuScenes submission needs nuscenes-devkit ({error}); {install_hint('nuscenes')}"
         ) from error
-    modes = _check_count("modes", modes, MAX_NUMBER_OF_MODES)
+    modes = require_count("modes", modes, 1, MAX_NUMBER_OF_MODES, "mode count")
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {list(POPULATIONS)}, got {population!r}")
     table, name = _open(table)
