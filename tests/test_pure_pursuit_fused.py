@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import assume, given, settings
@@ -290,3 +292,20 @@ def test_the_fused_rollout_keeps_torchs_thread_count(set_one_thread):
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True
     )
     assert run.stdout.strip() == "1"
+
+
+def test_the_kernels_cos_sin_and_tanh_agree_with_libm_on_both_sides_of_their_branches():
+    """The forward kernel's half-angle cosine and sine and its tanh take polynomials or a
+    rational function near zero and libm beyond (:data:`~pure_pursuit_fused.SHORT_HALF_ANGLE`,
+    :data:`~pure_pursuit_fused.SHORT_TANH`): within 4e-16 of libm everywhere, across the
+    branch points too, and odd where the functions are."""
+    half_limit, tanh_limit = pure_pursuit_fused.SHORT_HALF_ANGLE, pure_pursuit_fused.SHORT_TANH
+    halves = [*np.linspace(-1.6, 1.6, 4001), half_limit, np.nextafter(half_limit, 1.0), 0.0]
+    for half in halves:
+        cos, sin = pure_pursuit_fused._half_angle_cos_sin(2.0 * half)
+        assert abs(cos - math.cos(half)) <= 4e-16 and abs(sin - math.sin(half)) <= 4e-16, half
+        assert pure_pursuit_fused._half_angle_cos_sin(-2.0 * half) == (cos, -sin)
+    values = [*np.linspace(-3.0, 3.0, 6001), tanh_limit, np.nextafter(tanh_limit, 1.0), 40.0]
+    for u in values:
+        assert abs(pure_pursuit_fused._tanh(u) - math.tanh(u)) <= 4e-16, u
+        assert pure_pursuit_fused._tanh(-u) == -pure_pursuit_fused._tanh(u)

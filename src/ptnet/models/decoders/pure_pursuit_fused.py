@@ -1,5 +1,5 @@
 """Fused CPU Pure Pursuit rollout: compiled loops for the forward pass and its hand-derived adjoint.
-One job, one file (about 660 lines): the forward kernel and its adjoint are one derivation, step
+One job, one file (about 700 lines): the forward kernel and its adjoint are one derivation, step
 by step (the backward pass reads what the forward one saves, in its layout, and runs the adjoint
 of each of its steps in reverse order), so a change to either changes both; numba caches the
 kernels by this file.
@@ -14,6 +14,10 @@ bound) and the steering's tanh, so that the backward pass evaluates no transcend
 (they are most of a step's cost), and the chosen target segment (with whether the lookahead
 circle was left on it). The heading's cosine and sine follow each step's turn by a rotation
 through the half turn's cosine and sine, which the next step's speed law needs anyway.
+Those cosines and sines and the steering's tanh come from polynomials and a rational function
+near zero, where almost every sim step's values lie, and from libm beyond
+(:func:`_half_angle_cos_sin`, :func:`_tanh`): within 4e-16 of libm's values, at a fraction of
+its cost (libm's calls were more than half of the forward pass).
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
 differentiated), floored per sim step at ``min_lookahead_steps`` travel bounds (not
 differentiated either). The backward pass recomputes each step from that state and runs the step's
@@ -147,6 +151,43 @@ def _target(paths, m, j, found, x, y, sq_lookahead):
     return start_x + fraction * delta_x, start_y + fraction * delta_y, fraction, geometry
 
 
+SHORT_HALF_ANGLE = 0.2
+"""rad: half angles up to this take :func:`_half_angle_cos_sin`'s polynomials (a sim step's half
+turn is below 0.07 rad on the bench's batch), larger ones libm's cos and sin."""
+
+SHORT_TANH = 0.625
+"""|u| up to this takes :func:`_tanh`'s rational function (99.8 % of the steps on the bench's
+batch), larger values libm's tanh."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _half_angle_cos_sin(angle):
+    """``(cos(angle / 2), sin(angle / 2))``. Up to :data:`SHORT_HALF_ANGLE` from their Taylor
+    polynomials to the 10th and 11th power (truncation error below 1e-17), which are a fraction
+    of libm's cost; beyond, libm's."""
+    x = 0.5 * angle
+    if abs(x) > SHORT_HALF_ANGLE:
+        return cos(x), sin(x)
+    z = x * x
+    c = 1.0 + z * (-0.5 + z * (1 / 24 + z * (-1 / 720 + z * (1 / 40320 + z * (-1 / 3628800)))))
+    sin_tail = 1 / 362880 + z * (-1 / 39916800)
+    s = 1.0 + z * (-1 / 6 + z * (1 / 120 + z * (-1 / 5040 + z * sin_tail)))
+    return c, x * s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tanh(u):
+    """``tanh(u)``. Up to :data:`SHORT_TANH` from Lambert's continued fraction ``u / (1 + u^2 /
+    (3 + u^2 / (5 + ...)))`` cut after 15, as one rational function (within 4e-16 of the true
+    value, as libm is within 1e-16), which is a fraction of libm's cost; beyond, libm's."""
+    if abs(u) > SHORT_TANH:
+        return tanh(u)
+    z = u * u
+    numerator = 2027025.0 + z * (270270.0 + z * (6930.0 + z * 36.0))
+    denominator = 2027025.0 + z * (945945.0 + z * (51975.0 + z * (630.0 + z)))
+    return u * numerator / denominator
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _step_sq_lookahead(speed, sq_lookahead, law):
     """The sim step's squared lookahead (metres^2) from its starting speed: ``max(L,
@@ -163,7 +204,7 @@ def _steer(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law):
     heading_limit, centripetal_limit, limit, u, tanh_u, curvature, turn_bound)``
     (:func:`_steering_limits` and :func:`_saturate`)."""
     limits = _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, sq_lookahead, law)
-    return _saturate(limits, tanh(limits[6]))
+    return _saturate(limits, _tanh(limits[6]))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -246,7 +287,7 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
         steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)
         curvature, turn_bound = steering[8], steering[9]
-        cos_half_bound = cos(0.5 * turn_bound)
+        cos_half_bound, sin_half_bound = _half_angle_cos_sin(turn_bound)
         if save:
             state[r, step, 0] = x
             state[r, step, 1] = y
@@ -257,7 +298,7 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
             state[r, step, 6] = sin_half_turn
             state[r, step, 7] = steering[7]
             state[r, step, 8] = cos_half_bound
-            state[r, step, 9] = sin(0.5 * turn_bound)
+            state[r, step, 9] = sin_half_bound
             segments[r, step] = segment if found else -1 - segment
         new_speed, travel, turn = _advance(
             commands[r, k], speed, curvature, cos_half_bound, cos_half_turn, law
@@ -265,8 +306,7 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         x = x + cos_h * travel
         y = y + sin_h * travel
         heading = heading + turn
-        cos_half_turn = cos(0.5 * turn)
-        sin_half_turn = sin(0.5 * turn)
+        cos_half_turn, sin_half_turn = _half_angle_cos_sin(turn)
         # Rotate the heading by the turn: cos(turn) = 1 - 2 sin^2(turn / 2), sin(turn) =
         # 2 sin(turn / 2) cos(turn / 2).
         cos_turn = 1.0 - 2.0 * sin_half_turn * sin_half_turn
