@@ -109,11 +109,11 @@ def test_the_module_starts_at_the_measured_offset_and_is_trainable():
     torch.manual_seed(0)
     module = LateralOffset(8, 2)
     path = (straight_path() + torch.tensor([0.0, 0.7]))[None, None]
-    embeddings = [torch.randn(1, 8), torch.randn(1, 1, 8), torch.randn(1, 1, 8)]
-    out = module(path, goal_frame(path), WIDTH, *embeddings)
+    hidden = torch.randn(1, 1, 8)
+    out = module(path, goal_frame(path), WIDTH, hidden, None)
     torch.testing.assert_close(out[0, 0, :, :, 1], torch.zeros(2, path.shape[2]))
     out[..., 1].sum().backward()
-    assert module.mlp[-1].weight.grad.abs().sum() > 0
+    assert module.out.weight.grad.abs().sum() > 0
 
 
 @pytest.mark.parametrize(

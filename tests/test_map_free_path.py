@@ -78,31 +78,30 @@ def test_raw_values_give_the_wanted_curvature_at_the_knots():
     )
 
 
-def test_gradients_reach_the_mlp_and_lane_goals_are_untouched():
+def test_gradients_reach_the_output_layers_and_lane_goals_are_untouched():
     batch = junction_batch()
     batch.goal_is_map_free[:] = False
     batch.goal_is_map_free[:, 0] = True
     torch.manual_seed(0)
     module = MapFreePath(16, 1, CurvatureProfile(), reserve_modes=2)
-    for mlp in (module.mlp, module.reserve_mlp):
-        torch.nn.init.normal_(mlp[-1].weight, std=0.5)
+    for layer in (module.out, module.reserve_out):
+        torch.nn.init.normal_(layer.weight, std=0.5)
     b, g = batch.goal_mask.shape
-    actor, edges, goals = torch.randn(b, 16), torch.randn(b, g, 16), torch.randn(b, g, 16)
+    hidden, reserve_hidden = torch.randn(b, g, 16), torch.randn(b, g, 16)
     out = module(
         batch.goal_paths,
         batch.goal_paths,
         batch.goal_is_map_free,
         batch.goal_stations,
-        actor,
-        edges,
-        goals,
+        hidden,
+        reserve_hidden,
     )
     assert out.shape == (b, g, 3, *batch.goal_paths.shape[2:])
     torch.testing.assert_close(out[:, 1:], batch.goal_paths[:, 1:, None].expand_as(out[:, 1:]))
     assert not torch.allclose(out[:, 0], batch.goal_paths[:, 0, None].expand_as(out[:, 0]))
     out[..., 1].sum().backward()
-    for mlp in (module.mlp, module.reserve_mlp):
-        grad = mlp[-1].weight.grad
+    for layer in (module.out, module.reserve_out):
+        grad = layer.weight.grad
         assert torch.isfinite(grad).all() and grad.abs().sum() > 0
 
 
@@ -138,19 +137,20 @@ def test_reserve_curvatures_leave_the_paper_nets_loss_gradients_as_they_are(late
     for fill, net in nets.items():
         with torch.no_grad():  # bend the paths away from the arc, the reserves' too
             torch.manual_seed(1)
-            torch.nn.init.normal_(net.map_free_path.mlp[-1].weight, std=0.1)
-            for module in (
-                net.head.reserve_mlp,
-                getattr(net.lateral_offset, "reserve_mlp", None),
-                net.map_free_path.reserve_mlp,
+            torch.nn.init.normal_(net.map_free_path.out.weight, std=0.1)
+            for layer in (
+                None if net.head.reserve_mlp is None else net.head.reserve_mlp[-1],
+                getattr(net.lateral_offset, "reserve_out", None),
+                net.map_free_path.reserve_out,
             ):
-                if module is not None:
-                    module[-1].weight.normal_(0, 0.1)
+                if layer is not None:
+                    layer.weight.normal_(0, 0.1)
         loss = GoalModeLoss(temporal_modes=1)(net(batch), batch)["loss"]
         net.zero_grad()
         loss.backward()
         gradients[fill] = {n: p.grad for n, p in net.named_parameters() if "reserve" not in n}
-    assert gradients[None]["map_free_path.mlp.0.weight"].abs().sum() > 0
+    assert gradients[None]["map_free_path.out.weight"].abs().sum() > 0
+    assert gradients[None]["head.mlp.0.weight"].abs().sum() > 0
     assert gradients[None].keys() == gradients[6].keys()
     for name, gradient in gradients[None].items():
         torch.testing.assert_close(gradients[6][name], gradient, rtol=1e-4, atol=1e-6, msg=name)
@@ -162,8 +162,8 @@ def test_learned_map_free_paths_decode_feasibly_and_both_rollouts_agree():
     for implementation in ("fused", "reference"):
         net = make_net(6, implementation=implementation)
         with torch.no_grad():
-            for mlp in (net.map_free_path.mlp, net.map_free_path.reserve_mlp):
-                torch.nn.init.normal_(mlp[-1].weight, std=1.0)
+            for layer in (net.map_free_path.out, net.map_free_path.reserve_out):
+                torch.nn.init.normal_(layer.weight, std=1.0)
             predictions[implementation] = net(batch)
     fused, reference = predictions["fused"], predictions["reference"]
     torch.testing.assert_close(fused.trajectories, reference.trajectories, atol=1e-3, rtol=0)
@@ -205,8 +205,8 @@ def test_the_first_reserve_modes_start_turning_left_and_right_the_others_straigh
     paths = arc_paths((0.0,))[None]  # [1, 1, P, 2], straight ahead along +x
     stations = goal_frame(paths).stations
     map_free = torch.ones(1, 1, dtype=torch.bool)
-    embeddings = torch.randn(1, 16), torch.randn(1, 1, 16), torch.randn(1, 1, 16)
-    out = module(paths, paths, map_free, stations, *embeddings)[0, 0]  # [5, P, 2]
+    hidden, reserve_hidden = torch.randn(1, 1, 16), torch.randn(1, 1, 16)
+    out = module(paths, paths, map_free, stations, hidden, reserve_hidden)[0, 0]  # [5, P, 2]
     ahead = stations[0, 0] > 0
     heading = torch.atan2(*(out[:, -1] - out[:, -2]).flip(-1).unbind(-1))  # final direction
     assert torch.equal(out[0], paths[0, 0])  # the temporal mode: the sample's path

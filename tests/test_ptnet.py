@@ -12,6 +12,7 @@ from ptnet.models.decoders.map_free_path import MapFreePath
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.heads.temporal_profile import TemporalProfileHead
+from ptnet.models.layers import MLP
 from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
 from tests.lane_graphs import batch_of, junction_batch, stem_scenario
@@ -104,6 +105,16 @@ def test_reserve_profiles_train_beside_the_temporal_mode_and_share_the_probabili
         goal_mode_targets(prediction, batch, temporal_modes=4)
 
 
+def test_an_mlps_hidden_layer_is_what_its_last_layer_reads():
+    """The head's hidden layer, which the lateral offsets and map-free curvatures read."""
+    torch.manual_seed(0)
+    x = torch.randn(4, 6)
+    mlp = MLP(6, 5, 3)
+    assert mlp.hidden(x).shape == (4, 5)
+    torch.testing.assert_close(mlp[-1](mlp.hidden(x)), mlp(x))
+    assert torch.equal(MLP(6, 5, 3, num_layers=1).hidden(x), x)
+
+
 @pytest.mark.parametrize("lateral", [False, True])
 def test_reserve_profiles_leave_the_paper_nets_loss_gradients_as_they_are(lateral):
     """PTNet-1T with reserve profiles up to 6 and without: the same weights of the paper's net
@@ -126,9 +137,10 @@ def test_reserve_profiles_leave_the_paper_nets_loss_gradients_as_they_are(latera
     gradients = {}
     for fill, net in nets.items():
         with torch.no_grad():  # train the reserves' last layers away from their start
-            for module in (net.head.reserve_mlp, getattr(net.lateral_offset, "reserve_mlp", None)):
-                if module is not None:
-                    module[-1].weight.normal_(0, 0.1)
+            head_reserve = None if net.head.reserve_mlp is None else net.head.reserve_mlp[-1]
+            for layer in (head_reserve, getattr(net.lateral_offset, "reserve_out", None)):
+                if layer is not None:
+                    layer.weight.normal_(0, 0.1)
         loss = GoalModeLoss(temporal_modes=1, speed_weight=1.0)(net(batch), batch)["loss"]
         net.zero_grad()
         loss.backward()
@@ -239,7 +251,7 @@ def test_trained_trajectories_stay_feasible_and_plus_bounds_centripetal_accel(
     ):
         net = make_net(3, lateral, implementation=implementation, **decoder)
         if lateral:  # offsets far from the measured ones, up to the bound
-            torch.nn.init.normal_(net.lateral_offset.mlp[-1].weight, std=1.0)
+            torch.nn.init.normal_(net.lateral_offset.out.weight, std=1.0)
         prediction = net(batch)
         b, m = prediction.log_probs.shape
         violations = feasibility_violations(
@@ -259,7 +271,7 @@ def test_model_configs_build_the_nets(make_config):
         module = instantiate(cfg.model.module)
         assert module.net.head.temporal_modes == modes
         assert module.net.head.modes == 6  # the av2 suite's K: reserve profiles fill it
-        assert module.net.lateral_offset.reserve_mlp is not None
+        assert module.net.lateral_offset.reserve_out is not None
         assert isinstance(module.net.map_free_path, MapFreePath)
         assert module.net.map_free_path.modes == 6
         assert module.loss.temporal_modes == modes

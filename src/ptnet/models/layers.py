@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 from torch import Tensor, nn
 
@@ -19,6 +21,13 @@ class MLP(nn.Sequential):
             if i < num_layers - 1:
                 layers += [nn.LayerNorm(b), nn.ReLU()]
         super().__init__(*layers)
+
+    def hidden(self, x: Tensor) -> Tensor:
+        """The activations ``[..., hidden_dim]`` the last layer reads (``x`` itself for a
+        one-layer MLP): ``self(x) == self[-1](self.hidden(x))``."""
+        for layer in itertools.islice(self, len(self) - 1):
+            x = layer(x)
+        return x
 
 
 def masked_mean(values: Tensor, mask: Tensor, dim: int) -> Tensor:

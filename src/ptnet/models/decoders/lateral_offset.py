@@ -37,8 +37,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.contracts.goal_frame import GoalFrame, goal_frame
-from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
-from ptnet.models.layers import MLP
+from ptnet.models.heads.mlps import profiles_per_goal
 
 DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
 """Knot stations (metres ahead of the actor's projection): one lookahead apart near the actor,
@@ -137,13 +136,16 @@ class LateralOffset(nn.Module):
     """Predicts, per goal and temporal mode, an :class:`OffsetProfile` and returns the offset
     paths Pure Pursuit tracks (module docstring).
 
-    Its MLP reads the head's per-goal input (actor, edge and goal embeddings) and starts at
-    zero, so every mode first holds the actor's measured offset. The head's reserve profiles
-    (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the detached input,
-    as their profiles do.
+    Its raw values are a linear layer on the profile MLP's last hidden layer
+    (:class:`~ptnet.models.heads.temporal_profile.ProfileOutputs`): one per-goal MLP gives each
+    mode's acceleration profile and offsets, as GoalNet's head gives its along- and cross-track
+    offsets, at the cost of one more output layer rather than an MLP of its own. The layer
+    starts at zero, so every mode first holds the actor's measured offset. The head's reserve
+    profiles (:mod:`ptnet.models.heads.mlps`) get theirs from a layer on their own MLP's
+    hidden layer (on the detached input), as their profiles do.
 
     Args:
-        hidden_dim: size of the actor, edge and goal embeddings.
+        hidden_dim: size of the head's hidden layers.
         temporal_modes: N, the temporal modes per goal.
         stations, allowance: of the :class:`OffsetProfile`.
         reserve_modes: the reserve profiles per goal after them.
@@ -162,33 +164,53 @@ class LateralOffset(nn.Module):
         require_at_least("reserve_modes", reserve_modes, 0)
         self.temporal_modes = temporal_modes
         self.profile = OffsetProfile(stations, allowance)
-        self.mlp = MLP(3 * hidden_dim, hidden_dim, temporal_modes * self.profile.knots)
-        nn.init.zeros_(self.mlp[-1].weight)
-        nn.init.zeros_(self.mlp[-1].bias)
-        self.reserve_mlp = None
+        self.out = zero_layer(hidden_dim, temporal_modes * self.profile.knots)
+        self.reserve_out = None
         if reserve_modes:
-            self.reserve_mlp = MLP(3 * hidden_dim, hidden_dim, reserve_modes * self.profile.knots)
-            nn.init.zeros_(self.reserve_mlp[-1].weight)
-            nn.init.zeros_(self.reserve_mlp[-1].bias)
+            self.reserve_out = zero_layer(hidden_dim, reserve_modes * self.profile.knots)
+
+    def raw(self, hidden: Tensor, reserve_hidden: Tensor | None) -> Tensor:
+        """Raw values ``[..., M, K]`` (M modes: temporal, then reserve) from the head's hidden
+        layers ``[..., hidden_dim]``."""
+        return mode_values(self.out, self.reserve_out, hidden, reserve_hidden, self.profile.knots)
 
     def forward(
         self,
         paths: Tensor,
         frame: GoalFrame,
         lane_width: Tensor,
-        actor: Tensor,
-        edges: Tensor,
-        goals: Tensor,
+        hidden: Tensor,
+        reserve_hidden: Tensor | None,
     ) -> Tensor:
         """Offset paths ``[B, G, N, P, 2]`` of the goal paths ``[B, G, P, 2]`` (their
-        ``frame`` and ``lane_width [B, G]``, metres) from the embeddings (``actor [B, D]``,
-        ``edges`` / ``goals [B, G, D]``)."""
-        inputs = goal_inputs(actor, edges, goals)
-        raw = self.mlp(inputs).unflatten(-1, (-1, self.profile.knots))
-        if self.reserve_mlp is not None:
-            reserve = self.reserve_mlp(inputs.detach()).unflatten(-1, (-1, self.profile.knots))
-            raw = torch.cat([raw, reserve], -2)
-        return self.profile(paths, raw, lane_width, frame)
+        ``frame`` and ``lane_width [B, G]``, metres) from the head's hidden layers (``hidden``,
+        ``reserve_hidden [B, G, hidden_dim]``, :meth:`raw`)."""
+        return self.profile(paths, self.raw(hidden, reserve_hidden), lane_width, frame)
+
+
+def zero_layer(hidden_dim: int, outputs: int) -> nn.Linear:
+    """A linear layer from a hidden layer to ``outputs`` values, weights and bias zero."""
+    layer = nn.Linear(hidden_dim, outputs)
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def mode_values(
+    out: nn.Linear,
+    reserve_out: nn.Linear | None,
+    hidden: Tensor,
+    reserve_hidden: Tensor | None,
+    values: int,
+) -> Tensor:
+    """``[..., M, values]``: ``out``'s values of each temporal mode from ``hidden [...,
+    hidden_dim]``, then ``reserve_out``'s of each reserve mode from ``reserve_hidden``."""
+    raw = out(hidden).unflatten(-1, (-1, values))
+    if reserve_out is None:
+        return raw
+    if reserve_hidden is None:
+        raise ValueError("reserve modes' values need the head's reserve hidden layer, got None")
+    return torch.cat([raw, reserve_out(reserve_hidden).unflatten(-1, (-1, values))], -2)
 
 
 def lateral_offset(

@@ -32,9 +32,8 @@ import torch
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.decoders.lateral_offset import interpolate_knots
-from ptnet.models.heads.mlps import goal_inputs, profiles_per_goal
-from ptnet.models.layers import MLP
+from ptnet.models.decoders.lateral_offset import interpolate_knots, mode_values, zero_layer
+from ptnet.models.heads.mlps import profiles_per_goal
 
 DEFAULT_STATIONS = (0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0)
 """Knot stations (metres ahead of the actor): half a lookahead apart near the actor, where a
@@ -189,16 +188,17 @@ class MapFreePath(nn.Module):
     """Predicts, per map-free goal and mode, a :class:`CurvatureProfile` and puts the bent
     paths in the map-free goals' rows of the paths Pure Pursuit tracks (module docstring).
 
-    Its MLP reads the head's per-goal input (actor, edge and goal embeddings) and starts at
+    Its raw values are a linear layer on the profile MLP's last hidden layer, as the lateral
+    offsets' are (:class:`~ptnet.models.decoders.lateral_offset.LateralOffset`), starting at
     zero, so every temporal mode first tracks the sample's map-free path. The head's reserve
-    profiles (:mod:`ptnet.models.heads.mlps`) get theirs from an MLP of their own on the
-    detached input, as their profiles do, so the paper's net keeps its gradients; its first two
-    modes start turning left and right (:meth:`turn_starts`), the others straight, so that
-    winner-takes-all training sees left, straight and right map-free futures from the first
-    step.
+    profiles (:mod:`ptnet.models.heads.mlps`) get theirs from a layer on their own MLP's hidden
+    layer (on the detached input), as their profiles do, so the paper's net keeps its
+    gradients; its first two modes start turning left and right (:meth:`turn_starts`), the
+    others straight, so that winner-takes-all training sees left, straight and right map-free
+    futures from the first step.
 
     Args:
-        hidden_dim: size of the actor, edge and goal embeddings.
+        hidden_dim: size of the head's hidden layers.
         temporal_modes: N, the temporal modes per goal.
         profile: the :class:`CurvatureProfile`.
         reserve_modes: the reserve profiles per goal after them.
@@ -216,12 +216,12 @@ class MapFreePath(nn.Module):
         require_at_least("reserve_modes", reserve_modes, 0)
         self.modes = temporal_modes + reserve_modes
         self.profile = profile
-        self.mlp = _zero_mlp(hidden_dim, temporal_modes * profile.knots)
-        self.reserve_mlp = None
+        self.out = zero_layer(hidden_dim, temporal_modes * profile.knots)
+        self.reserve_out = None
         if reserve_modes:
-            self.reserve_mlp = _zero_mlp(hidden_dim, reserve_modes * profile.knots)
+            self.reserve_out = zero_layer(hidden_dim, reserve_modes * profile.knots)
             with torch.no_grad():
-                self.reserve_mlp[-1].bias.copy_(self.turn_starts(reserve_modes).flatten())
+                self.reserve_out.bias.copy_(self.turn_starts(reserve_modes).flatten())
 
     def turn_starts(self, reserve_modes: int) -> Tensor:
         """``[R, K]`` the reserve modes' initial raw values: :data:`TURN_RAW` to the left
@@ -239,31 +239,21 @@ class MapFreePath(nn.Module):
         goal_paths: Tensor,
         map_free: Tensor,
         stations: Tensor,
-        actor: Tensor,
-        edges: Tensor,
-        goals: Tensor,
+        hidden: Tensor,
+        reserve_hidden: Tensor | None,
     ) -> Tensor:
         """Per-mode paths ``[B, G, M, P, 2]``: ``paths`` (``[B, G, P, 2]`` or
         ``[B, G, M, P, 2]``, e.g. offset paths) with the rows of the ``map_free [B, G]`` goals
         replaced by their bent ``goal_paths [B, G, P, 2]`` (points' ``stations [B, G, P]``),
-        from the embeddings (``actor [B, D]``, ``edges`` / ``goals [B, G, D]``)."""
+        from the head's hidden layers (``hidden``, ``reserve_hidden [B, G, hidden_dim]``)."""
         if paths.ndim == goal_paths.ndim:
             paths = paths[:, :, None].expand(-1, -1, self.modes, -1, -1)
-        inputs = goal_inputs(actor, edges, goals)[map_free]
-        raw = self.mlp(inputs).unflatten(-1, (-1, self.profile.knots))
-        if self.reserve_mlp is not None:
-            reserve = self.reserve_mlp(inputs.detach()).unflatten(-1, (-1, self.profile.knots))
-            raw = torch.cat([raw, reserve], -2)
+        reserve_rows = None if reserve_hidden is None else reserve_hidden[map_free]
+        raw = mode_values(
+            self.out, self.reserve_out, hidden[map_free], reserve_rows, self.profile.knots
+        )
         bent = self.profile(goal_paths[map_free], raw, stations[map_free])
         return paths.index_put((map_free,), bent.to(paths.dtype))
-
-
-def _zero_mlp(hidden_dim: int, outputs: int) -> MLP:
-    """An MLP of the per-goal input with ``outputs`` values, its last layer zero."""
-    mlp = MLP(3 * hidden_dim, hidden_dim, outputs)
-    nn.init.zeros_(mlp[-1].weight)
-    nn.init.zeros_(mlp[-1].bias)
-    return mlp
 
 
 def map_free_path(

@@ -19,6 +19,7 @@ futures winner-takes-all among themselves and the gate learns how often each one
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -84,6 +85,15 @@ def reserve_mlp(hidden_dim: int, values: int, starts: list[Tensor]) -> MLP | Non
     return mlp
 
 
+class GoalModeOutputs(NamedTuple):
+    """What :func:`goal_mode_outputs` returns."""
+
+    values: Tensor  # [B, G, P, values] regression outputs per mode
+    logits: Tensor  # [B, G, P], unnormalised
+    hidden: Tensor  # [B, G, hidden_dim], the regression MLP's last hidden layer
+    reserve_hidden: Tensor | None  # [B, G, hidden_dim], the reserve MLP's (None without it)
+
+
 def goal_mode_outputs(
     mlp: MLP,
     mode_mlp: MLP | None,
@@ -91,21 +101,25 @@ def goal_mode_outputs(
     features: Tensor,
     temporal_modes: int,
     values: int,
-) -> tuple[Tensor, Tensor]:
+) -> GoalModeOutputs:
     """Regression outputs ``[B, G, P, values]`` and logits ``[B, G, P]`` of ``features
     [B, G, 3 D]``: the N ``temporal_modes`` from ``mlp`` (and ``mode_mlp``, see
     :func:`profile_and_mode_mlps`), then the reserve profiles from ``reserve`` on the detached
     features (:func:`reserve_mlp`), their logits gated as the module docstring says. The logits
-    are unnormalised: a softmax over the valid goals' modes gives ``p(goal, mode)``."""
+    are unnormalised: a softmax over the valid goals' modes gives ``p(goal, mode)``. The two
+    MLPs' last hidden layers come with them, for further per-mode outputs read from the same
+    features (PTNet's lateral offsets and map-free curvatures)."""
     extra = mode_mlp is None
-    out = mlp(features).unflatten(-1, (temporal_modes, values + extra))
+    hidden = mlp.hidden(features)
+    out = mlp[-1](hidden).unflatten(-1, (temporal_modes, values + extra))
     if extra:
         out, logits = out[..., :-1], out[..., -1]
     else:
         logits = mode_mlp(features)
     if reserve is None:
-        return out, logits
-    raw = reserve(features.detach())
+        return GoalModeOutputs(out, logits, hidden, None)
+    reserve_hidden = reserve.hidden(features.detach())
+    raw = reserve[-1](reserve_hidden)
     reserves = (raw.shape[-1] - 1) // (values + 1)
     profiles = raw[..., : reserves * values].unflatten(-1, (reserves, values))
     log_gate = raw[..., reserves * values :].log_softmax(-1)
@@ -116,7 +130,7 @@ def goal_mode_outputs(
         ],
         -1,
     )
-    return torch.cat([out, profiles], -2), logits
+    return GoalModeOutputs(torch.cat([out, profiles], -2), logits, hidden, reserve_hidden)
 
 
 def goal_inputs(actor: Tensor, edges: Tensor, goals: Tensor) -> Tensor:

@@ -75,6 +75,6 @@ class PathFrameHead(nn.Module):
         t = self.future_steps
         out, logits = goal_mode_outputs(
             self.mlp, self.mode_mlp, self.reserve_mlp, features, self.temporal_modes, 3 * t
-        )
+        )[:2]
         along, cross, heading = out[..., :t], out[..., t : 2 * t], out[..., 2 * t :]
         return along * self.position_scale, cross * self.position_scale, heading, logits

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -72,14 +74,15 @@ class TemporalProfileHead(nn.Module):
             [torch.atanh(a).expand(knots) for a in ladder],
         )
 
-    def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> tuple[Tensor, Tensor]:
-        """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> accelerations
-        ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``, N the modes per goal."""
-        features = goal_inputs(actor, edges, goals)
-        profiles, logits = goal_mode_outputs(
-            self.mlp, self.mode_mlp, self.reserve_mlp, features, self.temporal_modes, self.knots
-        )
-        knots = self.max_accel * torch.tanh(profiles)
+    def forward(self, actor: Tensor, edges: Tensor, goals: Tensor) -> ProfileOutputs:
+        """``actor [B, D]``, ``edges`` and ``goals [B, G, D]`` -> the :class:`ProfileOutputs`:
+        accelerations ``[B, G, N, T]`` (m/s^2) and logits ``[B, G, N]``, N the modes per goal,
+        and the MLPs' last hidden layers."""
+        outputs = goal_mode_outputs(
+            self.mlp, self.mode_mlp, self.reserve_mlp, goal_inputs(actor, edges, goals),
+            self.temporal_modes, self.knots,
+        )  # fmt: skip
+        knots = self.max_accel * torch.tanh(outputs.values)
         if self.knots != self.future_steps:
             knots = F.interpolate(
                 knots.flatten(0, -2)[:, None],
@@ -87,4 +90,14 @@ class TemporalProfileHead(nn.Module):
                 mode="linear",
                 align_corners=True,
             ).view(*knots.shape[:-1], -1)
-        return knots, logits
+        return ProfileOutputs(knots, outputs.logits, outputs.hidden, outputs.reserve_hidden)
+
+
+class ProfileOutputs(NamedTuple):
+    """What :class:`TemporalProfileHead` returns."""
+
+    accelerations: Tensor  # [B, G, N, T], m/s^2
+    logits: Tensor  # [B, G, N], unnormalised
+    hidden: Tensor  # [B, G, hidden_dim]: the profile MLP's last hidden layer, which PTNet's
+    # lateral offsets and map-free curvatures read too (one per-goal trajectory MLP)
+    reserve_hidden: Tensor | None  # [B, G, hidden_dim]: the reserve profiles' MLP's, or None

@@ -70,17 +70,19 @@ class PTNet(nn.Module):
         zero trajectories, headings, speeds and accelerations. The rollout, the lateral offsets
         and the map-free paths run on the rolled-out (actor, goal) pairs alone, so their cost
         follows those pairs, not the padded goal slots."""
-        accelerations, logits = self.head(actor, edges, goals)
+        head = self.head(actor, edges, goals)
+        accelerations = head.accelerations
         if self.leader_cap is not None:
             accelerations = self.leader_cap(accelerations, batch.current_speed, batch.leader)
         rolled = batch.goal_mask if rollout_goals is None else rollout_goals & batch.goal_mask
         pairs = RolledPairs(rolled)
-        actor_rows, edge_rows, goal_rows = pairs.of_actors(actor), pairs(edges), pairs(goals)
+        hidden = pairs(head.hidden)
+        reserve_hidden = None if head.reserve_hidden is None else pairs(head.reserve_hidden)
         paths = pairs(batch.goal_paths)
         if self.lateral_offset is not None:
             frame = GoalFrame(*(pairs(field) for field in batch.goal_frame))
             paths = self.lateral_offset(
-                paths, frame, pairs(batch.goal_lane_width), actor_rows, edge_rows, goal_rows
+                paths, frame, pairs(batch.goal_lane_width), hidden, reserve_hidden
             )
         if self.map_free_path is not None:
             paths = self.map_free_path(
@@ -88,14 +90,13 @@ class PTNet(nn.Module):
                 pairs(batch.goal_paths),
                 pairs(batch.goal_is_map_free),
                 pairs(batch.goal_stations),
-                actor_rows,
-                edge_rows,
-                goal_rows,
+                hidden,
+                reserve_hidden,
             )
         rollout = self.decoder(paths, pairs(accelerations), pairs.of_actors(batch.current_speed))
         return Prediction.from_goal_modes(
             pairs.placed(rollout.positions),
-            logits,
+            head.logits,
             batch.goal_mask,
             headings=pairs.placed(rollout.headings),
             speeds=pairs.placed(rollout.speeds),
