@@ -37,7 +37,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.contracts.goal_frame import GoalFrame, goal_frame
-from ptnet.models.heads.mlps import profiles_per_goal
+from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
 """Knot stations (metres ahead of the actor's projection): one lookahead apart near the actor,
@@ -169,11 +169,6 @@ class LateralOffset(nn.Module):
         if reserve_modes:
             self.reserve_out = zero_layer(hidden_dim, reserve_modes * self.profile.knots)
 
-    def raw(self, hidden: Tensor, reserve_hidden: Tensor | None) -> Tensor:
-        """Raw values ``[..., M, K]`` (M modes: temporal, then reserve) from the head's hidden
-        layers ``[..., hidden_dim]``."""
-        return mode_values(self.out, self.reserve_out, hidden, reserve_hidden, self.profile.knots)
-
     def forward(
         self,
         paths: Tensor,
@@ -184,33 +179,9 @@ class LateralOffset(nn.Module):
     ) -> Tensor:
         """Offset paths ``[B, G, N, P, 2]`` of the goal paths ``[B, G, P, 2]`` (their
         ``frame`` and ``lane_width [B, G]``, metres) from the head's hidden layers (``hidden``,
-        ``reserve_hidden [B, G, hidden_dim]``, :meth:`raw`)."""
-        return self.profile(paths, self.raw(hidden, reserve_hidden), lane_width, frame)
-
-
-def zero_layer(hidden_dim: int, outputs: int) -> nn.Linear:
-    """A linear layer from a hidden layer to ``outputs`` values, weights and bias zero."""
-    layer = nn.Linear(hidden_dim, outputs)
-    nn.init.zeros_(layer.weight)
-    nn.init.zeros_(layer.bias)
-    return layer
-
-
-def mode_values(
-    out: nn.Linear,
-    reserve_out: nn.Linear | None,
-    hidden: Tensor,
-    reserve_hidden: Tensor | None,
-    values: int,
-) -> Tensor:
-    """``[..., M, values]``: ``out``'s values of each temporal mode from ``hidden [...,
-    hidden_dim]``, then ``reserve_out``'s of each reserve mode from ``reserve_hidden``."""
-    raw = out(hidden).unflatten(-1, (-1, values))
-    if reserve_out is None:
-        return raw
-    if reserve_hidden is None:
-        raise ValueError("reserve modes' values need the head's reserve hidden layer, got None")
-    return torch.cat([raw, reserve_out(reserve_hidden).unflatten(-1, (-1, values))], -2)
+        ``reserve_hidden [B, G, hidden_dim]``)."""
+        raw = mode_values(self.out, self.reserve_out, hidden, reserve_hidden, self.profile.knots)
+        return self.profile(paths, raw, lane_width, frame)
 
 
 def lateral_offset(

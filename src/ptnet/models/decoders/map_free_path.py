@@ -32,8 +32,8 @@ import torch
 from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
-from ptnet.models.decoders.lateral_offset import interpolate_knots, mode_values, zero_layer
-from ptnet.models.heads.mlps import profiles_per_goal
+from ptnet.models.decoders.lateral_offset import interpolate_knots
+from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0)
 """Knot stations (metres ahead of the actor): half a lookahead apart near the actor, where a

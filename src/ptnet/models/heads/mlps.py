@@ -133,6 +133,31 @@ def goal_mode_outputs(
     return GoalModeOutputs(torch.cat([out, profiles], -2), logits, hidden, reserve_hidden)
 
 
+def zero_layer(hidden_dim: int, outputs: int) -> nn.Linear:
+    """A linear layer from a hidden layer to ``outputs`` values, weights and bias zero."""
+    layer = nn.Linear(hidden_dim, outputs)
+    nn.init.zeros_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def mode_values(
+    out: nn.Linear,
+    reserve_out: nn.Linear | None,
+    hidden: Tensor,
+    reserve_hidden: Tensor | None,
+    values: int,
+) -> Tensor:
+    """``[..., M, values]``: ``out``'s values of each temporal mode from ``hidden [...,
+    hidden_dim]``, then ``reserve_out``'s of each reserve mode from ``reserve_hidden``."""
+    raw = out(hidden).unflatten(-1, (-1, values))
+    if reserve_out is None:
+        return raw
+    if reserve_hidden is None:
+        raise ValueError("reserve modes' values need the head's reserve hidden layer, got None")
+    return torch.cat([raw, reserve_out(reserve_hidden).unflatten(-1, (-1, values))], -2)
+
+
 def goal_inputs(actor: Tensor, edges: Tensor, goals: Tensor) -> Tensor:
     """The per-goal input ``[B, G, 3 D]`` of the goal heads' MLPs: the actor embedding
     ``[B, D]`` beside each goal's edge and goal embeddings ``[B, G, D]``."""
