@@ -16,7 +16,6 @@ from ptnet.models.decoders.map_free_path import (
     CurvatureProfile,
     MapFreePath,
     base_curvature,
-    point_turns,
 )
 from ptnet.models.decoders.map_free_path import map_free_path as build_map_free_path
 from ptnet.models.decoders.pure_pursuit import PurePursuitDecoder
@@ -51,10 +50,10 @@ def test_bent_paths_stay_within_the_bound_keep_their_spacing_and_the_points_behi
     generator = torch.Generator().manual_seed(0)
     raw = 5.0 * torch.randn(len(paths), 4, profile.knots, generator=generator).double()
     bent = profile(paths, raw, stations)
-    turn, length = point_turns(bent)
-    assert (turn / length).abs().max() <= 0.15 + 1e-9
+    bent_curvatures, _ = base_curvature(bent)
+    assert bent_curvatures.abs().max() <= 0.15 + 1e-9
     curvatures = profile.curvatures(paths, raw, stations)
-    torch.testing.assert_close(curvatures, turn / length, atol=1e-9, rtol=0)
+    torch.testing.assert_close(curvatures, bent_curvatures, atol=1e-9, rtol=0)
     float_curvatures = profile.curvatures(paths.float(), raw.float(), stations.float())
     assert float_curvatures.abs().max() <= 0.15 + 1e-6
     spacing = (bent[..., 1:, :] - bent[..., :-1, :]).norm(dim=-1)
@@ -63,6 +62,29 @@ def test_bent_paths_stay_within_the_bound_keep_their_spacing_and_the_points_behi
     behind = (stations <= 0)[:, None].expand(-1, 4, -1)
     torch.testing.assert_close(bent[behind], paths[:, None].expand_as(bent)[behind])
     assert (bent[:, :, -1] - paths[:, None, -1]).norm(dim=-1).min() > 1.0
+
+
+def test_bent_curvature_is_the_bounded_tanh_of_the_base_and_the_interpolated_profile():
+    bound = 0.08  # the arcs of 0.1 1/m curve beyond its clip, 0.0792 1/m
+    paths = arc_paths((0.0, 0.03, -0.1, 0.079, 0.1)).double()
+    stations = goal_frame(paths).stations
+    profile = CurvatureProfile(max_curvature=bound)
+    generator = torch.Generator().manual_seed(1)
+    raw = 2.0 * torch.randn(len(paths), 3, profile.knots, generator=generator).double()
+    curvatures = profile.curvatures(paths, raw, stations).numpy()
+    base = base_curvature(paths)[0].numpy()
+    assert (np.abs(base) > 0.99 * bound).any() and (np.abs(base) < 0.99 * bound).any()
+    knots = np.concatenate([np.zeros((len(paths), 3, 1)), raw.numpy()], axis=-1)
+    for path in range(len(paths)):
+        points = stations[path, 1:-1].numpy()
+        start = np.arctanh(np.clip(base[path] / bound, -0.99, 0.99))
+        inside = np.abs(base[path]) <= 0.99 * bound
+        for mode in range(3):
+            residual = np.interp(points, profile.stations.numpy(), knots[path, mode])
+            bent = bound * np.tanh(start + residual)
+            # inside the clip a zero profile gives back the base itself
+            expected = np.where(inside, base[path] + bent - bound * np.tanh(start), bent)
+            np.testing.assert_allclose(curvatures[path, mode], expected, atol=1e-12)
 
 
 def test_raw_values_give_the_wanted_curvature_at_the_knots():
@@ -103,6 +125,22 @@ def test_gradients_reach_the_output_layers_and_lane_goals_are_untouched():
     for layer in (module.out, module.reserve_out):
         grad = layer.weight.grad
         assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+
+def test_a_batch_without_map_free_goals_keeps_its_paths_and_bends_nothing():
+    batch = junction_batch()
+    module = MapFreePath(16, 1, CurvatureProfile(), reserve_modes=2)
+    b, g = batch.goal_mask.shape
+    out = module(
+        batch.goal_paths,
+        batch.goal_paths,
+        torch.zeros(b, g, dtype=torch.bool),
+        batch.goal_stations,
+        torch.randn(b, g, 16),
+        torch.randn(b, g, 16),
+    )
+    assert out.shape == (b, g, 3, *batch.goal_paths.shape[2:])
+    torch.testing.assert_close(out, batch.goal_paths[:, :, None].expand_as(out))
 
 
 def make_net(fill, lateral=True, implementation="reference", hidden=32) -> PTNet:

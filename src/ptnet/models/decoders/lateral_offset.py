@@ -55,8 +55,8 @@ def interpolate_knots(values: Tensor, stations: Tensor, knot_stations: Tensor) -
     shapes costs several times more on the CPU, its backward too)."""
     result = values[..., :1].expand(*values.shape[:-1], stations.shape[-1])
     steps = values.diff(dim=-1)[..., None]  # [..., N, K - 1, 1]
-    for k in range(len(knot_stations) - 1):
-        low, high = float(knot_stations[k]), float(knot_stations[k + 1])
+    bounds = knot_stations.tolist()  # one conversion, not one per knot
+    for k, (low, high) in enumerate(zip(bounds, bounds[1:], strict=False)):
         ramp = ((stations - low) / (high - low)).clamp(0, 1).to(values.dtype)
         result = torch.addcmul(result, steps[..., k, :], ramp[..., None, :])
     return result

@@ -81,22 +81,31 @@ def check_max_curvature(max_curvature: float, decoder_max_curvature: float) -> f
     return float(max_curvature)
 
 
-def point_turns(paths: Tensor) -> tuple[Tensor, Tensor]:
-    """Turn (radians, left +) and mean adjacent segment length (metres) at each interior point
-    of ``paths [..., P, 2]``: ``[..., P - 2]`` each."""
-    delta = paths[..., 1:, :] - paths[..., :-1, :]
-    before, after = delta[..., :-1, :], delta[..., 1:, :]
-    cross = before[..., 0] * after[..., 1] - before[..., 1] * after[..., 0]
-    dot = (before * after).sum(-1)
-    length = torch.linalg.vector_norm(delta, dim=-1)
-    return torch.atan2(cross, dot), (length[..., :-1] + length[..., 1:]) / 2
+def segment_deltas(paths: Tensor) -> tuple[Tensor, Tensor]:
+    """The x and y components ``[..., P - 1]`` (metres) of the segments of ``paths [..., P, 2]``,
+    each its own tensor: the geometry below works on them, not on interleaved pairs, whose
+    elementwise operations and reductions over a last dimension of 2 cost several times more on
+    the CPU."""
+    return paths[..., 0].diff(dim=-1), paths[..., 1].diff(dim=-1)
 
 
 def base_curvature(paths: Tensor) -> tuple[Tensor, Tensor]:
     """Discrete curvature ``[..., P - 2]`` (1/m, zero where the segments are degenerate) and
     mean adjacent segment length ``[..., P - 2]`` (metres) of the interior points of
     ``paths [..., P, 2]``."""
-    turn, length = point_turns(paths)
+    return segment_curvature(*segment_deltas(paths))
+
+
+def segment_curvature(dx: Tensor, dy: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`base_curvature` of the path with segments ``dx``, ``dy [..., P - 1]``
+    (:func:`segment_deltas`): each interior point's turn (radians, left +) over the mean length
+    of its two segments."""
+    segment = torch.hypot(dx, dy)
+    before_x, before_y, after_x, after_y = dx[..., :-1], dy[..., :-1], dx[..., 1:], dy[..., 1:]
+    turn = torch.atan2(
+        before_x * after_y - before_y * after_x, before_x * after_x + before_y * after_y
+    )
+    length = (segment[..., :-1] + segment[..., 1:]) / 2
     usable = length > MIN_LENGTH
     return torch.where(usable, turn / length.clamp(min=MIN_LENGTH), 0.0), length
 
@@ -138,16 +147,20 @@ class CurvatureProfile(nn.Module):
         return self._bent(base, raw, stations)[0]
 
     def _bent(self, base: Tensor, raw: Tensor, stations: Tensor) -> tuple[Tensor, Tensor]:
-        """Bent curvature ``[..., N, P - 2]`` and its change from ``base [..., P - 2]``."""
+        """Bent curvature ``[..., N, P - 2]`` and its change from ``base [..., P - 2]``.
+
+        By tanh's addition theorem, with ``c`` the clipped base over the bound and ``t``
+        ``tanh r``: ``B tanh(atanh(c) + r) = B (c + t) / (1 + c t)``, so the change from the
+        clipped base is ``B (1 - c^2) t / (1 + c t)``, with no atanh per point; the clip's own
+        change (zero inside the clip) is added."""
+        bound = self.max_curvature
+        clipped = base.clamp(-BASE_CLIP * bound, BASE_CLIP * bound)
+        slope = clipped / bound
         knots = torch.nn.functional.pad(raw, (1, 0))
-        residual = interpolate_knots(knots, stations[..., 1:-1], self.stations)
-        start = self._base_atanh(base)[..., None, :]
-        bent = self.max_curvature * torch.tanh(start + residual)
-        inside = base.abs()[..., None, :] <= BASE_CLIP * self.max_curvature
-        change = torch.where(
-            inside, bent - self.max_curvature * torch.tanh(start), bent - base[..., None, :]
-        )
-        return torch.where(inside, base[..., None, :] + change, bent), change
+        lift = torch.tanh(interpolate_knots(knots, stations[..., 1:-1], self.stations))
+        gain = (bound * (1 - slope * slope))[..., None, :]
+        change = gain * lift / (1 + slope[..., None, :] * lift) + (clipped - base)[..., None, :]
+        return base[..., None, :] + change, change
 
     def raw_values(self, paths: Tensor, stations: Tensor, wanted: Tensor) -> Tensor:
         """Raw values ``[..., N, K]`` whose knots have the curvatures ``wanted [..., N, K]``
@@ -167,21 +180,21 @@ class CurvatureProfile(nn.Module):
                 f"expected raw curvatures [..., N, {self.knots}] for paths "
                 f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
             )
-        base, length = base_curvature(paths)
+        dx, dy = segment_deltas(paths)
+        base, length = segment_curvature(dx, dy)
         _, change = self._bent(base, raw, stations)
         turn = torch.cumsum(change * length[..., None, :], dim=-1)
         turn = torch.nn.functional.pad(turn, (1, 0))  # [..., N, P - 1], one per segment
-        delta = (paths[..., 1:, :] - paths[..., :-1, :])[..., None, :, :]
+        dx, dy = dx[..., None, :], dy[..., None, :]
         cos, sin = torch.cos(turn), torch.sin(turn)
-        turned = torch.stack(
+        shift = torch.stack(
             [
-                cos * delta[..., 0] - sin * delta[..., 1],
-                sin * delta[..., 0] + cos * delta[..., 1],
+                torch.cumsum(cos * dx - sin * dy - dx, dim=-1),
+                torch.cumsum(sin * dx + cos * dy - dy, dim=-1),
             ],
             dim=-1,
         )
-        shift = torch.nn.functional.pad(torch.cumsum(turned - delta, dim=-2), (0, 0, 1, 0))
-        return paths[..., None, :, :] + shift
+        return paths[..., None, :, :] + torch.nn.functional.pad(shift, (0, 0, 1, 0))
 
 
 class MapFreePath(nn.Module):
@@ -248,12 +261,13 @@ class MapFreePath(nn.Module):
         from the head's hidden layers (``hidden``, ``reserve_hidden [B, G, hidden_dim]``)."""
         if paths.ndim == goal_paths.ndim:
             paths = paths[:, :, None].expand(-1, -1, self.modes, -1, -1)
-        reserve_rows = None if reserve_hidden is None else reserve_hidden[map_free]
+        rows = map_free.nonzero(as_tuple=True)  # one search for the four lookups
+        reserve_rows = None if reserve_hidden is None else reserve_hidden[rows]
         raw = mode_values(
-            self.out, self.reserve_out, hidden[map_free], reserve_rows, self.profile.knots
+            self.out, self.reserve_out, hidden[rows], reserve_rows, self.profile.knots
         )
-        bent = self.profile(goal_paths[map_free], raw, stations[map_free])
-        return paths.index_put((map_free,), bent.to(paths.dtype))
+        bent = self.profile(goal_paths[rows], raw, stations[rows])
+        return paths.index_put(rows, bent.to(paths.dtype))
 
 
 def map_free_path(
