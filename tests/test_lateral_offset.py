@@ -15,6 +15,7 @@ from ptnet.models.decoders import pure_pursuit
 from ptnet.models.decoders.lateral_offset import (
     DEFAULT_STATIONS,
     LateralOffset,
+    OffsetPoints,
     OffsetProfile,
     interpolate_knots,
     lateral_offset,
@@ -268,3 +269,23 @@ def test_an_actor_far_along_a_long_path_is_projected_beyond_the_first_window():
     frame = goal_frame(path)
     assert frame.start_offset.item() == pytest.approx(0.8)
     assert frame.stations[0, 60].item() == pytest.approx(0.0)
+
+
+def test_offset_points_gradients_equal_autograds_of_the_plain_expression():
+    generator = torch.Generator().manual_seed(0)
+
+    def inputs(shapes):
+        return [
+            torch.randn(*shape, generator=generator, dtype=torch.float64).requires_grad_()
+            for shape in shapes
+        ]
+
+    # broadcast leading dimensions too: one path and normals for every mode and both goals
+    for shapes in (
+        ((3, 2, 7, 2), (3, 2, 4, 7), (3, 2, 7, 2)),
+        ((3, 1, 7, 2), (3, 2, 4, 7), (7, 2)),
+    ):
+        paths, offsets, normals = inputs(shapes)
+        assert torch.autograd.gradcheck(OffsetPoints.apply, (paths, offsets, normals))
+        plain = paths[..., None, :, :] + offsets[..., None] * normals[..., None, :, :]
+        torch.testing.assert_close(OffsetPoints.apply(paths, offsets, normals), plain)

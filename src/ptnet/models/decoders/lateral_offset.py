@@ -124,7 +124,38 @@ class OffsetProfile(nn.Module):
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
         point_offsets = interpolate_knots(knots, frame.stations, self.stations)
-        return paths[..., None, :, :] + point_offsets[..., None] * frame.normals[..., None, :, :]
+        return OffsetPoints.apply(paths, point_offsets, frame.normals)
+
+
+class OffsetPoints(torch.autograd.Function):
+    """``(paths [..., P, 2], offsets [..., N, P], normals [..., P, 2])`` to the offset paths
+    ``paths + offsets normals`` ``[..., N, P, 2]`` (metres). The offsets' gradient is
+    ``grad_x n_x + grad_y n_y``, which costs a fraction of autograd's product and sum over a
+    last dimension of 2; the paths' and the normals' (data in the net) only where asked for."""
+
+    @staticmethod
+    def forward(ctx, paths: Tensor, offsets: Tensor, normals: Tensor) -> Tensor:
+        ctx.save_for_backward(offsets, normals)
+        ctx.paths_shape = paths.shape
+        return torch.addcmul(paths[..., None, :, :], offsets[..., None], normals[..., None, :, :])
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+        offsets, normals = ctx.saved_tensors
+        wants_paths, wants_offsets, wants_normals = ctx.needs_input_grad
+        spread = normals[..., None, :, :]
+        grad_paths = grad_offsets = grad_normals = None
+        if wants_paths:
+            grad_paths = grad.sum_to_size(*ctx.paths_shape[:-2], 1, *ctx.paths_shape[-2:])
+            grad_paths = grad_paths.squeeze(-3)
+        if wants_offsets:
+            grad_offsets = torch.addcmul(
+                grad[..., 0] * spread[..., 0], grad[..., 1], spread[..., 1]
+            )
+            grad_offsets = grad_offsets.sum_to_size(offsets.shape)
+        if wants_normals:
+            grad_normals = (grad * offsets[..., None]).sum_to_size(spread.shape).squeeze(-3)
+        return grad_paths, grad_offsets, grad_normals
 
 
 def start_atanh(start: Tensor, bound: Tensor) -> Tensor:
