@@ -135,8 +135,9 @@ class OffsetPoints(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, paths: Tensor, offsets: Tensor, normals: Tensor) -> Tensor:
-        ctx.save_for_backward(offsets, normals)
-        ctx.paths_shape = paths.shape
+        # the offsets only for the normals' gradient, which the net never asks for
+        ctx.save_for_backward(offsets if ctx.needs_input_grad[2] else None, normals)
+        ctx.paths_shape, ctx.offsets_shape = paths.shape, offsets.shape
         return torch.addcmul(paths[..., None, :, :], offsets[..., None], normals[..., None, :, :])
 
     @staticmethod
@@ -152,7 +153,7 @@ class OffsetPoints(torch.autograd.Function):
             grad_offsets = torch.addcmul(
                 grad[..., 0] * spread[..., 0], grad[..., 1], spread[..., 1]
             )
-            grad_offsets = grad_offsets.sum_to_size(offsets.shape)
+            grad_offsets = grad_offsets.sum_to_size(ctx.offsets_shape)
         if wants_normals:
             grad_normals = (grad * offsets[..., None]).sum_to_size(spread.shape).squeeze(-3)
         return grad_paths, grad_offsets, grad_normals
