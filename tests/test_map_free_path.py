@@ -34,19 +34,21 @@ def arc_paths(curvatures=(0.0, 0.05, -0.1, 0.02)) -> torch.Tensor:
     return torch.tensor(np.stack(paths), dtype=torch.float32)
 
 
-def test_zero_profile_reproduces_the_map_free_path():
+@pytest.mark.parametrize("implementation", ["fused", "reference"])
+def test_zero_profile_reproduces_the_map_free_path(implementation):
     paths = arc_paths()
     stations = goal_frame(paths).stations
-    profile = CurvatureProfile()
+    profile = CurvatureProfile(implementation=implementation)
     bent = profile(paths, torch.zeros(len(paths), 3, profile.knots), stations)
     assert bent.shape == (len(paths), 3, paths.shape[1], 2)
     torch.testing.assert_close(bent, paths[:, None].expand_as(bent), atol=1e-5, rtol=0)
 
 
-def test_bent_paths_stay_within_the_bound_keep_their_spacing_and_the_points_behind():
+@pytest.mark.parametrize("implementation", ["fused", "reference"])
+def test_bent_paths_stay_within_the_bound_keep_their_spacing_and_the_points_behind(implementation):
     paths = arc_paths().double()
     stations = goal_frame(paths).stations
-    profile = CurvatureProfile(max_curvature=0.15)
+    profile = CurvatureProfile(max_curvature=0.15, implementation=implementation)
     generator = torch.Generator().manual_seed(0)
     raw = 5.0 * torch.randn(len(paths), 4, profile.knots, generator=generator).double()
     bent = profile(paths, raw, stations)

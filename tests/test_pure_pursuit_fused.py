@@ -21,10 +21,10 @@ from ptnet.models.decoders.pure_pursuit import (
     MIN_SEGMENT_LENGTH,
     POSITION_STEPS,
     TANGENCY_TOLERANCE,
-    _fused_for,
+    fused_kernels,
     pure_pursuit_rollout,
 )
-from ptnet.tools.bench import first_calls_in_fresh_processes
+from ptnet.tools.bench import FUSED_KERNELS, first_calls_in_fresh_processes
 from tests.test_pure_pursuit import lookaheads, polyline
 
 FORWARD_TOLERANCE = 1e-10
@@ -260,18 +260,18 @@ def test_without_grad_the_forward_kernel_alone_gives_the_same_outputs():
 
 
 def test_auto_uses_the_fused_rollout_on_the_cpu_and_the_reference_elsewhere():
-    assert _fused_for("auto", torch.device("cpu")) is pure_pursuit_fused
-    assert _fused_for("auto", torch.device("cuda")) is None
-    assert _fused_for("reference", torch.device("cpu")) is None
+    assert fused_kernels("auto", torch.device("cpu")) is pure_pursuit_fused
+    assert fused_kernels("auto", torch.device("cuda")) is None
+    assert fused_kernels("reference", torch.device("cpu")) is None
     with pytest.raises(ValueError, match="CPU tensors"):
-        _fused_for("fused", torch.device("cuda"))
+        fused_kernels("fused", torch.device("cuda"))
 
 
 def test_compiled_kernels_are_loaded_from_the_disk_cache_by_a_new_process(tmp_path):
     """Two fresh processes sharing a numba cache folder: the first compiles, the second
-    loads both kernels."""
+    loads every kernel (the rollout's and the path layers')."""
     runs = first_calls_in_fresh_processes(tmp_path)
-    assert [kernels_from_cache for *_, kernels_from_cache in runs] == [0, 2]
+    assert [kernels_from_cache for *_, kernels_from_cache in runs] == [0, FUSED_KERNELS]
 
 
 @pytest.mark.parametrize(

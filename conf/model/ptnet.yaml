@@ -23,7 +23,7 @@ decoder:
   max_curvature: 0.3   # 1/m, the paper's M_c
   max_centripetal_accel: null
   accel_bounds: [-8.0, 8.0]
-  implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU
+  implementation: auto # fused (numba, CPU), reference (torch ops, any device), auto: fused on CPU; the lateral offsets and the map-free bend follow it
   position_step: trapezoid  # each 0.1 s step at the mean of its start and end speed (beyond the paper); euler: at its start speed (the paper's)
 leader_cap:            # src/ptnet/models/decoders/leader_cap.py (beyond the paper)
   enabled: false       # true: every mode can stop behind the actor ahead on its path; needs data.samples.interaction=true
@@ -68,6 +68,7 @@ module:
       stations: ${model.lateral_offset.stations}
       allowance: ${model.lateral_offset.allowance}
       fill_modes: ${model.fill_modes}
+      implementation: ${model.decoder.implementation}
     map_free_path:
       _target_: ptnet.models.decoders.map_free_path.map_free_path
       enabled: ${model.map_free_path.enabled}
@@ -77,6 +78,7 @@ module:
       max_curvature: ${model.map_free_path.max_curvature}
       decoder_max_curvature: ${model.decoder.max_curvature}
       fill_modes: ${model.fill_modes}
+      implementation: ${model.decoder.implementation}
   loss:
     _target_: ptnet.losses.goal_modes.GoalModeLoss
     temporal_modes: ${model.temporal_modes}

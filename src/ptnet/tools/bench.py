@@ -25,8 +25,8 @@ targets are the issue's. What is timed:
    config (``python train.py``'s data, model and batch size), PTNet vs GoalNet, with the
    training time of the default job that follows, and the slowdown of a PTNet run next to a
    process that keeps one core busy;
-7. the fused rollout's first call in a fresh process: JIT compile with an empty numba cache,
-   then the load from that cache by a second process;
+7. the fused kernels' first call in a fresh process: compiled with an empty numba cache, then
+   loaded from it by a second process;
 8. the sample cache: trainer iterations per second with the memory-mapped cache vs the same
    cache read into RAM (default config, PTNet), its bytes per sample on disk, and the cost
    of its verification: the cheap check of every load and the full checksum pass, each
@@ -38,12 +38,11 @@ targets are the issue's. What is timed:
     with each, and the propose-and-refine net's step (at each of ``figure_threads``);
 and how the decoder scales with the horizon (3/6/12 s) and the temporal modes (1/3/6), and what
 its layers beyond the paper cost (figure 1 without the map-free path, then without the lateral
-offsets as well).
-The data figures (4, 5, 8 and 9) are timed by :mod:`ptnet.tools.bench_data`.
+offsets as well). The data figures (4, 5, 8 and 9) are timed by :mod:`ptnet.tools.bench_data`.
 Figures 1-3 are measured at each of ``figure_threads`` (torch's and numba's intra-op threads).
 Memory: bytes autograd saves for backward in one training step of each model, and (on Linux)
-the peak resident memory of training steps above the memory before them, each model in a
-fresh process.
+the peak resident memory of training steps above the memory before them, each model in a fresh
+process.
 """
 
 from __future__ import annotations
@@ -359,16 +358,18 @@ def decoder_rows(
     as_trained_too: bool = True,
 ) -> None:
     """Figure 1's line ``name``: ``nets``' PTNet decoder, every goal rolled out, against
-    GoalNet's, then (``as_trained_too``) PTNet's as trained, against the same."""
+    GoalNet's, then (``as_trained_too``) PTNet's as trained, which has the ``target``: a
+    forward + backward is a training step's, which rolls out the goals the loss scores
+    (inference, every goal rolled out, has figure 3's target)."""
     for as_trained in (False, True) if as_trained_too else (False,):
         report(
-            f"{name}{', as trained' if as_trained else ''}: PTNet vs GoalNet",
+            f"{name}{', as trained' if as_trained else ', every goal'}: PTNet vs GoalNet",
             *paired_median_seconds(
                 after_encoder(nets["ptnet"].net, batch, embeddings, as_trained),
                 after_encoder(nets["goalnet"].net, batch, embeddings),
                 repeats,
             ),
-            target,
+            target if as_trained else None,
         )
 
 
@@ -561,40 +562,35 @@ def bench_trainer(batches: int, cache_dir: Path | None) -> None:
 
 _FIRST_CALL = (
     "import json, time; start = time.perf_counter(); "
-    "from ptnet.models.decoders import pure_pursuit_fused as f; "
-    "seconds = f.warm_up(); "
-    "print(json.dumps([time.perf_counter() - start, seconds, f.kernels_loaded_from_cache()]))"
+    "from ptnet.models.decoders import path_fused as p, pure_pursuit_fused as f; "
+    "seconds = f.warm_up() + p.warm_up(); hits = [m.kernels_loaded_from_cache() for m in (f, p)]; "
+    "print(json.dumps([time.perf_counter() - start, seconds, sum(hits)]))"
 )
+FUSED_KERNELS = 6  # the rollout's two and the path layers' four (models/decoders/path_fused.py)
 
 
 def first_calls_in_fresh_processes(cache_dir: Path, processes: int = 2) -> list[list]:
-    """The fused rollout's first call in ``processes`` fresh processes, one after the other,
+    """The fused kernels' first call in ``processes`` fresh processes, one after the other,
     sharing numba's cache folder ``cache_dir``: ``[seconds with the import, seconds of the
-    call, kernels loaded from the cache]`` for each."""
+    calls, kernels loaded from the cache]`` for each."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
-    return [
-        json.loads(
-            subprocess.run(
-                [sys.executable, "-c", _FIRST_CALL],
-                capture_output=True,
-                text=True,
-                env=env,
-                check=True,
-            ).stdout
-        )
+    command = [sys.executable, "-c", _FIRST_CALL]
+    runs = (
+        subprocess.run(command, capture_output=True, text=True, env=env, check=True)
         for _ in range(processes)
-    ]
+    )
+    return [json.loads(run.stdout) for run in runs]
 
 
 def bench_jit() -> None:
-    """First call of the fused rollout in two fresh processes sharing an empty numba cache."""
+    """First call of the fused kernels in two fresh processes sharing an empty numba cache."""
     with tempfile.TemporaryDirectory() as cache:
         (cold_total, cold, _), (warm_total, warm, hits) = first_calls_in_fresh_processes(
             Path(cache)
         )
     print(
-        f"7. fused rollout, first call in a fresh process: {cold:.1f} s compiling (empty numba "
-        f"cache; {cold_total:.1f} s with the import), {warm:.2f} s loading {hits} of 2 kernels "
-        f"from the cache ({warm_total:.1f} s with the import)",
+        f"7. fused kernels, first call in a fresh process: {cold:.1f} s compiling (empty numba "
+        f"cache; {cold_total:.1f} s with the import), {warm:.2f} s loading {hits} of "
+        f"{FUSED_KERNELS} kernels from the cache ({warm_total:.1f} s with the import)",
         flush=True,
     )

@@ -195,6 +195,7 @@ model:
         stations: ${model.lateral_offset.stations}
         allowance: ${model.lateral_offset.allowance}
         fill_modes: ${model.fill_modes}
+        implementation: ${model.decoder.implementation}
       map_free_path:
         _target_: ptnet.models.decoders.map_free_path.map_free_path
         enabled: ${model.map_free_path.enabled}
@@ -204,6 +205,7 @@ model:
         max_curvature: ${model.map_free_path.max_curvature}
         decoder_max_curvature: ${model.decoder.max_curvature}
         fill_modes: ${model.fill_modes}
+        implementation: ${model.decoder.implementation}
     loss:
       _target_: ptnet.losses.goal_modes.GoalModeLoss
       temporal_modes: ${model.temporal_modes}

@@ -25,7 +25,9 @@ Feasibility is untouched: the Pure Pursuit guarantees hold for any path
 move the points the tracker steers toward. The path geometry (normals, stations, ``d_0``) is data,
 built once per sample rather than on each step, and carries no gradient; gradients reach the raw
 offsets through the path points, which both rollout implementations differentiate (the fused one
-with its hand-written adjoint).
+with its hand-written adjoint). On the CPU the offset points themselves come from a fused kernel
+(:mod:`ptnet.models.decoders.path_fused`, with ``model.decoder.implementation``); the torch
+expression here (:func:`interpolate_knots`, :class:`OffsetPoints`) is its reference.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.contracts.goal_frame import GoalFrame, goal_frame
+from ptnet.models.decoders.pure_pursuit import check_implementation, fused_kernels
 from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
@@ -70,10 +73,19 @@ class OffsetProfile(nn.Module):
         stations: knot stations in metres, increasing, the first 0 (the actor's measured
             offset); a profile has ``len(stations) - 1`` raw values.
         allowance: metres the bound reaches past the lane's half width (the label corridor's).
+        implementation: ``model.decoder.implementation``: the offset points from the fused
+            kernel (:mod:`ptnet.models.decoders.path_fused`; ``auto``: on the CPU, where the
+            path geometry carries no gradient) or from the torch expression (``reference``).
     """
 
-    def __init__(self, stations: tuple[float, ...] = DEFAULT_STATIONS, allowance: float = 0.75):
+    def __init__(
+        self,
+        stations: tuple[float, ...] = DEFAULT_STATIONS,
+        allowance: float = 0.75,
+        implementation: str = "auto",
+    ):
         super().__init__()
+        self.implementation = check_implementation(implementation)
         stations = tuple(float(s) for s in stations)
         if len(stations) < 2 or stations[0] != 0.0:
             raise ValueError(f"stations must start at 0 m and have >= 2 knots, got {stations}")
@@ -123,6 +135,13 @@ class OffsetProfile(nn.Module):
             )
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
+        fused = None
+        if not (frame.normals.requires_grad or frame.stations.requires_grad):
+            fused = fused_kernels(self.implementation, paths.device, "path_fused")
+        if fused is not None:
+            return fused.fused_offset_paths(
+                paths, knots, frame.normals, frame.stations, self.stations
+            )
         point_offsets = interpolate_knots(knots, frame.stations, self.stations)
         return OffsetPoints.apply(paths, point_offsets, frame.normals)
 
@@ -179,7 +198,7 @@ class LateralOffset(nn.Module):
     Args:
         hidden_dim: size of the head's hidden layers.
         temporal_modes: N, the temporal modes per goal.
-        stations, allowance: of the :class:`OffsetProfile`.
+        stations, allowance, implementation: of the :class:`OffsetProfile`.
         reserve_modes: the reserve profiles per goal after them.
     """
 
@@ -190,12 +209,13 @@ class LateralOffset(nn.Module):
         stations: tuple[float, ...] = DEFAULT_STATIONS,
         allowance: float = 0.75,
         reserve_modes: int = 0,
+        implementation: str = "auto",
     ):
         super().__init__()
         require_at_least("temporal_modes", temporal_modes, 1)
         require_at_least("reserve_modes", reserve_modes, 0)
         self.temporal_modes = temporal_modes
-        self.profile = OffsetProfile(stations, allowance)
+        self.profile = OffsetProfile(stations, allowance, implementation)
         self.out = zero_layer(hidden_dim, temporal_modes * self.profile.knots)
         self.reserve_out = None
         if reserve_modes:
@@ -223,12 +243,15 @@ def lateral_offset(
     stations: tuple[float, ...],
     allowance: float,
     fill_modes: int | None = None,
+    implementation: str = "auto",
 ) -> LateralOffset | None:
     """The :class:`LateralOffset` of ``model.lateral_offset`` (None while not ``enabled``), one
     offset profile for each of the head's modes per goal
     (:func:`~ptnet.models.heads.mlps.profiles_per_goal` of ``temporal_modes`` and
-    ``fill_modes``)."""
+    ``fill_modes``); ``implementation``: ``model.decoder.implementation``."""
     if not enabled:
         return None
     reserves = profiles_per_goal(temporal_modes, fill_modes) - temporal_modes
-    return LateralOffset(hidden_dim, temporal_modes, tuple(stations), allowance, reserves)
+    return LateralOffset(
+        hidden_dim, temporal_modes, tuple(stations), allowance, reserves, implementation
+    )

@@ -18,6 +18,9 @@ the points behind the actor are unchanged, the segment lengths kept (1 m) and th
 differentiable in ``r``. ``kappa_0`` enters the atanh clipped to 0.99 B: a base path curving
 more than that is pulled inside the bound.
 
+On the CPU the bent paths come from a fused kernel (:mod:`ptnet.models.decoders.path_fused`,
+with ``model.decoder.implementation``); the torch expressions here are its reference.
+
 Feasibility is untouched: the Pure Pursuit guarantees hold for any path
 (:mod:`ptnet.models.decoders.pure_pursuit`) and the decoder's own curvature limit and
 acceleration bounds stay; ``B <= model.decoder.max_curvature`` keeps the family to paths the
@@ -33,6 +36,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.models.decoders.lateral_offset import interpolate_knots
+from ptnet.models.decoders.pure_pursuit import check_implementation, fused_kernels
 from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0)
@@ -119,6 +123,10 @@ class CurvatureProfile(nn.Module):
             has ``len(stations) - 1`` raw values.
         max_curvature: B, 1/m, at most ``decoder_max_curvature``.
         decoder_max_curvature: the decoder's curvature limit, 1/m.
+        implementation: ``model.decoder.implementation``: the bent paths from the fused
+            kernel (:mod:`ptnet.models.decoders.path_fused`; ``auto``: on the CPU, where the
+            base paths and stations carry no gradient) or from the torch expressions below
+            (``reference``).
     """
 
     def __init__(
@@ -126,8 +134,10 @@ class CurvatureProfile(nn.Module):
         stations: tuple[float, ...] = DEFAULT_STATIONS,
         max_curvature: float = DEFAULT_MAX_CURVATURE,
         decoder_max_curvature: float = 0.3,
+        implementation: str = "auto",
     ):
         super().__init__()
+        self.implementation = check_implementation(implementation)
         stations = check_stations(stations)
         self.max_curvature = check_max_curvature(max_curvature, decoder_max_curvature)
         self.register_buffer("stations", torch.tensor(stations), persistent=False)
@@ -179,6 +189,13 @@ class CurvatureProfile(nn.Module):
             raise ValueError(
                 f"expected raw curvatures [..., N, {self.knots}] for paths "
                 f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
+            )
+        fused = None
+        if not (paths.requires_grad or stations.requires_grad):
+            fused = fused_kernels(self.implementation, paths.device, "path_fused")
+        if fused is not None:
+            return fused.fused_bent_paths(
+                paths, raw, stations, self.stations, self.max_curvature, BASE_CLIP, MIN_LENGTH
             )
         dx, dy = segment_deltas(paths)
         base, length = segment_curvature(dx, dy)
@@ -278,13 +295,16 @@ def map_free_path(
     max_curvature: float,
     decoder_max_curvature: float,
     fill_modes: int | None = None,
+    implementation: str = "auto",
 ) -> MapFreePath | None:
     """The :class:`MapFreePath` of ``model.map_free_path`` (None while not ``enabled``: the
     paper's fixed arc), one curvature profile for each of the head's modes per goal
     (:func:`~ptnet.models.heads.mlps.profiles_per_goal` of ``temporal_modes`` and
-    ``fill_modes``)."""
+    ``fill_modes``); ``implementation``: ``model.decoder.implementation``."""
     if not enabled:
         return None
-    profile = CurvatureProfile(tuple(stations), max_curvature, decoder_max_curvature)
+    profile = CurvatureProfile(
+        tuple(stations), max_curvature, decoder_max_curvature, implementation
+    )
     reserves = profiles_per_goal(temporal_modes, fill_modes) - temporal_modes
     return MapFreePath(hidden_dim, temporal_modes, profile, reserves)

@@ -114,6 +114,7 @@ with PTNet-1T seed 0, this cut the best-matching ATE at 3 / 4 s from 0.77 / 1.05
 from __future__ import annotations
 
 import functools
+import importlib
 import logging
 import math
 from types import ModuleType
@@ -217,29 +218,44 @@ def _substeps(output_dt: float, sim_dt: float) -> int:
     return ratio
 
 
+def check_implementation(implementation: str) -> str:
+    """``implementation``; raises naming ``model.decoder.implementation`` unless it is one of
+    :data:`IMPLEMENTATIONS`."""
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(
+            f"model.decoder.implementation must be one of {', '.join(IMPLEMENTATIONS)}, got "
+            f"{implementation!r}"
+        )
+    return implementation
+
+
 @functools.cache
-def _fused_module() -> ModuleType | None:
-    """:mod:`ptnet.models.decoders.pure_pursuit_fused`, or None (logged once) where numba is
-    missing."""
+def _fused_module(name: str) -> ModuleType | None:
+    """The fused kernels' module ``ptnet.models.decoders.<name>``, or None (logged once) where
+    numba is missing."""
     try:
-        from ptnet.models.decoders import pure_pursuit_fused
+        return importlib.import_module(f"ptnet.models.decoders.{name}")
     except ImportError as error:
-        log.warning("fused Pure Pursuit rollout unavailable (%s): using the torch reference", error)
+        log.warning("fused kernels %s unavailable (%s): using the torch reference", name, error)
         return None
-    return pure_pursuit_fused
 
 
-def _fused_for(implementation: str, device: torch.device) -> ModuleType | None:
-    """The fused module when ``implementation`` (checked by :func:`_check_config`) asks for it
-    on ``device``, else None."""
+def fused_kernels(
+    implementation: str, device: torch.device, name: str = "pure_pursuit_fused"
+) -> ModuleType | None:
+    """The fused kernels' module ``name`` (the rollout's, or
+    :mod:`ptnet.models.decoders.path_fused` for the path layers) when ``implementation``
+    (``model.decoder.implementation``, one of :data:`IMPLEMENTATIONS`) asks for it on
+    ``device``, else None (the torch reference)."""
+    check_implementation(implementation)
     if implementation == "reference" or (implementation == "auto" and device.type != "cpu"):
         return None
     if device.type != "cpu":
         raise ValueError(
-            f"the fused rollout runs on CPU tensors, got {device}: use "
+            f"the fused kernels run on CPU tensors, got {device}: use "
             "model.decoder.implementation=auto or reference"
         )
-    fused = _fused_module()
+    fused = _fused_module(name)
     if fused is None and implementation == "fused":
         raise ImportError(
             "model.decoder.implementation=fused needs numba (pip install numba); "
@@ -262,10 +278,7 @@ def _check_config(
     position_step: str = "trapezoid",
 ) -> None:
     end_speed_weight(position_step)
-    if implementation not in IMPLEMENTATIONS:
-        raise ValueError(
-            f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
-        )
+    check_implementation(implementation)
     if not 0 < lookahead < math.inf:
         raise ValueError(
             f"model.decoder.lookahead must be a finite distance > 0 m, got {lookahead}"
@@ -517,7 +530,7 @@ def pure_pursuit_rollout(
     weight = end_speed_weight(position_step)
     half_step_gain = weight * (high - accel_margin) * sim_dt  # the step's speed bound, less v
     lookaheads = lane_lookaheads(speed, lookahead, lookahead_time, min_lookahead)
-    fused = _fused_for(implementation, paths.device)
+    fused = fused_kernels(implementation, paths.device)
     if fused is not None:
         law = _fused_law(
             fused,

@@ -78,18 +78,19 @@ class PTNet(nn.Module):
         pairs = RolledPairs(rolled)
         hidden = pairs(head.hidden)
         reserve_hidden = None if head.reserve_hidden is None else pairs(head.reserve_hidden)
-        paths = pairs(batch.goal_paths)
-        if self.lateral_offset is not None:
+        goal_paths = paths = pairs(batch.goal_paths)
+        if self.lateral_offset is not None or self.map_free_path is not None:
             frame = GoalFrame(*(pairs(field) for field in batch.goal_frame))
+        if self.lateral_offset is not None:
             paths = self.lateral_offset(
                 paths, frame, pairs(batch.goal_lane_width), hidden, reserve_hidden
             )
         if self.map_free_path is not None:
             paths = self.map_free_path(
                 paths,
-                pairs(batch.goal_paths),
+                goal_paths,
                 pairs(batch.goal_is_map_free),
-                pairs(batch.goal_stations),
+                frame.stations,
                 hidden,
                 reserve_hidden,
             )
@@ -114,10 +115,17 @@ class RolledPairs:
         self.shape = rolled.shape
         self.every = bool(rolled.all())
         self.actor, self.goal = (None, None) if self.every else rolled.nonzero(as_tuple=True)
+        self.rows = None if self.every else self.actor * rolled.shape[1] + self.goal
 
     def __call__(self, value: Tensor) -> Tensor:
-        """The pairs' rows ``[S, 1, ...]`` of a per-goal ``value [B, G, ...]``."""
-        return value if self.every else value[self.actor, self.goal][:, None]
+        """The pairs' rows ``[S, 1, ...]`` of a per-goal ``value [B, G, ...]``: data by
+        ``index_select`` on the flattened pairs (several times faster than two index tensors
+        on these shapes), values with a gradient by indexing, whose backward is the faster."""
+        if self.every:
+            return value
+        if value.requires_grad:
+            return value[self.actor, self.goal][:, None]
+        return value.flatten(0, 1).index_select(0, self.rows)[:, None]
 
     def of_actors(self, value: Tensor) -> Tensor:
         """The pairs' actors' rows ``[S, ...]`` of a per-actor ``value [B, ...]``."""
