@@ -114,6 +114,9 @@ def test_geometry_that_asks_for_a_gradient_takes_the_reference_and_the_kernel_re
     out = profile(paths, raw, torch.full(paths.shape[:-2], 3.5, dtype=torch.float64), frame)
     (grad,) = torch.autograd.grad(out.sum(), normals)
     assert torch.isfinite(grad).all()
+    explicit = OffsetProfile(tuple(KNOT_STATIONS.tolist()), implementation="fused")
+    with pytest.raises(ValueError, match="normals are data"):
+        explicit(paths, raw, torch.full(paths.shape[:-2], 3.5, dtype=torch.float64), frame)
     with pytest.raises(ValueError, match="base paths"):
         FusedBentPaths.apply(
             paths[:, 0].requires_grad_(), knots[:, 0, :, 1:], stations[:, 0], KNOT_STATIONS,

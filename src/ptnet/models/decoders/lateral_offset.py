@@ -136,7 +136,8 @@ class OffsetProfile(nn.Module):
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
         fused = None
-        if not (frame.normals.requires_grad or frame.stations.requires_grad):
+        geometry_grad = frame.normals.requires_grad or frame.stations.requires_grad
+        if self.implementation == "fused" or not geometry_grad:  # fused: refuses the grad
             fused = fused_kernels(self.implementation, paths.device, "path_fused")
         if fused is not None:
             return fused.fused_offset_paths(

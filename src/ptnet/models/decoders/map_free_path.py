@@ -191,7 +191,8 @@ class CurvatureProfile(nn.Module):
                 f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
             )
         fused = None
-        if not (paths.requires_grad or stations.requires_grad):
+        geometry_grad = paths.requires_grad or stations.requires_grad
+        if self.implementation == "fused" or not geometry_grad:  # fused: refuses the grad
             fused = fused_kernels(self.implementation, paths.device, "path_fused")
         if fused is not None:
             return fused.fused_bent_paths(
