@@ -563,8 +563,9 @@ def bench_trainer(batches: int, cache_dir: Path | None) -> None:
 _FIRST_CALL = (
     "import json, time; start = time.perf_counter(); "
     "from ptnet.models.decoders import path_fused as p, pure_pursuit_fused as f; "
-    "seconds = f.warm_up() + p.warm_up(); hits = [m.kernels_loaded_from_cache() for m in (f, p)]; "
-    "print(json.dumps([time.perf_counter() - start, seconds, sum(hits)]))"
+    "seconds = f.warm_up() + p.warm_up(); "
+    "hits = f.kernels_loaded_from_cache(f.KERNELS + p.KERNELS); "
+    "print(json.dumps([time.perf_counter() - start, seconds, hits]))"
 )
 FUSED_KERNELS = 6  # the rollout's two and the path layers' four (models/decoders/path_fused.py)
 

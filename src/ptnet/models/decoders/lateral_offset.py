@@ -135,10 +135,8 @@ class OffsetProfile(nn.Module):
             )
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
-        fused = None
-        geometry_grad = frame.normals.requires_grad or frame.stations.requires_grad
-        if self.implementation == "fused" or not geometry_grad:  # fused: refuses the grad
-            fused = fused_kernels(self.implementation, paths.device, "path_fused")
+        geometry = (frame.normals, frame.stations)
+        fused = fused_kernels(self.implementation, paths.device, "path_fused", geometry)
         if fused is not None:
             return fused.fused_offset_paths(
                 paths, knots, frame.normals, frame.stations, self.stations

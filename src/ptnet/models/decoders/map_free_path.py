@@ -190,10 +190,7 @@ class CurvatureProfile(nn.Module):
                 f"expected raw curvatures [..., N, {self.knots}] for paths "
                 f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
             )
-        fused = None
-        geometry_grad = paths.requires_grad or stations.requires_grad
-        if self.implementation == "fused" or not geometry_grad:  # fused: refuses the grad
-            fused = fused_kernels(self.implementation, paths.device, "path_fused")
+        fused = fused_kernels(self.implementation, paths.device, "path_fused", (paths, stations))
         if fused is not None:
             return fused.fused_bent_paths(
                 paths, raw, stations, self.stations, self.max_curvature, BASE_CLIP, MIN_LENGTH

@@ -71,8 +71,8 @@ def _offset_forward(paths, normals, stations, knots, knot_stations, intervals, f
 def _offset_backward(normals, intervals, fractions, grad, grad_knots):
     """Adds to ``grad_knots [S, N, K]`` the knots' gradient from the points' ``grad``, summed
     over each run of points in one knot interval before it is added."""
-    for s in prange(normals.shape[0]):
-        for n in range(grad.shape[1] if normals.shape[1] > 0 else 0):
+    for s in prange(normals.shape[0] if normals.shape[1] > 0 else 0):
+        for n in range(grad.shape[1]):
             k = intervals[s, 0]
             low_sum = 0.0
             high_sum = 0.0
@@ -361,6 +361,8 @@ def fused_bent_paths(
 
 
 KERNELS = (_offset_forward, _offset_backward, _bend_forward, _bend_backward)
+"""The four kernels (``pure_pursuit_fused.kernels_loaded_from_cache(KERNELS)`` counts those
+loaded from numba's disk cache)."""
 
 
 def warm_up() -> float:
@@ -376,8 +378,3 @@ def warm_up() -> float:
     bent = fused_bent_paths(path, knots[..., 1:], stations, knot_stations, 0.2, 0.99, 1e-3)
     (offset.sum() + bent.sum()).backward()
     return time.perf_counter() - start
-
-
-def kernels_loaded_from_cache() -> int:
-    """How many of the four kernels numba loaded from its disk cache in this process."""
-    return sum(sum(kernel.stats.cache_hits.values()) > 0 for kernel in KERNELS)

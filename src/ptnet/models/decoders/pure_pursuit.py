@@ -241,14 +241,20 @@ def _fused_module(name: str) -> ModuleType | None:
 
 
 def fused_kernels(
-    implementation: str, device: torch.device, name: str = "pure_pursuit_fused"
+    implementation: str,
+    device: torch.device,
+    name: str = "pure_pursuit_fused",
+    data: tuple[Tensor, ...] = (),
 ) -> ModuleType | None:
     """The fused kernels' module ``name`` (the rollout's, or
     :mod:`ptnet.models.decoders.path_fused` for the path layers) when ``implementation``
     (``model.decoder.implementation``, one of :data:`IMPLEMENTATIONS`) asks for it on
-    ``device``, else None (the torch reference)."""
+    ``device``, else None (the torch reference). ``data``: inputs the kernels do not
+    differentiate; where one needs a gradient, ``auto`` takes the reference too (``fused``
+    gets the kernels, which refuse it)."""
     check_implementation(implementation)
-    if implementation == "reference" or (implementation == "auto" and device.type != "cpu"):
+    elsewhere = device.type != "cpu" or any(tensor.requires_grad for tensor in data)
+    if implementation == "reference" or (implementation == "auto" and elsewhere):
         return None
     if device.type != "cpu":
         raise ValueError(

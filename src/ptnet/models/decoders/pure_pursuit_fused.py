@@ -690,8 +690,10 @@ def warm_up() -> float:
     return time.perf_counter() - start
 
 
-def kernels_loaded_from_cache() -> int:
-    """How many of the two kernels numba loaded from its disk cache in this process."""
-    return sum(
-        sum(kernel.stats.cache_hits.values()) > 0 for kernel in (_forward_kernel, _backward_kernel)
-    )
+KERNELS = (_forward_kernel, _backward_kernel)
+
+
+def kernels_loaded_from_cache(kernels: tuple = KERNELS) -> int:
+    """How many of ``kernels`` (numba dispatchers; by default the rollout's two) numba loaded
+    from its disk cache in this process."""
+    return sum(sum(kernel.stats.cache_hits.values()) > 0 for kernel in kernels)
