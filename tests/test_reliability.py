@@ -17,6 +17,7 @@ from hydra.errors import HydraException
 from hydra.utils import instantiate
 
 from ptnet.data.datamodule import EpochSeededBatchSampler
+from ptnet.lit_module import check_fused_clipping
 from ptnet.tasks.train import run as train
 from tests.conftest import CONF_DIR, TINY_DATA
 
@@ -150,6 +151,35 @@ def test_bad_config_values_stop_the_run_at_start_naming_key_and_range(override, 
         instantiate(cfg.model.module)
     assert message in str(error.value)
     assert f"full_key: {full_key}" in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("fused", "precision", "clip", "refused"),
+    [
+        (True, "16-mixed", 1.0, True),
+        (True, "32-true", 1.0, False),
+        (True, "bf16-mixed", 1.0, False),
+        (True, "16-mixed", 0.0, False),
+        (False, "16-mixed", 1.0, False),
+    ],
+)
+def test_a_fused_optimizer_with_float16_clipping_is_refused_naming_the_settings(
+    make_config, fused, precision, clip, refused
+):
+    cfg = make_config(f"model.module.optimizer.fused={fused}")
+    optimizer = instantiate(cfg.model.module.optimizer)(params=[torch.nn.Parameter(torch.ones(2))])
+    assert optimizer.defaults["fused"] is fused
+    if not refused:
+        check_fused_clipping(optimizer, precision, clip)
+        return
+    with pytest.raises(ValueError) as error:
+        check_fused_clipping(optimizer, precision, clip)
+    for setting in (
+        "model.module.optimizer.fused=true",
+        "trainer.precision=16-mixed",
+        "trainer.gradient_clip_val=1.0",
+    ):
+        assert setting in str(error.value)
 
 
 @pytest.mark.parametrize("group, name", [("model", "ptnett"), ("data", "argoverse")])

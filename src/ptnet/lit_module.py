@@ -28,6 +28,25 @@ from ptnet.models.fallback import Fallbacks, fill_to_k
 from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
 
+FP16_PRECISIONS = ("16-mixed", "16", "16-true")
+"""Lightning precisions with a gradient scaler: a fused optimizer unscales by itself there."""
+
+
+def check_fused_clipping(
+    optimizer: torch.optim.Optimizer, precision: str, gradient_clip_val: float | None
+) -> None:
+    """Raises, naming the settings, where ``optimizer`` is fused (``model.module.optimizer.fused``)
+    and the run clips gradients (``trainer.gradient_clip_val``) at a float16 ``precision``:
+    Lightning cannot clip the gradients a fused optimizer unscales inside its step."""
+    fused = bool(optimizer.defaults.get("fused"))
+    if fused and precision in FP16_PRECISIONS and (gradient_clip_val or 0) > 0:
+        raise ValueError(
+            f"model.module.optimizer.fused=true cannot train with trainer.precision={precision} "
+            f"and trainer.gradient_clip_val={gradient_clip_val}: the fused optimizer unscales "
+            "the float16 gradients inside its step, so they cannot be clipped before it; set "
+            "model.module.optimizer.fused=false (or trainer.gradient_clip_val=0)"
+        )
+
 
 def off_road_modes(
     drivable_area, scene_ids: list[str], prediction: Prediction, batch: Batch, modes: int
@@ -440,6 +459,10 @@ class TrajectoryModule(L.LightningModule):
         if not self.trainable:
             return None
         optimizer = self.hparams.optimizer(params=self.net.parameters())
+        if self._trainer is not None:
+            check_fused_clipping(
+                optimizer, str(self.trainer.precision), self.trainer.gradient_clip_val
+            )
         if self.hparams.scheduler is None:
             return optimizer
         scheduler = self.hparams.scheduler(optimizer=optimizer)

@@ -219,7 +219,9 @@ def after_encoder(net, batch: Batch, embeddings, as_trained: bool = False) -> Ca
 
 
 def training_step(module, batch: Batch) -> Callable[[], None]:
-    optimizer = torch.optim.AdamW(module.net.parameters(), lr=1e-4)
+    """One training step as training takes it: the loss, its backward and the configured
+    optimizer's step (``model.module.optimizer``)."""
+    optimizer = module.hparams.optimizer(params=module.net.parameters())
 
     def run() -> None:
         optimizer.zero_grad()

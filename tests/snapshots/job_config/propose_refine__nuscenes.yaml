@@ -144,6 +144,7 @@ model:
       _partial_: true
       lr: ${model.lr}
       weight_decay: 0.0001
+      fused: true
     scheduler:
       _target_: torch.optim.lr_scheduler.CosineAnnealingLR
       _partial_: true
