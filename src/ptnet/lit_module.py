@@ -28,8 +28,10 @@ from ptnet.models.fallback import Fallbacks, fill_to_k
 from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
 
-FP16_PRECISIONS = ("16-mixed", "16", "16-true")
-"""Lightning precisions with a gradient scaler: a fused optimizer unscales by itself there."""
+FP16_PRECISIONS = ("16-mixed", "16")
+"""Lightning's precisions with a gradient scaler (``16`` is ``16-mixed``'s old name): a fused
+optimizer unscales the gradients by itself there. ``16-true`` and ``bf16-mixed`` scale
+nothing."""
 
 
 def check_fused_clipping(
