@@ -16,8 +16,8 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from hydra.utils import instantiate
 
+from ptnet.config_checks import check_fused_clipping
 from ptnet.data.datamodule import EpochSeededBatchSampler
-from ptnet.lit_module import check_fused_clipping
 from ptnet.tasks.train import run as train
 from tests.conftest import CONF_DIR, TINY_DATA
 
@@ -171,10 +171,10 @@ def test_a_fused_optimizer_with_float16_clipping_is_refused_naming_the_settings(
     optimizer = instantiate(cfg.model.module.optimizer)(params=[torch.nn.Parameter(torch.ones(2))])
     assert optimizer.defaults["fused"] is fused
     if not refused:
-        check_fused_clipping(optimizer, precision, clip)
+        check_fused_clipping(optimizer.defaults["fused"], precision, clip)
         return
     with pytest.raises(ValueError) as error:
-        check_fused_clipping(optimizer, precision, clip)
+        check_fused_clipping(optimizer.defaults["fused"], precision, clip)
     for setting in (
         "model.module.optimizer.fused=true",
         "trainer.precision=16-mixed",

@@ -28,27 +28,6 @@ from ptnet.models.fallback import Fallbacks, fill_to_k
 from ptnet.models.nets.ptnet import PTNet
 from ptnet.models.prediction import Prediction
 
-FP16_PRECISIONS = ("16-mixed", "16")
-"""Lightning's precisions with a gradient scaler (``16`` is ``16-mixed``'s old name): a fused
-optimizer unscales the gradients by itself there. ``16-true`` and ``bf16-mixed`` scale
-nothing."""
-
-
-def check_fused_clipping(
-    optimizer: torch.optim.Optimizer, precision: str, gradient_clip_val: float | None
-) -> None:
-    """Raises, naming the settings, where ``optimizer`` is fused (``model.module.optimizer.fused``)
-    and the run clips gradients (``trainer.gradient_clip_val``) at a float16 ``precision``:
-    Lightning cannot clip the gradients a fused optimizer unscales inside its step."""
-    fused = bool(optimizer.defaults.get("fused"))
-    if fused and precision in FP16_PRECISIONS and (gradient_clip_val or 0) > 0:
-        raise ValueError(
-            f"model.module.optimizer.fused=true cannot train with trainer.precision={precision} "
-            f"and trainer.gradient_clip_val={gradient_clip_val}: the fused optimizer unscales "
-            "the float16 gradients inside its step, so they cannot be clipped before it; set "
-            "model.module.optimizer.fused=false (or trainer.gradient_clip_val=0)"
-        )
-
 
 def off_road_modes(
     drivable_area, scene_ids: list[str], prediction: Prediction, batch: Batch, modes: int
@@ -461,10 +440,6 @@ class TrajectoryModule(L.LightningModule):
         if not self.trainable:
             return None
         optimizer = self.hparams.optimizer(params=self.net.parameters())
-        if self._trainer is not None:
-            check_fused_clipping(
-                optimizer, str(self.trainer.precision), self.trainer.gradient_clip_val
-            )
         if self.hparams.scheduler is None:
             return optimizer
         scheduler = self.hparams.scheduler(optimizer=optimizer)

@@ -15,6 +15,7 @@ from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ptnet.checkpoint import StoreConfig, checkpoint_config
+from ptnet.config_checks import check_fused_clipping
 from ptnet.metrics.multi_agent import WORLD_FORMING
 from ptnet.runtime import hydra_entry, open_task
 from ptnet.tasks.protocol import protocol_lines, protocol_record
@@ -67,6 +68,11 @@ def run(cfg: DictConfig) -> dict[str, float | str]:
     callbacks = [*_instantiate_all(cfg.get("callbacks")), StoreConfig(checkpoint_config(cfg))]
     loggers = _loggers(cfg)
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    check_fused_clipping(
+        bool(OmegaConf.select(cfg, "model.module.optimizer.fused", default=False)),
+        str(trainer.precision),
+        trainer.gradient_clip_val,
+    )
     for logger in trainer.loggers:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
 
