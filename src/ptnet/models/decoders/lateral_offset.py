@@ -39,7 +39,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.contracts.goal_frame import GoalFrame, goal_frame
-from ptnet.models.decoders.pure_pursuit import check_implementation, fused_kernels
+from ptnet.models.decoders.pure_pursuit import PATH_KERNELS, check_implementation, fused_kernels
 from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 10.0, 20.0, 35.0, 55.0, 80.0)
@@ -136,7 +136,7 @@ class OffsetProfile(nn.Module):
         frame = goal_frame(paths) if frame is None else frame
         knots = self.offsets(frame.start_offset, raw, lane_width)
         geometry = (frame.normals, frame.stations)
-        fused = fused_kernels(self.implementation, paths.device, "path_fused", geometry)
+        fused = fused_kernels(self.implementation, paths.device, PATH_KERNELS, geometry)
         if fused is not None:
             return fused.fused_offset_paths(
                 paths, knots, frame.normals, frame.stations, self.stations

@@ -36,7 +36,7 @@ from torch import Tensor, nn
 
 from ptnet.config_checks import require_at_least
 from ptnet.models.decoders.lateral_offset import interpolate_knots
-from ptnet.models.decoders.pure_pursuit import check_implementation, fused_kernels
+from ptnet.models.decoders.pure_pursuit import PATH_KERNELS, check_implementation, fused_kernels
 from ptnet.models.heads.mlps import mode_values, profiles_per_goal, zero_layer
 
 DEFAULT_STATIONS = (0.0, 5.0, 10.0, 20.0, 35.0, 55.0, 80.0)
@@ -190,7 +190,7 @@ class CurvatureProfile(nn.Module):
                 f"expected raw curvatures [..., N, {self.knots}] for paths "
                 f"{tuple(paths.shape)}, got {tuple(raw.shape)}"
             )
-        fused = fused_kernels(self.implementation, paths.device, "path_fused", (paths, stations))
+        fused = fused_kernels(self.implementation, paths.device, PATH_KERNELS, (paths, stations))
         if fused is not None:
             return fused.fused_bent_paths(
                 paths, raw, stations, self.stations, self.max_curvature, BASE_CLIP, MIN_LENGTH

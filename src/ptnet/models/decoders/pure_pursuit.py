@@ -218,54 +218,58 @@ def _substeps(output_dt: float, sim_dt: float) -> int:
     return ratio
 
 
-def check_implementation(implementation: str) -> str:
-    """``implementation``; raises naming ``model.decoder.implementation`` unless it is one of
+def check_implementation(implementation: str, setting: str = "model.decoder.implementation") -> str:
+    """``implementation``; raises naming ``setting`` unless it is one of
     :data:`IMPLEMENTATIONS`."""
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(
-            f"model.decoder.implementation must be one of {', '.join(IMPLEMENTATIONS)}, got "
-            f"{implementation!r}"
+            f"{setting} must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}"
         )
     return implementation
 
 
+PATH_KERNELS = "ptnet.models.decoders.path_fused"
+"""The path layers' fused kernels' module (the lateral offsets and the map-free bend)."""
+
+
 @functools.cache
-def _fused_module(name: str) -> ModuleType | None:
-    """The fused kernels' module ``ptnet.models.decoders.<name>``, or None (logged once) where
-    numba is missing."""
+def _fused_module(module: str) -> ModuleType | None:
+    """The fused kernels' module ``module`` (dotted), or None (logged once) where numba is
+    missing."""
     try:
-        return importlib.import_module(f"ptnet.models.decoders.{name}")
+        return importlib.import_module(module)
     except ImportError as error:
-        log.warning("fused kernels %s unavailable (%s): using the torch reference", name, error)
+        log.warning("fused kernels %s unavailable (%s): using the torch reference", module, error)
         return None
 
 
 def fused_kernels(
     implementation: str,
     device: torch.device,
-    name: str = "pure_pursuit_fused",
+    module: str = "ptnet.models.decoders.pure_pursuit_fused",
     data: tuple[Tensor, ...] = (),
+    setting: str = "model.decoder.implementation",
 ) -> ModuleType | None:
-    """The fused kernels' module ``name`` (the rollout's, or
-    :mod:`ptnet.models.decoders.path_fused` for the path layers) when ``implementation``
-    (``model.decoder.implementation``, one of :data:`IMPLEMENTATIONS`) asks for it on
-    ``device``, else None (the torch reference). ``data``: inputs the kernels do not
+    """The fused kernels' module ``module`` (the rollout's,
+    :mod:`ptnet.models.decoders.path_fused` for the path layers or
+    :mod:`ptnet.models.encoders.attention_fused` for the scene encoder's attention) when
+    ``implementation`` (the config's ``setting``, one of :data:`IMPLEMENTATIONS`) asks for it
+    on ``device``, else None (the torch reference). ``data``: inputs the kernels do not
     differentiate; where one needs a gradient, ``auto`` takes the reference too (``fused``
     gets the kernels, which refuse it)."""
-    check_implementation(implementation)
+    check_implementation(implementation, setting)
     elsewhere = device.type != "cpu" or any(tensor.requires_grad for tensor in data)
     if implementation == "reference" or (implementation == "auto" and elsewhere):
         return None
     if device.type != "cpu":
         raise ValueError(
-            f"the fused kernels run on CPU tensors, got {device}: use "
-            "model.decoder.implementation=auto or reference"
+            f"the fused kernels run on CPU tensors, got {device}: use {setting}=auto or reference"
         )
-    fused = _fused_module(name)
+    fused = _fused_module(module)
     if fused is None and implementation == "fused":
         raise ImportError(
-            "model.decoder.implementation=fused needs numba (pip install numba); "
-            "implementation=auto falls back to the torch reference"
+            f"{setting}=fused needs numba (pip install numba); implementation=auto falls back "
+            "to the torch reference"
         )
     return fused
 
