@@ -16,6 +16,8 @@ model:
     lane_neighbours: 8       # lane pieces each piece and each agent attends to, and agents each
                              # agent attends to, nearest first (a goal path: twice as many tokens)
     goal_pose_station: 20.0  # m: a goal path's pose is its point this far ahead of the actor
+    implementation: auto     # the attention core: fused (numba, CPU), reference (torch ops, any
+                             # device), auto: fused on CPU
 data:
   samples:
     scene:

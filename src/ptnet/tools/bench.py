@@ -565,11 +565,12 @@ def bench_trainer(batches: int, cache_dir: Path | None) -> None:
 _FIRST_CALL = (
     "import json, time; start = time.perf_counter(); "
     "from ptnet.models.decoders import path_fused as p, pure_pursuit_fused as f; "
-    "seconds = f.warm_up() + p.warm_up(); "
-    "hits = f.kernels_loaded_from_cache(f.KERNELS + p.KERNELS); "
+    "from ptnet.models.encoders import attention_fused as a; "
+    "seconds = f.warm_up() + p.warm_up() + a.warm_up(); "
+    "hits = f.kernels_loaded_from_cache(f.KERNELS + p.KERNELS + a.KERNELS); "
     "print(json.dumps([time.perf_counter() - start, seconds, hits]))"
 )
-FUSED_KERNELS = 6  # the rollout's two and the path layers' four (models/decoders/path_fused.py)
+FUSED_KERNELS = 8  # the rollout's two, the path layers' four, the scene attention's two
 
 
 def first_calls_in_fresh_processes(cache_dir: Path, processes: int = 2) -> list[list]:

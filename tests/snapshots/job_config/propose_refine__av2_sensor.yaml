@@ -118,6 +118,7 @@ model:
     heads: 4
     lane_neighbours: 8
     goal_pose_station: 20.0
+    implementation: auto
   name: propose_refine
   num_modes: ${metrics.modes}
   hidden_dim: 128

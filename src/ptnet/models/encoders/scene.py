@@ -26,12 +26,20 @@ most of the encoder's cost, and far keys carry the least.
 
 Masked tokens (padding, a neighbour without a usable step) take no part, as keys or as
 queries (they pass every stage unchanged, so the pair tensors are built for the valid queries
-alone); a query with no key gets nothing from the attention (only its feed-forward update), so
-an actor alone is still encoded. The edges of the goal graph pass unchanged.
+alone, and keys are projected for the valid tokens alone); a query with no key gets nothing
+from the attention (only its feed-forward update), so an actor alone is still encoded. The
+edges of the goal graph pass unchanged.
+
+The attention core (the pairs' dot products, the softmax, the weighted values) has two
+implementations of the same arithmetic, as the decoder's rollout
+(``model.encoder.implementation``): numba kernels for the CPU
+(:mod:`ptnet.models.encoders.attention_fused`) and the torch operations of
+:meth:`RelativePoseAttention._attend`, their reference (any device).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -40,6 +48,7 @@ from torch import Tensor, nn
 from ptnet.data.batch import Batch
 from ptnet.data.features import FEATURE_SCALE
 from ptnet.data.samples.scene import AGENT_TYPES
+from ptnet.models.decoders.pure_pursuit import check_implementation, fused_kernels
 from ptnet.models.encoders.goal_graph import GoalGraphEncoder
 from ptnet.models.layers import MLP
 
@@ -54,6 +63,13 @@ difference, distance (10 m)."""
 
 POSE_HIDDEN = 32
 """Hidden size of the relative-pose MLP (it runs once per query-key pair)."""
+
+ATTENTION_KERNELS = "ptnet.models.encoders.attention_fused"
+"""The attention core's fused kernels' module, which
+:func:`~ptnet.models.decoders.pure_pursuit.fused_kernels` picks or not."""
+
+IMPLEMENTATION_SETTING = "model.encoder.implementation"
+"""The setting that picks the attention core's implementation (named in its errors)."""
 
 
 def relative_pose(query: Tensor, key: Tensor) -> Tensor:
@@ -85,10 +101,16 @@ class RelativePoseAttention(nn.Module):
     """Queries attend to keys with each pair's relative pose added to the key and the value:
     ``q + W_o softmax(q_h . (k_j + r_ij)_h / sqrt(d_h)) (v_j + r_ij)``, then a feed-forward
     residual; pre-norm. The attention runs at half the embedding size (the pair tensors are
-    most of the cost). ``nearest``: each query sees only its this many nearest valid keys."""
+    most of the cost). ``nearest``: each query sees only its this many nearest valid keys.
+    ``implementation``: the attention core's (``model.encoder.implementation``): ``fused``
+    (:mod:`ptnet.models.encoders.attention_fused`, CPU), ``reference`` (the torch operations
+    here, any device) or ``auto`` (fused on CPU)."""
 
-    def __init__(self, dim: int, heads: int, nearest: int | None = None):
+    def __init__(
+        self, dim: int, heads: int, nearest: int | None = None, implementation: str = "auto"
+    ):
         super().__init__()
+        self.implementation = check_implementation(implementation, IMPLEMENTATION_SETTING)
         if dim % (2 * heads):
             raise ValueError(
                 f"model.encoder.hidden_dim {dim} must be a multiple of twice the heads {heads}"
@@ -114,39 +136,65 @@ class RelativePoseAttention(nn.Module):
         ``query_mask [B, Q]`` only those queries are updated and the others pass unchanged
         (padding that no valid token reads): the pair tensors, most of the cost, are built for
         the valid queries alone."""
-        b, q_count = query.shape[:2]
+        b, q_count, k_count = *query.shape[:2], key.shape[1]
         dim = self.inner
         if query_mask is None:
             query_mask = torch.ones(b, q_count, dtype=torch.bool, device=query.device)
         batch_row, query_row = query_mask.nonzero(as_tuple=True)  # [S] each
         mask = key_mask[batch_row, query_row] if key_mask.ndim == 3 else key_mask[batch_row]
-        rel = relative_pose(query_pose[batch_row, query_row][:, None], key_pose[batch_row])
-        normed = self.key_norm(key)
-        keys, values = self.key(normed), self.value(normed)  # [B, K, D / 2]
-        if self.nearest is not None and key.shape[1] > self.nearest:
-            distance = rel[..., 4].masked_fill(~mask, math.inf)
+        seen_from = query_pose[batch_row, query_row][:, None]  # [S, 1, 3]
+        seen = key_pose[batch_row]  # [S, K, 3]
+        if self.nearest is not None and k_count > self.nearest:
+            offset = seen[..., :2] - seen_from[..., :2]
+            distance = torch.sqrt((offset * offset).sum(-1) + 1e-12).masked_fill(~mask, math.inf)
             index = distance.topk(self.nearest, dim=-1, largest=False).indices  # [S, k]
-            rel = rel.gather(1, index[..., None].expand(-1, -1, POSE_FEATURES))
+            seen = seen.gather(1, index[..., None].expand(-1, -1, 3))
             mask = mask.gather(1, index)
-            # rows of the flattened [B K, D / 2] keys: a row copy (and its backward a row sum)
-            rows = (index + key.shape[1] * batch_row[:, None]).flatten()
-            keys = keys.flatten(0, 1).index_select(0, rows).view(*index.shape, dim)
-            values = values.flatten(0, 1).index_select(0, rows).view(*index.shape, dim)
         else:
-            keys, values = keys[batch_row], values[batch_row]
+            index = torch.arange(k_count, device=key.device).expand(len(batch_row), -1)
+        rel = relative_pose(seen_from, seen)  # [S, k, 5]: the selected pairs only
+        # keys and values for the keys some query reads (padding is most of an agent stage's);
+        # a pair with a masked key reads a zero row that its zero weight ignores
+        used = (key_mask.any(1) if key_mask.ndim == 3 else key_mask).flatten()  # [B K]
+        normed = self.key_norm(key.flatten(0, 1)[used])
+        padding = normed.new_zeros(1, dim)
+        keys = torch.cat([self.key(normed), padding])
+        values = torch.cat([self.value(normed), padding])
+        compact = (used.cumsum(0) - 1).masked_fill(~used, len(keys) - 1)  # [B K] -> row
+        rows = compact[index + k_count * batch_row[:, None]]  # [S, k]
         pose = self.pose(rel)  # [S, k, D / 2]
-        pairs, heads, width = rel.shape[:2], self.heads, dim // self.heads
+        heads, width = self.heads, dim // self.heads
         selected = query[batch_row, query_row]  # [S, D]
-        q = self.query(self.query_norm(selected)).view(-1, 1, heads, width)
-        k = (keys + pose).view(*pairs, heads, width)
-        v = (values + pose).view(*pairs, heads, width)
-        logits = (q * k).sum(-1) / math.sqrt(width)  # [S, k, h]
-        logits = logits.masked_fill(~mask[..., None], -math.inf)
-        weights = torch.softmax(logits, dim=1).nan_to_num(0.0)  # a query with no key: zeros
-        attended = (weights[..., None] * v).sum(1).flatten(-2)
+        q = self.query(self.query_norm(selected)).view(-1, heads, width)
+        fused = fused_kernels(
+            self.implementation, query.device, ATTENTION_KERNELS, setting=IMPLEMENTATION_SETTING
+        )
+        if fused is not None:
+            attended = fused.FusedRelativePoseAttention.apply(q, keys, values, pose, rows, mask)
+        else:
+            attended = self._attend(q, keys, values, pose, rows, mask)
         updated = selected + self.out(attended)
         updated = updated + self.feed_forward(self.out_norm(updated))
         return query.index_put((batch_row, query_row), updated)
+
+    @staticmethod
+    def _attend(
+        q: Tensor, keys: Tensor, values: Tensor, pose: Tensor, rows: Tensor, mask: Tensor
+    ) -> Tensor:
+        """The attention core in torch operations (the fused kernels' reference): queries
+        ``q [S, H, D / H]`` over their pairs, key and value the rows ``rows [S, k]`` of ``keys``
+        and ``values [R, D]`` plus the pairs' pose embeddings ``pose [S, k, D]``, where ``mask
+        [S, k]``; returns ``[S, D]`` (zeros for a query with no valid pair)."""
+        pairs, (heads, width) = rows.shape, q.shape[1:]
+        # a row copy per pair (and its backward a row sum)
+        keys = keys.index_select(0, rows.flatten()).view_as(pose)
+        values = values.index_select(0, rows.flatten()).view_as(pose)
+        k = (keys + pose).view(*pairs, heads, width)
+        v = (values + pose).view(*pairs, heads, width)
+        logits = (q[:, None] * k).sum(-1) / math.sqrt(width)  # [S, k, h]
+        logits = logits.masked_fill(~mask[..., None], -math.inf)
+        weights = torch.softmax(logits, dim=1).nan_to_num(0.0)  # a query with no key: zeros
+        return (weights[..., None] * v).sum(1).flatten(-2)
 
 
 class SceneEncoder(nn.Module):
@@ -162,6 +210,8 @@ class SceneEncoder(nn.Module):
             each agent attends to (nearest first); a goal path attends to twice as many tokens
             of the scene.
         goal_pose_station: metres along a goal path to its pose.
+        implementation: the attention core's, ``model.encoder.implementation``
+            (:class:`RelativePoseAttention`).
     """
 
     def __init__(
@@ -173,6 +223,7 @@ class SceneEncoder(nn.Module):
         heads: int = 4,
         lane_neighbours: int = 8,
         goal_pose_station: float = 20.0,
+        implementation: str = "auto",
     ):
         super().__init__()
         if hidden_dim != graph.hidden_dim:
@@ -181,15 +232,19 @@ class SceneEncoder(nn.Module):
                 f"{graph.hidden_dim}"
             )
         self.graph, self.hidden_dim = graph, hidden_dim
+        self.implementation = check_implementation(implementation, IMPLEMENTATION_SETTING)
         agent_steps = history_steps + 1
         self.goal_pose_station = goal_pose_station
         self.agent_in = MLP(agent_steps * AGENT_STEP_FEATURES, hidden_dim, hidden_dim)
         self.agent_type = nn.Embedding(len(AGENT_TYPES), hidden_dim)
         self.lane_in = MLP(2 * lane_points, hidden_dim, hidden_dim)
-        self.lane_lane = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
-        self.agent_lane = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
-        self.agent_agent = RelativePoseAttention(hidden_dim, heads, lane_neighbours)
-        self.goal_scene = RelativePoseAttention(hidden_dim, heads, 2 * lane_neighbours)
+        stage = functools.partial(
+            RelativePoseAttention, hidden_dim, heads, implementation=implementation
+        )
+        self.lane_lane = stage(lane_neighbours)
+        self.agent_lane = stage(lane_neighbours)
+        self.agent_agent = stage(lane_neighbours)
+        self.goal_scene = stage(2 * lane_neighbours)
 
     def forward(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
         """Returns actor ``[B, D]``, edge ``[B, G, D]`` and goal ``[B, G, D]`` embeddings."""
@@ -235,9 +290,11 @@ class SceneEncoder(nn.Module):
         last = steps - 1 - valid.flip(-1).to(torch.int8).argmax(-1)  # [B, N]
         pose = states.gather(2, last[..., None, None].expand(-1, -1, 1, 5))[:, :, 0, :3]
         mask = valid.any(-1)
-        local = to_pose_frame(states[..., :2], pose)
-        turn = states[..., 2] - pose[..., 2:3]
-        velocity = torch.stack(rotate_into(states[..., 3], states[..., 4], pose[..., 2:3]), -1)
+        # the MLP runs on the neighbours with a usable step only (most slots are padding)
+        states, valid, seen = states[mask], valid[mask], pose[mask]  # [V, H, 5], [V, H], [V, 3]
+        local = to_pose_frame(states[..., :2], seen)
+        turn = states[..., 2] - seen[..., 2:3]
+        velocity = torch.stack(rotate_into(states[..., 3], states[..., 4], seen[..., 2:3]), -1)
         features = (
             torch.cat(
                 [
@@ -250,8 +307,11 @@ class SceneEncoder(nn.Module):
             )
             * valid[..., None]
         )
-        tokens = self.agent_in(features.flatten(-2)) + self.agent_type(batch.neighbour_type.long())
-        return tokens * mask[..., None], pose * mask[..., None], mask
+        encoded = self.agent_in(features.flatten(-2)) + self.agent_type(
+            batch.neighbour_type[mask].long()
+        )
+        tokens = encoded.new_zeros(*mask.shape, encoded.shape[-1]).index_put((mask,), encoded)
+        return tokens, pose * mask[..., None], mask
 
     def _lanes(self, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
         """Lane tokens ``[B, L, D]``, poses ``[B, L, 3]`` (midpoint, first-to-last direction)

@@ -27,6 +27,7 @@ Free-form: nothing ties the trajectories to the road or bounds their curvature o
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,8 @@ class ProposeRefine(nn.Module):
         future_steps: T, predicted steps per mode.
         dt: seconds per future step.
         num_modes: K, modes per actor.
-        heads: attention heads of the decoder's attention stages.
+        heads: attention heads of the decoder's attention stages (their core's implementation
+            the encoder's, ``model.encoder.implementation``).
         controls: control points per mode of the displacement spline
             (:func:`trajectory_basis`), at least 1; capped at T.
     """
@@ -95,12 +97,13 @@ class ProposeRefine(nn.Module):
             "basis", trajectory_basis(future_steps, self.controls), persistent=False
         )
         self.mode_queries = nn.Parameter(0.1 * torch.randn(num_modes, hidden_dim))
-        self.propose_scene = RelativePoseAttention(hidden_dim, heads)
-        self.propose_modes = RelativePoseAttention(hidden_dim, heads)
+        stage = functools.partial(
+            RelativePoseAttention, hidden_dim, heads, implementation=encoder.implementation
+        )
+        self.propose_scene, self.propose_modes = stage(), stage()
         self.proposal = _zero_last_layer(MLP(hidden_dim, hidden_dim, 2 * self.controls))
         self.embed_proposal = MLP(2 * future_steps, hidden_dim, hidden_dim)
-        self.refine_scene = RelativePoseAttention(hidden_dim, heads)
-        self.refine_modes = RelativePoseAttention(hidden_dim, heads)
+        self.refine_scene, self.refine_modes = stage(), stage()
         self.refinement = _zero_last_layer(MLP(hidden_dim, hidden_dim, 2 * self.controls))
         self.score = MLP(hidden_dim, hidden_dim, 1)
 
