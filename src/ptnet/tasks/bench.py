@@ -1,5 +1,7 @@
 """Speed benchmarks that print ratios: ``python -m ptnet.tasks.bench [figures=[1,6]] [...]``
-(``conf/bench.yaml``; the figures: :mod:`ptnet.tools.bench`, :mod:`ptnet.tools.bench_data`)."""
+(``conf/bench.yaml``; the figures: :mod:`ptnet.tools.bench`, :mod:`ptnet.tools.bench_data`;
+``processes=N``: in N fresh processes, each row's ratios summarized,
+:mod:`ptnet.tools.bench_report`)."""
 
 from __future__ import annotations
 
@@ -9,8 +11,10 @@ import time
 from pathlib import Path
 
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from ptnet.config_checks import require_count
 from ptnet.runtime import hydra_entry, set_threads
 from ptnet.tools.bench import (
     bench_config,
@@ -21,6 +25,7 @@ from ptnet.tools.bench import (
     town_test_batch,
 )
 from ptnet.tools.bench_data import bench_av2, bench_cache, bench_data, bench_scale
+from ptnet.tools.bench_report import run_processes, summary_lines
 
 FIGURES = tuple(range(1, 11))
 
@@ -30,6 +35,20 @@ def run(cfg: DictConfig) -> None:
     figures = set(cfg.figures)
     if not figures <= set(FIGURES):
         raise ValueError(f"figures must be among {list(FIGURES)}, got {sorted(figures)}")
+    processes = require_count("processes", cfg.processes, 1, noun="process count")
+    if processes > 1:
+        start = time.perf_counter()
+        overrides = [
+            override
+            for override in HydraConfig.get().overrides.task
+            if not override.startswith("processes=")
+        ]
+        runs = run_processes(overrides, processes)
+        print(f"=== each row over the {processes} processes (ratio: median, range)")
+        for line in summary_lines(runs):
+            print(line)
+        print(f"benchmark done in {time.perf_counter() - start:.0f} s")
+        return
     for name in ("lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.WARNING)
     print(f"torch {torch.__version__}, {os.cpu_count()} cores, median of {cfg.repeats}")

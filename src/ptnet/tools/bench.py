@@ -75,6 +75,7 @@ from ptnet.data.sources.synthetic.generate import generate_scenarios
 from ptnet.losses.goal_modes import GoalModeLoss
 from ptnet.models.nets.ptnet import PTNet
 from ptnet.runtime import config_dir, set_threads
+from ptnet.tools.bench_report import report
 
 ACTORS, GOALS, MODES = 64, 6, 3
 
@@ -106,40 +107,6 @@ def paired_median_seconds(
             call()
             timed.append(time.perf_counter() - start)
     return statistics.median(times[0]), statistics.median(times[1])
-
-
-def report(
-    name: str,
-    value: float | None,
-    reference: float | None,
-    target: float | None,
-    unit="ms",
-    at_least: bool = False,
-) -> str:
-    """One line: the figure, its reference, the ratio and whether it meets ``target`` (at
-    most; ``at_least``: at least). A missing or negative figure, or a missing reference or
-    one that prints as 0.00, prints "n/a" for the ratio and the run goes on."""
-    scale = 1e3 if unit == "ms" else 1.0
-
-    def shown(figure: float | None) -> str:
-        return "      n/a" if figure is None else f"{figure * scale:9.2f}"
-
-    # a reference that prints as 0.00 (e.g. a peak already reached before the step) has no ratio
-    measured = (
-        value is not None and reference is not None and value >= 0 and reference * scale >= 0.005
-    )
-    ratio = value / reference if measured else None
-    goal = "" if target is None else f" (target {'>=' if at_least else '<='} {target})"
-    verdict = ""
-    if ratio is not None and target is not None:
-        met = ratio >= target if at_least else ratio <= target
-        verdict = " ok" if met else f" MISSES {target}x"
-    line = (
-        f"{name:<58} {shown(value)} {unit} vs {shown(reference)} {unit}  "
-        f"ratio {'  n/a' if ratio is None else f'{ratio:5.2f}'}{goal}{verdict}"
-    )
-    print(line, flush=True)
-    return line
 
 
 def bench_config(*overrides: str):

@@ -20,10 +20,10 @@ from ptnet.tools.bench import (
     default_datamodule,
     median_seconds,
     paired_median_seconds,
-    report,
     trainer_seconds_per_batch,
     training_step,
 )
+from ptnet.tools.bench_report import report
 
 TRAINER_ROUNDS = 3
 """Runs of each trainer loop in figure 8, in turns (one run's it/s moves by 5-10 % on this
