@@ -31,7 +31,7 @@ import torch
 from numba import njit, prange
 from torch import Tensor
 
-from ptnet.models.decoders.pure_pursuit_fused import _half_angle_cos_sin, _tanh
+from ptnet.models.decoders.pure_pursuit_fused import _half_angle_cos_sin, _tanh, numpy_view
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -91,10 +91,6 @@ def _offset_backward(normals, intervals, fractions, grad, grad_knots):
             grad_knots[s, n, k + 1] += high_sum
 
 
-def _array(tensor: Tensor) -> np.ndarray:
-    return tensor.detach().contiguous().numpy()
-
-
 def _refuse_data_gradients(ctx, names: dict[int, str]) -> None:
     wanted = [name for index, name in names.items() if ctx.needs_input_grad[index]]
     if wanted:
@@ -110,13 +106,13 @@ class FusedOffsetPaths(torch.autograd.Function):
     @staticmethod
     def forward(ctx, paths, knots, normals, stations, knot_stations):
         _refuse_data_gradients(ctx, {2: "normals", 3: "stations", 4: "knot_stations"})
-        points, normals = _array(paths), _array(normals)
+        points, normals = numpy_view(paths), numpy_view(normals)
         intervals = np.empty(points.shape[:2], dtype=np.int64)
         fractions = np.empty(points.shape[:2])
         out = np.empty((*knots.shape[:2], *points.shape[1:]), dtype=points.dtype)
-        knot_values, knot_stations = _array(knots), _array(knot_stations.double())
+        knot_values, knot_stations = numpy_view(knots), numpy_view(knot_stations.double())
         _offset_forward(
-            points, normals, _array(stations), knot_values, knot_stations, intervals, fractions,
+            points, normals, numpy_view(stations), knot_values, knot_stations, intervals, fractions,
             out,
         )  # fmt: skip
         ctx.arrays, ctx.knots_shape, ctx.knots_dtype = (
@@ -133,7 +129,7 @@ class FusedOffsetPaths(torch.autograd.Function):
         grad_knots = None
         if want_knots:
             accumulated = np.zeros(ctx.knots_shape)
-            _offset_backward(*ctx.arrays, _array(grad), accumulated)
+            _offset_backward(*ctx.arrays, numpy_view(grad), accumulated)
             grad_knots = torch.from_numpy(accumulated).to(ctx.knots_dtype)
         return grad_paths, grad_knots, None, None, None
 
@@ -308,7 +304,7 @@ class FusedBentPaths(torch.autograd.Function):
     @staticmethod
     def forward(ctx, paths, raw, stations, knot_stations, bound, clip, min_length):
         _refuse_data_gradients(ctx, {0: "base paths", 2: "stations", 3: "knot_stations"})
-        points = _array(paths)
+        points = numpy_view(paths)
         rows, modes, count = points.shape[0], raw.shape[1], points.shape[1]
         interior = max(count - 2, 0)
         geometry = np.empty((rows, 5, interior))
@@ -320,8 +316,8 @@ class FusedBentPaths(torch.autograd.Function):
         ctx.raw_shape, ctx.raw_dtype = raw.shape, raw.dtype
         if rows:  # training often rolls out no map-free goal: no kernel launch then
             _bend_forward(
-                points, _array(stations), _array(raw), _array(knot_stations.double()), bound,
-                clip, min_length, geometry, knots, lifts, rotations, out,
+                points, numpy_view(stations), numpy_view(raw), numpy_view(knot_stations.double()),
+                bound, clip, min_length, geometry, knots, lifts, rotations, out,
             )  # fmt: skip
         return torch.from_numpy(out)
 
@@ -331,7 +327,7 @@ class FusedBentPaths(torch.autograd.Function):
         if ctx.needs_input_grad[1]:
             accumulated = np.zeros(ctx.raw_shape)
             if accumulated.size:
-                _bend_backward(*ctx.arrays, _array(grad), accumulated)
+                _bend_backward(*ctx.arrays, numpy_view(grad), accumulated)
             grad_raw = torch.from_numpy(accumulated).to(ctx.raw_dtype)
         return None, grad_raw, None, None, None, None, None
 

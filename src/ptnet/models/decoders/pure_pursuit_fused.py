@@ -66,6 +66,12 @@ def _start_numba_threads() -> None:
 _start_numba_threads()
 
 
+def numpy_view(tensor: Tensor) -> np.ndarray:
+    """``tensor``'s values as a contiguous numpy array for the kernels (a view where it is
+    contiguous already; no autograd history)."""
+    return tensor.detach().contiguous().numpy()
+
+
 class Law(NamedTuple):
     """Everything the kernels need besides the tensors (see ``pure_pursuit_rollout``)."""
 

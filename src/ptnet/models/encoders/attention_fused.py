@@ -28,9 +28,9 @@ import numba
 import numpy as np
 import torch
 from numba import njit, prange
-from torch import Tensor
 
-from ptnet.models.decoders import pure_pursuit_fused  # noqa: F401  (starts numba's threads)
+# importing the rollout's kernels starts numba's threads, keeping torch's thread count
+from ptnet.models.decoders.pure_pursuit_fused import numpy_view
 
 REASSOCIATE = {"reassoc", "contract", "arcp", "nsz"}
 """numba's fastmath flags here: the sums may be reordered (vectorised), NaN and infinity keep
@@ -123,10 +123,6 @@ def _attend_backward(
                         grad_query[s, h, w] += logit * (keys[r, c] + pose[s, j, c])
 
 
-def _array(tensor: Tensor) -> np.ndarray:
-    return tensor.detach().contiguous().numpy()
-
-
 class FusedRelativePoseAttention(torch.autograd.Function):
     """``(query [S, H, D / H], keys [R, D], values [R, D], pose [S, k, D], rows [S, k], mask
     [S, k])`` to the attended values ``[S, D]``: query ``s`` attends over its pairs ``j``,
@@ -141,12 +137,12 @@ class FusedRelativePoseAttention(torch.autograd.Function):
         inputs = (query, keys, values, pose)
         wide = any(tensor.dtype == torch.float64 for tensor in inputs)
         compute = torch.float64 if wide else torch.float32  # half precision (autocast) too
-        arrays = (*(_array(tensor.to(compute)) for tensor in inputs), _array(rows))
+        arrays = (*(numpy_view(tensor.to(compute)) for tensor in inputs), numpy_view(rows))
         query_values, pose_values = arrays[0], arrays[3]
         weights = np.empty((*pose_values.shape[:2], query_values.shape[1]), pose_values.dtype)
         out = np.empty((pose_values.shape[0], pose_values.shape[2]), pose_values.dtype)
         scale = 1.0 / math.sqrt(query_values.shape[2])
-        _attend_forward(*arrays, _array(mask), scale, weights, out)
+        _attend_forward(*arrays, numpy_view(mask), scale, weights, out)
         ctx.arrays, ctx.scale = (*arrays, weights), scale
         return torch.from_numpy(out)
 
@@ -158,7 +154,7 @@ class FusedRelativePoseAttention(torch.autograd.Function):
         grad_keys = np.zeros((blocks, *keys.shape), keys.dtype)
         grad_values = np.zeros((blocks, *values.shape), values.dtype)
         _attend_backward(
-            query, keys, values, pose, rows, weights, _array(grad), ctx.scale, grad_query,
+            query, keys, values, pose, rows, weights, numpy_view(grad), ctx.scale, grad_query,
             grad_keys, grad_values, grad_pose,
         )  # fmt: skip
         return (

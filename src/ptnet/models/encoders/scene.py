@@ -232,7 +232,7 @@ class SceneEncoder(nn.Module):
                 f"{graph.hidden_dim}"
             )
         self.graph, self.hidden_dim = graph, hidden_dim
-        self.implementation = check_implementation(implementation, IMPLEMENTATION_SETTING)
+        self.implementation = implementation  # checked by the stages; propose_refine's follow it
         agent_steps = history_steps + 1
         self.goal_pose_station = goal_pose_station
         self.agent_in = MLP(agent_steps * AGENT_STEP_FEATURES, hidden_dim, hidden_dim)
