@@ -15,6 +15,7 @@ from ptnet.models.decoders.map_free_path import BASE_CLIP, MIN_LENGTH, Curvature
 from ptnet.models.decoders.path_fused import (
     FusedBentPaths,
     FusedOffsetPaths,
+    fused_bent_paths,
     fused_offset_paths,
 )
 from tests.test_map_free_path import arc_paths
@@ -143,6 +144,30 @@ def test_fused_bent_paths_equal_the_torch_expressions_values_and_gradients(bound
     (reference_grad,) = torch.autograd.grad((reference * weights).sum(), raw)
     assert reference_grad.abs().max() > 1.0
     torch.testing.assert_close(fused_grad, reference_grad, rtol=1e-9, atol=1e-9)
+
+
+def test_float32_inputs_are_computed_in_float64_and_rounded_once():
+    """Both kernels read and write float32 but compute in float64: the offset and the bent
+    paths and the gradients of their knots and raw values equal, to the bit, the float64
+    kernels' on the same values rounded to float32."""
+    generator = torch.Generator().manual_seed(5)
+    paths, knots, normals, stations = (t.float() for t in offset_inputs(generator, points=166))
+    weights = torch.randn(*knots.shape[:3], paths.shape[-2], 2, generator=generator)
+    results = {}
+    for dtype in (torch.float32, torch.float64):
+        base, values = paths.to(dtype), knots.to(dtype).detach().requires_grad_()
+        offset = fused_offset_paths(base, values, normals.to(dtype), stations, KNOT_STATIONS)
+        bent = fused_bent_paths(
+            base, values[..., 1:], stations, KNOT_STATIONS, 0.2, BASE_CLIP, MIN_LENGTH
+        )
+        grads = (
+            torch.autograd.grad((out * weights.to(dtype)).sum(), values)[0]
+            for out in (offset, bent)
+        )
+        results[dtype] = (offset, bent, *grads)
+    for got, want in zip(results[torch.float32], results[torch.float64], strict=True):
+        assert got.dtype == torch.float32
+        assert torch.equal(got, want.to(torch.float32))
 
 
 def test_fused_bent_paths_of_no_rows_and_of_two_point_paths():

@@ -245,6 +245,31 @@ def test_float32_inputs_give_float32_outputs_and_gradients_close_to_the_referenc
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_float32_inputs_are_computed_in_float64_and_rounded_once(substeps):
+    """The kernels read and write float32 themselves but compute in float64: outputs and
+    gradients equal, to the bit, the float64 rollout of the same values rounded to float32
+    (shared paths, several sim steps per output and an unread output included)."""
+    curvature = torch.tensor([[0.03], [-0.12]]).expand(2, 70)
+    paths = polyline(curvature, back=3.0, lateral=0.6)[:, None]  # each shared by 3 modes
+    accelerations = torch.linspace(-4.0, 3.0, 6 * 25).reshape(2, 3, 25)
+    speed = torch.tensor([[3.0, 4.5, 6.0], [12.5, 11.0, 14.0]])  # one per lane: no sums
+    generator = torch.Generator().manual_seed(1)
+    weights = [torch.randn(2, 3, 25, *tail, generator=generator) for tail in ((2,), (), (), ())]
+    results = {}
+    for dtype in (torch.float32, torch.float64):
+        inputs = [t.to(dtype).detach().requires_grad_() for t in (paths, accelerations, speed)]
+        result = pure_pursuit_rollout(
+            *inputs, output_dt=0.1 * substeps, sim_dt=0.1, implementation="fused"
+        )
+        weighted = zip(result[:4], weights, strict=True)  # the curvatures not read
+        sum((t * w.to(dtype)).sum() for t, w in weighted).backward()
+        results[dtype] = [*result, *(t.grad for t in inputs)]
+    for got, want in zip(results[torch.float32], results[torch.float64], strict=True):
+        assert got.dtype == torch.float32
+        assert torch.equal(got, want.to(torch.float32))
+
+
 def test_without_grad_the_forward_kernel_alone_gives_the_same_outputs():
     paths = polyline(torch.full((2, 50), -0.04, dtype=torch.float64), back=2.0)
     accelerations = torch.tensor([[1.0] * 20, [-2.0] * 20], dtype=torch.float64)

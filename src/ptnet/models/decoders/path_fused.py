@@ -7,7 +7,8 @@ Both layers are a few arithmetic operations per path point, written in torch as 
 operations on tensors of a few ten thousand elements: below torch's parallel grain size and
 dominated by each operation's fixed cost, forward and backward (they were about 10 % of a
 training step on the bench's batch). Here each is one pass over the points forward and one
-backward, in float64 whatever the input dtype, returned in the input's dtype. The torch
+backward, in float64 whatever the input dtype (each value read as ``np.float64``, see
+:mod:`ptnet.models.decoders.pure_pursuit_fused`), returned in the input's dtype. The torch
 expressions in those modules are the reference (any device, autograd); the tests hold the two
 equal, values and gradients. Gradients flow to the differentiated inputs only (the offset knots
 and the paths; the bend's raw values): the path geometry (normals, stations, base paths) is
@@ -61,7 +62,7 @@ def _offset_forward(paths, normals, stations, knots, knot_stations, intervals, f
         for n in range(knots.shape[1]):
             for i in range(paths.shape[1]):
                 k = intervals[s, i]
-                low = float(knots[s, n, k])
+                low = np.float64(knots[s, n, k])
                 offset = low + fractions[s, i] * (knots[s, n, k + 1] - low)
                 out[s, n, i, 0] = paths[s, i, 0] + offset * normals[s, i, 0]
                 out[s, n, i, 1] = paths[s, i, 1] + offset * normals[s, i, 1]
@@ -83,7 +84,9 @@ def _offset_backward(normals, intervals, fractions, grad, grad_knots):
                     k = intervals[s, i]
                     low_sum = 0.0
                     high_sum = 0.0
-                along = grad[s, n, i, 0] * normals[s, i, 0] + grad[s, n, i, 1] * normals[s, i, 1]
+                grad_x = np.float64(grad[s, n, i, 0])
+                grad_y = np.float64(grad[s, n, i, 1])
+                along = grad_x * normals[s, i, 0] + grad_y * normals[s, i, 1]
                 t = fractions[s, i]
                 low_sum += (1.0 - t) * along
                 high_sum += t * along
@@ -186,12 +189,12 @@ def _bend_geometry(paths, stations, s, knot_stations, bound, clip, min_length, g
     2]`` and ``knots[s] [P - 2]``): the mean length of its two segments, the clipped base
     curvature over the bound (``slope``), the gain ``B (1 - slope^2)``, the clip's change
     ``clipped - base``, and its knot interval and the fraction through it."""
-    before_x = paths[s, 1, 0] - paths[s, 0, 0]
-    before_y = paths[s, 1, 1] - paths[s, 0, 1]
+    before_x = np.float64(paths[s, 1, 0]) - paths[s, 0, 0]
+    before_y = np.float64(paths[s, 1, 1]) - paths[s, 0, 1]
     before_length = sqrt(before_x * before_x + before_y * before_y)
     for i in range(paths.shape[1] - 2):
-        after_x = paths[s, i + 2, 0] - paths[s, i + 1, 0]
-        after_y = paths[s, i + 2, 1] - paths[s, i + 1, 1]
+        after_x = np.float64(paths[s, i + 2, 0]) - paths[s, i + 1, 0]
+        after_y = np.float64(paths[s, i + 2, 1]) - paths[s, i + 1, 1]
         after_length = sqrt(after_x * after_x + after_y * after_y)
         length = 0.5 * (before_length + after_length)
         base = 0.0
@@ -228,7 +231,7 @@ def _bend_forward(
             # next segment's rotation slot (independent per point)
             for i in range(paths.shape[1] - 2):
                 k = knots[s, i]
-                low = 0.0 if k == 0 else float(raw[s, n, k - 1])
+                low = 0.0 if k == 0 else np.float64(raw[s, n, k - 1])
                 lift = _tanh(low + geometry[s, 4, i] * (raw[s, n, k] - low))
                 lifts[s, n, i] = lift
                 slope = geometry[s, 1, i]
@@ -237,8 +240,8 @@ def _bend_forward(
                 step = _half_angle_cos_sin(2.0 * change * geometry[s, 0, i])
                 rotations[s, n, i + 1, 0], rotations[s, n, i + 1, 1] = step
             # then the turns, each the previous one rotated by its step, and the points
-            x = float(paths[s, 0, 0])
-            y = float(paths[s, 0, 1])
+            x = np.float64(paths[s, 0, 0])
+            y = np.float64(paths[s, 0, 1])
             out[s, n, 0, 0] = x
             out[s, n, 0, 1] = y
             cos_turn = 1.0
@@ -253,8 +256,8 @@ def _bend_forward(
                     )
                 rotations[s, n, j, 0] = cos_turn
                 rotations[s, n, j, 1] = sin_turn
-                delta_x = paths[s, j + 1, 0] - paths[s, j, 0]
-                delta_y = paths[s, j + 1, 1] - paths[s, j, 1]
+                delta_x = np.float64(paths[s, j + 1, 0]) - paths[s, j, 0]
+                delta_y = np.float64(paths[s, j + 1, 1]) - paths[s, j, 1]
                 x += cos_turn * delta_x - sin_turn * delta_y
                 y += sin_turn * delta_x + cos_turn * delta_y
                 out[s, n, j + 1, 0] = x
@@ -276,8 +279,8 @@ def _bend_backward(paths, geometry, knots, lifts, rotations, grad, grad_raw):
             for j in range(paths.shape[1] - 2, 0, -1):
                 after_x += grad[s, n, j + 1, 0]
                 after_y += grad[s, n, j + 1, 1]
-                delta_x = paths[s, j + 1, 0] - paths[s, j, 0]
-                delta_y = paths[s, j + 1, 1] - paths[s, j, 1]
+                delta_x = np.float64(paths[s, j + 1, 0]) - paths[s, j, 0]
+                delta_y = np.float64(paths[s, j + 1, 1]) - paths[s, j, 1]
                 cos_turn = rotations[s, n, j, 0]
                 sin_turn = rotations[s, n, j, 1]
                 later_turns += after_x * (-sin_turn * delta_x - cos_turn * delta_y) + after_y * (

@@ -552,9 +552,7 @@ def pure_pursuit_rollout(
             half_step_gain,
             weight,
         )
-        columns = fused.fused_rollout(
-            flat_paths.double(), commands.double(), speed.double(), rows, lookaheads, law
-        )
+        columns = fused.fused_rollout(flat_paths, commands, speed, rows, lookaheads, law)
     else:
         columns = _reference_columns(
             flat_paths,
@@ -570,13 +568,13 @@ def pure_pursuit_rollout(
             end_speed_weight=weight,
             search_window=search_window,
         )
-    _log_lookahead_floor(speed, columns[3], lookaheads.to(columns[3]), half_step_gain, sim_dt)
+    _log_lookahead_floor(speed, columns[2], lookaheads.to(columns[2]), half_step_gain, sim_dt)
     num_steps = accelerations.shape[-1]
-    xs, ys, headings, speeds, accels, curvatures = (
-        column.to(dtype).reshape(*batch, num_steps) for column in columns
+    positions, headings, speeds, accels, curvatures = (
+        column.reshape(*batch, num_steps, *column.shape[2:]) for column in columns
     )
     return RolloutResult(
-        positions=torch.stack([xs, ys], dim=-1),
+        positions=positions,
         headings=headings,
         speeds=speeds,
         accelerations=accels,
@@ -710,8 +708,8 @@ def _reference_columns(
     executes ``commands [R, T]`` (clamped) from ``speed [R]`` along ``flat_paths[rows[r]]``
     (``[M, P, 2]``) with lookahead ``lookahead[r]`` (metres); ``half_step_gain`` (m/s) is half
     the speed a sim step can add and ``end_speed_weight`` the end speed's share in its travel
-    (both 0 for the Euler step). Returns x, y, heading, speed, executed acceleration and
-    curvature, each ``[R, T]``."""
+    (both 0 for the Euler step). Returns the positions ``[R, T, 2]`` and the heading, speed,
+    executed acceleration and curvature, each ``[R, T]`` (the fused kernels' layout)."""
     num_segments = flat_paths.shape[1] - 1
     table = _segment_table(flat_paths)
     row = rows * num_segments
@@ -761,7 +759,8 @@ def _reference_columns(
         if (step + 1) % substeps == 0:
             outputs.append((x, y, heading, speed, accel_sum / substeps, curvature_sum / substeps))
             accel_sum = curvature_sum = torch.zeros_like(x)
-    return tuple(torch.stack(column, dim=-1) for column in zip(*outputs, strict=True))
+    xs, ys, *columns = (torch.stack(column, dim=-1) for column in zip(*outputs, strict=True))
+    return torch.stack([xs, ys], dim=-1), *columns
 
 
 class PurePursuitDecoder(nn.Module):

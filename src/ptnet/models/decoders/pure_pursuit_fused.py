@@ -21,7 +21,13 @@ its cost (libm's calls were more than half of the forward pass).
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
 differentiated), floored per sim step at ``min_lookahead_steps`` travel bounds (not
 differentiated either). The backward pass recomputes each step from that state and runs the step's
-adjoint in reverse order. Both compute in float64 whatever the input dtype.
+adjoint in reverse order. Both compute in float64 whatever the input dtype, but read their
+inputs and write their outputs and gradients in the inputs' own dtype (float32 for the nets;
+numba compiles and caches one version per dtype), the positions as ``[R, T, 2]``: no copy in
+another dtype or layout is made around them, forward or backward (those copies and their
+autograd nodes took about as long as the kernels themselves on the bench's batch). Each value
+read from a float32 array is taken as ``np.float64(...)`` before any arithmetic: numba's
+``float()`` keeps a float32 a float32, and float32 minus float32 is a float32 subtraction.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
 same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
@@ -44,8 +50,8 @@ import torch
 from numba import njit, prange
 from torch import Tensor
 
-COLUMNS = ("x", "y", "heading", "speed", "acceleration", "curvature")
-"""The kernels' output columns, each ``[R, T]``."""
+COLUMNS = ("heading", "speed", "acceleration", "curvature")
+"""The kernels' output columns beside the positions ``[R, T, 2]``, each ``[R, T]``."""
 
 STATE_COLUMNS = 10
 """Values the forward pass saves per sim step: x, y, the heading's cosine and sine, speed, the
@@ -95,10 +101,10 @@ def _segment(paths, m, j, x, y, sq_lookahead):
     delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc)``, with ``rel`` the start relative
     to the actor and ``disc`` the (quarter) discriminant of the segment's line with the
     lookahead circle (radius ``L = sqrt(sq_lookahead)``), ``half_b^2 - sq_len (|rel|^2 - L^2)``."""
-    start_x = paths[m, j, 0]
-    start_y = paths[m, j, 1]
-    delta_x = paths[m, j + 1, 0] - start_x
-    delta_y = paths[m, j + 1, 1] - start_y
+    start_x = np.float64(paths[m, j, 0])
+    start_y = np.float64(paths[m, j, 1])
+    delta_x = np.float64(paths[m, j + 1, 0]) - start_x
+    delta_y = np.float64(paths[m, j + 1, 1]) - start_y
     sq_len = delta_x * delta_x + delta_y * delta_y
     rel_x = start_x - x
     rel_y = start_y - y
@@ -112,8 +118,8 @@ def _ray_segment(paths, m, law):
     """Index of path ``m``'s last segment longer than ``sqrt(min_segment_sq)``, the one that
     extends beyond its end point as a ray; -1 for a path without one."""
     for j in range(paths.shape[1] - 2, -1, -1):
-        delta_x = paths[m, j + 1, 0] - paths[m, j, 0]
-        delta_y = paths[m, j + 1, 1] - paths[m, j, 1]
+        delta_x = np.float64(paths[m, j + 1, 0]) - np.float64(paths[m, j, 0])
+        delta_y = np.float64(paths[m, j + 1, 1]) - np.float64(paths[m, j, 1])
         if delta_x * delta_x + delta_y * delta_y > law.min_segment_sq:
             return j
     return -1
@@ -262,11 +268,13 @@ def _advance(command, speed, curvature, cos_half_bound, cos_half_previous, law):
 
 
 @njit(cache=True, error_model="numpy")
-def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, state, segments, save):
+def _lane_forward(
+    paths, m, commands, r, speed, sq_lookahead, law, positions, columns, state, segments, save
+):  # fmt: skip
     """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``
     (floored per sim step by :func:`_step_sq_lookahead`);
-    writes ``outputs[:, r]`` and, with ``save``, the per-sim-step ``state[r]`` and
-    ``segments[r]``."""
+    writes ``positions[r]`` and ``columns[:, r]`` and, with ``save``, the per-sim-step
+    ``state[r]`` and ``segments[r]``."""
     num_segments = paths.shape[1] - 1
     ray = _ray_segment(paths, m, law)
     x = 0.0
@@ -287,10 +295,10 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         count = num_segments if step == 0 else min(law.window, num_segments)
         step_sq = _step_sq_lookahead(speed, sq_lookahead, law)
         segment, found, fraction = _search(paths, m, ray, segment, count, x, y, step_sq, law)
-        start_x = paths[m, segment, 0]
-        start_y = paths[m, segment, 1]
-        target_x = start_x + fraction * (paths[m, segment + 1, 0] - start_x)
-        target_y = start_y + fraction * (paths[m, segment + 1, 1] - start_y)
+        start_x = np.float64(paths[m, segment, 0])
+        start_y = np.float64(paths[m, segment, 1])
+        target_x = start_x + fraction * (np.float64(paths[m, segment + 1, 0]) - start_x)
+        target_y = start_y + fraction * (np.float64(paths[m, segment + 1, 1]) - start_y)
         steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)
         curvature, turn_bound = steering[8], steering[9]
         cos_half_bound, sin_half_bound = _half_angle_cos_sin(turn_bound)
@@ -323,12 +331,12 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
         speed = new_speed
         sub += 1
         if sub == law.substeps:
-            outputs[0, r, k] = x
-            outputs[1, r, k] = y
-            outputs[2, r, k] = heading
-            outputs[3, r, k] = speed
-            outputs[4, r, k] = accel_sum / law.substeps
-            outputs[5, r, k] = curvature_sum / law.substeps
+            positions[r, k, 0] = x
+            positions[r, k, 1] = y
+            columns[0, r, k] = heading
+            columns[1, r, k] = speed
+            columns[2, r, k] = accel_sum / law.substeps
+            columns[3, r, k] = curvature_sum / law.substeps
             accel_sum = 0.0
             curvature_sum = 0.0
             k += 1
@@ -337,8 +345,8 @@ def _lane_forward(paths, m, commands, r, speed, sq_lookahead, law, outputs, stat
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _forward_kernel(
-    paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, outputs, state,
-    segments, save,
+    paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, positions, columns,
+    state, segments, save,
 ):  # fmt: skip
     """Every lane; lanes ``lane_order[group_starts[g]:group_starts[g + 1]]`` share a path, and
     groups run in parallel."""
@@ -346,8 +354,8 @@ def _forward_kernel(
         for i in range(group_starts[group], group_starts[group + 1]):
             r = lane_order[i]
             _lane_forward(
-                paths, rows[r], commands, r, speed[r], sq_lookaheads[r], law, outputs, state,
-                segments, save,
+                paths, rows[r], commands, r, np.float64(speed[r]), sq_lookaheads[r], law,
+                positions, columns, state, segments, save,
             )  # fmt: skip
 
 
@@ -443,13 +451,13 @@ def _lateral_adjoint(
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _target_adjoint(
-    m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, sq_lookahead,
-    grad_paths,
+    j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, sq_lookahead,
+    grad_path,
 ):  # fmt: skip
-    """Adjoint of ``target = start + fraction delta`` on segment ``j`` of path ``m``, with
-    ``fraction`` the circle's exit when ``found`` (else 1; above 1 on the ray past the path's
-    end, the same expression): adds into ``grad_paths[m, j]`` and ``grad_paths[m, j + 1]`` and
-    returns the updated adjoints of ``x`` and ``y``."""
+    """Adjoint of ``target = start + fraction delta`` on segment ``j`` of the lane's path,
+    with ``fraction`` the circle's exit when ``found`` (else 1; above 1 on the ray past the
+    path's end, the same expression): adds into ``grad_path[j]`` and ``grad_path[j + 1]``
+    (that path's gradient, ``[P, 2]``) and returns the updated adjoints of ``x`` and ``y``."""
     _, _, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = geometry
     adj_start_x = adj_target_x
     adj_start_y = adj_target_y
@@ -474,20 +482,21 @@ def _target_adjoint(
         adj_start_y += adj_rel_y
         adj_x -= adj_rel_x
         adj_y -= adj_rel_y
-    grad_paths[m, j, 0] += adj_start_x - adj_delta_x
-    grad_paths[m, j, 1] += adj_start_y - adj_delta_y
-    grad_paths[m, j + 1, 0] += adj_delta_x
-    grad_paths[m, j + 1, 1] += adj_delta_y
+    grad_path[j, 0] += adj_start_x - adj_delta_x
+    grad_path[j, 1] += adj_start_y - adj_delta_y
+    grad_path[j + 1, 0] += adj_delta_x
+    grad_path[j + 1, 1] += adj_delta_y
     return adj_x, adj_y
 
 
 @njit(cache=True, error_model="numpy")
 def _lane_backward(
-    paths, m, commands, r, sq_lookahead, law, state, segments, grads, grad_paths, grad_commands,
+    paths, m, commands, r, sq_lookahead, law, state, segments, grads, grad_path, grad_commands,
     grad_speed,
 ):  # fmt: skip
-    """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads[:, r]``:
-    adds into ``grad_paths[m]`` and writes ``grad_commands[r]`` and ``grad_speed[r]``. Each
+    """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads``
+    (:class:`OutputGradients`, their lane ``r``): adds into ``grad_path`` (path ``m``'s
+    gradient, ``[P, 2]`` float64) and writes ``grad_commands[r]`` and ``grad_speed[r]``. Each
     sim step, in reverse order, is recomputed from its saved state and then differentiated
     backwards through the speed update, the motion, the saturation, the curvature limit, the
     lateral offset and the target point."""
@@ -498,17 +507,22 @@ def _lane_backward(
     adj_heading = 0.0
     adj_speed = 0.0
     adj_previous_turn = 0.0
+    # The command's adjoint summed over its output step's sim steps.
+    adj_command_sum = 0.0
     # The output step k and the sim step's place in it, counted down.
     k = commands.shape[1] - 1
     sub = substeps - 1
     for step in range(commands.shape[1] * substeps - 1, -1, -1):
         if sub == substeps - 1:
-            adj_x += grads[0, r, k]
-            adj_y += grads[1, r, k]
-            adj_heading += grads[2, r, k]
-            adj_speed += grads[3, r, k]
-        adj_accel_sum = grads[4, r, k] / substeps
-        adj_curvature = grads[5, r, k] / substeps
+            if grads.present[0]:
+                adj_x += grads.positions[r, k, 0]
+                adj_y += grads.positions[r, k, 1]
+            if grads.present[1]:
+                adj_heading += grads.heading[r, k]
+            if grads.present[2]:
+                adj_speed += grads.speed[r, k]
+        adj_accel_sum = grads.acceleration[r, k] / substeps if grads.present[3] else 0.0
+        adj_curvature = grads.curvature[r, k] / substeps if grads.present[4] else 0.0
 
         # The step again, from its saved state.
         x = state[r, step, 0]
@@ -540,7 +554,7 @@ def _lane_backward(
         adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
             adj_speed, adj_accel_sum, adj_travel, commands[r, k], half_bound, half_previous, law
         )
-        grad_commands[r, k] += adj_command
+        adj_command_sum += adj_command
         adj_curvature += adj_turn_bound * travel_bound
         adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, step_sq)
         adj_speed_bound, adj_travel_bound = _limit_adjoint(
@@ -553,11 +567,13 @@ def _lane_backward(
             cos_h, sin_h,
         )  # fmt: skip
         adj_x, adj_y = _target_adjoint(
-            m, j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, step_sq,
-            grad_paths,
+            j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, step_sq,
+            grad_path,
         )  # fmt: skip
         sub -= 1
         if sub < 0:
+            grad_commands[r, k] = adj_command_sum
+            adj_command_sum = 0.0
             k -= 1
             sub = substeps - 1
     grad_speed[r] = adj_speed
@@ -568,15 +584,19 @@ def _backward_kernel(
     paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments, grads,
     grad_paths, grad_commands, grad_speed,
 ):  # fmt: skip
-    """Adjoint of :func:`_forward_kernel`; a path's lanes run on one thread, so no two threads
-    add to the same path gradient."""
+    """Adjoint of :func:`_forward_kernel`; a path's lanes run on one thread, each adding into
+    the path's gradient in float64, which is written to ``grad_paths`` (its dtype) once they
+    are done."""
     for group in prange(group_starts.shape[0] - 1):
+        m = rows[lane_order[group_starts[group]]]
+        grad_path = np.zeros((paths.shape[1], 2))
         for i in range(group_starts[group], group_starts[group + 1]):
             r = lane_order[i]
             _lane_backward(
-                paths, rows[r], commands, r, sq_lookaheads[r], law, state, segments, grads,
-                grad_paths, grad_commands, grad_speed,
+                paths, m, commands, r, sq_lookaheads[r], law, state, segments, grads, grad_path,
+                grad_commands, grad_speed,
             )  # fmt: skip
+        grad_paths[m] = grad_path
 
 
 def _lane_groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -588,13 +608,35 @@ def _lane_groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lane_order.astype(np.int64), group_starts
 
 
-def _float64(tensor: Tensor) -> np.ndarray:
-    return tensor.detach().to(torch.float64).contiguous().numpy()
+class OutputGradients(NamedTuple):
+    """The backward kernel's output gradients, in the outputs' dtype: ``positions [R, T, 2]``
+    and the :data:`COLUMNS` ``[R, T]``; ``present [5]`` (bool) says which of the five autograd
+    passed (an absent one is a ``[1, 1(, 2)]`` placeholder that is not read)."""
+
+    positions: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    acceleration: np.ndarray
+    curvature: np.ndarray
+    present: np.ndarray
+
+
+def _output_gradients(grad_outputs: tuple, dtype: torch.dtype) -> OutputGradients:
+    """:class:`OutputGradients` in ``dtype`` of autograd's ``grad_outputs`` (five tensors or
+    None)."""
+    present = np.array([grad is not None for grad in grad_outputs])
+    placeholders = (torch.zeros(1, 1, 2, dtype=dtype), *(torch.zeros(1, 1, dtype=dtype),) * 4)
+    arrays = [
+        numpy_view((placeholder if grad is None else grad).to(dtype))
+        for grad, placeholder in zip(grad_outputs, placeholders, strict=True)
+    ]
+    return OutputGradients(*arrays, present)
 
 
 def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
-    """The forward kernel on numpy inputs (``sq_lookaheads [R]``, each lane's squared
-    lookahead): ``[6, R, T]`` outputs, the saved state
+    """The forward kernel on numpy inputs (``paths``, ``commands`` and ``speed`` of one dtype;
+    ``sq_lookaheads [R]``, each lane's squared lookahead): the positions ``[R, T, 2]`` and the
+    :data:`COLUMNS` ``[4, R, T]`` in the inputs' dtype, the saved state
     ``[R, steps, STATE_COLUMNS]`` (x, y, cosine and sine of the heading, speed, cosine and sine
     of half the previous turn, the steering's tanh, cosine and sine of half the turn bound) and
     segment codes
@@ -602,50 +644,66 @@ def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bo
     ``save``) and the lane grouping."""
     lanes, num_steps = commands.shape
     saved = lanes if save else 0
-    outputs = np.empty((len(COLUMNS), lanes, num_steps))
+    positions = np.empty((lanes, num_steps, 2), paths.dtype)
+    columns = np.empty((len(COLUMNS), lanes, num_steps), paths.dtype)
     state = np.empty((saved, num_steps * law.substeps, STATE_COLUMNS))
     segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
     lane_order, group_starts = _lane_groups(rows)
     _forward_kernel(
-        paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, outputs,
-        state, segments, save,
+        paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, positions,
+        columns, state, segments, save,
     )  # fmt: skip
-    return outputs, state, segments, lane_order, group_starts
+    return positions, columns, state, segments, lane_order, group_starts
+
+
+def _kernel_inputs(paths, commands, initial_speed, rows, lookaheads) -> tuple:
+    """The numpy arrays the kernels read: ``paths``, ``commands`` and ``initial_speed`` in
+    ``paths``' dtype (views where they are contiguous in it already), the rows as int64 and
+    the squared lookaheads in float64."""
+    dtype = paths.dtype
+    return (
+        numpy_view(paths),
+        rows.detach().to(torch.int64).contiguous().numpy(),
+        numpy_view(commands.to(dtype)),
+        numpy_view(initial_speed.to(dtype)),
+        lookaheads.detach().to(torch.float64).numpy() ** 2,
+    )
 
 
 class FusedRollout(torch.autograd.Function):
     """``(paths [M, P, 2], commands [R, T], initial_speed [R], rows [R], lookaheads [R], law)``
-    to the six :data:`COLUMNS`, each ``[R, T]`` float64: lane ``r`` executes the (already
-    clamped) commanded accelerations ``commands[r]`` along path ``rows[r]`` with lookahead
-    ``lookaheads[r]`` (metres). Differentiable in paths, commands and initial speed through the
-    hand-derived adjoint (not in the lookaheads)."""
+    to the positions ``[R, T, 2]`` and the four :data:`COLUMNS`, each ``[R, T]``, in ``paths``'
+    dtype (float32 or float64; the commands and speeds are read in it): lane ``r`` executes the
+    (already clamped) commanded accelerations ``commands[r]`` along path ``rows[r]`` with
+    lookahead ``lookaheads[r]`` (metres). Differentiable in paths, commands and initial speed
+    through the hand-derived adjoint (not in the lookaheads)."""
 
     @staticmethod
     def forward(ctx, paths, commands, initial_speed, rows, lookaheads, law):
-        inputs = (_float64(paths), rows.detach().to(torch.int64).contiguous().numpy())
-        commands_np = _float64(commands)
-        sq_lookaheads = _float64(lookaheads) ** 2
-        outputs, state, segments, lane_order, group_starts = _run_forward(
-            *inputs, commands_np, _float64(initial_speed), sq_lookaheads, law, save=True
+        paths_np, rows_np, commands_np, speed_np, sq_lookaheads = _kernel_inputs(
+            paths, commands, initial_speed, rows, lookaheads
         )
-        ctx.kernel_inputs = (*inputs, lane_order, group_starts, commands_np, sq_lookaheads, law)
+        positions, columns, state, segments, lane_order, group_starts = _run_forward(
+            paths_np, rows_np, commands_np, speed_np, sq_lookaheads, law, save=True
+        )
+        ctx.kernel_inputs = (
+            paths_np, rows_np, lane_order, group_starts, commands_np, sq_lookaheads, law
+        )  # fmt: skip
         ctx.saved_state = (state, segments)
-        return tuple(torch.from_numpy(column) for column in outputs)
+        ctx.dtype = paths.dtype
+        return torch.from_numpy(positions), *(torch.from_numpy(column) for column in columns)
 
     @staticmethod
     def backward(ctx, *grad_outputs):
         paths, rows, lane_order, group_starts, commands, sq_lookaheads, law = ctx.kernel_inputs
         state, segments = ctx.saved_state
-        grads = np.zeros((len(COLUMNS), *commands.shape))
-        for column, grad in enumerate(grad_outputs):
-            if grad is not None:
-                grads[column] = _float64(grad)
-        grad_paths = np.zeros(paths.shape)
-        grad_commands = np.zeros(commands.shape)
-        grad_speed = np.zeros(commands.shape[0])
+        every_path = len(group_starts) - 1 == paths.shape[0]
+        grad_paths = (np.empty if every_path else np.zeros)(paths.shape, paths.dtype)
+        grad_commands = np.empty(commands.shape, paths.dtype)
+        grad_speed = np.empty(commands.shape[0], paths.dtype)
         _backward_kernel(
             paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments,
-            grads, grad_paths, grad_commands, grad_speed,
+            _output_gradients(grad_outputs, ctx.dtype), grad_paths, grad_commands, grad_speed,
         )  # fmt: skip
         return (
             torch.from_numpy(grad_paths),
@@ -665,34 +723,28 @@ def fused_rollout(
     lookaheads: Tensor,
     law: Law,
 ) -> tuple[Tensor, ...]:
-    """The six :data:`COLUMNS` (``[R, T]`` float64) of :class:`FusedRollout`; where autograd is
-    not needed (no grad mode, or no input requires grad) the forward kernel runs alone and
-    saves nothing."""
+    """The positions ``[R, T, 2]`` and the four :data:`COLUMNS` ``[R, T]`` of
+    :class:`FusedRollout`, in ``paths``' dtype; where autograd is not needed (no grad mode, or
+    no input requires grad) the forward kernel runs alone and saves nothing."""
     if torch.is_grad_enabled() and any(t.requires_grad for t in (paths, commands, initial_speed)):
         return FusedRollout.apply(paths, commands, initial_speed, rows, lookaheads, law)
-    outputs = _run_forward(
-        _float64(paths),
-        rows.detach().to(torch.int64).contiguous().numpy(),
-        _float64(commands),
-        _float64(initial_speed),
-        _float64(lookaheads) ** 2,
-        law,
-        save=False,
-    )[0]
-    return tuple(torch.from_numpy(column) for column in outputs)
+    inputs = _kernel_inputs(paths, commands, initial_speed, rows, lookaheads)
+    positions, columns = _run_forward(*inputs, law, save=False)[:2]
+    return torch.from_numpy(positions), *(torch.from_numpy(column) for column in columns)
 
 
 def warm_up() -> float:
-    """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (any
-    law values: the kernels' types do not depend on them); returns the seconds it took."""
+    """Compile both kernels, or load them from numba's disk cache, on a one-lane rollout (the
+    kernels' types are the nets': float32 inputs; any law values, the types do not depend on
+    them); returns the seconds it took."""
     start = time.perf_counter()
     law = Law(1, 4, 0.1, 0.295, 9.0, 0.4, 0.5, 1e-6, 1e-6, 1.5, 2.0, 1e-6)
-    path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None].double()
-    commands = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
-    speed = torch.ones(1, dtype=torch.float64)
-    rows, lookaheads = torch.zeros(1, dtype=torch.long), torch.full((1,), 5.0, dtype=torch.float64)
-    columns = fused_rollout(path, commands, speed, rows, lookaheads, law)
-    columns[0].sum().backward()
+    path = torch.stack([torch.arange(20.0), torch.zeros(20)], dim=-1)[None]
+    commands = torch.zeros(1, 2, requires_grad=True)
+    speed = torch.ones(1)
+    rows, lookaheads = torch.zeros(1, dtype=torch.long), torch.full((1,), 5.0)
+    positions = fused_rollout(path, commands, speed, rows, lookaheads, law)[0]
+    positions.sum().backward()
     return time.perf_counter() - start
 
 
