@@ -582,21 +582,31 @@ def _lane_backward(
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _backward_kernel(
     paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments, grads,
-    grad_paths, grad_commands, grad_speed,
+    grad_paths, grad_commands, grad_speed, scratch,
 ):  # fmt: skip
-    """Adjoint of :func:`_forward_kernel`; a path's lanes run on one thread, each adding into
-    the path's gradient in float64, which is written to ``grad_paths`` (its dtype) once they
-    are done."""
-    for group in prange(group_starts.shape[0] - 1):
-        m = rows[lane_order[group_starts[group]]]
-        grad_path = np.zeros((paths.shape[1], 2))
-        for i in range(group_starts[group], group_starts[group + 1]):
-            r = lane_order[i]
-            _lane_backward(
-                paths, m, commands, r, sq_lookaheads[r], law, state, segments, grads, grad_path,
-                grad_commands, grad_speed,
-            )  # fmt: skip
-        grad_paths[m] = grad_path
+    """Adjoint of :func:`_forward_kernel`. The path groups are split into ``len(scratch)``
+    even runs, which run in parallel; a group's lanes add into the path's gradient in float64
+    (``scratch[run] [P, 2]``, the run's buffer), which is written to ``grad_paths`` (its dtype)
+    once they are done. Element loops rather than array expressions and no allocation inside
+    the parallel loop: numba compiles those as nested parallel loops, seconds more to build."""
+    groups = group_starts.shape[0] - 1
+    runs = scratch.shape[0]
+    for run in prange(runs):
+        grad_path = scratch[run]
+        for group in range(run * groups // runs, (run + 1) * groups // runs):
+            m = rows[lane_order[group_starts[group]]]
+            for point in range(paths.shape[1]):
+                grad_path[point, 0] = 0.0
+                grad_path[point, 1] = 0.0
+            for i in range(group_starts[group], group_starts[group + 1]):
+                r = lane_order[i]
+                _lane_backward(
+                    paths, m, commands, r, sq_lookaheads[r], law, state, segments, grads,
+                    grad_path, grad_commands, grad_speed,
+                )  # fmt: skip
+            for point in range(paths.shape[1]):
+                grad_paths[m, point, 0] = grad_path[point, 0]
+                grad_paths[m, point, 1] = grad_path[point, 1]
 
 
 def _lane_groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -701,9 +711,11 @@ class FusedRollout(torch.autograd.Function):
         grad_paths = (np.empty if every_path else np.zeros)(paths.shape, paths.dtype)
         grad_commands = np.empty(commands.shape, paths.dtype)
         grad_speed = np.empty(commands.shape[0], paths.dtype)
+        runs = max(min(numba.get_num_threads(), len(group_starts) - 1), 1)
         _backward_kernel(
             paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments,
             _output_gradients(grad_outputs, ctx.dtype), grad_paths, grad_commands, grad_speed,
+            np.empty((runs, paths.shape[1], 2)),
         )  # fmt: skip
         return (
             torch.from_numpy(grad_paths),
