@@ -25,9 +25,10 @@ adjoint in reverse order. Both compute in float64 whatever the input dtype, but 
 inputs and write their outputs and gradients in the inputs' own dtype (float32 for the nets;
 numba compiles and caches one version per dtype), the positions as ``[R, T, 2]``: no copy in
 another dtype or layout is made around them, forward or backward (those copies and their
-autograd nodes took about as long as the kernels themselves on the bench's batch). Each value
-read from a float32 array is taken as ``np.float64(...)`` before any arithmetic: numba's
-``float()`` keeps a float32 a float32, and float32 minus float32 is a float32 subtraction.
+autograd nodes took about as long as the kernels themselves on the bench's batch). Wherever two
+values read from a float32 array meet, one is taken as ``np.float64(...)`` first (with a
+float64 operand numba promotes by itself): numba's ``float()`` keeps a float32 a float32, and
+float32 minus float32 is a float32 subtraction.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
 same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
