@@ -119,8 +119,8 @@ def _ray_segment(paths, m, law):
     """Index of path ``m``'s last segment longer than ``sqrt(min_segment_sq)``, the one that
     extends beyond its end point as a ray; -1 for a path without one."""
     for j in range(paths.shape[1] - 2, -1, -1):
-        delta_x = np.float64(paths[m, j + 1, 0]) - np.float64(paths[m, j, 0])
-        delta_y = np.float64(paths[m, j + 1, 1]) - np.float64(paths[m, j, 1])
+        delta_x = np.float64(paths[m, j + 1, 0]) - paths[m, j, 0]
+        delta_y = np.float64(paths[m, j + 1, 1]) - paths[m, j, 1]
         if delta_x * delta_x + delta_y * delta_y > law.min_segment_sq:
             return j
     return -1
@@ -674,10 +674,10 @@ def _kernel_inputs(paths, commands, initial_speed, rows, lookaheads) -> tuple:
     dtype = paths.dtype
     return (
         numpy_view(paths),
-        rows.detach().to(torch.int64).contiguous().numpy(),
+        numpy_view(rows.to(torch.int64)),
         numpy_view(commands.to(dtype)),
         numpy_view(initial_speed.to(dtype)),
-        lookaheads.detach().to(torch.float64).numpy() ** 2,
+        numpy_view(lookaheads.to(torch.float64)) ** 2,
     )
 
 
