@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import numba
 import numpy as np
 import pytest
 import torch
@@ -231,6 +232,64 @@ def test_gradcheck_of_the_function(max_centripetal, trapezoid):
         )
 
     assert torch.autograd.gradcheck(rollout, (paths, commands, speed))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_lanes_in_lockstep_blocks_equal_each_lane_rolled_out_alone(threads):
+    """Lanes take the sim steps together in blocks of ``BLOCK_LANES`` (vectorised), a block's
+    lanes redone with libm where a value leaves the polynomials' range: 150 lanes on 23
+    paths of 2 to 11 lanes (paths across block and thread-run boundaries), sharp turns
+    at up to 20 m/s (tanh and half turns beyond the polynomials), standing starts and hard
+    stops. Each
+    lane's outputs and its command and speed gradients equal, to the bit, those of the lane
+    rolled out alone; each path's gradient equals the sum of its lanes' alone (to 1e-12
+    relative: the sums run in another order)."""
+    lanes_per_path = torch.tensor(
+        [2, 11, 3, 7, 5, 9, 4, 6, 8, 10, 2, 7, 5, 3, 9, 6, 11, 4, 8, 5, 7, 10, 8]
+    )
+    assert int(lanes_per_path.sum()) == 150 > 2 * pure_pursuit_fused.BLOCK_LANES
+    curvature = torch.linspace(-0.28, 0.28, len(lanes_per_path), dtype=torch.float64)
+    paths = polyline(curvature[:, None].expand(-1, 60), back=3.0, lateral=0.8).contiguous()
+    rows = torch.repeat_interleave(torch.arange(len(lanes_per_path)), lanes_per_path)
+    rows = rows[torch.randperm(len(rows), generator=torch.Generator().manual_seed(2))]
+    lane = torch.arange(len(rows), dtype=torch.float64)
+    commands = (3.0 * torch.sin(0.3 * lane[:, None] + 0.2 * torch.arange(30.0))).contiguous()
+    commands[::13] = -7.5
+    speed = 0.5 * (lane % 40)
+    lookaheads = 4.0 + (lane % 5)
+    rule = law(2, 0.0, True)
+    generator = torch.Generator().manual_seed(3)
+    weights = [
+        torch.randn(len(rows), 30, *tail, generator=generator, dtype=torch.float64)
+        for tail in ((2,), (), (), (), ())
+    ]
+
+    def run(select):
+        inputs = [
+            t.detach().clone().requires_grad_() for t in (paths, commands[select], speed[select])
+        ]
+        outputs = pure_pursuit_fused.FusedRollout.apply(
+            *inputs, rows[select], lookaheads[select], rule
+        )
+        weighted = zip(outputs, weights, strict=True)
+        sum((t * w[select]).sum() for t, w in weighted).backward()
+        return outputs, [t.grad for t in inputs]
+
+    previous_threads = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        together, (path_grads, command_grads, speed_grads) = run(slice(None))
+    finally:
+        numba.set_num_threads(previous_threads)
+    alone_path_grads = torch.zeros_like(paths)
+    for r in range(len(rows)):
+        outputs, grads = run(slice(r, r + 1))
+        for got, want in zip(together, outputs, strict=True):
+            assert torch.equal(got[r : r + 1], want), r
+        assert torch.equal(command_grads[r : r + 1], grads[1]), r
+        assert torch.equal(speed_grads[r : r + 1], grads[2]), r
+        alone_path_grads += grads[0]
+    torch.testing.assert_close(path_grads, alone_path_grads, rtol=1e-12, atol=1e-12)
 
 
 def test_float32_inputs_give_float32_outputs_and_gradients_close_to_the_reference():

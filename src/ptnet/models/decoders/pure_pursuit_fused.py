@@ -1,13 +1,22 @@
 """Fused CPU Pure Pursuit rollout: compiled loops for the forward pass and its hand-derived adjoint.
-One job, one file (about 700 lines): the forward kernel and its adjoint are one derivation, step
+One job, one file (about 950 lines): the forward kernel and its adjoint are one derivation, step
 by step (the backward pass reads what the forward one saves, in its layout, and runs the adjoint
 of each of its steps in reverse order), so a change to either changes both; numba caches the
 kernels by this file.
 
 The same sim-step law as the reference
 :func:`ptnet.models.decoders.pure_pursuit.pure_pursuit_rollout` (see there for the law, the units
-and the guarantees), written as one numba loop over rollout lanes and sim steps instead of about 75
-small tensor operations per step. The forward pass saves only what the backward pass needs: the
+and the guarantees), written as numba loops over rollout lanes and sim steps instead of about 75
+small tensor operations per step. Lanes take the sim steps in lockstep, in blocks of
+:data:`BLOCK_LANES`: each step is a scalar loop over the block's lanes for what reads the path
+(the target segment's search, its geometry; one lane's step does not wait for the last's) and a
+branch-free loop for the steering, the motion and their adjoint, which the compiler vectorises
+(a block's values live in one work buffer whose rows lie a compile-time constant apart, and lane
+indices are unsigned: otherwise numba's negative-index wrap-around and run-time overlap checks
+keep it scalar). A lane stepped one by one spent most of its time waiting on its own chain of
+divisions, square roots and polynomials.
+
+The forward pass saves only what the backward pass needs: the
 state at the start of every sim step (x, y, the heading's cosine and sine, speed), the cosine
 and sine of the half turns in the step's speed law (the previous step's turn and the turn
 bound) and the steering's tanh, so that the backward pass evaluates no transcendental function
@@ -17,22 +26,27 @@ through the half turn's cosine and sine, which the next step's speed law needs a
 Those cosines and sines and the steering's tanh come from polynomials and a rational function
 near zero, where almost every sim step's values lie, and from libm beyond
 (:func:`_half_angle_cos_sin`, :func:`_tanh`): within 4e-16 of libm's values, at a fraction of
-its cost (libm's calls were more than half of the forward pass).
+its cost (libm's calls were more than half of the forward pass). The vectorised loop takes the
+polynomials for every lane and redoes, with libm, the few lanes whose step left their range:
+the outputs are those of the lanes stepped one by one, to the bit.
 Each lane has its own lookahead (``sq_lookaheads``, squared, metres^2: data, not
 differentiated), floored per sim step at ``min_lookahead_steps`` travel bounds (not
 differentiated either). The backward pass recomputes each step from that state and runs the step's
 adjoint in reverse order. Both compute in float64 whatever the input dtype, but read their
 inputs and write their outputs and gradients in the inputs' own dtype (float32 for the nets;
 numba compiles and caches one version per dtype), the positions as ``[R, T, 2]``: no copy in
-another dtype or layout is made around them, forward or backward (those copies and their
-autograd nodes took about as long as the kernels themselves on the bench's batch). Wherever two
+another dtype or layout is made around them (those copies and their autograd nodes once took
+about as long as the kernels themselves on the bench's batch) but for the commands, taken in the
+blocks' lane order ``[T, R]`` (their gradient put back), and the path gradients, summed in
+float64 and rounded once. Wherever two
 values read from a float32 array meet, one is taken as ``np.float64(...)`` first (with a
 float64 operand numba promotes by itself): numba's ``float()`` keeps a float32 a float32, and
 float32 minus float32 is a float32 subtraction.
 
 Lanes are independent, but lanes that share a path (the temporal modes of one goal) add to the
-same path gradient, so lanes run grouped by path, and the groups run in parallel on numba's
-threads (``numba.set_num_threads``; the training run sets it to torch's intra-op thread count).
+same path gradient, so lanes run sorted by path, in one run of blocks per numba thread with no
+path split between runs (``numba.set_num_threads``; the training run sets it to torch's
+intra-op thread count).
 
 The kernels compile on first use (seconds) and numba caches them on disk (``cache=True``: in
 ``__pycache__`` next to this file, or in numba's user-wide cache folder where that is not
@@ -153,17 +167,6 @@ def _search(paths, m, ray, first, count, x, y, sq_lookahead, law):
     return best, False, 1.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _target(paths, m, j, found, x, y, sq_lookahead):
-    """Target point on segment ``j`` of path ``m``: the circle's exit point when ``found``
-    (beyond the end point on the ray segment), else the segment's end point. Returns
-    ``(target_x, target_y, fraction)`` and the :func:`_segment` quantities."""
-    geometry = _segment(paths, m, j, x, y, sq_lookahead)
-    start_x, start_y, delta_x, delta_y, sq_len, _, _, half_b, disc = geometry
-    fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
-    return start_x + fraction * delta_x, start_y + fraction * delta_y, fraction, geometry
-
-
 SHORT_HALF_ANGLE = 0.2
 """rad: half angles up to this take :func:`_half_angle_cos_sin`'s polynomials (a sim step's half
 turn is below 0.07 rad on the bench's batch), larger ones libm's cos and sin."""
@@ -175,12 +178,20 @@ batch), larger values libm's tanh."""
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _half_angle_cos_sin(angle):
-    """``(cos(angle / 2), sin(angle / 2))``. Up to :data:`SHORT_HALF_ANGLE` from their Taylor
-    polynomials to the 10th and 11th power (truncation error below 1e-17), which are a fraction
-    of libm's cost; beyond, libm's."""
+    """``(cos(angle / 2), sin(angle / 2))``: :func:`_half_angle_polynomials` up to
+    :data:`SHORT_HALF_ANGLE`, libm's cos and sin beyond."""
     x = 0.5 * angle
     if abs(x) > SHORT_HALF_ANGLE:
         return cos(x), sin(x)
+    return _half_angle_polynomials(angle)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _half_angle_polynomials(angle):
+    """``(cos(angle / 2), sin(angle / 2))`` from their Taylor polynomials to the 10th and 11th
+    power: truncation error below 1e-17 up to :data:`SHORT_HALF_ANGLE`, a fraction of libm's
+    cost, and no branch (the lockstep loop runs it for every lane)."""
+    x = 0.5 * angle
     z = x * x
     c = 1.0 + z * (-0.5 + z * (1 / 24 + z * (-1 / 720 + z * (1 / 40320 + z * (-1 / 3628800)))))
     sin_tail = 1 / 362880 + z * (-1 / 39916800)
@@ -190,11 +201,17 @@ def _half_angle_cos_sin(angle):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _tanh(u):
-    """``tanh(u)``. Up to :data:`SHORT_TANH` from Lambert's continued fraction ``u / (1 + u^2 /
-    (3 + u^2 / (5 + ...)))`` cut after 15, as one rational function (within 4e-16 of the true
-    value, as libm is within 1e-16), which is a fraction of libm's cost; beyond, libm's."""
+    """``tanh(u)``: :func:`_tanh_rational` up to :data:`SHORT_TANH`, libm's tanh beyond."""
     if abs(u) > SHORT_TANH:
         return tanh(u)
+    return _tanh_rational(u)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tanh_rational(u):
+    """``tanh(u)`` from Lambert's continued fraction ``u / (1 + u^2 / (3 + u^2 / (5 + ...)))``
+    cut after 15, as one rational function: within 4e-16 of the true value up to
+    :data:`SHORT_TANH` (libm is within 1e-16), a fraction of libm's cost, and no branch."""
     z = u * u
     numerator = 2027025.0 + z * (270270.0 + z * (6930.0 + z * 36.0))
     denominator = 2027025.0 + z * (945945.0 + z * (51975.0 + z * (630.0 + z)))
@@ -268,95 +285,189 @@ def _advance(command, speed, curvature, cos_half_bound, cos_half_previous, law):
     return new_speed, travel, travel * curvature
 
 
-@njit(cache=True, error_model="numpy")
-def _lane_forward(
-    paths, m, commands, r, speed, sq_lookahead, law, positions, columns, state, segments, save
+@njit(cache=True, inline="always", error_model="numpy")
+def _motion_step(
+    x, y, cos_h, sin_h, speed, cos_half_turn, target, sq_lookahead, command, law, tanh_of,
+    half_angle,
 ):  # fmt: skip
-    """Roll out lane ``r`` on path ``m`` from ``speed`` with lookahead ``sqrt(sq_lookahead)``
-    (floored per sim step by :func:`_step_sq_lookahead`);
-    writes ``positions[r]`` and ``columns[:, r]`` and, with ``save``, the per-sim-step
-    ``state[r]`` and ``segments[r]``."""
+    """One sim step's steering and motion toward ``target = (target_x, target_y)`` from the
+    state at its start: ``(x, y, cos_h, sin_h, speed, turn, cos_half_turn, sin_half_turn,
+    tanh_u, cos_half_bound, sin_half_bound, curvature, short)`` after it, with the step's tanh
+    and half turn bound that the backward pass reads, from ``tanh_of`` and ``half_angle``:
+    :func:`_tanh` and :func:`_half_angle_cos_sin`, or their branch-free polynomials (which the
+    compiler vectorises), the same where ``short`` (every argument within :data:`SHORT_TANH`
+    and :data:`SHORT_HALF_ANGLE`)."""
+    limits = _steering_limits(target[0], target[1], x, y, cos_h, sin_h, speed, sq_lookahead, law)
+    u = limits[6]
+    steering = _saturate(limits, tanh_of(u))
+    tanh_u, curvature, turn_bound = steering[7], steering[8], steering[9]
+    cos_half_bound, sin_half_bound = half_angle(turn_bound)
+    new_speed, travel, turn = _advance(
+        command, speed, curvature, cos_half_bound, cos_half_turn, law
+    )
+    x = x + cos_h * travel
+    y = y + sin_h * travel
+    cos_half_turn, sin_half_turn = half_angle(turn)
+    # Rotate the heading by the turn: cos(turn) = 1 - 2 sin^2(turn / 2), sin(turn) =
+    # 2 sin(turn / 2) cos(turn / 2).
+    cos_turn = 1.0 - 2.0 * sin_half_turn * sin_half_turn
+    sin_turn = 2.0 * sin_half_turn * cos_half_turn
+    cos_h, sin_h = cos_h * cos_turn - sin_h * sin_turn, sin_h * cos_turn + cos_h * sin_turn
+    short = (
+        (abs(u) <= SHORT_TANH)
+        & (abs(0.5 * turn_bound) <= SHORT_HALF_ANGLE)
+        & (abs(0.5 * turn) <= SHORT_HALF_ANGLE)
+    )
+    return (
+        x, y, cos_h, sin_h, new_speed, turn, cos_half_turn, sin_half_turn, tanh_u,
+        cos_half_bound, sin_half_bound, curvature, short,
+    )  # fmt: skip
+
+
+BLOCK_LANES = 64
+"""Lanes that take the sim steps together: enough for the vectorised loops and the search
+loop's independent lanes to fill the core, few enough that a block's work rows stay in the
+first-level cache."""
+
+# Rows of a block's work buffer, each BLOCK_LANES long (one 1-D buffer with rows a compile-time
+# constant apart, so that the compiler sees the rows do not overlap and vectorises the motion
+# loop without run-time overlap checks). The first STATE_COLUMNS are the sim step's saved
+# state, in its order.
+X, Y, COS, SIN, SPEED, COS_HALF_TURN, SIN_HALF_TURN, TANH_U, COS_HALF_BOUND, SIN_HALF_BOUND = range(
+    STATE_COLUMNS
+)
+TARGET_X, TARGET_Y, STEP_SQ, COMMAND = range(10, 14)
+NEXT = 14  # the 7 state rows after the step, X to SIN_HALF_TURN
+TURN, CURVATURE, SHORT, HEADING, ACCEL_SUM, CURVATURE_SUM = range(21, 27)
+WORK_ROWS = 27
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _row(row, i):
+    """Index of lane ``i`` (unsigned) in work row ``row``."""
+    return row * BLOCK_LANES + i
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _motion_into(work, law, i, tanh_of, half_angle):
+    """:func:`_motion_step` of the block's lane ``i`` (unsigned: no negative-index wrap-around,
+    which keeps a loop from vectorising) from its work rows into them; returns whether the
+    step was in the polynomials' range."""
+    result = _motion_step(
+        work[_row(X, i)], work[_row(Y, i)], work[_row(COS, i)], work[_row(SIN, i)],
+        work[_row(SPEED, i)], work[_row(COS_HALF_TURN, i)],
+        (work[_row(TARGET_X, i)], work[_row(TARGET_Y, i)]), work[_row(STEP_SQ, i)],
+        work[_row(COMMAND, i)], law, tanh_of, half_angle,
+    )  # fmt: skip
+    (
+        work[_row(NEXT + X, i)], work[_row(NEXT + Y, i)], work[_row(NEXT + COS, i)],
+        work[_row(NEXT + SIN, i)], work[_row(NEXT + SPEED, i)], work[_row(TURN, i)],
+        work[_row(NEXT + COS_HALF_TURN, i)], work[_row(NEXT + SIN_HALF_TURN, i)],
+        work[_row(TANH_U, i)], work[_row(COS_HALF_BOUND, i)], work[_row(SIN_HALF_BOUND, i)],
+        work[_row(CURVATURE, i)], short,
+    ) = result  # fmt: skip
+    work[_row(SHORT, i)] = 1.0 if short else 0.0
+    return short
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _block_forward(
+    paths, rows, lane_order, start, lanes, commands, speed, sq_lookaheads, law, positions,
+    columns, state, segments, work, searches,
+):  # fmt: skip
+    """Lanes ``lane_order[start:start + lanes]`` (``lanes`` at most :data:`BLOCK_LANES`)
+    through every sim step together, in ``work [WORK_ROWS * BLOCK_LANES]`` and ``searches
+    [2, BLOCK_LANES]`` (target and ray segments). Each step is a search loop (the target
+    segments, scalar, the lanes independent) and a motion loop (the steering and the step,
+    branch-free, vectorised), redone with libm for the rare lanes outside the polynomials'
+    range; with ``state`` non-empty, the step's state goes to ``state[step, :, start + i]``
+    and its segment code to ``segments[step, start + i]``."""
     num_segments = paths.shape[1] - 1
-    ray = _ray_segment(paths, m, law)
-    x = 0.0
-    y = 0.0
-    heading = 0.0
-    cos_h = 1.0
-    sin_h = 0.0
-    # cos and sin of half the previous step's turn (none before the first step).
-    cos_half_turn = 1.0
-    sin_half_turn = 0.0
-    segment = 0
-    accel_sum = 0.0
-    curvature_sum = 0.0
-    # The output step k and its sim steps done, counted rather than divided out of the step.
+    count_lanes = np.uint64(lanes)
+    first = np.uint64(start)
+    for i in range(lanes):
+        for row in range(WORK_ROWS):
+            work[_row(row, i)] = 0.0
+        work[_row(COS, i)] = 1.0
+        work[_row(SPEED, i)] = speed[lane_order[start + i]]
+        work[_row(COS_HALF_TURN, i)] = 1.0
+        searches[0, i] = 0
+        searches[1, i] = _ray_segment(paths, rows[lane_order[start + i]], law)
     k = 0
     sub = 0
-    for step in range(commands.shape[1] * law.substeps):
+    for step in range(commands.shape[0] * law.substeps):
         count = num_segments if step == 0 else min(law.window, num_segments)
-        step_sq = _step_sq_lookahead(speed, sq_lookahead, law)
-        segment, found, fraction = _search(paths, m, ray, segment, count, x, y, step_sq, law)
-        start_x = np.float64(paths[m, segment, 0])
-        start_y = np.float64(paths[m, segment, 1])
-        target_x = start_x + fraction * (np.float64(paths[m, segment + 1, 0]) - start_x)
-        target_y = start_y + fraction * (np.float64(paths[m, segment + 1, 1]) - start_y)
-        steering = _steer(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law)
-        curvature, turn_bound = steering[8], steering[9]
-        cos_half_bound, sin_half_bound = _half_angle_cos_sin(turn_bound)
-        if save:
-            state[r, step, 0] = x
-            state[r, step, 1] = y
-            state[r, step, 2] = cos_h
-            state[r, step, 3] = sin_h
-            state[r, step, 4] = speed
-            state[r, step, 5] = cos_half_turn
-            state[r, step, 6] = sin_half_turn
-            state[r, step, 7] = steering[7]
-            state[r, step, 8] = cos_half_bound
-            state[r, step, 9] = sin_half_bound
-            segments[r, step] = segment if found else -1 - segment
-        new_speed, travel, turn = _advance(
-            commands[r, k], speed, curvature, cos_half_bound, cos_half_turn, law
-        )
-        x = x + cos_h * travel
-        y = y + sin_h * travel
-        heading = heading + turn
-        cos_half_turn, sin_half_turn = _half_angle_cos_sin(turn)
-        # Rotate the heading by the turn: cos(turn) = 1 - 2 sin^2(turn / 2), sin(turn) =
-        # 2 sin(turn / 2) cos(turn / 2).
-        cos_turn = 1.0 - 2.0 * sin_half_turn * sin_half_turn
-        sin_turn = 2.0 * sin_half_turn * cos_half_turn
-        cos_h, sin_h = cos_h * cos_turn - sin_h * sin_turn, sin_h * cos_turn + cos_h * sin_turn
-        accel_sum = accel_sum + (new_speed - speed) / law.sim_dt
-        curvature_sum = curvature_sum + curvature
-        speed = new_speed
+        for i in range(lanes):
+            r = lane_order[start + i]
+            m = rows[r]
+            x = work[_row(X, i)]
+            y = work[_row(Y, i)]
+            step_sq = _step_sq_lookahead(work[_row(SPEED, i)], sq_lookaheads[r], law)
+            segment, found, fraction = _search(
+                paths, m, searches[1, i], searches[0, i], count, x, y, step_sq, law
+            )
+            start_x = np.float64(paths[m, segment, 0])
+            start_y = np.float64(paths[m, segment, 1])
+            end_x = np.float64(paths[m, segment + 1, 0])
+            end_y = np.float64(paths[m, segment + 1, 1])
+            work[_row(TARGET_X, i)] = start_x + fraction * (end_x - start_x)
+            work[_row(TARGET_Y, i)] = start_y + fraction * (end_y - start_y)
+            work[_row(STEP_SQ, i)] = step_sq
+            work[_row(COMMAND, i)] = commands[k, start + i]
+            searches[0, i] = segment
+            if state.shape[0]:
+                segments[step, start + i] = segment if found else -1 - segment
+        outside = 0
+        for i in range(count_lanes):
+            outside += not _motion_into(work, law, i, _tanh_rational, _half_angle_polynomials)
+        if outside:
+            for i in range(count_lanes):
+                if work[_row(SHORT, i)] == 0.0:
+                    _motion_into(work, law, i, _tanh, _half_angle_cos_sin)
+        if state.shape[0]:
+            for column in range(STATE_COLUMNS):
+                for i in range(count_lanes):
+                    state[step, column, first + i] = work[_row(column, i)]
+        for i in range(count_lanes):
+            speed_change = work[_row(NEXT + SPEED, i)] - work[_row(SPEED, i)]
+            work[_row(ACCEL_SUM, i)] += speed_change / law.sim_dt
+            work[_row(HEADING, i)] += work[_row(TURN, i)]
+            work[_row(CURVATURE_SUM, i)] += work[_row(CURVATURE, i)]
+        for row in range(SIN_HALF_TURN + 1):
+            for i in range(count_lanes):
+                work[_row(row, i)] = work[_row(NEXT + row, i)]
         sub += 1
         if sub == law.substeps:
-            positions[r, k, 0] = x
-            positions[r, k, 1] = y
-            columns[0, r, k] = heading
-            columns[1, r, k] = speed
-            columns[2, r, k] = accel_sum / law.substeps
-            columns[3, r, k] = curvature_sum / law.substeps
-            accel_sum = 0.0
-            curvature_sum = 0.0
+            for i in range(lanes):
+                r = lane_order[start + i]
+                positions[r, k, 0] = work[_row(X, i)]
+                positions[r, k, 1] = work[_row(Y, i)]
+                columns[0, r, k] = work[_row(HEADING, i)]
+                columns[1, r, k] = work[_row(SPEED, i)]
+                columns[2, r, k] = work[_row(ACCEL_SUM, i)] / law.substeps
+                columns[3, r, k] = work[_row(CURVATURE_SUM, i)] / law.substeps
+                work[_row(ACCEL_SUM, i)] = 0.0
+                work[_row(CURVATURE_SUM, i)] = 0.0
             k += 1
             sub = 0
 
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _forward_kernel(
-    paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, positions, columns,
-    state, segments, save,
+    paths, rows, lane_order, run_starts, commands, speed, sq_lookaheads, law, positions,
+    columns, state, segments, work, searches,
 ):  # fmt: skip
-    """Every lane; lanes ``lane_order[group_starts[g]:group_starts[g + 1]]`` share a path, and
-    groups run in parallel."""
-    for group in prange(group_starts.shape[0] - 1):
-        for i in range(group_starts[group], group_starts[group + 1]):
-            r = lane_order[i]
-            _lane_forward(
-                paths, rows[r], commands, r, np.float64(speed[r]), sq_lookaheads[r], law,
-                positions, columns, state, segments, save,
+    """Every lane: the lanes in ``lane_order`` (their place in it indexes ``commands [T, R]``,
+    ``state [steps, STATE_COLUMNS, R]`` and ``segments [steps, R]``, both empty when nothing is
+    saved) in runs ``run_starts[g]:run_starts[g + 1]``, which run in parallel, each in blocks
+    of :data:`BLOCK_LANES` (:func:`_block_forward`) with its own ``work`` and ``searches``
+    rows."""
+    for run in prange(run_starts.shape[0] - 1):
+        for start in range(run_starts[run], run_starts[run + 1], BLOCK_LANES):
+            lanes = min(BLOCK_LANES, run_starts[run + 1] - start)
+            _block_forward(
+                paths, rows, lane_order, start, lanes, commands, speed, sq_lookaheads, law,
+                positions, columns, state, segments, work[run], searches[run],
             )  # fmt: skip
 
 
@@ -490,133 +601,192 @@ def _target_adjoint(
     return adj_x, adj_y
 
 
-@njit(cache=True, error_model="numpy")
-def _lane_backward(
-    paths, m, commands, r, sq_lookahead, law, state, segments, grads, grad_path, grad_commands,
-    grad_speed,
+# Rows of a block's backward work buffer after the STATE_COLUMNS state rows, each BLOCK_LANES
+# long: the lane's running adjoints, the sim step's inputs, its target geometry (from the path,
+# for the target's adjoint) and the target's adjoint (from the adjoint loop).
+ADJ_X, ADJ_Y, ADJ_HEADING, ADJ_SPEED, ADJ_PREVIOUS_TURN, ADJ_COMMAND_SUM = range(10, 16)
+ADJ_ACCEL_SUM, ADJ_CURVATURE = 16, 17  # the step's share of the outputs' gradients
+# TARGET_X, TARGET_Y, STEP_SQ and COMMAND as in the forward buffer (rows 10-13) would clash
+# with the adjoints: the backward buffer has its own.
+B_TARGET_X, B_TARGET_Y, B_STEP_SQ, B_COMMAND, FRACTION = range(18, 23)
+GEOMETRY = 23  # the 9 :func:`_segment` values of the target segment
+ADJ_TARGET_X, ADJ_TARGET_Y = 32, 33
+BACKWARD_ROWS = 34
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _step_adjoint(work, law, i):
+    """The adjoint of the block's lane ``i``'s sim step (``i`` unsigned) from its state rows
+    back to its target point: updates its running adjoints and writes the target's
+    (``ADJ_TARGET_X``, ``ADJ_TARGET_Y``); branch-free, vectorised. The step is recomputed
+    from its saved state first (its tanh read, not evaluated)."""
+    x = work[_row(X, i)]
+    y = work[_row(Y, i)]
+    cos_h = work[_row(COS, i)]
+    sin_h = work[_row(SIN, i)]
+    speed = work[_row(SPEED, i)]
+    half_previous = (work[_row(COS_HALF_TURN, i)], work[_row(SIN_HALF_TURN, i)])
+    half_bound = (work[_row(COS_HALF_BOUND, i)], work[_row(SIN_HALF_BOUND, i)])
+    step_sq = work[_row(B_STEP_SQ, i)]
+    command = work[_row(B_COMMAND, i)]
+    target_x = work[_row(B_TARGET_X, i)]
+    target_y = work[_row(B_TARGET_Y, i)]
+    (
+        _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
+        curvature, turn_bound,
+    ) = _saturate(
+        _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law),
+        work[_row(TANH_U, i)],
+    )  # fmt: skip
+    travel = _advance(command, speed, curvature, half_bound[0], half_previous[0], law)[1]
+
+    # heading += turn, and the next step's cosine factor of this turn.
+    adj_turn = work[_row(ADJ_HEADING, i)] + work[_row(ADJ_PREVIOUS_TURN, i)]
+    adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
+        work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)], adj_turn, work[_row(ADJ_CURVATURE, i)],
+        cos_h, sin_h, travel, curvature,
+    )  # fmt: skip
+    adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
+        work[_row(ADJ_SPEED, i)], work[_row(ADJ_ACCEL_SUM, i)], adj_travel, command, half_bound,
+        half_previous, law,
+    )  # fmt: skip
+    work[_row(ADJ_PREVIOUS_TURN, i)] = adj_previous_turn
+    work[_row(ADJ_COMMAND_SUM, i)] += adj_command
+    adj_curvature += adj_turn_bound * travel_bound
+    adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, step_sq)
+    adj_speed_bound, adj_travel_bound = _limit_adjoint(
+        adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
+        centripetal_limit, law,
+    )  # fmt: skip
+    work[_row(ADJ_SPEED, i)] = adj_speed + (adj_speed_bound + adj_travel_bound * law.sim_dt)
+    (
+        work[_row(ADJ_TARGET_X, i)], work[_row(ADJ_TARGET_Y, i)], work[_row(ADJ_X, i)],
+        work[_row(ADJ_Y, i)], work[_row(ADJ_HEADING, i)],
+    ) = _lateral_adjoint(
+        adj_lateral, adj_cos, adj_sin, work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)],
+        work[_row(ADJ_HEADING, i)], target_x, target_y, x, y, cos_h, sin_h,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _block_backward(
+    paths, rows, lane_order, path_index, start, lanes, commands, sq_lookaheads, law, state,
+    segments, grads, grad_paths, grad_commands, grad_speed, work,
 ):  # fmt: skip
-    """Adjoint of lane ``r``'s rollout on path ``m`` for the output gradients ``grads``
-    (:class:`OutputGradients`, their lane ``r``): adds into ``grad_path`` (path ``m``'s
-    gradient, ``[P, 2]`` float64) and writes ``grad_commands[r]`` and ``grad_speed[r]``. Each
-    sim step, in reverse order, is recomputed from its saved state and then differentiated
-    backwards through the speed update, the motion, the saturation, the curvature limit, the
-    lateral offset and the target point."""
+    """Adjoint of :func:`_block_forward` for lanes ``lane_order[start:start + lanes]`` and the
+    output gradients ``grads`` (:class:`OutputGradients`), in ``work [BACKWARD_ROWS *
+    BLOCK_LANES]``: adds into ``grad_paths [G, P, 2]`` (float64, row ``path_index[start + i]``
+    for lane ``i``) and writes ``grad_commands [T, R]`` (lanes in ``lane_order``) and
+    ``grad_speed [R]``. Each sim step, in reverse order, is a loop that reads its saved state,
+    the outputs' gradients and the target segment (scalar), the step's adjoint (vectorised)
+    and the target point's adjoint into the path's gradient (scalar)."""
     substeps = law.substeps
-    dt = law.sim_dt
-    adj_x = 0.0
-    adj_y = 0.0
-    adj_heading = 0.0
-    adj_speed = 0.0
-    adj_previous_turn = 0.0
-    # The command's adjoint summed over its output step's sim steps.
-    adj_command_sum = 0.0
-    # The output step k and the sim step's place in it, counted down.
-    k = commands.shape[1] - 1
+    count_lanes = np.uint64(lanes)
+    first = np.uint64(start)
+    for row in range(ADJ_X, ADJ_COMMAND_SUM + 1):
+        for i in range(count_lanes):
+            work[_row(row, i)] = 0.0
+    k = commands.shape[0] - 1
     sub = substeps - 1
-    for step in range(commands.shape[1] * substeps - 1, -1, -1):
-        if sub == substeps - 1:
-            if grads.present[0]:
-                adj_x += grads.positions[r, k, 0]
-                adj_y += grads.positions[r, k, 1]
-            if grads.present[1]:
-                adj_heading += grads.heading[r, k]
-            if grads.present[2]:
-                adj_speed += grads.speed[r, k]
-        adj_accel_sum = grads.acceleration[r, k] / substeps if grads.present[3] else 0.0
-        adj_curvature = grads.curvature[r, k] / substeps if grads.present[4] else 0.0
-
-        # The step again, from its saved state.
-        x = state[r, step, 0]
-        y = state[r, step, 1]
-        cos_h = state[r, step, 2]
-        sin_h = state[r, step, 3]
-        speed = state[r, step, 4]
-        half_previous = (state[r, step, 5], state[r, step, 6])
-        half_bound = (state[r, step, 8], state[r, step, 9])
-        code = segments[r, step]
-        found = code >= 0
-        j = code if found else -1 - code
-        step_sq = _step_sq_lookahead(speed, sq_lookahead, law)
-        target_x, target_y, fraction, geometry = _target(paths, m, j, found, x, y, step_sq)
-        (
-            _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
-            curvature, turn_bound,
-        ) = _saturate(
-            _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law),
-            state[r, step, 7],
-        )  # fmt: skip
-        travel = _advance(commands[r, k], speed, curvature, half_bound[0], half_previous[0], law)[1]
-
-        # heading += turn, and the next step's cosine factor of this turn.
-        adj_turn = adj_heading + adj_previous_turn
-        adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
-            adj_x, adj_y, adj_turn, adj_curvature, cos_h, sin_h, travel, curvature
-        )
-        adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
-            adj_speed, adj_accel_sum, adj_travel, commands[r, k], half_bound, half_previous, law
-        )
-        adj_command_sum += adj_command
-        adj_curvature += adj_turn_bound * travel_bound
-        adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, step_sq)
-        adj_speed_bound, adj_travel_bound = _limit_adjoint(
-            adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
-            centripetal_limit, law,
-        )  # fmt: skip
-        adj_speed += adj_speed_bound + adj_travel_bound * dt
-        adj_target_x, adj_target_y, adj_x, adj_y, adj_heading = _lateral_adjoint(
-            adj_lateral, adj_cos, adj_sin, adj_x, adj_y, adj_heading, target_x, target_y, x, y,
-            cos_h, sin_h,
-        )  # fmt: skip
-        adj_x, adj_y = _target_adjoint(
-            j, found, fraction, geometry, adj_target_x, adj_target_y, adj_x, adj_y, step_sq,
-            grad_path,
-        )  # fmt: skip
+    for step in range(commands.shape[0] * substeps - 1, -1, -1):
+        for column in range(STATE_COLUMNS):
+            for i in range(count_lanes):
+                work[_row(column, i)] = state[step, column, first + i]
+        for i in range(lanes):
+            r = lane_order[start + i]
+            if sub == substeps - 1:
+                if grads.present[0]:
+                    work[_row(ADJ_X, i)] += grads.positions[r, k, 0]
+                    work[_row(ADJ_Y, i)] += grads.positions[r, k, 1]
+                if grads.present[1]:
+                    work[_row(ADJ_HEADING, i)] += grads.heading[r, k]
+                if grads.present[2]:
+                    work[_row(ADJ_SPEED, i)] += grads.speed[r, k]
+            accel_sum = grads.acceleration[r, k] / substeps if grads.present[3] else 0.0
+            work[_row(ADJ_ACCEL_SUM, i)] = accel_sum
+            curvature = grads.curvature[r, k] / substeps if grads.present[4] else 0.0
+            work[_row(ADJ_CURVATURE, i)] = curvature
+            work[_row(B_COMMAND, i)] = commands[k, start + i]
+            code = segments[step, start + i]
+            found = code >= 0
+            j = code if found else -1 - code
+            x = work[_row(X, i)]
+            y = work[_row(Y, i)]
+            step_sq = _step_sq_lookahead(work[_row(SPEED, i)], sq_lookaheads[r], law)
+            # _target's values, one by one (numba's parallel array analysis fails on its
+            # nested tuple here).
+            start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = _segment(
+                paths, rows[r], j, x, y, step_sq
+            )
+            fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
+            work[_row(B_STEP_SQ, i)] = step_sq
+            work[_row(B_TARGET_X, i)] = start_x + fraction * delta_x
+            work[_row(B_TARGET_Y, i)] = start_y + fraction * delta_y
+            work[_row(FRACTION, i)] = fraction
+            work[_row(GEOMETRY, i)] = start_x
+            work[_row(GEOMETRY + 1, i)] = start_y
+            work[_row(GEOMETRY + 2, i)] = delta_x
+            work[_row(GEOMETRY + 3, i)] = delta_y
+            work[_row(GEOMETRY + 4, i)] = sq_len
+            work[_row(GEOMETRY + 5, i)] = rel_x
+            work[_row(GEOMETRY + 6, i)] = rel_y
+            work[_row(GEOMETRY + 7, i)] = half_b
+            work[_row(GEOMETRY + 8, i)] = disc
+        for i in range(count_lanes):
+            _step_adjoint(work, law, i)
+        for i in range(lanes):
+            code = segments[step, start + i]
+            found = code >= 0
+            geometry = (
+                work[_row(GEOMETRY, i)], work[_row(GEOMETRY + 1, i)],
+                work[_row(GEOMETRY + 2, i)], work[_row(GEOMETRY + 3, i)],
+                work[_row(GEOMETRY + 4, i)], work[_row(GEOMETRY + 5, i)],
+                work[_row(GEOMETRY + 6, i)], work[_row(GEOMETRY + 7, i)],
+                work[_row(GEOMETRY + 8, i)],
+            )  # fmt: skip
+            work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)] = _target_adjoint(
+                code if found else -1 - code, found, work[_row(FRACTION, i)], geometry,
+                work[_row(ADJ_TARGET_X, i)], work[_row(ADJ_TARGET_Y, i)], work[_row(ADJ_X, i)],
+                work[_row(ADJ_Y, i)], work[_row(B_STEP_SQ, i)], grad_paths[path_index[start + i]],
+            )  # fmt: skip
         sub -= 1
         if sub < 0:
-            grad_commands[r, k] = adj_command_sum
-            adj_command_sum = 0.0
+            for i in range(count_lanes):
+                grad_commands[k, first + i] = work[_row(ADJ_COMMAND_SUM, i)]
+                work[_row(ADJ_COMMAND_SUM, i)] = 0.0
             k -= 1
             sub = substeps - 1
-    grad_speed[r] = adj_speed
+    for i in range(lanes):
+        grad_speed[lane_order[start + i]] = work[_row(ADJ_SPEED, i)]
 
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _backward_kernel(
-    paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments, grads,
-    grad_paths, grad_commands, grad_speed, scratch,
+    paths, rows, lane_order, run_starts, path_index, commands, sq_lookaheads, law, state,
+    segments, grads, grad_paths, grad_commands, grad_speed, work,
 ):  # fmt: skip
-    """Adjoint of :func:`_forward_kernel`. The path groups are split into ``len(scratch)``
-    even runs, which run in parallel; a group's lanes add into the path's gradient in float64
-    (``scratch[run] [P, 2]``, the run's buffer), which is written to ``grad_paths`` (its dtype)
-    once they are done. Element loops rather than array expressions and no allocation inside
-    the parallel loop: numba compiles those as nested parallel loops, seconds more to build."""
-    groups = group_starts.shape[0] - 1
-    runs = scratch.shape[0]
-    for run in prange(runs):
-        grad_path = scratch[run]
-        for group in range(run * groups // runs, (run + 1) * groups // runs):
-            m = rows[lane_order[group_starts[group]]]
-            for point in range(paths.shape[1]):
-                grad_path[point, 0] = 0.0
-                grad_path[point, 1] = 0.0
-            for i in range(group_starts[group], group_starts[group + 1]):
-                r = lane_order[i]
-                _lane_backward(
-                    paths, m, commands, r, sq_lookaheads[r], law, state, segments, grads,
-                    grad_path, grad_commands, grad_speed,
-                )  # fmt: skip
-            for point in range(paths.shape[1]):
-                grad_paths[m, point, 0] = grad_path[point, 0]
-                grad_paths[m, point, 1] = grad_path[point, 1]
+    """Adjoint of :func:`_forward_kernel`: the runs in parallel (a path's lanes all in one
+    run, so that runs add into disjoint rows of ``grad_paths [G, P, 2]``, float64, zeros),
+    each in blocks of :data:`BLOCK_LANES` (:func:`_block_backward`) with its own ``work``."""
+    for run in prange(run_starts.shape[0] - 1):
+        for start in range(run_starts[run], run_starts[run + 1], BLOCK_LANES):
+            lanes = min(BLOCK_LANES, run_starts[run + 1] - start)
+            _block_backward(
+                paths, rows, lane_order, path_index, start, lanes, commands, sq_lookaheads, law,
+                state, segments, grads, grad_paths, grad_commands, grad_speed, work[run],
+            )  # fmt: skip
 
 
-def _lane_groups(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lanes sorted by path row and where each row's run starts: ``(lane_order [R],
-    group_starts [G + 1])`` for the G distinct rows."""
+def _lane_runs(rows: np.ndarray, runs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lanes sorted by path row, cut into at most ``runs`` runs of about equal length at path
+    starts (a path's lanes stay in one run, so that a run alone adds into its paths'
+    gradients): ``(lane_order [R], run_starts [runs + 1])``."""
     lane_order = np.argsort(rows, kind="stable")
-    boundaries = np.flatnonzero(np.diff(rows[lane_order])) + 1
-    group_starts = np.concatenate([[0], boundaries, [len(rows)]]).astype(np.int64)
-    return lane_order.astype(np.int64), group_starts
+    path_starts = np.flatnonzero(np.diff(rows[lane_order], prepend=-1))
+    wanted = np.arange(1, runs) * len(rows) // runs
+    cuts = path_starts[np.minimum(np.searchsorted(path_starts, wanted), len(path_starts) - 1)]
+    run_starts = np.unique(np.concatenate([[0], cuts[cuts > 0], [len(rows)]]))
+    return lane_order.astype(np.int64), run_starts.astype(np.int64)
 
 
 class OutputGradients(NamedTuple):
@@ -645,26 +815,30 @@ def _output_gradients(grad_outputs: tuple, dtype: torch.dtype) -> OutputGradient
 
 
 def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bool):
-    """The forward kernel on numpy inputs (``paths``, ``commands`` and ``speed`` of one dtype;
-    ``sq_lookaheads [R]``, each lane's squared lookahead): the positions ``[R, T, 2]`` and the
-    :data:`COLUMNS` ``[4, R, T]`` in the inputs' dtype, the saved state
-    ``[R, steps, STATE_COLUMNS]`` (x, y, cosine and sine of the heading, speed, cosine and sine
-    of half the previous turn, the steering's tanh, cosine and sine of half the turn bound) and
-    segment codes
-    ``[R, steps]`` (``-1 - segment`` where the circle is not left on it; both empty without
-    ``save``) and the lane grouping."""
+    """The forward kernel on numpy inputs (``paths``, ``commands [R, T]`` and ``speed [R]`` of
+    one dtype; ``sq_lookaheads [R]``, each lane's squared lookahead): the positions
+    ``[R, T, 2]`` and the :data:`COLUMNS` ``[4, R, T]`` in the inputs' dtype, and what the
+    backward pass reads: the lane order and runs (:func:`_lane_runs`, a run per numba thread),
+    the commands in that order ``[T, R]``, the state at the start of every sim step
+    ``[steps, STATE_COLUMNS, R]`` (x, y, cosine and sine of the heading, speed, cosine and sine
+    of half the previous turn, the steering's tanh, cosine and sine of half the turn bound;
+    lanes in that order) and the segment codes ``[steps, R]`` (``-1 - segment`` where the
+    circle is not left on it); both empty without ``save``."""
     lanes, num_steps = commands.shape
-    saved = lanes if save else 0
+    saved = num_steps * law.substeps if save else 0
+    lane_order, run_starts = _lane_runs(rows, numba.get_num_threads())
+    ordered_commands = np.ascontiguousarray(commands[lane_order].T)
     positions = np.empty((lanes, num_steps, 2), paths.dtype)
     columns = np.empty((len(COLUMNS), lanes, num_steps), paths.dtype)
-    state = np.empty((saved, num_steps * law.substeps, STATE_COLUMNS))
-    segments = np.empty((saved, num_steps * law.substeps), dtype=np.int32)
-    lane_order, group_starts = _lane_groups(rows)
+    state = np.empty((saved, STATE_COLUMNS, lanes))
+    segments = np.empty((saved, lanes), dtype=np.int32)
+    runs = len(run_starts) - 1
     _forward_kernel(
-        paths, rows, lane_order, group_starts, commands, speed, sq_lookaheads, law, positions,
-        columns, state, segments, save,
+        paths, rows, lane_order, run_starts, ordered_commands, speed, sq_lookaheads, law,
+        positions, columns, state, segments, np.empty((runs, WORK_ROWS * BLOCK_LANES)),
+        np.empty((runs, 2, BLOCK_LANES), np.int64),
     )  # fmt: skip
-    return positions, columns, state, segments, lane_order, group_starts
+    return positions, columns, (lane_order, run_starts, ordered_commands, state, segments)
 
 
 def _kernel_inputs(paths, commands, initial_speed, rows, lookaheads) -> tuple:
@@ -694,30 +868,38 @@ class FusedRollout(torch.autograd.Function):
         paths_np, rows_np, commands_np, speed_np, sq_lookaheads = _kernel_inputs(
             paths, commands, initial_speed, rows, lookaheads
         )
-        positions, columns, state, segments, lane_order, group_starts = _run_forward(
+        positions, columns, saved = _run_forward(
             paths_np, rows_np, commands_np, speed_np, sq_lookaheads, law, save=True
         )
-        ctx.kernel_inputs = (
-            paths_np, rows_np, lane_order, group_starts, commands_np, sq_lookaheads, law
-        )  # fmt: skip
-        ctx.saved_state = (state, segments)
+        ctx.kernel_inputs = (paths_np, rows_np, sq_lookaheads, law)
+        ctx.saved = saved
         ctx.dtype = paths.dtype
         return torch.from_numpy(positions), *(torch.from_numpy(column) for column in columns)
 
     @staticmethod
     def backward(ctx, *grad_outputs):
-        paths, rows, lane_order, group_starts, commands, sq_lookaheads, law = ctx.kernel_inputs
-        state, segments = ctx.saved_state
-        every_path = len(group_starts) - 1 == paths.shape[0]
-        grad_paths = (np.empty if every_path else np.zeros)(paths.shape, paths.dtype)
-        grad_commands = np.empty(commands.shape, paths.dtype)
-        grad_speed = np.empty(commands.shape[0], paths.dtype)
-        runs = max(min(numba.get_num_threads(), len(group_starts) - 1), 1)
+        paths, rows, sq_lookaheads, law = ctx.kernel_inputs
+        lane_order, run_starts, commands, state, segments = ctx.saved
+        sorted_rows = rows[lane_order]
+        path_starts = np.diff(sorted_rows, prepend=-1) != 0
+        path_index = np.cumsum(path_starts) - 1
+        lane_paths = sorted_rows[path_starts]
+        path_grads = np.zeros((len(lane_paths), *paths.shape[1:]))
+        ordered_grad_commands = np.empty(commands.shape, paths.dtype)
+        grad_speed = np.empty(commands.shape[1], paths.dtype)
         _backward_kernel(
-            paths, rows, lane_order, group_starts, commands, sq_lookaheads, law, state, segments,
-            _output_gradients(grad_outputs, ctx.dtype), grad_paths, grad_commands, grad_speed,
-            np.empty((runs, paths.shape[1], 2)),
+            paths, rows, lane_order, run_starts, path_index, commands, sq_lookaheads, law, state,
+            segments, _output_gradients(grad_outputs, ctx.dtype), path_grads,
+            ordered_grad_commands, grad_speed,
+            np.empty((len(run_starts) - 1, BACKWARD_ROWS * BLOCK_LANES)),
         )  # fmt: skip
+        if len(lane_paths) == paths.shape[0]:
+            grad_paths = path_grads.astype(paths.dtype, copy=False)
+        else:
+            grad_paths = np.zeros(paths.shape, paths.dtype)
+            grad_paths[lane_paths] = path_grads
+        grad_commands = np.empty(ordered_grad_commands.shape[::-1], paths.dtype)
+        grad_commands[lane_order] = ordered_grad_commands.T
         return (
             torch.from_numpy(grad_paths),
             torch.from_numpy(grad_commands),
