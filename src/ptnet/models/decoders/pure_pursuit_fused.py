@@ -329,10 +329,11 @@ BLOCK_LANES = 64
 loop's independent lanes to fill the core, few enough that a block's work rows stay in the
 first-level cache."""
 
-# Rows of a block's work buffer, each BLOCK_LANES long (one 1-D buffer with rows a compile-time
-# constant apart, so that the compiler sees the rows do not overlap and vectorises the motion
-# loop without run-time overlap checks). The first STATE_COLUMNS are the sim step's saved
-# state, in its order.
+# Rows of a block's work buffer, each BLOCK_LANES long: lane i's value in row r is
+# work[r * BLOCK_LANES + i] (one 1-D buffer with rows a compile-time constant apart, so that the
+# compiler sees the rows do not overlap and vectorises the motion loop without run-time overlap
+# checks; written out rather than through a helper, whose 130 inlined calls took numba seconds
+# to compile). The first STATE_COLUMNS are the sim step's saved state, in its order.
 X, Y, COS, SIN, SPEED, COS_HALF_TURN, SIN_HALF_TURN, TANH_U, COS_HALF_BOUND, SIN_HALF_BOUND = range(
     STATE_COLUMNS
 )
@@ -343,30 +344,40 @@ WORK_ROWS = 27
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _row(row, i):
-    """Index of lane ``i`` (unsigned) in work row ``row``."""
-    return row * BLOCK_LANES + i
-
-
-@njit(cache=True, inline="always", error_model="numpy")
 def _motion_into(work, law, i, tanh_of, half_angle):
     """:func:`_motion_step` of the block's lane ``i`` (unsigned: no negative-index wrap-around,
     which keeps a loop from vectorising) from its work rows into them; returns whether the
     step was in the polynomials' range."""
     result = _motion_step(
-        work[_row(X, i)], work[_row(Y, i)], work[_row(COS, i)], work[_row(SIN, i)],
-        work[_row(SPEED, i)], work[_row(COS_HALF_TURN, i)],
-        (work[_row(TARGET_X, i)], work[_row(TARGET_Y, i)]), work[_row(STEP_SQ, i)],
-        work[_row(COMMAND, i)], law, tanh_of, half_angle,
-    )  # fmt: skip
+        work[X * BLOCK_LANES + i],
+        work[Y * BLOCK_LANES + i],
+        work[COS * BLOCK_LANES + i],
+        work[SIN * BLOCK_LANES + i],
+        work[SPEED * BLOCK_LANES + i],
+        work[COS_HALF_TURN * BLOCK_LANES + i],
+        (work[TARGET_X * BLOCK_LANES + i], work[TARGET_Y * BLOCK_LANES + i]),
+        work[STEP_SQ * BLOCK_LANES + i],
+        work[COMMAND * BLOCK_LANES + i],
+        law,
+        tanh_of,
+        half_angle,
+    )
     (
-        work[_row(NEXT + X, i)], work[_row(NEXT + Y, i)], work[_row(NEXT + COS, i)],
-        work[_row(NEXT + SIN, i)], work[_row(NEXT + SPEED, i)], work[_row(TURN, i)],
-        work[_row(NEXT + COS_HALF_TURN, i)], work[_row(NEXT + SIN_HALF_TURN, i)],
-        work[_row(TANH_U, i)], work[_row(COS_HALF_BOUND, i)], work[_row(SIN_HALF_BOUND, i)],
-        work[_row(CURVATURE, i)], short,
-    ) = result  # fmt: skip
-    work[_row(SHORT, i)] = 1.0 if short else 0.0
+        work[(NEXT + X) * BLOCK_LANES + i],
+        work[(NEXT + Y) * BLOCK_LANES + i],
+        work[(NEXT + COS) * BLOCK_LANES + i],
+        work[(NEXT + SIN) * BLOCK_LANES + i],
+        work[(NEXT + SPEED) * BLOCK_LANES + i],
+        work[TURN * BLOCK_LANES + i],
+        work[(NEXT + COS_HALF_TURN) * BLOCK_LANES + i],
+        work[(NEXT + SIN_HALF_TURN) * BLOCK_LANES + i],
+        work[TANH_U * BLOCK_LANES + i],
+        work[COS_HALF_BOUND * BLOCK_LANES + i],
+        work[SIN_HALF_BOUND * BLOCK_LANES + i],
+        work[CURVATURE * BLOCK_LANES + i],
+        short,
+    ) = result
+    work[SHORT * BLOCK_LANES + i] = 1.0 if short else 0.0
     return short
 
 
@@ -387,10 +398,10 @@ def _block_forward(
     first = np.uint64(start)
     for i in range(lanes):
         for row in range(WORK_ROWS):
-            work[_row(row, i)] = 0.0
-        work[_row(COS, i)] = 1.0
-        work[_row(SPEED, i)] = speed[lane_order[start + i]]
-        work[_row(COS_HALF_TURN, i)] = 1.0
+            work[row * BLOCK_LANES + i] = 0.0
+        work[COS * BLOCK_LANES + i] = 1.0
+        work[SPEED * BLOCK_LANES + i] = speed[lane_order[start + i]]
+        work[COS_HALF_TURN * BLOCK_LANES + i] = 1.0
         searches[0, i] = 0
         searches[1, i] = _ray_segment(paths, rows[lane_order[start + i]], law)
     k = 0
@@ -400,9 +411,9 @@ def _block_forward(
         for i in range(lanes):
             r = lane_order[start + i]
             m = rows[r]
-            x = work[_row(X, i)]
-            y = work[_row(Y, i)]
-            step_sq = _step_sq_lookahead(work[_row(SPEED, i)], sq_lookaheads[r], law)
+            x = work[X * BLOCK_LANES + i]
+            y = work[Y * BLOCK_LANES + i]
+            step_sq = _step_sq_lookahead(work[SPEED * BLOCK_LANES + i], sq_lookaheads[r], law)
             segment, found, fraction = _search(
                 paths, m, searches[1, i], searches[0, i], count, x, y, step_sq, law
             )
@@ -410,10 +421,10 @@ def _block_forward(
             start_y = np.float64(paths[m, segment, 1])
             end_x = np.float64(paths[m, segment + 1, 0])
             end_y = np.float64(paths[m, segment + 1, 1])
-            work[_row(TARGET_X, i)] = start_x + fraction * (end_x - start_x)
-            work[_row(TARGET_Y, i)] = start_y + fraction * (end_y - start_y)
-            work[_row(STEP_SQ, i)] = step_sq
-            work[_row(COMMAND, i)] = commands[k, start + i]
+            work[TARGET_X * BLOCK_LANES + i] = start_x + fraction * (end_x - start_x)
+            work[TARGET_Y * BLOCK_LANES + i] = start_y + fraction * (end_y - start_y)
+            work[STEP_SQ * BLOCK_LANES + i] = step_sq
+            work[COMMAND * BLOCK_LANES + i] = commands[k, start + i]
             searches[0, i] = segment
             if state.shape[0]:
                 segments[step, start + i] = segment if found else -1 - segment
@@ -422,32 +433,32 @@ def _block_forward(
             outside += not _motion_into(work, law, i, _tanh_rational, _half_angle_polynomials)
         if outside:
             for i in range(count_lanes):
-                if work[_row(SHORT, i)] == 0.0:
+                if work[SHORT * BLOCK_LANES + i] == 0.0:
                     _motion_into(work, law, i, _tanh, _half_angle_cos_sin)
         if state.shape[0]:
             for column in range(STATE_COLUMNS):
                 for i in range(count_lanes):
-                    state[step, column, first + i] = work[_row(column, i)]
+                    state[step, column, first + i] = work[column * BLOCK_LANES + i]
         for i in range(count_lanes):
-            speed_change = work[_row(NEXT + SPEED, i)] - work[_row(SPEED, i)]
-            work[_row(ACCEL_SUM, i)] += speed_change / law.sim_dt
-            work[_row(HEADING, i)] += work[_row(TURN, i)]
-            work[_row(CURVATURE_SUM, i)] += work[_row(CURVATURE, i)]
+            speed_change = work[(NEXT + SPEED) * BLOCK_LANES + i] - work[SPEED * BLOCK_LANES + i]
+            work[ACCEL_SUM * BLOCK_LANES + i] += speed_change / law.sim_dt
+            work[HEADING * BLOCK_LANES + i] += work[TURN * BLOCK_LANES + i]
+            work[CURVATURE_SUM * BLOCK_LANES + i] += work[CURVATURE * BLOCK_LANES + i]
         for row in range(SIN_HALF_TURN + 1):
             for i in range(count_lanes):
-                work[_row(row, i)] = work[_row(NEXT + row, i)]
+                work[row * BLOCK_LANES + i] = work[(NEXT + row) * BLOCK_LANES + i]
         sub += 1
         if sub == law.substeps:
             for i in range(lanes):
                 r = lane_order[start + i]
-                positions[r, k, 0] = work[_row(X, i)]
-                positions[r, k, 1] = work[_row(Y, i)]
-                columns[0, r, k] = work[_row(HEADING, i)]
-                columns[1, r, k] = work[_row(SPEED, i)]
-                columns[2, r, k] = work[_row(ACCEL_SUM, i)] / law.substeps
-                columns[3, r, k] = work[_row(CURVATURE_SUM, i)] / law.substeps
-                work[_row(ACCEL_SUM, i)] = 0.0
-                work[_row(CURVATURE_SUM, i)] = 0.0
+                positions[r, k, 0] = work[X * BLOCK_LANES + i]
+                positions[r, k, 1] = work[Y * BLOCK_LANES + i]
+                columns[0, r, k] = work[HEADING * BLOCK_LANES + i]
+                columns[1, r, k] = work[SPEED * BLOCK_LANES + i]
+                columns[2, r, k] = work[ACCEL_SUM * BLOCK_LANES + i] / law.substeps
+                columns[3, r, k] = work[CURVATURE_SUM * BLOCK_LANES + i] / law.substeps
+                work[ACCEL_SUM * BLOCK_LANES + i] = 0.0
+                work[CURVATURE_SUM * BLOCK_LANES + i] = 0.0
             k += 1
             sub = 0
 
@@ -461,7 +472,8 @@ def _forward_kernel(
     ``state [steps, STATE_COLUMNS, R]`` and ``segments [steps, R]``, both empty when nothing is
     saved) in runs ``run_starts[g]:run_starts[g + 1]``, which run in parallel, each in blocks
     of :data:`BLOCK_LANES` (:func:`_block_forward`) with its own ``work`` and ``searches``
-    rows."""
+    rows. The blocks are inlined here: numba declares a parallel kernel's arrays free of
+    aliases, and compiled as functions of their own the blocks' loops stayed scalar."""
     for run in prange(run_starts.shape[0] - 1):
         for start in range(run_starts[run], run_starts[run + 1], BLOCK_LANES):
             lanes = min(BLOCK_LANES, run_starts[run + 1] - start)
@@ -620,52 +632,105 @@ def _step_adjoint(work, law, i):
     back to its target point: updates its running adjoints and writes the target's
     (``ADJ_TARGET_X``, ``ADJ_TARGET_Y``); branch-free, vectorised. The step is recomputed
     from its saved state first (its tanh read, not evaluated)."""
-    x = work[_row(X, i)]
-    y = work[_row(Y, i)]
-    cos_h = work[_row(COS, i)]
-    sin_h = work[_row(SIN, i)]
-    speed = work[_row(SPEED, i)]
-    half_previous = (work[_row(COS_HALF_TURN, i)], work[_row(SIN_HALF_TURN, i)])
-    half_bound = (work[_row(COS_HALF_BOUND, i)], work[_row(SIN_HALF_BOUND, i)])
-    step_sq = work[_row(B_STEP_SQ, i)]
-    command = work[_row(B_COMMAND, i)]
-    target_x = work[_row(B_TARGET_X, i)]
-    target_y = work[_row(B_TARGET_Y, i)]
+    x = work[X * BLOCK_LANES + i]
+    y = work[Y * BLOCK_LANES + i]
+    cos_h = work[COS * BLOCK_LANES + i]
+    sin_h = work[SIN * BLOCK_LANES + i]
+    speed = work[SPEED * BLOCK_LANES + i]
+    half_previous = (work[COS_HALF_TURN * BLOCK_LANES + i], work[SIN_HALF_TURN * BLOCK_LANES + i])
+    half_bound = (work[COS_HALF_BOUND * BLOCK_LANES + i], work[SIN_HALF_BOUND * BLOCK_LANES + i])
+    step_sq = work[B_STEP_SQ * BLOCK_LANES + i]
+    command = work[B_COMMAND * BLOCK_LANES + i]
+    target_x = work[B_TARGET_X * BLOCK_LANES + i]
+    target_y = work[B_TARGET_Y * BLOCK_LANES + i]
     (
         _, speed_bound, travel_bound, heading_limit, centripetal_limit, limit, u, tanh_u,
         curvature, turn_bound,
     ) = _saturate(
         _steering_limits(target_x, target_y, x, y, cos_h, sin_h, speed, step_sq, law),
-        work[_row(TANH_U, i)],
+        work[TANH_U * BLOCK_LANES + i],
     )  # fmt: skip
     travel = _advance(command, speed, curvature, half_bound[0], half_previous[0], law)[1]
 
     # heading += turn, and the next step's cosine factor of this turn.
-    adj_turn = work[_row(ADJ_HEADING, i)] + work[_row(ADJ_PREVIOUS_TURN, i)]
+    adj_turn = work[ADJ_HEADING * BLOCK_LANES + i] + work[ADJ_PREVIOUS_TURN * BLOCK_LANES + i]
     adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
-        work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)], adj_turn, work[_row(ADJ_CURVATURE, i)],
-        cos_h, sin_h, travel, curvature,
-    )  # fmt: skip
+        work[ADJ_X * BLOCK_LANES + i],
+        work[ADJ_Y * BLOCK_LANES + i],
+        adj_turn,
+        work[ADJ_CURVATURE * BLOCK_LANES + i],
+        cos_h,
+        sin_h,
+        travel,
+        curvature,
+    )
     adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
-        work[_row(ADJ_SPEED, i)], work[_row(ADJ_ACCEL_SUM, i)], adj_travel, command, half_bound,
-        half_previous, law,
-    )  # fmt: skip
-    work[_row(ADJ_PREVIOUS_TURN, i)] = adj_previous_turn
-    work[_row(ADJ_COMMAND_SUM, i)] += adj_command
+        work[ADJ_SPEED * BLOCK_LANES + i],
+        work[ADJ_ACCEL_SUM * BLOCK_LANES + i],
+        adj_travel,
+        command,
+        half_bound,
+        half_previous,
+        law,
+    )
+    work[ADJ_PREVIOUS_TURN * BLOCK_LANES + i] = adj_previous_turn
+    work[ADJ_COMMAND_SUM * BLOCK_LANES + i] += adj_command
     adj_curvature += adj_turn_bound * travel_bound
     adj_lateral, adj_limit = _saturation_adjoint(adj_curvature, u, tanh_u, step_sq)
     adj_speed_bound, adj_travel_bound = _limit_adjoint(
         adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
         centripetal_limit, law,
     )  # fmt: skip
-    work[_row(ADJ_SPEED, i)] = adj_speed + (adj_speed_bound + adj_travel_bound * law.sim_dt)
+    work[ADJ_SPEED * BLOCK_LANES + i] = adj_speed + (
+        adj_speed_bound + adj_travel_bound * law.sim_dt
+    )
     (
-        work[_row(ADJ_TARGET_X, i)], work[_row(ADJ_TARGET_Y, i)], work[_row(ADJ_X, i)],
-        work[_row(ADJ_Y, i)], work[_row(ADJ_HEADING, i)],
+        work[ADJ_TARGET_X * BLOCK_LANES + i],
+        work[ADJ_TARGET_Y * BLOCK_LANES + i],
+        work[ADJ_X * BLOCK_LANES + i],
+        work[ADJ_Y * BLOCK_LANES + i],
+        work[ADJ_HEADING * BLOCK_LANES + i],
     ) = _lateral_adjoint(
-        adj_lateral, adj_cos, adj_sin, work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)],
-        work[_row(ADJ_HEADING, i)], target_x, target_y, x, y, cos_h, sin_h,
-    )  # fmt: skip
+        adj_lateral,
+        adj_cos,
+        adj_sin,
+        work[ADJ_X * BLOCK_LANES + i],
+        work[ADJ_Y * BLOCK_LANES + i],
+        work[ADJ_HEADING * BLOCK_LANES + i],
+        target_x,
+        target_y,
+        x,
+        y,
+        cos_h,
+        sin_h,
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _target_into(paths, m, j, found, step_sq, work, i):
+    """The block's lane ``i``'s target point on segment ``j`` of path ``m`` (the circle's exit
+    where ``found``, else the segment's end), its squared lookahead and the segment's
+    :func:`_segment` values into its backward work rows, one by one (numba's parallel array
+    analysis fails on a nested tuple of them)."""
+    x = work[X * BLOCK_LANES + i]
+    y = work[Y * BLOCK_LANES + i]
+    start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = _segment(
+        paths, m, j, x, y, step_sq
+    )
+    fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
+    work[B_STEP_SQ * BLOCK_LANES + i] = step_sq
+    work[B_TARGET_X * BLOCK_LANES + i] = start_x + fraction * delta_x
+    work[B_TARGET_Y * BLOCK_LANES + i] = start_y + fraction * delta_y
+    work[FRACTION * BLOCK_LANES + i] = fraction
+    work[GEOMETRY * BLOCK_LANES + i] = start_x
+    work[(GEOMETRY + 1) * BLOCK_LANES + i] = start_y
+    work[(GEOMETRY + 2) * BLOCK_LANES + i] = delta_x
+    work[(GEOMETRY + 3) * BLOCK_LANES + i] = delta_y
+    work[(GEOMETRY + 4) * BLOCK_LANES + i] = sq_len
+    work[(GEOMETRY + 5) * BLOCK_LANES + i] = rel_x
+    work[(GEOMETRY + 6) * BLOCK_LANES + i] = rel_y
+    work[(GEOMETRY + 7) * BLOCK_LANES + i] = half_b
+    work[(GEOMETRY + 8) * BLOCK_LANES + i] = disc
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -685,79 +750,66 @@ def _block_backward(
     first = np.uint64(start)
     for row in range(ADJ_X, ADJ_COMMAND_SUM + 1):
         for i in range(count_lanes):
-            work[_row(row, i)] = 0.0
+            work[row * BLOCK_LANES + i] = 0.0
     k = commands.shape[0] - 1
     sub = substeps - 1
     for step in range(commands.shape[0] * substeps - 1, -1, -1):
         for column in range(STATE_COLUMNS):
             for i in range(count_lanes):
-                work[_row(column, i)] = state[step, column, first + i]
+                work[column * BLOCK_LANES + i] = state[step, column, first + i]
         for i in range(lanes):
             r = lane_order[start + i]
             if sub == substeps - 1:
                 if grads.present[0]:
-                    work[_row(ADJ_X, i)] += grads.positions[r, k, 0]
-                    work[_row(ADJ_Y, i)] += grads.positions[r, k, 1]
+                    work[ADJ_X * BLOCK_LANES + i] += grads.positions[r, k, 0]
+                    work[ADJ_Y * BLOCK_LANES + i] += grads.positions[r, k, 1]
                 if grads.present[1]:
-                    work[_row(ADJ_HEADING, i)] += grads.heading[r, k]
+                    work[ADJ_HEADING * BLOCK_LANES + i] += grads.heading[r, k]
                 if grads.present[2]:
-                    work[_row(ADJ_SPEED, i)] += grads.speed[r, k]
+                    work[ADJ_SPEED * BLOCK_LANES + i] += grads.speed[r, k]
             accel_sum = grads.acceleration[r, k] / substeps if grads.present[3] else 0.0
-            work[_row(ADJ_ACCEL_SUM, i)] = accel_sum
+            work[ADJ_ACCEL_SUM * BLOCK_LANES + i] = accel_sum
             curvature = grads.curvature[r, k] / substeps if grads.present[4] else 0.0
-            work[_row(ADJ_CURVATURE, i)] = curvature
-            work[_row(B_COMMAND, i)] = commands[k, start + i]
+            work[ADJ_CURVATURE * BLOCK_LANES + i] = curvature
+            work[B_COMMAND * BLOCK_LANES + i] = commands[k, start + i]
             code = segments[step, start + i]
             found = code >= 0
             j = code if found else -1 - code
-            x = work[_row(X, i)]
-            y = work[_row(Y, i)]
-            step_sq = _step_sq_lookahead(work[_row(SPEED, i)], sq_lookaheads[r], law)
-            # _target's values, one by one (numba's parallel array analysis fails on its
-            # nested tuple here).
-            start_x, start_y, delta_x, delta_y, sq_len, rel_x, rel_y, half_b, disc = _segment(
-                paths, rows[r], j, x, y, step_sq
-            )
-            fraction = (sqrt(disc) - half_b) / sq_len if found else 1.0
-            work[_row(B_STEP_SQ, i)] = step_sq
-            work[_row(B_TARGET_X, i)] = start_x + fraction * delta_x
-            work[_row(B_TARGET_Y, i)] = start_y + fraction * delta_y
-            work[_row(FRACTION, i)] = fraction
-            work[_row(GEOMETRY, i)] = start_x
-            work[_row(GEOMETRY + 1, i)] = start_y
-            work[_row(GEOMETRY + 2, i)] = delta_x
-            work[_row(GEOMETRY + 3, i)] = delta_y
-            work[_row(GEOMETRY + 4, i)] = sq_len
-            work[_row(GEOMETRY + 5, i)] = rel_x
-            work[_row(GEOMETRY + 6, i)] = rel_y
-            work[_row(GEOMETRY + 7, i)] = half_b
-            work[_row(GEOMETRY + 8, i)] = disc
+            step_sq = _step_sq_lookahead(work[SPEED * BLOCK_LANES + i], sq_lookaheads[r], law)
+            _target_into(paths, rows[r], j, found, step_sq, work, i)
         for i in range(count_lanes):
             _step_adjoint(work, law, i)
         for i in range(lanes):
             code = segments[step, start + i]
             found = code >= 0
             geometry = (
-                work[_row(GEOMETRY, i)], work[_row(GEOMETRY + 1, i)],
-                work[_row(GEOMETRY + 2, i)], work[_row(GEOMETRY + 3, i)],
-                work[_row(GEOMETRY + 4, i)], work[_row(GEOMETRY + 5, i)],
-                work[_row(GEOMETRY + 6, i)], work[_row(GEOMETRY + 7, i)],
-                work[_row(GEOMETRY + 8, i)],
+                work[GEOMETRY * BLOCK_LANES + i], work[(GEOMETRY + 1) * BLOCK_LANES + i],
+                work[(GEOMETRY + 2) * BLOCK_LANES + i], work[(GEOMETRY + 3) * BLOCK_LANES + i],
+                work[(GEOMETRY + 4) * BLOCK_LANES + i], work[(GEOMETRY + 5) * BLOCK_LANES + i],
+                work[(GEOMETRY + 6) * BLOCK_LANES + i], work[(GEOMETRY + 7) * BLOCK_LANES + i],
+                work[(GEOMETRY + 8) * BLOCK_LANES + i],
             )  # fmt: skip
-            work[_row(ADJ_X, i)], work[_row(ADJ_Y, i)] = _target_adjoint(
-                code if found else -1 - code, found, work[_row(FRACTION, i)], geometry,
-                work[_row(ADJ_TARGET_X, i)], work[_row(ADJ_TARGET_Y, i)], work[_row(ADJ_X, i)],
-                work[_row(ADJ_Y, i)], work[_row(B_STEP_SQ, i)], grad_paths[path_index[start + i]],
-            )  # fmt: skip
+            work[ADJ_X * BLOCK_LANES + i], work[ADJ_Y * BLOCK_LANES + i] = _target_adjoint(
+                code if found else -1 - code,
+                found,
+                work[FRACTION * BLOCK_LANES + i],
+                geometry,
+                work[ADJ_TARGET_X * BLOCK_LANES + i],
+                work[ADJ_TARGET_Y * BLOCK_LANES + i],
+                work[ADJ_X * BLOCK_LANES + i],
+                work[ADJ_Y * BLOCK_LANES + i],
+                work[B_STEP_SQ * BLOCK_LANES + i],
+                grad_paths[path_index[start + i]],
+            )
         sub -= 1
         if sub < 0:
             for i in range(count_lanes):
-                grad_commands[k, first + i] = work[_row(ADJ_COMMAND_SUM, i)]
-                work[_row(ADJ_COMMAND_SUM, i)] = 0.0
+                grad_commands[k, first + i] = work[ADJ_COMMAND_SUM * BLOCK_LANES + i]
+                work[ADJ_COMMAND_SUM * BLOCK_LANES + i] = 0.0
             k -= 1
             sub = substeps - 1
     for i in range(lanes):
-        grad_speed[lane_order[start + i]] = work[_row(ADJ_SPEED, i)]
+        grad_speed[lane_order[start + i]] = work[ADJ_SPEED * BLOCK_LANES + i]
 
 
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
