@@ -652,27 +652,20 @@ def _step_adjoint(work, law, i):
     )  # fmt: skip
     travel = _advance(command, speed, curvature, half_bound[0], half_previous[0], law)[1]
 
+    adj_x = work[ADJ_X * BLOCK_LANES + i]
+    adj_y = work[ADJ_Y * BLOCK_LANES + i]
+    adj_heading = work[ADJ_HEADING * BLOCK_LANES + i]
+
     # heading += turn, and the next step's cosine factor of this turn.
-    adj_turn = work[ADJ_HEADING * BLOCK_LANES + i] + work[ADJ_PREVIOUS_TURN * BLOCK_LANES + i]
+    adj_turn = adj_heading + work[ADJ_PREVIOUS_TURN * BLOCK_LANES + i]
     adj_cos, adj_sin, adj_travel, adj_curvature = _motion_adjoint(
-        work[ADJ_X * BLOCK_LANES + i],
-        work[ADJ_Y * BLOCK_LANES + i],
-        adj_turn,
-        work[ADJ_CURVATURE * BLOCK_LANES + i],
-        cos_h,
-        sin_h,
-        travel,
+        adj_x, adj_y, adj_turn, work[ADJ_CURVATURE * BLOCK_LANES + i], cos_h, sin_h, travel,
         curvature,
-    )
+    )  # fmt: skip
     adj_speed, adj_command, adj_turn_bound, adj_previous_turn = _speed_adjoint(
-        work[ADJ_SPEED * BLOCK_LANES + i],
-        work[ADJ_ACCEL_SUM * BLOCK_LANES + i],
-        adj_travel,
-        command,
-        half_bound,
-        half_previous,
-        law,
-    )
+        work[ADJ_SPEED * BLOCK_LANES + i], work[ADJ_ACCEL_SUM * BLOCK_LANES + i], adj_travel,
+        command, half_bound, half_previous, law,
+    )  # fmt: skip
     work[ADJ_PREVIOUS_TURN * BLOCK_LANES + i] = adj_previous_turn
     work[ADJ_COMMAND_SUM * BLOCK_LANES + i] += adj_command
     adj_curvature += adj_turn_bound * travel_bound
@@ -681,29 +674,17 @@ def _step_adjoint(work, law, i):
         adj_limit, 0.0, adj_turn_bound * curvature, speed_bound, travel_bound, heading_limit,
         centripetal_limit, law,
     )  # fmt: skip
-    work[ADJ_SPEED * BLOCK_LANES + i] = adj_speed + (
-        adj_speed_bound + adj_travel_bound * law.sim_dt
-    )
-    (
-        work[ADJ_TARGET_X * BLOCK_LANES + i],
-        work[ADJ_TARGET_Y * BLOCK_LANES + i],
-        work[ADJ_X * BLOCK_LANES + i],
-        work[ADJ_Y * BLOCK_LANES + i],
-        work[ADJ_HEADING * BLOCK_LANES + i],
-    ) = _lateral_adjoint(
-        adj_lateral,
-        adj_cos,
-        adj_sin,
-        work[ADJ_X * BLOCK_LANES + i],
-        work[ADJ_Y * BLOCK_LANES + i],
-        work[ADJ_HEADING * BLOCK_LANES + i],
-        target_x,
-        target_y,
-        x,
-        y,
-        cos_h,
-        sin_h,
-    )
+    adj_speed = adj_speed + (adj_speed_bound + adj_travel_bound * law.sim_dt)
+    work[ADJ_SPEED * BLOCK_LANES + i] = adj_speed
+    adj_target_x, adj_target_y, adj_x, adj_y, adj_heading = _lateral_adjoint(
+        adj_lateral, adj_cos, adj_sin, adj_x, adj_y, adj_heading, target_x, target_y, x, y,
+        cos_h, sin_h,
+    )  # fmt: skip
+    work[ADJ_TARGET_X * BLOCK_LANES + i] = adj_target_x
+    work[ADJ_TARGET_Y * BLOCK_LANES + i] = adj_target_y
+    work[ADJ_X * BLOCK_LANES + i] = adj_x
+    work[ADJ_Y * BLOCK_LANES + i] = adj_y
+    work[ADJ_HEADING * BLOCK_LANES + i] = adj_heading
 
 
 @njit(cache=True, inline="always", error_model="numpy")
