@@ -292,6 +292,28 @@ def test_lanes_in_lockstep_blocks_equal_each_lane_rolled_out_alone(threads):
     torch.testing.assert_close(path_grads, alone_path_grads, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_no_lanes_give_empty_outputs_and_zero_path_gradients(threads):
+    """A rollout of no lanes (a batch whose loss scores no goal) at any thread count: empty
+    outputs, and zero gradients for the paths."""
+    paths = polyline(torch.full((2, 30), 0.05, dtype=torch.float64), back=2.0).requires_grad_()
+    commands = torch.zeros(0, 10, dtype=torch.float64, requires_grad=True)
+    speed = torch.zeros(0, dtype=torch.float64, requires_grad=True)
+    empty = torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.float64)
+    previous_threads = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        outputs = pure_pursuit_fused.FusedRollout.apply(
+            paths, commands, speed, *empty, law(1, 0.0, True)
+        )
+        sum(t.sum() for t in outputs).backward()
+    finally:
+        numba.set_num_threads(previous_threads)
+    assert outputs[0].shape == (0, 10, 2) and all(t.shape == (0, 10) for t in outputs[1:])
+    assert torch.equal(paths.grad, torch.zeros_like(paths))
+    assert commands.grad.shape == (0, 10) and speed.grad.shape == (0,)
+
+
 def test_float32_inputs_give_float32_outputs_and_gradients_close_to_the_reference():
     curvature = torch.full((3, 60), 0.05)
     paths = polyline(curvature, back=4.0, lateral=0.5)

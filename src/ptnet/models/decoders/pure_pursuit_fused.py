@@ -816,6 +816,8 @@ def _lane_runs(rows: np.ndarray, runs: int) -> tuple[np.ndarray, np.ndarray]:
     gradients): ``(lane_order [R], run_starts [runs + 1])``."""
     lane_order = np.argsort(rows, kind="stable")
     path_starts = np.flatnonzero(np.diff(rows[lane_order], prepend=-1))
+    if not len(path_starts):
+        return lane_order.astype(np.int64), np.zeros(1, np.int64)
     wanted = np.arange(1, runs) * len(rows) // runs
     cuts = path_starts[np.minimum(np.searchsorted(path_starts, wanted), len(path_starts) - 1)]
     run_starts = np.unique(np.concatenate([[0], cuts[cuts > 0], [len(rows)]]))
