@@ -810,18 +810,33 @@ def _backward_kernel(
             )  # fmt: skip
 
 
-def _lane_runs(rows: np.ndarray, runs: int) -> tuple[np.ndarray, np.ndarray]:
+class LaneOrder(NamedTuple):
+    """The lanes sorted by path row (:func:`_lane_order`): ``lane_order [R]``, ``run_starts
+    [runs + 1]`` (where each thread's run starts in that order), ``path_index [R]`` (each sorted
+    lane's path among the distinct ones) and ``lane_paths [G]`` (those distinct path rows)."""
+
+    lane_order: np.ndarray
+    run_starts: np.ndarray
+    path_index: np.ndarray
+    lane_paths: np.ndarray
+
+
+def _lane_order(rows: np.ndarray, runs: int) -> LaneOrder:
     """Lanes sorted by path row, cut into at most ``runs`` runs of about equal length at path
     starts (a path's lanes stay in one run, so that a run alone adds into its paths'
-    gradients): ``(lane_order [R], run_starts [runs + 1])``."""
-    lane_order = np.argsort(rows, kind="stable")
-    path_starts = np.flatnonzero(np.diff(rows[lane_order], prepend=-1))
-    if not len(path_starts):
-        return lane_order.astype(np.int64), np.zeros(1, np.int64)
-    wanted = np.arange(1, runs) * len(rows) // runs
-    cuts = path_starts[np.minimum(np.searchsorted(path_starts, wanted), len(path_starts) - 1)]
-    run_starts = np.unique(np.concatenate([[0], cuts[cuts > 0], [len(rows)]]))
-    return lane_order.astype(np.int64), run_starts.astype(np.int64)
+    gradients)."""
+    lane_order = np.argsort(rows, kind="stable").astype(np.int64)
+    sorted_rows = rows[lane_order]
+    starts_path = np.diff(sorted_rows, prepend=-1) != 0
+    path_starts = np.flatnonzero(starts_path)
+    path_index = np.cumsum(starts_path) - 1
+    run_starts = np.zeros(1, np.int64)
+    if len(path_starts):
+        wanted = np.arange(1, runs) * len(rows) // runs
+        last = len(path_starts) - 1
+        cuts = path_starts[np.minimum(np.searchsorted(path_starts, wanted), last)]
+        run_starts = np.unique(np.concatenate([[0], cuts[cuts > 0], [len(rows)]]))
+    return LaneOrder(lane_order, run_starts.astype(np.int64), path_index, sorted_rows[starts_path])
 
 
 class OutputGradients(NamedTuple):
@@ -853,7 +868,7 @@ def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bo
     """The forward kernel on numpy inputs (``paths``, ``commands [R, T]`` and ``speed [R]`` of
     one dtype; ``sq_lookaheads [R]``, each lane's squared lookahead): the positions
     ``[R, T, 2]`` and the :data:`COLUMNS` ``[4, R, T]`` in the inputs' dtype, and what the
-    backward pass reads: the lane order and runs (:func:`_lane_runs`, a run per numba thread),
+    backward pass reads: the :class:`LaneOrder` (a run per numba thread),
     the commands in that order ``[T, R]``, the state at the start of every sim step
     ``[steps, STATE_COLUMNS, R]`` (x, y, cosine and sine of the heading, speed, cosine and sine
     of half the previous turn, the steering's tanh, cosine and sine of half the turn bound;
@@ -861,7 +876,8 @@ def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bo
     circle is not left on it); both empty without ``save``."""
     lanes, num_steps = commands.shape
     saved = num_steps * law.substeps if save else 0
-    lane_order, run_starts = _lane_runs(rows, numba.get_num_threads())
+    order = _lane_order(rows, numba.get_num_threads())
+    lane_order, run_starts = order.lane_order, order.run_starts
     ordered_commands = np.ascontiguousarray(commands[lane_order].T)
     positions = np.empty((lanes, num_steps, 2), paths.dtype)
     columns = np.empty((len(COLUMNS), lanes, num_steps), paths.dtype)
@@ -873,7 +889,7 @@ def _run_forward(paths, rows, commands, speed, sq_lookaheads, law: Law, save: bo
         positions, columns, state, segments, np.empty((runs, WORK_ROWS * BLOCK_LANES)),
         np.empty((runs, 2, BLOCK_LANES), np.int64),
     )  # fmt: skip
-    return positions, columns, (lane_order, run_starts, ordered_commands, state, segments)
+    return positions, columns, (order, ordered_commands, state, segments)
 
 
 def _kernel_inputs(paths, commands, initial_speed, rows, lookaheads) -> tuple:
@@ -914,11 +930,7 @@ class FusedRollout(torch.autograd.Function):
     @staticmethod
     def backward(ctx, *grad_outputs):
         paths, rows, sq_lookaheads, law = ctx.kernel_inputs
-        lane_order, run_starts, commands, state, segments = ctx.saved
-        sorted_rows = rows[lane_order]
-        path_starts = np.diff(sorted_rows, prepend=-1) != 0
-        path_index = np.cumsum(path_starts) - 1
-        lane_paths = sorted_rows[path_starts]
+        (lane_order, run_starts, path_index, lane_paths), commands, state, segments = ctx.saved
         path_grads = np.zeros((len(lane_paths), *paths.shape[1:]))
         ordered_grad_commands = np.empty(commands.shape, paths.dtype)
         grad_speed = np.empty(commands.shape[1], paths.dtype)
